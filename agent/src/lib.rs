@@ -1,0 +1,1 @@
+//! meshslam-agent: the robot agent library (the binary is a thin wrapper).

@@ -1,0 +1,9 @@
+//! meshslam-slam: the SLAM algorithms, pure.
+//!
+//! Invariant: this crate does no I/O, spawns no tasks (rayon's data parallelism is the only
+//! concurrency), reads no clock and uses no unseeded randomness. Time (`stamp_ns`) and seeds
+//! are parameters. It never depends on zenoh, tokio or axum.
+
+pub mod pose;
+
+pub use pose::{Pose2, normalize_angle};

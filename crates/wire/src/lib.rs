@@ -1,0 +1,1 @@
+//! meshslam-wire: versioned DTOs, key expressions and the one encode/decode pair.

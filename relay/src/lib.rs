@@ -1,0 +1,1 @@
+//! meshslam-relay: the relay router library (the binary is a thin wrapper).

@@ -1,0 +1,1 @@
+//! meshslam-sim: simulator, dataset readers and the SLAM benchmark command.
