@@ -5,5 +5,7 @@
 //! are parameters. It never depends on zenoh, tokio or axum.
 
 pub mod pose;
+pub mod sensor;
 
 pub use pose::{Pose2, normalize_angle};
+pub use sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
