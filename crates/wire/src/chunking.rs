@@ -1,0 +1,355 @@
+//! Sub-maps on the wire: quantised log-odds cells, deflate-compressed, content-addressed,
+//! split into bounded chunks and put back together with every check a lossy mesh needs.
+//!
+//! Compression is raw DEFLATE from `miniz_oxide` (pure Rust, maintained alongside
+//! `flate2`, used by std's backtraces): sub-maps are mostly unknown (runs of 0) with thin
+//! walls, which LZ77 handles and Huffman coding then squeezes further than LZ4 would; on
+//! a radio link bytes cost far more than the microseconds deflate takes.
+
+use sha2::{Digest, Sha256};
+
+use crate::error::ChunkError;
+use crate::msg::submap::{MAX_CHUNK_CELL_BYTES, SubmapChunk, SubmapGeometry, SubmapId};
+
+/// Log-odds of one quantisation step: cells carry `round(log_odds / LOG_ODDS_STEP)` as
+/// `i8`, so ±127 steps = ±6.35 (probabilities 0.0017..0.9983). `0` is "unknown" (p = 0.5).
+pub const LOG_ODDS_STEP: f32 = 0.05;
+/// Chunk size used by producers unless they know better: fits one Zenoh batch comfortably.
+pub const DEFAULT_CHUNK_BYTES: usize = 8 * 1024;
+/// DEFLATE level: 6 is zlib's default balance of ratio and speed.
+const DEFLATE_LEVEL: u8 = 6;
+const HASH_DOMAIN: &[u8] = b"meshslam-submap-v1\0";
+
+/// Quantises a log-odds value (saturating at ±127 steps; NaN becomes unknown).
+pub fn quantise_log_odds(log_odds: f32) -> i8 {
+    // `as` saturates and maps NaN to 0, which is exactly what we want here.
+    (log_odds / LOG_ODDS_STEP).round() as i8
+}
+
+pub fn dequantise_log_odds(q: i8) -> f32 {
+    f32::from(q) * LOG_ODDS_STEP
+}
+
+/// Largest compressed stream a grid of `cells` may have: DEFLATE's stored-block worst case
+/// (5 bytes per 65 535-byte block) plus slack.
+pub fn max_compressed_len(cells: u64) -> u64 {
+    cells + 5 * (cells / 65_535 + 1) + 64
+}
+
+/// A finished sub-map as a DTO: immutable, identified by its content hash.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Submap {
+    pub id: SubmapId,
+    geometry: GeometryBits,
+    log_odds: Vec<i8>,
+}
+
+/// `SubmapGeometry` with `Eq`/`Hash` (floats compared by bits).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct GeometryBits([u32; 8]);
+
+impl From<SubmapGeometry> for GeometryBits {
+    fn from(g: SubmapGeometry) -> Self {
+        Self([
+            g.anchor_x_m.to_bits(),
+            g.anchor_y_m.to_bits(),
+            g.anchor_theta_rad.to_bits(),
+            g.origin_x_m.to_bits(),
+            g.origin_y_m.to_bits(),
+            g.resolution_m.to_bits(),
+            g.width,
+            g.height,
+        ])
+    }
+}
+
+impl From<GeometryBits> for SubmapGeometry {
+    fn from(b: GeometryBits) -> Self {
+        let [ax, ay, at, ox, oy, r, width, height] = b.0;
+        SubmapGeometry {
+            anchor_x_m: f32::from_bits(ax),
+            anchor_y_m: f32::from_bits(ay),
+            anchor_theta_rad: f32::from_bits(at),
+            origin_x_m: f32::from_bits(ox),
+            origin_y_m: f32::from_bits(oy),
+            resolution_m: f32::from_bits(r),
+            width,
+            height,
+        }
+    }
+}
+
+impl Submap {
+    /// `log_odds` is row-major, `geometry.width * geometry.height` cells, quantised with
+    /// [`quantise_log_odds`].
+    pub fn new(
+        id: SubmapId,
+        geometry: SubmapGeometry,
+        log_odds: Vec<i8>,
+    ) -> Result<Self, ChunkError> {
+        geometry
+            .validate()
+            .map_err(|e| ChunkError::InvalidSubmap(e.to_string()))?;
+        if log_odds.len() as u64 != geometry.cell_count() {
+            return Err(ChunkError::InvalidSubmap(format!(
+                "{} cells for a {}x{} grid",
+                log_odds.len(),
+                geometry.width,
+                geometry.height
+            )));
+        }
+        Ok(Self {
+            id,
+            geometry: geometry.into(),
+            log_odds,
+        })
+    }
+
+    pub fn geometry(&self) -> SubmapGeometry {
+        self.geometry.into()
+    }
+
+    /// Row-major quantised log-odds.
+    pub fn log_odds(&self) -> &[i8] {
+        &self.log_odds
+    }
+
+    pub fn into_log_odds(self) -> Vec<i8> {
+        self.log_odds
+    }
+
+    /// SHA-256 over a domain tag, the id, the geometry (little-endian, floats by bits) and
+    /// the uncompressed cells: the same sub-map has the same hash whatever compressor
+    /// produced its chunks.
+    pub fn content_hash(&self) -> [u8; 32] {
+        let mut h = Sha256::new();
+        h.update(HASH_DOMAIN);
+        h.update(self.id.robot.0.to_le_bytes());
+        h.update(self.id.seq.to_le_bytes());
+        for word in self.geometry.0 {
+            h.update(word.to_le_bytes());
+        }
+        h.update(cells_as_bytes(&self.log_odds));
+        h.finalize().into()
+    }
+
+    /// The raw-DEFLATE stream of the cells (what the chunks carry, concatenated).
+    pub fn compress(&self) -> Vec<u8> {
+        miniz_oxide::deflate::compress_to_vec(&cells_as_bytes(&self.log_odds), DEFLATE_LEVEL)
+    }
+}
+
+fn cells_as_bytes(cells: &[i8]) -> Vec<u8> {
+    cells.iter().map(|&c| c.to_ne_bytes()[0]).collect()
+}
+
+/// Splits a sub-map into chunks of at most `max_chunk_bytes` compressed cell bytes each.
+pub fn split(submap: &Submap, max_chunk_bytes: usize) -> Result<Vec<SubmapChunk>, ChunkError> {
+    if max_chunk_bytes == 0 || max_chunk_bytes > MAX_CHUNK_CELL_BYTES {
+        return Err(ChunkError::Split(format!(
+            "chunk size {max_chunk_bytes} is not in 1..={MAX_CHUNK_CELL_BYTES}"
+        )));
+    }
+    let compressed = submap.compress();
+    let compressed_len = u32::try_from(compressed.len())
+        .map_err(|_| ChunkError::Split("compressed sub-map over 4 GiB".to_owned()))?;
+    let chunk_count = u16::try_from(compressed.len().div_ceil(max_chunk_bytes))
+        .map_err(|_| ChunkError::Split(format!("more than {} chunks", u16::MAX)))?;
+    let content_hash = submap.content_hash();
+    let geometry = submap.geometry();
+    Ok(compressed
+        .chunks(max_chunk_bytes)
+        .zip(0u16..)
+        .map(|(cells, chunk_index)| SubmapChunk {
+            submap: submap.id,
+            geometry,
+            chunk_index,
+            chunk_count,
+            compressed_len,
+            content_hash,
+            cells: cells.to_vec(),
+        })
+        .collect())
+}
+
+/// Reassembles a complete set of chunks (any order). Strict: a repeated index is an error.
+pub fn reassemble(chunks: &[SubmapChunk]) -> Result<Submap, ChunkError> {
+    let first = chunks.first().ok_or(ChunkError::Empty)?;
+    let mut asm = Assembler::new(first)?;
+    for c in chunks {
+        if asm.insert(c.clone())? == Insert::Duplicate {
+            return Err(ChunkError::Duplicate {
+                index: c.chunk_index,
+            });
+        }
+    }
+    asm.finish()
+}
+
+/// What [`Assembler::insert`] did with a chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Insert {
+    /// New chunk stored; more are needed.
+    Stored,
+    /// New chunk stored; all chunks are present, call [`Assembler::finish`].
+    Complete,
+    /// An identical copy of a chunk already held (a re-send): ignored.
+    Duplicate,
+}
+
+/// Collects the chunks of one sub-map as they arrive, in any order, with re-sends.
+#[derive(Debug, Clone)]
+pub struct Assembler {
+    submap: SubmapId,
+    geometry: GeometryBits,
+    chunk_count: u16,
+    compressed_len: u32,
+    content_hash: [u8; 32],
+    parts: Vec<Option<Vec<u8>>>,
+    held: u16,
+    held_bytes: u64,
+}
+
+impl Assembler {
+    /// Starts an assembly for the sub-map `first` belongs to (`first` is not inserted).
+    pub fn new(first: &SubmapChunk) -> Result<Self, ChunkError> {
+        first
+            .geometry
+            .validate()
+            .map_err(|e| ChunkError::InvalidSubmap(e.to_string()))?;
+        if first.chunk_count == 0 {
+            return Err(ChunkError::IndexOutOfRange {
+                index: first.chunk_index,
+                count: 0,
+            });
+        }
+        if u64::from(first.compressed_len) > max_compressed_len(first.geometry.cell_count()) {
+            return Err(ChunkError::InvalidSubmap(format!(
+                "compressed_len {} is impossible for {} cells",
+                first.compressed_len,
+                first.geometry.cell_count()
+            )));
+        }
+        if u32::from(first.chunk_count) > first.compressed_len {
+            return Err(ChunkError::InvalidSubmap(format!(
+                "{} chunks for {} bytes",
+                first.chunk_count, first.compressed_len
+            )));
+        }
+        Ok(Self {
+            submap: first.submap,
+            geometry: first.geometry.into(),
+            chunk_count: first.chunk_count,
+            compressed_len: first.compressed_len,
+            content_hash: first.content_hash,
+            parts: vec![None; usize::from(first.chunk_count)],
+            held: 0,
+            held_bytes: 0,
+        })
+    }
+
+    pub fn submap(&self) -> SubmapId {
+        self.submap
+    }
+
+    pub fn content_hash(&self) -> [u8; 32] {
+        self.content_hash
+    }
+
+    /// Indexes still missing, ascending.
+    pub fn missing(&self) -> Vec<u16> {
+        (0..self.chunk_count)
+            .filter(|&i| self.parts.get(usize::from(i)).is_some_and(Option::is_none))
+            .collect()
+    }
+
+    pub fn is_complete(&self) -> bool {
+        self.held == self.chunk_count
+    }
+
+    pub fn insert(&mut self, chunk: SubmapChunk) -> Result<Insert, ChunkError> {
+        let index = chunk.chunk_index;
+        let inconsistent = |field| ChunkError::Inconsistent { index, field };
+        if chunk.submap != self.submap {
+            return Err(inconsistent("submap"));
+        }
+        if GeometryBits::from(chunk.geometry) != self.geometry {
+            return Err(inconsistent("geometry"));
+        }
+        if chunk.chunk_count != self.chunk_count {
+            return Err(inconsistent("chunk_count"));
+        }
+        if chunk.compressed_len != self.compressed_len {
+            return Err(inconsistent("compressed_len"));
+        }
+        if chunk.content_hash != self.content_hash {
+            return Err(inconsistent("content_hash"));
+        }
+        let slot = self
+            .parts
+            .get_mut(usize::from(index))
+            .ok_or(ChunkError::IndexOutOfRange {
+                index,
+                count: self.chunk_count,
+            })?;
+        if let Some(held) = slot {
+            return if *held == chunk.cells {
+                Ok(Insert::Duplicate)
+            } else {
+                Err(ChunkError::ConflictingDuplicate { index })
+            };
+        }
+        let bytes = chunk.cells.len() as u64;
+        if chunk.cells.is_empty() || self.held_bytes + bytes > u64::from(self.compressed_len) {
+            return Err(inconsistent("cells"));
+        }
+        *slot = Some(chunk.cells);
+        self.held += 1;
+        self.held_bytes += bytes;
+        Ok(if self.is_complete() {
+            Insert::Complete
+        } else {
+            Insert::Stored
+        })
+    }
+
+    /// Concatenates, inflates and checks the hash.
+    pub fn finish(self) -> Result<Submap, ChunkError> {
+        if !self.is_complete() {
+            let missing = self.missing();
+            return Err(ChunkError::Missing {
+                missing: missing.len(),
+                count: self.chunk_count,
+                first: missing.first().copied().unwrap_or(0),
+            });
+        }
+        if self.held_bytes != u64::from(self.compressed_len) {
+            return Err(ChunkError::Inconsistent {
+                index: self.chunk_count - 1,
+                field: "compressed_len",
+            });
+        }
+        let compressed: Vec<u8> = self.parts.into_iter().flatten().flatten().collect();
+        let geometry = SubmapGeometry::from(self.geometry);
+        let cells = usize::try_from(geometry.cell_count())
+            .map_err(|_| ChunkError::InvalidSubmap("grid too large".to_owned()))?;
+        let raw = miniz_oxide::inflate::decompress_to_vec_with_limit(&compressed, cells)
+            .map_err(|e| ChunkError::Decompress(format!("{:?}", e.status)))?;
+        if raw.len() != cells {
+            return Err(ChunkError::Decompress(format!(
+                "{} cells instead of {cells}",
+                raw.len()
+            )));
+        }
+        let log_odds = raw.into_iter().map(|b| i8::from_ne_bytes([b])).collect();
+        let submap = Submap {
+            id: self.submap,
+            geometry: self.geometry,
+            log_odds,
+        };
+        if submap.content_hash() != self.content_hash {
+            return Err(ChunkError::HashMismatch);
+        }
+        Ok(submap)
+    }
+}

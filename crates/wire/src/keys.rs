@@ -1,0 +1,331 @@
+//! Every Zenoh key expression of meshslam, built and parsed here and nowhere else.
+//!
+//! | key | payload |
+//! |-----|---------|
+//! | `meshslam/<mission>/robot/<id>/scan` | [`LaserScan`](crate::LaserScan) |
+//! | `meshslam/<mission>/robot/<id>/odom` | [`Odometry`](crate::Odometry) |
+//! | `meshslam/<mission>/robot/<id>/gyro` | [`Gyro`](crate::Gyro) |
+//! | `meshslam/<mission>/robot/<id>/sonar` | [`Sonar`](crate::Sonar) |
+//! | `meshslam/<mission>/robot/<id>/pose` | [`PoseEstimate`](crate::PoseEstimate) |
+//! | `meshslam/<mission>/robot/<id>/status` | [`Status`](crate::Status) |
+//! | `meshslam/<mission>/robot/<id>/cmd` | [`Command`](crate::Command) |
+//! | `meshslam/<mission>/robot/<id>/submap/<seq>` | [`SubmapChunk`](crate::SubmapChunk) |
+//! | `meshslam/<mission>/map/global` | global map (format: global-map issue) |
+//! | `meshslam/<mission>/link/<a>/<b>` | [`LinkQuality`](crate::LinkQuality), `a`/`b` as `robot-3`, `relay-1`, ... |
+//! | `meshslam/<mission>/relay/<id>/telemetry` | [`RelayTelemetry`](crate::RelayTelemetry) |
+//! | `meshslam/<mission>/ooi/<robot>/<id>` | [`ObjectOfInterest`](crate::ObjectOfInterest) |
+//! | `meshslam/<mission>/alive/<role>/<id>` | liveliness token (no payload) |
+//!
+//! Numbers are canonical decimal. Every chunk is plain (the mission is `[A-Za-z0-9_-]+`),
+//! so every key built here is a valid Zenoh key expression; wildcards appear only in the
+//! subscription builders.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::envelope::MessageKind;
+use crate::error::WireError;
+use crate::ids::{MissionId, NodeId, Role, RobotId, parse_index};
+
+/// First chunk of every meshslam key.
+pub const ROOT: &str = "meshslam";
+
+/// The per-robot streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    Scan,
+    Odom,
+    Gyro,
+    Sonar,
+    Pose,
+    Status,
+    Cmd,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 7] = [
+        Topic::Scan,
+        Topic::Odom,
+        Topic::Gyro,
+        Topic::Sonar,
+        Topic::Pose,
+        Topic::Status,
+        Topic::Cmd,
+    ];
+
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Topic::Scan => "scan",
+            Topic::Odom => "odom",
+            Topic::Gyro => "gyro",
+            Topic::Sonar => "sonar",
+            Topic::Pose => "pose",
+            Topic::Status => "status",
+            Topic::Cmd => "cmd",
+        }
+    }
+
+    /// The message kind published on this topic.
+    pub const fn kind(self) -> MessageKind {
+        match self {
+            Topic::Scan => MessageKind::LaserScan,
+            Topic::Odom => MessageKind::Odometry,
+            Topic::Gyro => MessageKind::Gyro,
+            Topic::Sonar => MessageKind::Sonar,
+            Topic::Pose => MessageKind::PoseEstimate,
+            Topic::Status => MessageKind::Status,
+            Topic::Cmd => MessageKind::Command,
+        }
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Topic {
+    type Err = WireError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Topic::ALL
+            .into_iter()
+            .find(|t| t.as_str() == s)
+            .ok_or_else(|| WireError::InvalidKey {
+                key: s.to_owned(),
+                reason: "not a robot topic".to_owned(),
+            })
+    }
+}
+
+/// `meshslam/<mission>/robot/<id>/<topic>`
+pub fn robot(mission: &MissionId, robot: RobotId, topic: Topic) -> String {
+    format!("{ROOT}/{mission}/robot/{robot}/{topic}")
+}
+
+/// `meshslam/<mission>/robot/*/<topic>`: one topic of every robot.
+pub fn all_robots(mission: &MissionId, topic: Topic) -> String {
+    format!("{ROOT}/{mission}/robot/*/{topic}")
+}
+
+/// `meshslam/<mission>/robot/<id>/**`: everything one robot publishes (and its commands).
+pub fn robot_all(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/robot/{robot}/**")
+}
+
+/// `meshslam/<mission>/robot/<id>/submap/<seq>`
+pub fn submap(mission: &MissionId, robot: RobotId, seq: u32) -> String {
+    format!("{ROOT}/{mission}/robot/{robot}/submap/{seq}")
+}
+
+/// `meshslam/<mission>/robot/<id>/submap/*`: every sub-map of one robot.
+pub fn submaps_of(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/robot/{robot}/submap/*")
+}
+
+/// `meshslam/<mission>/robot/*/submap/*`: every sub-map of every robot.
+pub fn all_submaps(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/robot/*/submap/*")
+}
+
+/// `meshslam/<mission>/map/global`
+pub fn global_map(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/global")
+}
+
+/// `meshslam/<mission>/link/<a>/<b>`
+pub fn link(mission: &MissionId, a: NodeId, b: NodeId) -> String {
+    format!("{ROOT}/{mission}/link/{a}/{b}")
+}
+
+/// `meshslam/<mission>/link/*/*`
+pub fn all_links(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/link/*/*")
+}
+
+/// `meshslam/<mission>/relay/<id>/telemetry`
+pub fn relay_telemetry(mission: &MissionId, relay: u16) -> String {
+    format!("{ROOT}/{mission}/relay/{relay}/telemetry")
+}
+
+/// `meshslam/<mission>/relay/*/telemetry`
+pub fn all_relay_telemetry(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/relay/*/telemetry")
+}
+
+/// `meshslam/<mission>/ooi/<robot>/<id>`
+pub fn ooi(mission: &MissionId, robot: RobotId, id: u32) -> String {
+    format!("{ROOT}/{mission}/ooi/{robot}/{id}")
+}
+
+/// `meshslam/<mission>/ooi/*/*`
+pub fn all_ooi(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/ooi/*/*")
+}
+
+/// Liveliness token `meshslam/<mission>/alive/<role>/<id>` (the simulator's id is 0).
+pub fn alive(mission: &MissionId, node: NodeId) -> String {
+    format!("{ROOT}/{mission}/alive/{}/{}", node.role(), node.index())
+}
+
+/// `meshslam/<mission>/alive/**`: every liveliness token of the mission.
+pub fn alive_all(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/alive/**")
+}
+
+/// `meshslam/<mission>/alive/<role>/*`
+pub fn alive_role(mission: &MissionId, role: Role) -> String {
+    format!("{ROOT}/{mission}/alive/{role}/*")
+}
+
+/// `meshslam/<mission>/**`: everything of the mission (recorders, the console).
+pub fn mission_all(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/**")
+}
+
+/// A concrete (wildcard-free) meshslam key, parsed.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum ParsedKey {
+    Robot {
+        mission: MissionId,
+        robot: RobotId,
+        topic: Topic,
+    },
+    Submap {
+        mission: MissionId,
+        robot: RobotId,
+        seq: u32,
+    },
+    GlobalMap {
+        mission: MissionId,
+    },
+    Link {
+        mission: MissionId,
+        a: NodeId,
+        b: NodeId,
+    },
+    RelayTelemetry {
+        mission: MissionId,
+        relay: u16,
+    },
+    Ooi {
+        mission: MissionId,
+        robot: RobotId,
+        id: u32,
+    },
+    Alive {
+        mission: MissionId,
+        node: NodeId,
+    },
+}
+
+impl ParsedKey {
+    pub fn mission(&self) -> &MissionId {
+        match self {
+            ParsedKey::Robot { mission, .. }
+            | ParsedKey::Submap { mission, .. }
+            | ParsedKey::GlobalMap { mission }
+            | ParsedKey::Link { mission, .. }
+            | ParsedKey::RelayTelemetry { mission, .. }
+            | ParsedKey::Ooi { mission, .. }
+            | ParsedKey::Alive { mission, .. } => mission,
+        }
+    }
+
+    /// The key this was parsed from (`parse(k)?.to_key() == k`).
+    pub fn to_key(&self) -> String {
+        match self {
+            ParsedKey::Robot {
+                mission,
+                robot: r,
+                topic,
+            } => robot(mission, *r, *topic),
+            ParsedKey::Submap {
+                mission,
+                robot,
+                seq,
+            } => submap(mission, *robot, *seq),
+            ParsedKey::GlobalMap { mission } => global_map(mission),
+            ParsedKey::Link { mission, a, b } => link(mission, *a, *b),
+            ParsedKey::RelayTelemetry { mission, relay } => relay_telemetry(mission, *relay),
+            ParsedKey::Ooi { mission, robot, id } => ooi(mission, *robot, *id),
+            ParsedKey::Alive { mission, node } => alive(mission, *node),
+        }
+    }
+}
+
+/// Parses any concrete meshslam key (as a sample's key expression arrives).
+pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
+    let bad = |reason: &str| WireError::InvalidKey {
+        key: key.to_owned(),
+        reason: reason.to_owned(),
+    };
+    let in_key = |e: WireError| match e {
+        WireError::InvalidKey { reason, .. } => WireError::InvalidKey {
+            key: key.to_owned(),
+            reason,
+        },
+        WireError::InvalidMission { reason, .. } => WireError::InvalidKey {
+            key: key.to_owned(),
+            reason: format!("mission: {reason}"),
+        },
+        other => other,
+    };
+    let parts: Vec<&str> = key.split('/').collect();
+    let (root, mission, rest) = match parts.as_slice() {
+        [root, mission, rest @ ..] => (*root, *mission, rest),
+        _ => return Err(bad("too few chunks")),
+    };
+    if root != ROOT {
+        return Err(bad("does not start with `meshslam/`"));
+    }
+    let mission = MissionId::new(mission).map_err(in_key)?;
+    let parsed = match rest {
+        ["robot", id, "submap", seq] => ParsedKey::Submap {
+            mission,
+            robot: id.parse().map_err(in_key)?,
+            seq: parse_index(seq, "sub-map seq").map_err(in_key)?,
+        },
+        ["robot", id, topic] => ParsedKey::Robot {
+            mission,
+            robot: id.parse().map_err(in_key)?,
+            topic: topic.parse().map_err(in_key)?,
+        },
+        ["map", "global"] => ParsedKey::GlobalMap { mission },
+        ["link", a, b] => {
+            let a: NodeId = a.parse().map_err(in_key)?;
+            let b: NodeId = b.parse().map_err(in_key)?;
+            ParsedKey::Link { mission, a, b }
+        }
+        ["relay", id, "telemetry"] => ParsedKey::RelayTelemetry {
+            mission,
+            relay: parse_index(id, "relay id").map_err(in_key)?,
+        },
+        ["ooi", robot, id] => ParsedKey::Ooi {
+            mission,
+            robot: robot.parse().map_err(in_key)?,
+            id: parse_index(id, "ooi id").map_err(in_key)?,
+        },
+        ["alive", role, id] => {
+            let role: Role = role.parse().map_err(in_key)?;
+            let index = parse_index(id, "node id").map_err(in_key)?;
+            ParsedKey::Alive {
+                mission,
+                node: NodeId::from_role(role, index).map_err(in_key)?,
+            }
+        }
+        _ => return Err(bad("not a meshslam key shape")),
+    };
+    Ok(parsed)
+}
+
+/// Parses a liveliness key into its mission and node.
+pub fn parse_alive(key: &str) -> Result<(MissionId, NodeId), WireError> {
+    match parse(key)? {
+        ParsedKey::Alive { mission, node } => Ok((mission, node)),
+        _ => Err(WireError::InvalidKey {
+            key: key.to_owned(),
+            reason: "not a liveliness key (meshslam/<mission>/alive/<role>/<id>)".to_owned(),
+        }),
+    }
+}

@@ -1,0 +1,67 @@
+//! Commands from the console (or a master) to one robot, on the robot's `cmd` key.
+
+use serde::{Deserialize, Serialize};
+
+use crate::envelope::{Message, MessageKind};
+use crate::error::WireError;
+use crate::validate::finite;
+
+/// Largest speed a teleop command may ask for; anything above is a corrupt message.
+pub const MAX_TELEOP_SPEED_MPS: f32 = 10.0;
+/// Largest turn rate a teleop command may ask for.
+pub const MAX_TELEOP_TURN_RADPS: f32 = 10.0;
+
+/// What the robot should do on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum MissionCommand {
+    Explore,
+    Pause,
+    ReturnHome,
+    /// Drive to a point of the global map frame.
+    GoTo { x_m: f32, y_m: f32 },
+    /// Stop now and stay stopped until `ClearEStop`.
+    EStop,
+    ClearEStop,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Command {
+    /// Drive with this twist until `expires_at_ns` (the sender's clock, as the envelope's
+    /// `stamp_ns`); after that the robot stops unless a newer command arrived (deadman).
+    Teleop {
+        v_mps: f32,
+        omega_radps: f32,
+        expires_at_ns: u64,
+    },
+    Mission(MissionCommand),
+}
+
+impl Message for Command {
+    const KIND: MessageKind = MessageKind::Command;
+
+    fn validate(&self) -> Result<(), WireError> {
+        match *self {
+            Command::Teleop {
+                v_mps, omega_radps, ..
+            } => {
+                finite("v_mps", v_mps)?;
+                finite("omega_radps", omega_radps)?;
+                if v_mps.abs() > MAX_TELEOP_SPEED_MPS {
+                    return Err(WireError::invalid("v_mps", format!("{v_mps} m/s is too fast")));
+                }
+                if omega_radps.abs() > MAX_TELEOP_TURN_RADPS {
+                    return Err(WireError::invalid(
+                        "omega_radps",
+                        format!("{omega_radps} rad/s is too fast"),
+                    ));
+                }
+                Ok(())
+            }
+            Command::Mission(MissionCommand::GoTo { x_m, y_m }) => {
+                finite("x_m", x_m)?;
+                finite("y_m", y_m)
+            }
+            Command::Mission(_) => Ok(()),
+        }
+    }
+}
