@@ -5,6 +5,7 @@
 //! are parameters. It never depends on zenoh, tokio or axum.
 
 pub mod pose;
+pub mod pose_graph;
 pub mod sensor;
 
 pub use pose::{Pose2, normalize_angle};
