@@ -353,3 +353,178 @@ impl Assembler {
         Ok(submap)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples;
+
+    fn chunks(n_bytes: usize) -> (Submap, Vec<SubmapChunk>) {
+        let sm = samples::submap_10k();
+        let chunks = split(&sm, n_bytes).unwrap();
+        (sm, chunks)
+    }
+
+    #[test]
+    fn split_and_reassemble_in_any_order() {
+        let (sm, mut cs) = chunks(97);
+        assert!(cs.len() > 3);
+        assert!(cs.iter().all(|c| c.cells.len() <= 97));
+        assert_eq!(reassemble(&cs).unwrap(), sm);
+        cs.reverse();
+        cs.swap(0, 2);
+        assert_eq!(reassemble(&cs).unwrap(), sm);
+        // One chunk when it all fits.
+        let (sm, one) = chunks(DEFAULT_CHUNK_BYTES);
+        assert_eq!(one.len(), 1);
+        assert_eq!(reassemble(&one).unwrap(), sm);
+    }
+
+    #[test]
+    fn missing_chunks_are_reported() {
+        let (_, mut cs) = chunks(97);
+        let n = cs.len() as u16;
+        cs.remove(2);
+        cs.remove(0);
+        assert_eq!(
+            reassemble(&cs),
+            Err(ChunkError::Missing {
+                missing: 2,
+                count: n,
+                first: 0
+            })
+        );
+        let mut asm = Assembler::new(&cs[0]).unwrap();
+        for c in &cs {
+            asm.insert(c.clone()).unwrap();
+        }
+        assert_eq!(asm.missing(), vec![0, 2]);
+        assert!(!asm.is_complete());
+        assert_eq!(reassemble(&[]), Err(ChunkError::Empty));
+    }
+
+    #[test]
+    fn duplicates() {
+        let (sm, cs) = chunks(97);
+        let mut batch = cs.clone();
+        batch.push(cs[1].clone());
+        assert_eq!(reassemble(&batch), Err(ChunkError::Duplicate { index: 1 }));
+
+        let mut asm = Assembler::new(&cs[0]).unwrap();
+        assert_eq!(asm.insert(cs[1].clone()), Ok(Insert::Stored));
+        assert_eq!(asm.insert(cs[1].clone()), Ok(Insert::Duplicate));
+        let mut conflicting = cs[1].clone();
+        conflicting.cells[0] ^= 0x55;
+        assert_eq!(
+            asm.insert(conflicting),
+            Err(ChunkError::ConflictingDuplicate { index: 1 })
+        );
+        let mut last = Insert::Stored;
+        for c in &cs {
+            if c.chunk_index != 1 {
+                last = asm.insert(c.clone()).unwrap();
+            }
+        }
+        assert_eq!(last, Insert::Complete);
+        assert_eq!(asm.finish().unwrap(), sm);
+    }
+
+    #[test]
+    fn corrupt_chunks_fail_the_hash_or_inflate() {
+        let (_, cs) = chunks(97);
+        for (i, bit) in [(0usize, 0u8), (1, 3), (3, 7)] {
+            let mut bad = cs.clone();
+            bad[i].cells[5] ^= 1 << bit;
+            let err = reassemble(&bad).unwrap_err();
+            assert!(
+                matches!(err, ChunkError::HashMismatch | ChunkError::Decompress(_)),
+                "{err:?}"
+            );
+        }
+        // A chunk shortened by a byte: the total no longer matches compressed_len.
+        let mut short = cs.clone();
+        short[2].cells.pop();
+        assert!(reassemble(&short).is_err());
+    }
+
+    #[test]
+    fn chunks_of_another_submap_are_inconsistent() {
+        let (_, cs) = chunks(97);
+        let mut other = cs.clone();
+        other[1].submap.seq += 1;
+        assert_eq!(
+            reassemble(&other),
+            Err(ChunkError::Inconsistent {
+                index: 1,
+                field: "submap"
+            })
+        );
+        let mut other = cs.clone();
+        other[2].geometry.resolution_m = 0.1;
+        assert!(matches!(
+            reassemble(&other),
+            Err(ChunkError::Inconsistent {
+                field: "geometry",
+                ..
+            })
+        ));
+        let mut other = cs.clone();
+        other[2].content_hash[0] ^= 1;
+        assert!(matches!(
+            reassemble(&other),
+            Err(ChunkError::Inconsistent {
+                field: "content_hash",
+                ..
+            })
+        ));
+        let mut out = cs.clone();
+        out[1].chunk_index = out[1].chunk_count;
+        assert!(matches!(
+            reassemble(&out),
+            Err(ChunkError::IndexOutOfRange { .. })
+        ));
+    }
+
+    #[test]
+    fn hash_covers_cells_and_geometry() {
+        let sm = samples::submap_10k();
+        let h = sm.content_hash();
+        let mut cells = sm.log_odds().to_vec();
+        cells[5000] = cells[5000].wrapping_add(1);
+        let other = Submap::new(sm.id, sm.geometry(), cells).unwrap();
+        assert_ne!(other.content_hash(), h);
+        let mut g = sm.geometry();
+        g.anchor_theta_rad += 1e-6;
+        let other = Submap::new(sm.id, g, sm.log_odds().to_vec()).unwrap();
+        assert_ne!(other.content_hash(), h);
+        assert_eq!(samples::submap_10k().content_hash(), h);
+    }
+
+    #[test]
+    fn bad_inputs() {
+        let sm = samples::submap_10k();
+        assert!(matches!(split(&sm, 0), Err(ChunkError::Split(_))));
+        assert!(matches!(
+            split(&sm, MAX_CHUNK_CELL_BYTES + 1),
+            Err(ChunkError::Split(_))
+        ));
+        assert!(matches!(
+            Submap::new(sm.id, sm.geometry(), vec![0; 9]),
+            Err(ChunkError::InvalidSubmap(_))
+        ));
+        let mut g = sm.geometry();
+        g.resolution_m = f32::NAN;
+        assert!(Submap::new(sm.id, g, sm.log_odds().to_vec()).is_err());
+    }
+
+    #[test]
+    fn log_odds_quantisation() {
+        assert_eq!(quantise_log_odds(0.0), 0);
+        assert_eq!(quantise_log_odds(100.0), 127);
+        assert_eq!(quantise_log_odds(-100.0), -128);
+        assert_eq!(quantise_log_odds(f32::NAN), 0);
+        for q in [-128i8, -3, 0, 1, 127] {
+            assert_eq!(quantise_log_odds(dequantise_log_odds(q)), q);
+        }
+    }
+}

@@ -249,3 +249,177 @@ pub fn decode_cobs<P: Message>(frame: &[u8]) -> Result<Envelope<P>, WireError> {
     let bytes = cobs::decode_vec(body).map_err(|e| WireError::Framing(format!("{e:?}")))?;
     decode(&bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ids::RobotId;
+    use crate::msg::sensor::{LaserScan, Odometry};
+    use crate::samples;
+
+    fn scan_env() -> Envelope<LaserScan> {
+        Envelope::new(
+            NodeId::Robot(RobotId(3)),
+            41,
+            1_000_000_007,
+            samples::laser_scan_181(),
+        )
+    }
+
+    #[test]
+    fn round_trip_and_header() {
+        let env = scan_env();
+        let bytes = encode(&env).unwrap();
+        assert_eq!(decode::<LaserScan>(&bytes).unwrap(), env);
+        assert_eq!(peek_header(&bytes).unwrap(), env.header());
+        // The version is the first byte (varint 1), the kind the second.
+        assert_eq!(bytes[0], 1);
+        assert_eq!(bytes[1], MessageKind::LaserScan as u8);
+    }
+
+    #[test]
+    fn trailing_bytes_are_rejected() {
+        let mut bytes = encode(&scan_env()).unwrap();
+        bytes.push(0);
+        assert_eq!(
+            decode::<LaserScan>(&bytes),
+            Err(WireError::TrailingBytes(1))
+        );
+        bytes.extend_from_slice(&[1, 2, 3]);
+        assert_eq!(
+            decode::<LaserScan>(&bytes),
+            Err(WireError::TrailingBytes(4))
+        );
+    }
+
+    #[test]
+    fn unknown_versions_are_rejected_before_the_rest() {
+        let mut bytes = encode(&scan_env()).unwrap();
+        bytes[0] = 2;
+        assert_eq!(
+            decode::<LaserScan>(&bytes),
+            Err(WireError::UnknownVersion(2))
+        );
+        assert_eq!(peek_header(&bytes), Err(WireError::UnknownVersion(2)));
+        // Version 300 (varint 0xac 0x02) followed by garbage: still UnknownVersion.
+        let v300 = [0xac, 0x02, 0xff, 0xff];
+        assert_eq!(
+            decode::<LaserScan>(&v300),
+            Err(WireError::UnknownVersion(300))
+        );
+        // Version 0 is not ours either.
+        bytes[0] = 0;
+        assert_eq!(
+            decode::<LaserScan>(&bytes),
+            Err(WireError::UnknownVersion(0))
+        );
+    }
+
+    #[test]
+    fn oversize_is_rejected_before_parsing() {
+        let big = vec![0u8; MAX_MESSAGE_BYTES + 1];
+        assert_eq!(
+            decode::<LaserScan>(&big),
+            Err(WireError::Oversize {
+                len: MAX_MESSAGE_BYTES + 1,
+                max: MAX_MESSAGE_BYTES
+            })
+        );
+        assert!(matches!(peek_header(&big), Err(WireError::Oversize { .. })));
+    }
+
+    #[test]
+    fn wrong_and_unknown_kinds_are_rejected() {
+        let bytes = encode(&scan_env()).unwrap();
+        assert_eq!(
+            decode::<Odometry>(&bytes),
+            Err(WireError::WrongKind {
+                expected: MessageKind::Odometry,
+                found: MessageKind::LaserScan
+            })
+        );
+        let mut unknown = bytes.clone();
+        unknown[1] = 200;
+        assert_eq!(
+            decode::<LaserScan>(&unknown),
+            Err(WireError::UnknownKind(200))
+        );
+        unknown[1] = 0;
+        assert_eq!(
+            decode::<LaserScan>(&unknown),
+            Err(WireError::UnknownKind(0))
+        );
+    }
+
+    #[test]
+    fn encode_refuses_bad_envelopes_and_payloads() {
+        let mut env = scan_env();
+        env.version = 2;
+        assert_eq!(encode(&env), Err(WireError::UnknownVersion(2)));
+        let mut env = scan_env();
+        env.kind = MessageKind::Gyro;
+        assert!(matches!(encode(&env), Err(WireError::WrongKind { .. })));
+        let mut env = scan_env();
+        env.payload.range_max_m = f32::NAN;
+        assert!(matches!(
+            encode(&env),
+            Err(WireError::InvalidField {
+                field: "range_max_m",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn decode_validates_fields() {
+        // Bypass `encode`'s validation to put a NaN on the wire.
+        let mut env = Envelope::new(
+            NodeId::Robot(RobotId(1)),
+            0,
+            0,
+            Odometry {
+                x_m: 0.0,
+                y_m: 0.0,
+                theta_rad: 0.0,
+                v_mps: 0.0,
+                omega_radps: 0.0,
+            },
+        );
+        env.payload.v_mps = f32::NAN;
+        let bytes = postcard::to_stdvec(&env).unwrap();
+        assert!(matches!(
+            decode::<Odometry>(&bytes),
+            Err(WireError::InvalidField { field: "v_mps", .. })
+        ));
+    }
+
+    #[test]
+    fn truncation_is_malformed() {
+        let bytes = encode(&scan_env()).unwrap();
+        for cut in 0..bytes.len() {
+            assert!(
+                matches!(
+                    decode::<LaserScan>(&bytes[..cut]),
+                    Err(WireError::Malformed(_))
+                ),
+                "cut at {cut}"
+            );
+        }
+    }
+
+    #[test]
+    fn cobs_framing_round_trip() {
+        let env = scan_env();
+        let framed = encode_cobs(&env).unwrap();
+        assert_eq!(framed.last(), Some(&0));
+        assert!(!framed[..framed.len() - 1].contains(&0));
+        assert_eq!(decode_cobs::<LaserScan>(&framed).unwrap(), env);
+        assert_eq!(
+            decode_cobs::<LaserScan>(&framed[..framed.len() - 1]).unwrap(),
+            env
+        );
+        let mut broken = framed.clone();
+        broken[3] = 0;
+        assert!(decode_cobs::<LaserScan>(&broken).is_err());
+    }
+}

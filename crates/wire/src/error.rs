@@ -82,7 +82,11 @@ pub enum ChunkError {
     ConflictingDuplicate { index: u16 },
     /// Some chunks are missing.
     #[error("{} of {count} chunks missing (first missing: {first})", missing)]
-    Missing { missing: usize, count: u16, first: u16 },
+    Missing {
+        missing: usize,
+        count: u16,
+        first: u16,
+    },
     /// The compressed cells do not inflate to `width * height` bytes.
     #[error("cells do not decompress: {0}")]
     Decompress(String),

@@ -223,3 +223,71 @@ impl<'de> Deserialize<'de> for MissionId {
         MissionId::new(s).map_err(serde::de::Error::custom)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mission_names() {
+        for good in ["a", "sar-2026_site-B", &"x".repeat(64)] {
+            assert_eq!(MissionId::new(good).unwrap().as_str(), good);
+        }
+        for bad in [
+            "",
+            &"x".repeat(65),
+            "a/b",
+            "a*",
+            "**",
+            "a b",
+            "ünï",
+            "$x",
+            "a?b",
+            "a#",
+        ] {
+            assert!(
+                matches!(MissionId::new(bad), Err(WireError::InvalidMission { .. })),
+                "{bad:?} accepted"
+            );
+        }
+    }
+
+    #[test]
+    fn mission_deserialize_checks_the_name() {
+        let bytes = postcard::to_stdvec("bad/name").unwrap();
+        assert!(postcard::from_bytes::<MissionId>(&bytes).is_err());
+        let bytes = postcard::to_stdvec("good").unwrap();
+        assert_eq!(
+            postcard::from_bytes::<MissionId>(&bytes).unwrap().as_str(),
+            "good"
+        );
+    }
+
+    #[test]
+    fn node_ids_display_and_parse() {
+        for (node, text) in [
+            (NodeId::Robot(RobotId(3)), "robot-3"),
+            (NodeId::Relay(0), "relay-0"),
+            (NodeId::Console(65535), "console-65535"),
+            (NodeId::Simulator, "simulator"),
+        ] {
+            assert_eq!(node.to_string(), text);
+            assert_eq!(text.parse::<NodeId>().unwrap(), node);
+        }
+        for bad in [
+            "robot-",
+            "robot-03",
+            "robot-+3",
+            "robot-65536",
+            "simulator-0",
+            "x-1",
+            "3",
+        ] {
+            assert!(bad.parse::<NodeId>().is_err(), "{bad:?} accepted");
+        }
+        assert_eq!(RobotId(7).to_string(), "7");
+        assert_eq!("7".parse::<RobotId>().unwrap(), RobotId(7));
+        assert!("07".parse::<RobotId>().is_err());
+        assert!(NodeId::from_role(Role::Simulator, 1).is_err());
+    }
+}

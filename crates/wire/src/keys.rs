@@ -25,7 +25,7 @@ use std::str::FromStr;
 
 use crate::envelope::MessageKind;
 use crate::error::WireError;
-use crate::ids::{MissionId, NodeId, Role, RobotId, parse_index};
+use crate::ids::{MissionId, NodeId, RobotId, Role, parse_index};
 
 /// First chunk of every meshslam key.
 pub const ROOT: &str = "meshslam";
@@ -327,5 +327,132 @@ pub fn parse_alive(key: &str) -> Result<(MissionId, NodeId), WireError> {
             key: key.to_owned(),
             reason: "not a liveliness key (meshslam/<mission>/alive/<role>/<id>)".to_owned(),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m() -> MissionId {
+        MissionId::new("site-7").unwrap()
+    }
+
+    #[test]
+    fn builders_make_the_documented_keys() {
+        let m = m();
+        let r = RobotId(3);
+        assert_eq!(robot(&m, r, Topic::Scan), "meshslam/site-7/robot/3/scan");
+        assert_eq!(robot(&m, r, Topic::Cmd), "meshslam/site-7/robot/3/cmd");
+        assert_eq!(all_robots(&m, Topic::Pose), "meshslam/site-7/robot/*/pose");
+        assert_eq!(robot_all(&m, r), "meshslam/site-7/robot/3/**");
+        assert_eq!(submap(&m, r, 12), "meshslam/site-7/robot/3/submap/12");
+        assert_eq!(submaps_of(&m, r), "meshslam/site-7/robot/3/submap/*");
+        assert_eq!(all_submaps(&m), "meshslam/site-7/robot/*/submap/*");
+        assert_eq!(global_map(&m), "meshslam/site-7/map/global");
+        assert_eq!(
+            link(&m, NodeId::Robot(r), NodeId::Relay(1)),
+            "meshslam/site-7/link/robot-3/relay-1"
+        );
+        assert_eq!(all_links(&m), "meshslam/site-7/link/*/*");
+        assert_eq!(relay_telemetry(&m, 2), "meshslam/site-7/relay/2/telemetry");
+        assert_eq!(all_relay_telemetry(&m), "meshslam/site-7/relay/*/telemetry");
+        assert_eq!(ooi(&m, r, 9), "meshslam/site-7/ooi/3/9");
+        assert_eq!(all_ooi(&m), "meshslam/site-7/ooi/*/*");
+        assert_eq!(alive(&m, NodeId::Robot(r)), "meshslam/site-7/alive/robot/3");
+        assert_eq!(
+            alive(&m, NodeId::Simulator),
+            "meshslam/site-7/alive/simulator/0"
+        );
+        assert_eq!(alive_all(&m), "meshslam/site-7/alive/**");
+        assert_eq!(alive_role(&m, Role::Relay), "meshslam/site-7/alive/relay/*");
+        assert_eq!(mission_all(&m), "meshslam/site-7/**");
+    }
+
+    #[test]
+    fn every_concrete_key_parses_back() {
+        let m = m();
+        let mut keys: Vec<ParsedKey> = Topic::ALL
+            .into_iter()
+            .map(|topic| ParsedKey::Robot {
+                mission: m.clone(),
+                robot: RobotId(65535),
+                topic,
+            })
+            .collect();
+        keys.extend([
+            ParsedKey::Submap {
+                mission: m.clone(),
+                robot: RobotId(0),
+                seq: u32::MAX,
+            },
+            ParsedKey::GlobalMap { mission: m.clone() },
+            ParsedKey::Link {
+                mission: m.clone(),
+                a: NodeId::Simulator,
+                b: NodeId::Console(4),
+            },
+            ParsedKey::RelayTelemetry {
+                mission: m.clone(),
+                relay: 10,
+            },
+            ParsedKey::Ooi {
+                mission: m.clone(),
+                robot: RobotId(2),
+                id: 100,
+            },
+        ]);
+        for node in [
+            NodeId::Robot(RobotId(1)),
+            NodeId::Relay(2),
+            NodeId::Console(3),
+            NodeId::Simulator,
+        ] {
+            keys.push(ParsedKey::Alive {
+                mission: m.clone(),
+                node,
+            });
+        }
+        for parsed in keys {
+            let key = parsed.to_key();
+            assert_eq!(parse(&key).unwrap(), parsed, "{key}");
+            assert_eq!(parse(&key).unwrap().mission(), &m);
+        }
+        assert_eq!(
+            parse_alive("meshslam/site-7/alive/relay/5").unwrap(),
+            (m.clone(), NodeId::Relay(5))
+        );
+        assert!(parse_alive("meshslam/site-7/robot/5/pose").is_err());
+    }
+
+    #[test]
+    fn bad_keys_are_rejected_with_the_key_named() {
+        for bad in [
+            "",
+            "meshslam",
+            "meshslam/site-7",
+            "other/site-7/robot/3/scan",
+            "meshslam/site 7/robot/3/scan",
+            "meshslam/site-7/robot/3/lidar",
+            "meshslam/site-7/robot/03/scan",
+            "meshslam/site-7/robot/*/scan",
+            "meshslam/site-7/robot/65536/scan",
+            "meshslam/site-7/robot/3/scan/extra",
+            "meshslam/site-7/robot/3/submap/-1",
+            "meshslam/site-7/robot/3/submap",
+            "meshslam/site-7/map/local",
+            "meshslam/site-7/link/robot-3",
+            "meshslam/site-7/link/robot-3/bogus-1",
+            "meshslam/site-7/alive/simulator/1",
+            "meshslam/site-7/alive/ghost/1",
+            "meshslam/site-7/alive/**",
+            "meshslam/site-7/relay/x/telemetry",
+            "meshslam//robot/3/scan",
+        ] {
+            match parse(bad) {
+                Err(WireError::InvalidKey { key, .. }) => assert_eq!(key, bad),
+                other => panic!("{bad:?} gave {other:?}"),
+            }
+        }
     }
 }

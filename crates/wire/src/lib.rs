@@ -6,18 +6,20 @@
 //! bytes and invalid field values with a typed [`WireError`], and never panics.
 //! Key expressions are built and parsed only by [`keys`]. See `docs/wire.md`.
 
+mod any;
 pub mod chunking;
 pub mod envelope;
 pub mod error;
 pub mod ids;
 pub mod keys;
 pub mod msg;
+pub mod samples;
 mod validate;
 
+pub use any::{AnyMessage, decode_any};
 pub use chunking::{Assembler, Insert, Submap, reassemble, split};
 pub use envelope::{
-    Envelope, Header, Message, MessageKind, decode, decode_cobs, encode, encode_cobs,
-    peek_header,
+    Envelope, Header, Message, MessageKind, decode, decode_cobs, encode, encode_cobs, peek_header,
 };
 pub use error::{ChunkError, WireError};
 pub use ids::{MissionId, NodeId, RobotId, Role};

@@ -33,7 +33,10 @@ pub(crate) fn in_range(field: &'static str, v: f32, lo: f32, hi: f32) -> Result<
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(WireError::invalid(field, format!("{v} is outside {lo}..={hi}")))
+        Err(WireError::invalid(
+            field,
+            format!("{v} is outside {lo}..={hi}"),
+        ))
     }
 }
 
@@ -41,7 +44,10 @@ pub(crate) fn max_len(field: &'static str, len: usize, max: usize) -> Result<(),
     if len <= max {
         Ok(())
     } else {
-        Err(WireError::invalid(field, format!("{len} entries, at most {max} allowed")))
+        Err(WireError::invalid(
+            field,
+            format!("{len} entries, at most {max} allowed"),
+        ))
     }
 }
 
@@ -64,7 +70,10 @@ pub(crate) fn covariance(field: &'static str, upper: &[f32]) -> Result<(), WireE
     }
     for i in 0..n {
         if at(i, i) < 0.0 {
-            return Err(WireError::invalid(field, format!("variance {i} is negative")));
+            return Err(WireError::invalid(
+                field,
+                format!("variance {i} is negative"),
+            ));
         }
     }
     for i in 0..n {

@@ -18,7 +18,10 @@ pub enum MissionCommand {
     Pause,
     ReturnHome,
     /// Drive to a point of the global map frame.
-    GoTo { x_m: f32, y_m: f32 },
+    GoTo {
+        x_m: f32,
+        y_m: f32,
+    },
     /// Stop now and stay stopped until `ClearEStop`.
     EStop,
     ClearEStop,
@@ -47,7 +50,10 @@ impl Message for Command {
                 finite("v_mps", v_mps)?;
                 finite("omega_radps", omega_radps)?;
                 if v_mps.abs() > MAX_TELEOP_SPEED_MPS {
-                    return Err(WireError::invalid("v_mps", format!("{v_mps} m/s is too fast")));
+                    return Err(WireError::invalid(
+                        "v_mps",
+                        format!("{v_mps} m/s is too fast"),
+                    ));
                 }
                 if omega_radps.abs() > MAX_TELEOP_TURN_RADPS {
                     return Err(WireError::invalid(

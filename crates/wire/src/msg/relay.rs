@@ -42,7 +42,9 @@ pub struct RelayTelemetry {
 fn check_zid(field: &'static str, zid: &str) -> Result<(), WireError> {
     if zid.is_empty()
         || zid.len() > MAX_ZID_CHARS
-        || !zid.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+        || !zid
+            .bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
     {
         return Err(WireError::invalid(
             field,

@@ -298,8 +298,85 @@ impl Message for Sonar {
         }
         let max_mm = self.range_max_m * 1000.0 + 1.0;
         if self.ranges_mm.iter().any(|&mm| f32::from(mm) > max_mm) {
-            return Err(WireError::invalid("ranges_mm", "a reading is beyond range_max_m"));
+            return Err(WireError::invalid(
+                "ranges_mm",
+                "a reading is beyond range_max_m",
+            ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scan_quantisation_and_no_return() {
+        let r = [
+            0.5,
+            3.25,
+            f32::INFINITY,
+            f32::NAN,
+            -1.0,
+            0.0,
+            29.99,
+            30.0,
+            31.0,
+        ];
+        let s = LaserScan::from_ranges_m(-1.5, 0.01, 30.0, &r).unwrap();
+        assert!((s.range_step_m - 30.0 / 16383.0).abs() < 1e-9);
+        for (i, &want) in r.iter().enumerate() {
+            match s.range_m(i) {
+                Some(got) => assert!((got - want).abs() <= s.range_step_m / 2.0 + 1e-5),
+                None => assert!(!(want > 0.0 && want < 30.0), "beam {i} lost"),
+            }
+        }
+        assert_eq!(s.range_m(99), None);
+        assert!(s.ranges.iter().all(|&q| q <= MAX_RANGE_STEPS));
+        let short = LaserScan::from_ranges_m(0.0, 0.01, 5.6, &[1.234]).unwrap();
+        assert_eq!(short.range_step_m, MIN_RANGE_STEP_M);
+        assert_eq!(short.ranges, vec![1234]);
+        assert!((short.angle_rad(0)).abs() < 1e-9);
+        assert!((short.ranges_m()[0] - 1.234).abs() < 1e-6);
+    }
+
+    #[test]
+    fn scan_validation() {
+        let ok = LaserScan::from_ranges_m(-1.5, 0.01, 30.0, &[1.0, 2.0]).unwrap();
+        let mut s = ok.clone();
+        s.angle_increment_rad = 0.0;
+        assert!(s.validate().is_err());
+        let mut s = ok.clone();
+        s.ranges = vec![];
+        assert!(s.validate().is_err());
+        let mut s = ok.clone();
+        s.ranges = vec![16_383, 17_000];
+        assert!(s.validate().is_err());
+        let mut s = ok.clone();
+        s.angle_increment_rad = 7.0;
+        assert!(s.validate().is_err());
+        let mut s = ok;
+        s.range_step_m = 0.0;
+        assert!(s.validate().is_err());
+        assert!(LaserScan::from_ranges_m(0.0, 0.01, 0.0, &[1.0]).is_err());
+    }
+
+    #[test]
+    fn sonar_layouts() {
+        let s = crate::samples::sonar_ring_16();
+        s.validate().unwrap();
+        let m = s.layout.mount(4).unwrap();
+        assert!((m.theta_rad - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert!((m.y_m - 0.22).abs() < 1e-6);
+        assert!(s.layout.mount(16).is_none());
+        assert_eq!(s.range_m(4), None);
+        assert_eq!(Sonar::mm_from_m(6.0, 5.0), 0);
+        let mut bad = s.clone();
+        bad.ranges_mm.pop();
+        assert!(bad.validate().is_err());
+        let mut bad = s;
+        bad.ranges_mm[0] = 6000;
+        assert!(bad.validate().is_err());
     }
 }

@@ -111,6 +111,19 @@ impl Message for SubmapChunk {
         if self.cells.len() as u64 > u64::from(self.compressed_len) {
             return Err(WireError::invalid("cells", "longer than compressed_len"));
         }
+        let max = crate::chunking::max_compressed_len(self.geometry.cell_count());
+        if u64::from(self.compressed_len) > max {
+            return Err(WireError::invalid(
+                "compressed_len",
+                format!(
+                    "{} bytes is impossible for the grid (max {max})",
+                    self.compressed_len
+                ),
+            ));
+        }
+        if u32::from(self.chunk_count) > self.compressed_len {
+            return Err(WireError::invalid("chunk_count", "more chunks than bytes"));
+        }
         Ok(())
     }
 }

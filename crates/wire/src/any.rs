@@ -1,0 +1,70 @@
+//! Decoding without knowing the kind in advance (recorders, the console, diagnostics).
+
+use crate::envelope::{Header, Message, MessageKind, decode, peek_header};
+use crate::error::WireError;
+use crate::msg::command::Command;
+use crate::msg::link::LinkQuality;
+use crate::msg::ooi::ObjectOfInterest;
+use crate::msg::pose::PoseEstimate;
+use crate::msg::relay::RelayTelemetry;
+use crate::msg::sensor::{Gyro, LaserScan, Odometry, Sonar};
+use crate::msg::status::Status;
+use crate::msg::submap::SubmapChunk;
+
+/// Any payload, tagged by kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyMessage {
+    LaserScan(LaserScan),
+    Odometry(Odometry),
+    Gyro(Gyro),
+    Sonar(Sonar),
+    PoseEstimate(PoseEstimate),
+    SubmapChunk(SubmapChunk),
+    Status(Status),
+    Command(Command),
+    LinkQuality(LinkQuality),
+    ObjectOfInterest(ObjectOfInterest),
+    RelayTelemetry(RelayTelemetry),
+}
+
+impl AnyMessage {
+    pub fn kind(&self) -> MessageKind {
+        match self {
+            AnyMessage::LaserScan(_) => LaserScan::KIND,
+            AnyMessage::Odometry(_) => Odometry::KIND,
+            AnyMessage::Gyro(_) => Gyro::KIND,
+            AnyMessage::Sonar(_) => Sonar::KIND,
+            AnyMessage::PoseEstimate(_) => PoseEstimate::KIND,
+            AnyMessage::SubmapChunk(_) => SubmapChunk::KIND,
+            AnyMessage::Status(_) => Status::KIND,
+            AnyMessage::Command(_) => Command::KIND,
+            AnyMessage::LinkQuality(_) => LinkQuality::KIND,
+            AnyMessage::ObjectOfInterest(_) => ObjectOfInterest::KIND,
+            AnyMessage::RelayTelemetry(_) => RelayTelemetry::KIND,
+        }
+    }
+}
+
+/// Decodes an envelope of whatever kind its header says, with all of [`decode`]'s checks.
+pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
+    fn get<P: Message>(
+        bytes: &[u8],
+        wrap: fn(P) -> AnyMessage,
+    ) -> Result<(Header, AnyMessage), WireError> {
+        let env = decode::<P>(bytes)?;
+        Ok((env.header(), wrap(env.payload)))
+    }
+    match peek_header(bytes)?.kind {
+        MessageKind::LaserScan => get(bytes, AnyMessage::LaserScan),
+        MessageKind::Odometry => get(bytes, AnyMessage::Odometry),
+        MessageKind::Gyro => get(bytes, AnyMessage::Gyro),
+        MessageKind::Sonar => get(bytes, AnyMessage::Sonar),
+        MessageKind::PoseEstimate => get(bytes, AnyMessage::PoseEstimate),
+        MessageKind::SubmapChunk => get(bytes, AnyMessage::SubmapChunk),
+        MessageKind::Status => get(bytes, AnyMessage::Status),
+        MessageKind::Command => get(bytes, AnyMessage::Command),
+        MessageKind::LinkQuality => get(bytes, AnyMessage::LinkQuality),
+        MessageKind::ObjectOfInterest => get(bytes, AnyMessage::ObjectOfInterest),
+        MessageKind::RelayTelemetry => get(bytes, AnyMessage::RelayTelemetry),
+    }
+}

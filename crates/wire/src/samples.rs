@@ -1,0 +1,253 @@
+//! Typical messages, deterministic, for sizing the protocol (docs/wire.md), the codec
+//! benchmark and tests. Not used on the mesh.
+
+use std::f32::consts::PI;
+
+use crate::chunking::{Submap, quantise_log_odds};
+use crate::ids::{NodeId, RobotId};
+use crate::msg::command::{Command, MissionCommand};
+use crate::msg::link::LinkQuality;
+use crate::msg::ooi::{ObjectOfInterest, OoiKind, OoiStatus};
+use crate::msg::pose::{Frame, PoseEstimate};
+use crate::msg::relay::{Neighbour, RelayTelemetry, WhatAmI};
+use crate::msg::sensor::{Gyro, LaserScan, Odometry, Sonar, SonarLayout};
+use crate::msg::status::{LinkSummary, MapVersion, Mode, RobotRole, Status};
+use crate::msg::submap::{SubmapGeometry, SubmapId};
+
+/// Distance from `(x, y)` along `angle` to the walls of the axis-aligned room
+/// `[0, w] x [0, h]` (the point is inside).
+fn ray_to_room(x: f32, y: f32, angle: f32, w: f32, h: f32) -> f32 {
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let tx = if dx > 1e-6 {
+        (w - x) / dx
+    } else if dx < -1e-6 {
+        -x / dx
+    } else {
+        f32::INFINITY
+    };
+    let ty = if dy > 1e-6 {
+        (h - y) / dy
+    } else if dy < -1e-6 {
+        -y / dy
+    } else {
+        f32::INFINITY
+    };
+    tx.min(ty)
+}
+
+/// A 181-beam, 1° scan (SICK LMS-style, 80 m max) from inside a 12 m x 8 m room with a
+/// 1.2 m open doorway in the far wall through which the beams see nothing.
+pub fn laser_scan_181() -> LaserScan {
+    let (x, y, heading) = (3.7_f32, 2.9_f32, 0.35_f32);
+    let ranges: Vec<f32> = (0..181)
+        .map(|i| {
+            let a = heading - PI / 2.0 + (i as f32).to_radians();
+            let r = ray_to_room(x, y, a, 12.0, 8.0);
+            let hit_x = x + r * a.cos();
+            let hit_y = y + r * a.sin();
+            // Doorway in the wall x = 12 between y = 4.0 and 5.2: no return.
+            if (hit_x - 12.0).abs() < 1e-3 && (4.0..5.2).contains(&hit_y) {
+                f32::INFINITY
+            } else {
+                r
+            }
+        })
+        .collect();
+    LaserScan::from_ranges_m(-PI / 2.0, 1f32.to_radians(), 81.0, &ranges)
+        .unwrap_or_else(|e| sample_bug(&e))
+}
+
+pub fn odometry() -> Odometry {
+    Odometry {
+        x_m: 12.345,
+        y_m: -3.21,
+        theta_rad: 1.234,
+        v_mps: 0.45,
+        omega_radps: -0.12,
+    }
+}
+
+pub fn gyro() -> Gyro {
+    Gyro {
+        yaw_rate_radps: -0.118,
+    }
+}
+
+/// A Pioneer-style 16-sonar ring, 5 m range, a few without echo.
+pub fn sonar_ring_16() -> Sonar {
+    let ranges_mm = (0..16u16)
+        .map(|i| {
+            if i % 5 == 4 {
+                0
+            } else {
+                Sonar::mm_from_m(0.8 + 0.27 * f32::from(i), 5.0)
+            }
+        })
+        .collect();
+    Sonar {
+        range_max_m: 5.0,
+        beam_width_rad: 0.26,
+        layout: SonarLayout::Ring {
+            count: 16,
+            radius_m: 0.22,
+            first_rad: 0.0,
+            spacing_rad: 2.0 * PI / 16.0,
+        },
+        ranges_mm,
+    }
+}
+
+pub fn pose_estimate() -> PoseEstimate {
+    PoseEstimate {
+        x_m: 12.31,
+        y_m: -3.18,
+        theta_rad: 1.229,
+        covariance: [0.0025, 0.0003, 0.0001, 0.0031, -0.0002, 0.0009],
+        frame: Frame::Global,
+    }
+}
+
+/// A 100 x 100-cell (10 000) sub-map at 5 cm: a room corner seen by a few scans — mostly
+/// unknown, a fan of free space with log-odds that vary with how often each cell was
+/// seen, and two walls of occupied cells.
+pub fn submap_10k() -> Submap {
+    let (w, h) = (100u32, 100u32);
+    let mut cells = vec![0i8; (w * h) as usize];
+    let (cx, cy) = (20.0_f32, 50.0_f32);
+    for row in 0..h {
+        for col in 0..w {
+            let (fx, fy) = (col as f32 + 0.5, row as f32 + 0.5);
+            let (dx, dy) = (fx - cx, fy - cy);
+            let dist = (dx * dx + dy * dy).sqrt();
+            let bearing = dy.atan2(dx);
+            let idx = (row * w + col) as usize;
+            // How many scans saw this cell: a deterministic 1..=6 from the cell index.
+            let seen = 1 + ((idx as u32).wrapping_mul(2_654_435_761) >> 29) as i32 % 6;
+            let wall_x = col == 85 && (10..95).contains(&row);
+            let wall_y = row == 10 && (20..=85).contains(&col);
+            if bearing.abs() < 1.1 && (wall_x || wall_y) {
+                cells[idx] = quantise_log_odds(0.85 * seen as f32);
+            } else if bearing.abs() < 1.1 && dist < 75.0 && col < 85 && row > 10 {
+                cells[idx] = quantise_log_odds(-0.4 * seen as f32);
+            }
+        }
+    }
+    let geometry = SubmapGeometry {
+        anchor_x_m: 4.2,
+        anchor_y_m: -1.3,
+        anchor_theta_rad: 0.31,
+        origin_x_m: -2.5,
+        origin_y_m: -2.5,
+        resolution_m: 0.05,
+        width: w,
+        height: h,
+    };
+    let id = SubmapId {
+        robot: RobotId(3),
+        seq: 17,
+    };
+    Submap::new(id, geometry, cells).unwrap_or_else(|e| sample_bug(&e))
+}
+
+/// The samples are fixed data; one that fails its own validation is a bug in this file.
+#[allow(clippy::panic)]
+fn sample_bug(e: &dyn std::error::Error) -> ! {
+    panic!("meshslam-wire sample is invalid: {e}")
+}
+
+pub fn status() -> Status {
+    Status {
+        battery_pct: 76.5,
+        mode: Mode::Exploring,
+        role: RobotRole::Follower,
+        carries_relay: true,
+        map: Some(MapVersion {
+            version: 42,
+            digest: [0xab; 32],
+        }),
+        link_summary: vec![
+            LinkSummary {
+                peer: NodeId::Relay(1),
+                rssi_dbm: -61.0,
+                loss: 0.02,
+                up: true,
+            },
+            LinkSummary {
+                peer: NodeId::Robot(RobotId(2)),
+                rssi_dbm: -78.5,
+                loss: 0.21,
+                up: true,
+            },
+            LinkSummary {
+                peer: NodeId::Robot(RobotId(4)),
+                rssi_dbm: -93.0,
+                loss: 1.0,
+                up: false,
+            },
+        ],
+    }
+}
+
+pub fn teleop() -> Command {
+    Command::Teleop {
+        v_mps: 0.4,
+        omega_radps: 0.3,
+        expires_at_ns: 1_765_650_000_500_000_000,
+    }
+}
+
+pub fn go_to() -> Command {
+    Command::Mission(MissionCommand::GoTo {
+        x_m: 18.5,
+        y_m: 6.25,
+    })
+}
+
+pub fn link_quality() -> LinkQuality {
+    LinkQuality {
+        a: NodeId::Robot(RobotId(1)),
+        b: NodeId::Relay(2),
+        rssi_dbm: -71.5,
+        loss: 0.04,
+        latency_ms: 3.2,
+        rate_kbps: 11_000.0,
+        up: true,
+    }
+}
+
+pub fn object_of_interest() -> ObjectOfInterest {
+    ObjectOfInterest {
+        id: 7,
+        robot: RobotId(3),
+        x_m: 15.2,
+        y_m: 4.8,
+        covariance: [0.04, 0.005, 0.03],
+        frame: Frame::Global,
+        kind: OoiKind::Victim,
+        status: OoiStatus::Unconfirmed,
+        confidence: 0.82,
+        first_seen_ns: 1_765_650_000_000_000_000,
+        note: String::new(),
+    }
+}
+
+pub fn relay_telemetry() -> RelayTelemetry {
+    let zid = |n: u8| format!("{n:02x}5e3a91c07d2b44f8a1e06c9d3b7f12");
+    RelayTelemetry {
+        zid: zid(1),
+        uptime_ns: 3_600_000_000_000,
+        neighbours: (2..6)
+            .map(|n| Neighbour {
+                zid: zid(n),
+                whatami: if n == 2 {
+                    WhatAmI::Router
+                } else {
+                    WhatAmI::Peer
+                },
+                bytes_in: 48_000_000 + u64::from(n) * 1_234_567,
+                bytes_out: 51_000_000 + u64::from(n) * 7_654_321,
+                last_seen_ns: 1_765_650_000_000_000_000 + u64::from(n) * 1_000_000,
+            })
+            .collect(),
+    }
+}
