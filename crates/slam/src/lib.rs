@@ -4,10 +4,18 @@
 //! concurrency), reads no clock and uses no unseeded randomness. Time (`stamp_ns`) and seeds
 //! are parameters. It never depends on zenoh, tokio or axum.
 
+pub mod grid;
 pub mod landmark;
+pub mod likelihood;
+pub mod local_slam;
+pub mod matching;
+pub mod motion;
+pub mod particle_filter;
 pub mod pose;
 pub mod pose_graph;
+pub mod scan;
 pub mod sensor;
+pub mod submap;
 
 pub use pose::{Pose2, normalize_angle};
 pub use sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};

@@ -1,0 +1,145 @@
+//! The scan likelihood used for matching and for particle weights: the occupancy
+//! probability of the sub-map at each scan point, read per cell (correlative search) or
+//! bicubically interpolated with its gradient (refinement), as Cartographer's scan matchers
+//! do. Unknown cells read as `unknown_probability` (a point in unexplored space is weak
+//! evidence, not neutral).
+
+use crate::grid::{CellIndex, OccupancyGrid};
+use std::sync::LazyLock;
+
+const TABLE_RANGE: f32 = 8.0;
+const TABLE_SIZE: usize = 4097;
+const TABLE_SCALE: f32 = (TABLE_SIZE - 1) as f32 / (2.0 * TABLE_RANGE);
+
+/// Sigmoid of log-odds in [-8, 8] (beyond: clamped), 4096 steps: the matcher reads millions
+/// of cells per scan and `exp` would dominate.
+static SIGMOID: LazyLock<Vec<f32>> = LazyLock::new(|| {
+    (0..TABLE_SIZE)
+        .map(|i| {
+            let l = i as f32 / TABLE_SCALE - TABLE_RANGE;
+            1.0 / (1.0 + (-l).exp())
+        })
+        .collect()
+});
+
+/// Read-only view of a grid as occupancy probabilities for matching.
+#[derive(Debug, Clone, Copy)]
+pub struct ProbabilityView<'a> {
+    grid: &'a OccupancyGrid,
+    unknown_probability: f32,
+    table: &'a [f32],
+    inv_resolution: f64,
+}
+
+impl<'a> ProbabilityView<'a> {
+    #[must_use]
+    pub fn new(grid: &'a OccupancyGrid, unknown_probability: f32) -> Self {
+        Self { grid, unknown_probability, table: &SIGMOID, inv_resolution: 1.0 / grid.resolution_m() }
+    }
+
+    #[must_use]
+    pub fn grid(&self) -> &'a OccupancyGrid {
+        self.grid
+    }
+
+    /// Probability of the cell (unknown -> `unknown_probability`).
+    #[must_use]
+    #[inline]
+    pub fn cell(&self, x: i32, y: i32) -> f32 {
+        let l = self.grid.log_odds(CellIndex::new(x, y));
+        if l == 0.0 {
+            return self.unknown_probability;
+        }
+        let i = ((l + TABLE_RANGE) * TABLE_SCALE) as isize;
+        self.table[i.clamp(0, TABLE_SIZE as isize - 1) as usize]
+    }
+
+    /// Probability at the cell containing a point (grid frame, metres).
+    #[must_use]
+    #[inline]
+    pub fn at_m(&self, x_m: f64, y_m: f64) -> f32 {
+        let c = self.grid.cell_of(x_m, y_m);
+        self.cell(c.x, c.y)
+    }
+
+    /// Bicubic (Catmull-Rom) interpolation through the cell centres: value and gradient in
+    /// 1/m at a point of the grid frame.
+    #[must_use]
+    pub fn interpolate(&self, x_m: f64, y_m: f64) -> (f64, f64, f64) {
+        let u = x_m * self.inv_resolution - 0.5;
+        let v = y_m * self.inv_resolution - 0.5;
+        let (iu, iv) = (u.floor(), v.floor());
+        let (fu, fv) = (u - iu, v - iv);
+        let (ix, iy) = (iu as i32, iv as i32);
+        let mut rows = [0.0f64; 4];
+        let mut drows = [0.0f64; 4];
+        for (k, row) in rows.iter_mut().enumerate() {
+            let y = iy - 1 + k as i32;
+            let p = [
+                f64::from(self.cell(ix - 1, y)),
+                f64::from(self.cell(ix, y)),
+                f64::from(self.cell(ix + 1, y)),
+                f64::from(self.cell(ix + 2, y)),
+            ];
+            let (val, d) = cubic(p, fu);
+            *row = val;
+            drows[k] = d;
+        }
+        let (value, dv) = cubic(rows, fv);
+        let (du, _) = cubic(drows, fv);
+        (value, du * self.inv_resolution, dv * self.inv_resolution)
+    }
+}
+
+/// Catmull-Rom segment between p1 and p2 at t in [0, 1): value and derivative in t.
+#[inline]
+fn cubic(p: [f64; 4], t: f64) -> (f64, f64) {
+    let a = -0.5 * p[0] + 1.5 * p[1] - 1.5 * p[2] + 0.5 * p[3];
+    let b = p[0] - 2.5 * p[1] + 2.0 * p[2] - 0.5 * p[3];
+    let c = -0.5 * p[0] + 0.5 * p[2];
+    let d = p[1];
+    (((a * t + b) * t + c) * t + d, (3.0 * a * t + 2.0 * b) * t + c)
+}
+
+/// Log-likelihood of scan points (grid frame, metres) under the view: Σ ln max(p, floor),
+/// p bicubically interpolated.
+#[must_use]
+pub fn log_likelihood(view: &ProbabilityView<'_>, points_grid_m: impl Iterator<Item = (f64, f64)>, floor: f64) -> f64 {
+    points_grid_m.map(|(x, y)| view.interpolate(x, y).0.max(floor).ln()).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::CellIndex;
+
+    #[test]
+    fn table_matches_sigmoid() {
+        let mut g = OccupancyGrid::new(0.1);
+        for (i, l) in [-3.0f32, -0.4, 0.3, 1.0, 2.5, 20.0].iter().enumerate() {
+            let c = CellIndex::new(i as i32, 0);
+            g.update_log_odds(c, *l, -30.0, 30.0);
+            let v = ProbabilityView::new(&g, 0.1);
+            assert!((v.cell(c.x, c.y) - g.probability(c)).abs() < 2e-3, "l = {l}");
+        }
+        assert_eq!(ProbabilityView::new(&g, 0.1).cell(100, 100), 0.1);
+    }
+
+    #[test]
+    fn interpolation_hits_cell_centres_and_gradient_is_consistent() {
+        let mut g = OccupancyGrid::new(0.1);
+        for x in -5..5 {
+            for y in -5..5 {
+                g.update_log_odds(CellIndex::new(x, y), 0.1 * x as f32 + 0.05 * y as f32 + 0.01, -30.0, 30.0);
+            }
+        }
+        let v = ProbabilityView::new(&g, 0.1);
+        let (cx, cy) = g.cell_center_m(CellIndex::new(1, 2));
+        assert!((v.interpolate(cx, cy).0 - f64::from(v.cell(1, 2))).abs() < 1e-6);
+        let (x, y, h) = (0.013, -0.071, 1e-5);
+        let (_, gx, gy) = v.interpolate(x, y);
+        let nx = (v.interpolate(x + h, y).0 - v.interpolate(x - h, y).0) / (2.0 * h);
+        let ny = (v.interpolate(x, y + h).0 - v.interpolate(x, y - h).0) / (2.0 * h);
+        assert!((gx - nx).abs() < 1e-4 && (gy - ny).abs() < 1e-4, "{gx} {nx} {gy} {ny}");
+    }
+}

@@ -1,0 +1,331 @@
+//! Rao-Blackwellised particle filter over the active sub-maps: each particle is a pose, a
+//! weight, its own copy of the active sub-maps (sharing unchanged tiles with the other
+//! particles through the grid's copy-on-write tiles) and its path since the last commit.
+//!
+//! Proposal (Grisetti, Stachniss & Burgard 2007, "improved proposal"): the scan is matched
+//! against the particle's oldest active sub-map around the odometry prediction; the
+//! proposal is the Gaussian at the match mode whose information is the scan's (scaled)
+//! Gauss-Newton information plus the motion model's. The particle's new pose is drawn from
+//! it and its weight multiplied by the Laplace approximation of the normaliser
+//! η = ∫ p(z | x, m) p(x | x', u) dx.
+
+use crate::grid::InsertionModel;
+use crate::likelihood::{ProbabilityView, log_likelihood};
+use crate::matching::{MatchingOptions, match_scan, refine::det3, refine::solve3};
+use crate::motion::MotionModelOptions;
+use crate::pose::Pose2;
+use crate::scan::RangeScan;
+use crate::submap::{Submap, SubmapIndex};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Particle count, weighting and resampling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParticleFilterOptions {
+    pub num_particles: u32,
+    /// Resample when N_eff < threshold · N.
+    pub resample_threshold: f64,
+    /// Exponent applied to the scan likelihood (< 1 flattens it: scan points are not
+    /// independent, and a full-strength product makes weights degenerate at once).
+    pub likelihood_gain: f64,
+    /// Lower bound on a point's probability inside the log-likelihood.
+    pub likelihood_floor: f64,
+    /// Below this mean probability a match is distrusted: the particle follows the sampled
+    /// odometry instead.
+    pub min_match_score: f64,
+    /// Scale of the scan information used for the proposal covariance (1 = the
+    /// Gauss-Newton information as is; larger = wider proposal).
+    pub proposal_variance_scale: f64,
+    /// Multiplies the proposal sample's deviation from the mode (1 = sample the proposal,
+    /// 0 = take the mode: deterministic, no diversity beyond map differences).
+    pub proposal_sample_scale: f64,
+}
+
+impl Default for ParticleFilterOptions {
+    fn default() -> Self {
+        Self {
+            num_particles: 10,
+            resample_threshold: 0.5,
+            likelihood_gain: 0.1,
+            likelihood_floor: 0.05,
+            min_match_score: 0.15,
+            proposal_variance_scale: 1.0,
+            proposal_sample_scale: 1.0,
+        }
+    }
+}
+
+/// One node of a particle's path (a persistent list: resampled copies share their past).
+#[derive(Debug)]
+pub struct PathNode {
+    pub node_index: u32,
+    pub local_from_robot: Pose2,
+    pub parent: Option<Arc<PathNode>>,
+}
+
+impl Drop for PathNode {
+    // Iterative, so a long unshared path cannot overflow the stack.
+    fn drop(&mut self) {
+        let mut next = self.parent.take();
+        while let Some(node) = next {
+            match Arc::try_unwrap(node) {
+                Ok(mut n) => next = n.parent.take(),
+                Err(_) => break,
+            }
+        }
+    }
+}
+
+/// One hypothesis of the local SLAM.
+#[derive(Debug, Clone)]
+pub struct Particle {
+    pub local_from_robot: Pose2,
+    pub log_weight: f64,
+    /// Active sub-maps, oldest first.
+    pub submaps: Vec<Submap>,
+    /// Inserted nodes since the last commit, newest first.
+    pub path: Option<Arc<PathNode>>,
+    /// Scans that were matched / that fell back to odometry (diagnostics).
+    pub matched: u32,
+    pub fallbacks: u32,
+}
+
+impl Particle {
+    #[must_use]
+    pub fn new(local_from_robot: Pose2) -> Self {
+        Self { local_from_robot, log_weight: 0.0, submaps: Vec::new(), path: None, matched: 0, fallbacks: 0 }
+    }
+
+    /// The pose this particle gave to node `node_index`, if still on its uncommitted path.
+    #[must_use]
+    pub fn path_pose(&self, node_index: u32) -> Option<Pose2> {
+        let mut cur = self.path.as_deref();
+        while let Some(n) = cur {
+            if n.node_index == node_index {
+                return Some(n.local_from_robot);
+            }
+            if n.node_index < node_index {
+                return None;
+            }
+            cur = n.parent.as_deref();
+        }
+        None
+    }
+}
+
+/// What one filter step needs besides the particle.
+#[derive(Debug)]
+pub struct StepInput<'a> {
+    pub node_index: u32,
+    /// Odometry increment since the previous processed scan (robot frame).
+    pub delta: Pose2,
+    pub scan: &'a RangeScan,
+    pub match_points: &'a [[f32; 2]],
+    /// A sub-map to start (anchored at the new pose) before inserting.
+    pub new_submap: Option<SubmapIndex>,
+    pub resolution_m: f64,
+    pub max_extent_cells: u32,
+    pub motion: &'a MotionModelOptions,
+    pub matching: &'a MatchingOptions,
+    pub insertion: &'a InsertionModel,
+    pub filter: &'a ParticleFilterOptions,
+}
+
+/// Minimum number of matching points for a scan to be matched at all.
+pub const MIN_MATCH_POINTS: usize = 10;
+
+impl Particle {
+    /// Moves, matches, re-weights and inserts the scan (one filter step).
+    pub fn step(&mut self, input: &StepInput<'_>, rng: &mut impl Rng) {
+        let predicted = self.local_from_robot.compose(&input.delta);
+        let mut new_pose = None;
+        if let Some(target) = self.submaps.first()
+            && input.match_points.len() >= MIN_MATCH_POINTS
+        {
+            let view = ProbabilityView::new(&target.grid, input.matching.unknown_probability);
+            let submap_from_local = target.local_from_submap.inverse();
+            let predicted_in_submap = submap_from_local.compose(&predicted);
+            let m = match_scan(&view, &predicted_in_submap, input.match_points, input.matching);
+            if m.score >= input.filter.min_match_score {
+                let mode_in_submap = m.grid_from_robot;
+                // Proposal covariance: (I/c + Σ_motion⁻¹)⁻¹, in the sub-map frame.
+                let (st, sr) = input.motion.sigmas(&input.delta);
+                let c = input.filter.proposal_variance_scale.max(1e-9);
+                let mut info = m.information;
+                for row in &mut info {
+                    for v in row.iter_mut() {
+                        *v /= c;
+                    }
+                }
+                info[0][0] += 1.0 / (st * st);
+                info[1][1] += 1.0 / (st * st);
+                info[2][2] += 1.0 / (sr * sr);
+                let sampled = sample_gaussian(&mode_in_submap, &info, input.filter.proposal_sample_scale, rng);
+                let ll = log_likelihood(
+                    &view,
+                    input.match_points.iter().map(|p| mode_in_submap.transform_point(f64::from(p[0]), f64::from(p[1]))),
+                    input.filter.likelihood_floor,
+                );
+                let mode_local = target.local_from_submap.compose(&mode_in_submap);
+                let log_det_cov = -det3(&info).max(1e-300).ln();
+                self.log_weight += input.filter.likelihood_gain * ll
+                    + input.motion.log_density(&input.delta, &predicted, &mode_local)
+                    + 0.5 * log_det_cov;
+                new_pose = Some(target.local_from_submap.compose(&sampled));
+                self.matched += 1;
+            }
+        }
+        let pose = match new_pose {
+            Some(p) => p,
+            None => {
+                if !self.submaps.is_empty() {
+                    self.fallbacks += 1;
+                }
+                self.local_from_robot.compose(&input.motion.sample(&input.delta, rng))
+            }
+        };
+        self.local_from_robot = pose;
+        if let Some(id) = input.new_submap {
+            self.submaps.push(Submap::new(id, pose, input.resolution_m, input.max_extent_cells));
+        }
+        for submap in &mut self.submaps {
+            submap.insert_scan(&pose, input.scan, input.insertion);
+        }
+        self.path = Some(Arc::new(PathNode { node_index: input.node_index, local_from_robot: pose, parent: self.path.take() }));
+    }
+}
+
+/// Draws from N(mean, scale² · info⁻¹) (x, y, θ), via the Cholesky factor of the
+/// covariance; returns the mean when the information is not positive definite or scale = 0.
+fn sample_gaussian(mean: &Pose2, info: &[[f64; 3]; 3], scale: f64, rng: &mut impl Rng) -> Pose2 {
+    if scale <= 0.0 {
+        return *mean;
+    }
+    let mut cov = [[0.0; 3]; 3];
+    for k in 0..3 {
+        let mut e = [0.0; 3];
+        e[k] = 1.0;
+        let Some(col) = solve3(info, &e) else {
+            return *mean;
+        };
+        for r in 0..3 {
+            cov[r][k] = col[r];
+        }
+    }
+    // Cholesky of the 3 × 3 covariance.
+    let mut l = [[0.0f64; 3]; 3];
+    for i in 0..3 {
+        for j in 0..=i {
+            let s = cov[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            if i == j {
+                if s <= 0.0 || !s.is_finite() {
+                    return *mean;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let z: [f64; 3] = std::array::from_fn(|_| {
+        let v: f64 = StandardNormal.sample(rng);
+        v.clamp(-3.0, 3.0) * scale
+    });
+    let d: [f64; 3] = std::array::from_fn(|i| (0..=i).map(|k| l[i][k] * z[k]).sum());
+    Pose2::new(mean.x_m + d[0], mean.y_m + d[1], mean.theta_rad + d[2])
+}
+
+/// Normalised weights from log-weights (max-shifted for stability).
+#[must_use]
+pub fn normalized_weights(log_weights: &[f64]) -> Vec<f64> {
+    let max = log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return vec![1.0 / log_weights.len().max(1) as f64; log_weights.len()];
+    }
+    let w: Vec<f64> = log_weights.iter().map(|l| (l - max).exp()).collect();
+    let sum: f64 = w.iter().sum();
+    w.into_iter().map(|v| v / sum).collect()
+}
+
+/// Effective sample size 1 / Σ wᵢ² of normalised weights.
+#[must_use]
+pub fn effective_sample_size(weights: &[f64]) -> f64 {
+    let s: f64 = weights.iter().map(|w| w * w).sum();
+    if s > 0.0 { 1.0 / s } else { 0.0 }
+}
+
+/// Systematic resampling: indices of the survivors, `weights.len()` of them, in order.
+pub fn systematic_resample(weights: &[f64], rng: &mut impl Rng) -> Vec<usize> {
+    let n = weights.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let step = 1.0 / n as f64;
+    let mut u = rng.random::<f64>() * step;
+    let mut out = Vec::with_capacity(n);
+    let mut cum = weights[0];
+    let mut i = 0;
+    for _ in 0..n {
+        while u > cum && i + 1 < n {
+            i += 1;
+            cum += weights[i];
+        }
+        out.push(i);
+        u += step;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn weights_and_neff() {
+        let w = normalized_weights(&[0.0, 0.0, 0.0, 0.0]);
+        assert!((effective_sample_size(&w) - 4.0).abs() < 1e-12);
+        let w = normalized_weights(&[0.0, -1000.0, -1000.0]);
+        assert!((effective_sample_size(&w) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn systematic_resampling_follows_weights() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let idx = systematic_resample(&[0.5, 0.0, 0.25, 0.25], &mut rng);
+        assert_eq!(idx.len(), 4);
+        assert_eq!(idx.iter().filter(|&&i| i == 0).count(), 2);
+        assert!(!idx.contains(&1));
+        assert!(idx.windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    #[test]
+    fn gaussian_sample_has_the_covariance() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let info = [[1e4, 0.0, 0.0], [0.0, 4e4, 0.0], [0.0, 0.0, 1e6]];
+        let n = 20_000;
+        let mut sxx = 0.0;
+        let mut syy = 0.0;
+        for _ in 0..n {
+            let p = sample_gaussian(&Pose2::IDENTITY, &info, 1.0, &mut rng);
+            sxx += p.x_m * p.x_m;
+            syy += p.y_m * p.y_m;
+        }
+        let (sx, sy) = ((sxx / f64::from(n)).sqrt(), (syy / f64::from(n)).sqrt());
+        assert!((sx - 0.01).abs() < 0.0008 && (sy - 0.005).abs() < 0.0004, "{sx} {sy}");
+    }
+
+    #[test]
+    fn long_paths_drop_without_overflow() {
+        let mut p = Particle::new(Pose2::IDENTITY);
+        for i in 0..200_000 {
+            p.path = Some(Arc::new(PathNode { node_index: i, local_from_robot: Pose2::IDENTITY, parent: p.path.take() }));
+        }
+        assert_eq!(p.path_pose(199_999), Some(Pose2::IDENTITY));
+        drop(p);
+    }
+}
