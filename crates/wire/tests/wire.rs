@@ -1,0 +1,693 @@
+//! Integration tests of the wire protocol: property round-trips for every message, a
+//! decoder fuzz (random and mutated byte strings), envelope checks across every kind.
+
+use std::f32::consts::PI;
+
+use meshslam_wire::msg::sensor::MAX_RANGE_STEPS;
+use meshslam_wire::*;
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+// ---------------------------------------------------------------- strategies
+
+fn finite() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        prop::num::f32::NORMAL,
+        Just(0.0f32),
+        Just(-0.0f32),
+        -1e4f32..1e4f32,
+        prop::num::f32::SUBNORMAL,
+    ]
+}
+
+fn node_id() -> impl Strategy<Value = NodeId> {
+    prop_oneof![
+        any::<u16>().prop_map(|i| NodeId::Robot(RobotId(i))),
+        any::<u16>().prop_map(NodeId::Relay),
+        any::<u16>().prop_map(NodeId::Console),
+        Just(NodeId::Simulator),
+    ]
+}
+
+fn laser_scan() -> impl Strategy<Value = LaserScan> {
+    (
+        -3.1f32..3.1,
+        1e-4f32..6.2,
+        any::<bool>(),
+        0.05f32..500.0,
+        prop::collection::vec(any::<f32>(), 1..600),
+    )
+        .prop_map(|(angle_min, span, ccw, range_max, ranges)| {
+            let inc = span / ranges.len() as f32 * if ccw { 1.0 } else { -1.0 };
+            LaserScan::from_ranges_m(angle_min, inc, range_max, &ranges).unwrap()
+        })
+}
+
+fn odometry() -> impl Strategy<Value = Odometry> {
+    (finite(), finite(), finite(), finite(), finite()).prop_map(|(x, y, t, v, w)| Odometry {
+        x_m: x,
+        y_m: y,
+        theta_rad: t,
+        v_mps: v,
+        omega_radps: w,
+    })
+}
+
+fn gyro() -> impl Strategy<Value = Gyro> {
+    finite().prop_map(|w| Gyro { yaw_rate_radps: w })
+}
+
+fn sonar() -> impl Strategy<Value = Sonar> {
+    let mount = (finite(), finite(), finite()).prop_map(|(x, y, t)| msg::sensor::SonarMount {
+        x_m: x,
+        y_m: y,
+        theta_rad: t,
+    });
+    (
+        0.1f32..65.0,
+        0.0f32..3.0,
+        0usize..=64,
+        any::<bool>(),
+        prop::collection::vec(mount, 64),
+    )
+        .prop_flat_map(|(range_max, width, n, ring, mounts)| {
+            let layout = if ring {
+                SonarLayout::Ring {
+                    count: n as u16,
+                    radius_m: 0.2,
+                    first_rad: -1.0,
+                    spacing_rad: 2.0 * PI / 16.0,
+                }
+            } else {
+                SonarLayout::Explicit(mounts[..n].to_vec())
+            };
+            let max_mm = (range_max * 1000.0) as u16;
+            prop::collection::vec(0..=max_mm, n).prop_map(move |ranges_mm| Sonar {
+                range_max_m: range_max,
+                beam_width_rad: width,
+                layout: layout.clone(),
+                ranges_mm,
+            })
+        })
+}
+
+/// `L Lᵀ` of a random lower-triangular `n x n`, as its row-major upper triangle.
+fn covariance_upper(n: usize) -> impl Strategy<Value = Vec<f32>> {
+    prop::collection::vec(-3.0f64..3.0, n * n).prop_map(move |l| {
+        let at = |i: usize, j: usize| if j <= i { l[i * n + j] } else { 0.0 };
+        let mut out = Vec::new();
+        for i in 0..n {
+            for j in i..n {
+                out.push((0..n).map(|k| at(i, k) * at(j, k)).sum::<f64>() as f32);
+            }
+        }
+        out
+    })
+}
+
+fn frame() -> impl Strategy<Value = Frame> {
+    prop_oneof![Just(Frame::Local), Just(Frame::Global)]
+}
+
+fn pose_estimate() -> impl Strategy<Value = PoseEstimate> {
+    (finite(), finite(), finite(), covariance_upper(3), frame()).prop_map(|(x, y, t, c, f)| {
+        PoseEstimate {
+            x_m: x,
+            y_m: y,
+            theta_rad: t,
+            covariance: c.try_into().unwrap(),
+            frame: f,
+        }
+    })
+}
+
+fn submap() -> impl Strategy<Value = Submap> {
+    (
+        1u32..60,
+        1u32..60,
+        0.01f32..1.0,
+        finite(),
+        finite(),
+        any::<u64>(),
+    )
+        .prop_map(|(w, h, res, ax, ay, seed)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            // Mostly unknown with some structure, like a real grid.
+            let cells = (0..w * h)
+                .map(|_| {
+                    if rng.random_bool(0.6) {
+                        0
+                    } else {
+                        rng.random()
+                    }
+                })
+                .collect();
+            let geometry = SubmapGeometry {
+                anchor_x_m: ax,
+                anchor_y_m: ay,
+                anchor_theta_rad: 0.5,
+                origin_x_m: -1.0,
+                origin_y_m: -1.5,
+                resolution_m: res,
+                width: w,
+                height: h,
+            };
+            let id = SubmapId {
+                robot: RobotId((seed % 7) as u16),
+                seq: (seed >> 8) as u32,
+            };
+            Submap::new(id, geometry, cells).unwrap()
+        })
+}
+
+fn submap_chunks() -> impl Strategy<Value = (Submap, Vec<SubmapChunk>)> {
+    (submap(), 1usize..2000).prop_map(|(sm, size)| {
+        let chunks = split(&sm, size).unwrap();
+        (sm, chunks)
+    })
+}
+
+fn status() -> impl Strategy<Value = Status> {
+    let mode = prop::sample::select(vec![
+        Mode::Idle,
+        Mode::Exploring,
+        Mode::Paused,
+        Mode::ReturningHome,
+        Mode::GoingTo,
+        Mode::Teleop,
+        Mode::EStopped,
+        Mode::Fault,
+    ]);
+    let link =
+        (node_id(), -120f32..0.0, 0f32..=1.0, any::<bool>()).prop_map(|(peer, rssi, loss, up)| {
+            LinkSummary {
+                peer,
+                rssi_dbm: rssi,
+                loss,
+                up,
+            }
+        });
+    (
+        0f32..=100.0,
+        mode,
+        any::<bool>(),
+        any::<bool>(),
+        prop::option::of((any::<u64>(), any::<[u8; 32]>())),
+        prop::collection::vec(link, 0..=64),
+    )
+        .prop_map(|(battery, mode, master, relay, map, links)| Status {
+            battery_pct: battery,
+            mode,
+            role: if master {
+                RobotRole::Master
+            } else {
+                RobotRole::Follower
+            },
+            carries_relay: relay,
+            map: map.map(|(version, digest)| MapVersion { version, digest }),
+            link_summary: links,
+        })
+}
+
+fn command() -> impl Strategy<Value = Command> {
+    prop_oneof![
+        (-10f32..=10.0, -10f32..=10.0, any::<u64>()).prop_map(|(v, w, e)| Command::Teleop {
+            v_mps: v,
+            omega_radps: w,
+            expires_at_ns: e
+        }),
+        Just(Command::Mission(MissionCommand::Explore)),
+        Just(Command::Mission(MissionCommand::Pause)),
+        Just(Command::Mission(MissionCommand::ReturnHome)),
+        Just(Command::Mission(MissionCommand::EStop)),
+        Just(Command::Mission(MissionCommand::ClearEStop)),
+        (finite(), finite())
+            .prop_map(|(x, y)| Command::Mission(MissionCommand::GoTo { x_m: x, y_m: y })),
+    ]
+}
+
+fn link_quality() -> impl Strategy<Value = LinkQuality> {
+    (
+        node_id(),
+        node_id(),
+        finite(),
+        0f32..=1.0,
+        0f32..1e4,
+        0f32..1e6,
+        any::<bool>(),
+    )
+        .prop_filter("a link joins two nodes", |(a, b, ..)| a != b)
+        .prop_map(|(a, b, rssi, loss, lat, rate, up)| LinkQuality {
+            a,
+            b,
+            rssi_dbm: rssi,
+            loss,
+            latency_ms: lat,
+            rate_kbps: rate,
+            up,
+        })
+}
+
+fn object_of_interest() -> impl Strategy<Value = ObjectOfInterest> {
+    let kind = prop::sample::select(vec![
+        OoiKind::Victim,
+        OoiKind::Hazard,
+        OoiKind::Fire,
+        OoiKind::Gas,
+        OoiKind::BlockedPassage,
+        OoiKind::Other,
+    ]);
+    let status = prop::sample::select(vec![
+        OoiStatus::Unconfirmed,
+        OoiStatus::Confirmed,
+        OoiStatus::Resolved,
+    ]);
+    (
+        (
+            any::<u32>(),
+            any::<u16>(),
+            finite(),
+            finite(),
+            covariance_upper(2),
+        ),
+        (
+            frame(),
+            kind,
+            status,
+            0f32..=1.0,
+            any::<u64>(),
+            "\\PC{0,60}",
+        ),
+    )
+        .prop_map(
+            |((id, robot, x, y, c), (frame, kind, status, conf, seen, note))| ObjectOfInterest {
+                id,
+                robot: RobotId(robot),
+                x_m: x,
+                y_m: y,
+                covariance: c.try_into().unwrap(),
+                frame,
+                kind,
+                status,
+                confidence: conf,
+                first_seen_ns: seen,
+                note,
+            },
+        )
+}
+
+fn relay_telemetry() -> impl Strategy<Value = RelayTelemetry> {
+    let whatami = prop::sample::select(vec![WhatAmI::Router, WhatAmI::Peer, WhatAmI::Client]);
+    let neighbour = (
+        "[0-9a-f]{1,32}",
+        whatami,
+        any::<u64>(),
+        any::<u64>(),
+        any::<u64>(),
+    )
+        .prop_map(|(zid, whatami, bi, bo, seen)| Neighbour {
+            zid,
+            whatami,
+            bytes_in: bi,
+            bytes_out: bo,
+            last_seen_ns: seen,
+        });
+    (
+        "[0-9a-f]{1,32}",
+        any::<u64>(),
+        prop::collection::vec(neighbour, 0..=128),
+    )
+        .prop_map(|(zid, up, neighbours)| RelayTelemetry {
+            zid,
+            uptime_ns: up,
+            neighbours,
+        })
+}
+
+// ---------------------------------------------------------------- round trips
+
+fn round_trip<P: Message + PartialEq + std::fmt::Debug + Clone>(
+    sender: NodeId,
+    seq: u64,
+    stamp_ns: u64,
+    payload: P,
+) -> Result<(), TestCaseError> {
+    let env = Envelope::new(sender, seq, stamp_ns, payload);
+    let bytes = encode(&env).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    prop_assert!(bytes.len() <= MAX_MESSAGE_BYTES);
+    prop_assert_eq!(decode::<P>(&bytes), Ok(env.clone()));
+    prop_assert_eq!(peek_header(&bytes), Ok(env.header()));
+    let (header, any) = decode_any(&bytes).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    prop_assert_eq!(header, env.header());
+    prop_assert_eq!(any.kind(), P::KIND);
+    prop_assert_eq!(decode_cobs::<P>(&encode_cobs(&env).unwrap()), Ok(env));
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn scan_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in laser_scan()) {
+        // The quantised ranges stay within 2 varint bytes and the constructor's contract.
+        prop_assert!(p.ranges.iter().all(|&r| r <= MAX_RANGE_STEPS));
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn odometry_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in odometry()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn gyro_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in gyro()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn sonar_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in sonar()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn pose_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in pose_estimate()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn submap_chunks_round_trip_and_reassemble(
+        s in node_id(), q in any::<u64>(), t in any::<u64>(), (sm, chunks) in submap_chunks()
+    ) {
+        for c in &chunks {
+            round_trip(s, q, t, c.clone())?;
+        }
+        prop_assert_eq!(reassemble(&chunks), Ok(sm));
+    }
+
+    #[test]
+    fn status_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in status()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn command_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in command()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn link_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in link_quality()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn ooi_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in object_of_interest()) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn relay_telemetry_round_trips(
+        s in node_id(), q in any::<u64>(), t in any::<u64>(), p in relay_telemetry()
+    ) {
+        round_trip(s, q, t, p)?;
+    }
+
+    #[test]
+    fn keys_round_trip(
+        mission in "[A-Za-z0-9_-]{1,64}", robot in any::<u16>(), seq in any::<u32>(),
+        a in node_id(), b in node_id(), topic in prop::sample::select(keys::Topic::ALL.to_vec())
+    ) {
+        let m = MissionId::new(mission).unwrap();
+        let r = RobotId(robot);
+        for key in [
+            keys::robot(&m, r, topic),
+            keys::submap(&m, r, seq),
+            keys::link(&m, a, b),
+            keys::alive(&m, a),
+            keys::ooi(&m, r, seq),
+            keys::relay_telemetry(&m, robot),
+            keys::global_map(&m),
+        ] {
+            let parsed = keys::parse(&key).unwrap();
+            prop_assert_eq!(parsed.to_key(), key);
+            prop_assert_eq!(parsed.mission(), &m);
+        }
+        prop_assert_eq!(keys::parse_alive(&keys::alive(&m, b)), Ok((m.clone(), b)));
+    }
+}
+
+// ---------------------------------------------------------------- envelope checks, every kind
+
+/// One valid encoding of every message kind.
+fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
+    let s = NodeId::Robot(RobotId(3));
+    let t = 1_765_650_000_123_456_789;
+    let chunk = split(&samples::submap_10k(), msg::submap::MAX_CHUNK_CELL_BYTES)
+        .unwrap()
+        .remove(0);
+    let out = vec![
+        encode(&Envelope::new(s, 1, t, samples::laser_scan_181())),
+        encode(&Envelope::new(s, 2, t, samples::odometry())),
+        encode(&Envelope::new(s, 3, t, samples::gyro())),
+        encode(&Envelope::new(s, 4, t, samples::sonar_ring_16())),
+        encode(&Envelope::new(s, 5, t, samples::pose_estimate())),
+        encode(&Envelope::new(s, 6, t, chunk)),
+        encode(&Envelope::new(s, 7, t, samples::status())),
+        encode(&Envelope::new(NodeId::Console(1), 8, t, samples::teleop())),
+        encode(&Envelope::new(
+            NodeId::Simulator,
+            9,
+            t,
+            samples::link_quality(),
+        )),
+        encode(&Envelope::new(s, 10, t, samples::object_of_interest())),
+        encode(&Envelope::new(
+            NodeId::Relay(1),
+            11,
+            t,
+            samples::relay_telemetry(),
+        )),
+    ];
+    let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
+    MessageKind::ALL.into_iter().zip(out).collect()
+}
+
+/// `decode::<P>` for the kind given at run time.
+fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
+    match kind {
+        MessageKind::LaserScan => decode::<LaserScan>(bytes).map(drop),
+        MessageKind::Odometry => decode::<Odometry>(bytes).map(drop),
+        MessageKind::Gyro => decode::<Gyro>(bytes).map(drop),
+        MessageKind::Sonar => decode::<Sonar>(bytes).map(drop),
+        MessageKind::PoseEstimate => decode::<PoseEstimate>(bytes).map(drop),
+        MessageKind::SubmapChunk => decode::<SubmapChunk>(bytes).map(drop),
+        MessageKind::Status => decode::<Status>(bytes).map(drop),
+        MessageKind::Command => decode::<Command>(bytes).map(drop),
+        MessageKind::LinkQuality => decode::<LinkQuality>(bytes).map(drop),
+        MessageKind::ObjectOfInterest => decode::<ObjectOfInterest>(bytes).map(drop),
+        MessageKind::RelayTelemetry => decode::<RelayTelemetry>(bytes).map(drop),
+    }
+}
+
+#[test]
+fn every_kind_rejects_trailing_bytes_versions_and_wrong_kinds() {
+    let encodings = sample_encodings();
+    assert_eq!(encodings.len(), MessageKind::ALL.len());
+    for (kind, bytes) in &encodings {
+        assert_eq!(peek_header(bytes).unwrap().kind, *kind);
+        decode_as(*kind, bytes).unwrap();
+
+        let mut trailing = bytes.clone();
+        trailing.push(0x2a);
+        assert_eq!(
+            decode_as(*kind, &trailing),
+            Err(WireError::TrailingBytes(1)),
+            "{kind:?}"
+        );
+        assert!(matches!(
+            decode_any(&trailing),
+            Err(WireError::TrailingBytes(1))
+        ));
+
+        let mut v2 = bytes.clone();
+        v2[0] = 2;
+        assert_eq!(
+            decode_as(*kind, &v2),
+            Err(WireError::UnknownVersion(2)),
+            "{kind:?}"
+        );
+
+        let mut oversize = bytes.clone();
+        oversize.resize(MAX_MESSAGE_BYTES + 1, 0);
+        assert!(matches!(
+            decode_as(*kind, &oversize),
+            Err(WireError::Oversize { .. })
+        ));
+
+        for other in MessageKind::ALL {
+            if other != *kind {
+                assert_eq!(
+                    decode_as(other, bytes),
+                    Err(WireError::WrongKind {
+                        expected: other,
+                        found: *kind
+                    })
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn typical_messages_stay_small() {
+    // Guards the compact representations documented in docs/wire.md.
+    let sizes: Vec<(MessageKind, usize)> = sample_encodings()
+        .into_iter()
+        .map(|(k, b)| (k, b.len()))
+        .collect();
+    let size = |k: MessageKind| sizes.iter().find(|(kk, _)| *kk == k).unwrap().1;
+    assert!(size(MessageKind::LaserScan) <= 181 * 2 + 40, "{sizes:?}");
+    assert!(size(MessageKind::Odometry) <= 40, "{sizes:?}");
+    assert!(size(MessageKind::PoseEstimate) <= 60, "{sizes:?}");
+    // 10 000 mostly-unknown cells compress at least 4x.
+    assert!(size(MessageKind::SubmapChunk) <= 2_500, "{sizes:?}");
+}
+
+// ---------------------------------------------------------------- fuzz
+
+/// Every decoder on one input: never panics; anything accepted is a valid value that
+/// re-encodes and decodes to itself.
+fn decode_everything(bytes: &[u8]) -> usize {
+    let mut accepted = 0;
+    let _ = peek_header(bytes);
+    if let Ok((header, any)) = decode_any(bytes) {
+        accepted += 1;
+        assert_eq!(header.kind, any.kind());
+        let again = reencode(header, &any);
+        assert_eq!(decode_any(&again).unwrap(), (header, any));
+    }
+    for kind in MessageKind::ALL {
+        let _ = decode_as(kind, bytes);
+    }
+    let _ = decode_cobs::<LaserScan>(bytes);
+    let _ = keys::parse(&String::from_utf8_lossy(bytes));
+    accepted
+}
+
+fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
+    fn enc<P: Message + Clone>(h: Header, p: &P) -> Vec<u8> {
+        encode(&Envelope::new(h.sender, h.seq, h.stamp_ns, p.clone())).unwrap()
+    }
+    match any {
+        AnyMessage::LaserScan(p) => enc(h, p),
+        AnyMessage::Odometry(p) => enc(h, p),
+        AnyMessage::Gyro(p) => enc(h, p),
+        AnyMessage::Sonar(p) => enc(h, p),
+        AnyMessage::PoseEstimate(p) => enc(h, p),
+        AnyMessage::SubmapChunk(p) => enc(h, p),
+        AnyMessage::Status(p) => enc(h, p),
+        AnyMessage::Command(p) => enc(h, p),
+        AnyMessage::LinkQuality(p) => enc(h, p),
+        AnyMessage::ObjectOfInterest(p) => enc(h, p),
+        AnyMessage::RelayTelemetry(p) => enc(h, p),
+    }
+}
+
+const FUZZ_CASES: usize = 100_000;
+
+#[test]
+fn random_bytes_never_panic() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0001);
+    let mut accepted = 0;
+    for i in 0..FUZZ_CASES {
+        let len = rng.random_range(0..if i % 100 == 0 { 4096 } else { 200 });
+        let mut bytes: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+        // Half the inputs get a valid version and kind so the payload decoders are reached.
+        if i % 2 == 0 && bytes.len() >= 2 {
+            bytes[0] = 1;
+            bytes[1] = rng.random_range(1..=MessageKind::ALL.len() as u8);
+        }
+        accepted += decode_everything(&bytes);
+    }
+    // Random bytes that happen to be a valid tiny message (e.g. a gyro) are fine; most
+    // must be rejected.
+    assert!(
+        accepted < FUZZ_CASES / 10,
+        "{accepted} random inputs accepted"
+    );
+}
+
+#[test]
+fn mutated_encodings_never_panic() {
+    let encodings = sample_encodings();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0002);
+    let (mut accepted, mut rejected) = (0usize, 0usize);
+    for i in 0..FUZZ_CASES {
+        let (_, base) = &encodings[i % encodings.len()];
+        let mut m = base.clone();
+        match rng.random_range(0..7) {
+            0 => {
+                for _ in 0..rng.random_range(1..=8) {
+                    let at = rng.random_range(0..m.len());
+                    m[at] ^= 1 << rng.random_range(0..8);
+                }
+            }
+            1 => m.truncate(rng.random_range(0..m.len())),
+            2 => m.extend((0..rng.random_range(1..64)).map(|_| rng.random::<u8>())),
+            3 => {
+                let (_, other) = &encodings[rng.random_range(0..encodings.len())];
+                let cut_a = rng.random_range(0..=m.len());
+                let cut_b = rng.random_range(0..=other.len());
+                m.truncate(cut_a);
+                m.extend_from_slice(&other[cut_b..]);
+            }
+            4 => {
+                let at = rng.random_range(0..=m.len());
+                m.insert(at, rng.random());
+            }
+            5 => {
+                let at = rng.random_range(0..m.len());
+                m.remove(at);
+            }
+            _ => {
+                // A run of 0xff: overlong varints and huge lengths.
+                let at = rng.random_range(0..m.len());
+                let end = (at + rng.random_range(1..12)).min(m.len());
+                m[at..end].fill(0xff);
+            }
+        }
+        let n = decode_everything(&m);
+        accepted += n;
+        rejected += 1 - n;
+    }
+    assert!(
+        rejected > FUZZ_CASES / 2,
+        "only {rejected} mutations rejected"
+    );
+    assert!(
+        accepted > 0,
+        "no mutation survived: the test is not reaching valid values"
+    );
+}
+
+#[test]
+fn mutated_chunks_never_reassemble_wrongly() {
+    let sm = samples::submap_10k();
+    let chunks = split(&sm, 300).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0003);
+    let mut rejected = 0;
+    for _ in 0..2_000 {
+        let mut cs = chunks.clone();
+        let i = rng.random_range(0..cs.len());
+        let at = rng.random_range(0..cs[i].cells.len());
+        cs[i].cells[at] ^= 1 << rng.random_range(0..8);
+        // A corrupted cell stream fails to inflate or fails the hash: never a silently
+        // different sub-map. (A flip in DEFLATE's final padding bits changes nothing and
+        // rightly gives back the same sub-map.)
+        match reassemble(&cs) {
+            Ok(got) => assert_eq!(got, sm),
+            Err(_) => rejected += 1,
+        }
+    }
+    assert!(rejected > 1_900, "{rejected}");
+}
