@@ -1,6 +1,10 @@
 //! Integration tests of the wire protocol: property round-trips for every message, a
 //! decoder fuzz (random and mutated byte strings), envelope checks across every kind.
 
+// Helpers outside `#[test]` functions (strategies, sample builders) may unwrap: a failure
+// there is a test failure, which is what it should be.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 use std::f32::consts::PI;
 
 use meshslam_wire::msg::sensor::MAX_RANGE_STEPS;
