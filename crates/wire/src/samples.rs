@@ -121,8 +121,9 @@ pub fn submap_10k() -> Submap {
             let dist = (dx * dx + dy * dy).sqrt();
             let bearing = dy.atan2(dx);
             let idx = (row * w + col) as usize;
-            // How many scans saw this cell: a deterministic 1..=6 from the cell index.
-            let seen = 1 + ((idx as u32).wrapping_mul(2_654_435_761) >> 29) as i32 % 6;
+            // How many scans saw this cell: 1..=6, from a well-mixed hash of the index
+            // (no artificial regularity for the compressor to exploit).
+            let seen = 1 + (splitmix64(idx as u64) % 6) as i32;
             let wall_x = col == 85 && (10..95).contains(&row);
             let wall_y = row == 10 && (20..=85).contains(&col);
             if bearing.abs() < 1.1 && (wall_x || wall_y) {
@@ -147,6 +148,14 @@ pub fn submap_10k() -> Submap {
         seq: 17,
     };
     Submap::new(id, geometry, cells).unwrap_or_else(|e| sample_bug(&e))
+}
+
+/// SplitMix64's finaliser: a fixed, well-mixed hash.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 /// The samples are fixed data; one that fails its own validation is a bug in this file.

@@ -553,8 +553,8 @@ fn typical_messages_stay_small() {
     assert!(size(MessageKind::LaserScan) <= 181 * 2 + 40, "{sizes:?}");
     assert!(size(MessageKind::Odometry) <= 40, "{sizes:?}");
     assert!(size(MessageKind::PoseEstimate) <= 60, "{sizes:?}");
-    // 10 000 mostly-unknown cells compress at least 4x.
-    assert!(size(MessageKind::SubmapChunk) <= 2_500, "{sizes:?}");
+    // 10 000 cells, half unknown, half with noisy log-odds, compress at least 3.3x.
+    assert!(size(MessageKind::SubmapChunk) <= 3_000, "{sizes:?}");
 }
 
 // ---------------------------------------------------------------- fuzz
