@@ -1,1 +1,7 @@
 //! meshslam-sim: simulator, dataset readers and the SLAM benchmark command.
+
+pub mod dataset;
+pub mod landmark_cmd;
+pub mod metrics;
+pub mod output;
+pub mod slam_cmd;

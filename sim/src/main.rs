@@ -1,0 +1,42 @@
+//! meshslam-sim: the simulator and its tools.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "meshslam-sim", version, about = "meshslam simulator and tools")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Replay a dataset log through SLAM, score it against ground-truth relations and write
+    /// trajectory.txt, map.pgm/yaml/png and metrics.json.
+    Slam(meshslam_sim::slam_cmd::SlamArgs),
+    /// Run the landmark FastSLAM filter on each MR.CLAM robot alone; ATE vs odometry.
+    Landmark(meshslam_sim::landmark_cmd::LandmarkArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Slam(args)) => {
+            let report = meshslam_sim::slam_cmd::run(&args)?;
+            meshslam_sim::slam_cmd::print_summary(&report);
+            Ok(())
+        }
+        Some(Command::Landmark(args)) => {
+            meshslam_sim::landmark_cmd::print_summary(&meshslam_sim::landmark_cmd::run(&args)?);
+            Ok(())
+        }
+        None => anyhow::bail!("no subcommand given; see `meshslam-sim --help`"),
+    }
+}

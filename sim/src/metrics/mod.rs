@@ -1,0 +1,4 @@
+//! Accuracy metrics against ground truth.
+
+pub mod ate;
+pub mod relations;

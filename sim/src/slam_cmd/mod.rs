@@ -1,0 +1,240 @@
+//! `meshslam-sim slam INPUT [--relations FILE] [--out DIR]`: replays a log through the SLAM
+//! engine (or the odometry-only baseline), scores it with the relation metric and writes
+//! trajectory, map and metrics.
+
+mod odometry;
+pub mod process_stats;
+mod summary;
+
+pub use odometry::interpolate as interpolate_odometry;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use meshslam_slam::{OdometryInput, Pose2};
+
+use crate::dataset::{self, LogMeta, ReadOptions, SensorEvent, SensorLog};
+use crate::metrics::relations::{self, RelationReport, Stamped};
+use crate::output;
+
+/// Arguments of the `slam` subcommand.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SlamArgs {
+    /// The log: a ROS 1 bag (.bag) or a CARMEN log (plain or .gz).
+    pub input: PathBuf,
+    /// Ground-truth relations (Kümmerle et al. 2009 format) to score the trajectory.
+    #[arg(long)]
+    pub relations: Option<PathBuf>,
+    /// Output folder (default: out/<input file stem>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Baseline: the trajectory is the raw odometry interpolated at each scan stamp.
+    #[arg(long)]
+    pub odometry_only: bool,
+    /// Skip malformed records (counted and reported) instead of failing on the first.
+    #[arg(long)]
+    pub skip_malformed: bool,
+    /// Only the first N scans of the log (and the events before them).
+    #[arg(long)]
+    pub max_scans: Option<usize>,
+    /// Largest gap between a relation stamp and a trajectory stamp that still matches, ms.
+    #[arg(long, default_value_t = 10.0)]
+    pub match_tolerance_ms: f64,
+}
+
+/// What one run produced, also written as `metrics.json`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SlamRunReport {
+    pub input: PathBuf,
+    pub engine: String,
+    pub scans: usize,
+    pub relations_file: Option<PathBuf>,
+    pub relations: Option<RelationReport>,
+    /// Whole command, reading included.
+    pub runtime_wall_s: f64,
+    pub read_wall_s: f64,
+    pub engine_wall_s: f64,
+    pub cpu_s: Option<f64>,
+    pub peak_rss_bytes: Option<u64>,
+    pub peak_rss_mib: Option<f64>,
+    pub map_written: bool,
+    /// Why there is no map, when there is none.
+    pub map_note: Option<String>,
+    pub log: LogMeta,
+    pub out_dir: PathBuf,
+}
+
+/// One pose per scan, in scan order.
+#[derive(Debug, Clone, Default)]
+pub struct TrajectoryResult {
+    pub stamps_ns: Vec<u64>,
+    pub poses: Vec<Pose2>,
+}
+
+fn progress_bar(len: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scans ({per_sec}, eta {eta})",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+fn run_odometry_only(
+    log: &SensorLog,
+    bar: &indicatif::ProgressBar,
+) -> anyhow::Result<TrajectoryResult> {
+    let odometry: Vec<OdometryInput> = log.odometry().copied().collect();
+    anyhow::ensure!(
+        !odometry.is_empty(),
+        "{}: the log has no odometry",
+        log.meta.source.display()
+    );
+    let mut out = TrajectoryResult::default();
+    for scan in log.scans() {
+        let pose = odometry::interpolate(&odometry, scan.stamp_ns)
+            .context("odometry interpolation failed")?;
+        out.stamps_ns.push(scan.stamp_ns);
+        out.poses.push(pose);
+        bar.inc(1);
+    }
+    Ok(out)
+}
+
+/// Default output folder for an input: `out/<stem>`.
+#[must_use]
+pub fn default_out_dir(input: &Path) -> PathBuf {
+    let stem = input.file_name().and_then(|n| n.to_str()).unwrap_or("log");
+    let stem = stem.trim_end_matches(".gz");
+    let stem = Path::new(stem)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or(stem);
+    Path::new("out").join(stem)
+}
+
+/// Runs the command.
+///
+/// # Errors
+/// Unreadable input or relations, engine errors, unwritable outputs.
+pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
+    let started = Instant::now();
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&args.input));
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+
+    let relations = match &args.relations {
+        Some(p) => Some(relations::read_relations(p)?),
+        None => None,
+    };
+    let mut log = dataset::read_log(
+        &args.input,
+        ReadOptions {
+            skip_malformed: args.skip_malformed,
+        },
+    )?;
+    if let Some(n) = args.max_scans {
+        log.truncate_to_scans(n);
+    }
+    if log.meta.skipped_count > 0 {
+        tracing::warn!(
+            skipped = log.meta.skipped_count,
+            "skipped malformed records"
+        );
+    }
+    let read_wall_s = started.elapsed().as_secs_f64();
+    tracing::info!(
+        scans = log.meta.num_scans,
+        odometry = log.meta.num_odometry,
+        read_wall_s,
+        laser = %log.meta.laser_offset_source,
+        "log read"
+    );
+
+    let engine_started = Instant::now();
+    let bar = progress_bar(log.meta.num_scans);
+    let (engine, trajectory, map, map_note) = if args.odometry_only {
+        let t = run_odometry_only(&log, &bar)?;
+        (
+            "odometry-only".to_owned(),
+            t,
+            None,
+            Some("odometry-only baseline builds no map".to_owned()),
+        )
+    } else {
+        anyhow::bail!(
+            "the SLAM engine (meshslam_slam::Slam) is not in this build yet; run with --odometry-only"
+        );
+    };
+    bar.finish_and_clear();
+    let engine_wall_s = engine_started.elapsed().as_secs_f64();
+
+    output::trajectory::write_trajectory(
+        &out_dir.join("trajectory.txt"),
+        &trajectory.stamps_ns,
+        &trajectory.poses,
+    )?;
+    let map_written = if let Some(map) = &map {
+        output::map::write_map_server(&out_dir, "map", map)?;
+        output::map::write_png(&out_dir.join("map.png"), map)?;
+        true
+    } else {
+        false
+    };
+
+    let report_relations = relations.as_ref().map(|r| {
+        // The metric wants increasing stamps; an engine emits scans in stamp order already.
+        let tolerance_ns = (args.match_tolerance_ms.max(0.0) * 1e6) as u64;
+        relations::evaluate(
+            Stamped {
+                stamps_ns: &trajectory.stamps_ns,
+                poses: &trajectory.poses,
+            },
+            r,
+            tolerance_ns,
+        )
+    });
+
+    let peak = process_stats::peak_rss_bytes();
+    let report = SlamRunReport {
+        input: args.input.clone(),
+        engine,
+        scans: trajectory.poses.len(),
+        relations_file: args.relations.clone(),
+        relations: report_relations,
+        runtime_wall_s: started.elapsed().as_secs_f64(),
+        read_wall_s,
+        engine_wall_s,
+        cpu_s: process_stats::cpu_time_s(),
+        peak_rss_bytes: peak,
+        peak_rss_mib: peak.map(|b| b as f64 / (1024.0 * 1024.0)),
+        map_written,
+        map_note,
+        log: log.meta.clone(),
+        out_dir: out_dir.clone(),
+    };
+    output::metrics_json::write_json(&out_dir.join("metrics.json"), &report)?;
+    Ok(report)
+}
+
+/// Prints the end-of-run summary table to stdout.
+pub fn print_summary(report: &SlamRunReport) {
+    summary::print(report);
+}
+
+/// Scan stamps of a log in order (for tests and tools).
+#[must_use]
+pub fn scan_stamps(log: &SensorLog) -> Vec<u64> {
+    log.events
+        .iter()
+        .filter_map(|e| match e {
+            SensorEvent::Laser(l) => Some(l.stamp_ns),
+            _ => None,
+        })
+        .collect()
+}
