@@ -1,6 +1,7 @@
 //! Scan-to-sub-map matching: correlative search (coarse to fine) for the basin, then
 //! local refinement on the interpolated probability grid.
 
+pub mod branch_and_bound;
 pub mod correlative;
 pub mod refine;
 

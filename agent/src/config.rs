@@ -1,0 +1,479 @@
+//! The agent's configuration: built-in defaults < TOML file (`--config`) < flags.
+
+use std::path::PathBuf;
+
+use meshslam_relay::config::{MeshFlags, apply_mesh_flags};
+use meshslam_relay::error::ConfigError;
+use meshslam_relay::layers;
+use meshslam_relay::mesh::{MeshConfig, robot_region_name};
+use serde::{Deserialize, Serialize};
+
+/// Effective agent configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AgentConfig {
+    /// This robot's number, unique within the mission.
+    pub robot_id: u16,
+    /// Mission name: the key-expression namespace shared by every node of one mission.
+    pub mission: String,
+    /// Whether this robot may be elected master (merges sub-maps). A master candidate also
+    /// listens to every robot's scans and odometry.
+    pub may_be_master: bool,
+    /// The robot carries a relay: its session runs as a Zenoh router so other robots'
+    /// traffic passes through it.
+    pub carries_relay: bool,
+    /// Start exploring (the drive's own plan) at once; otherwise idle until commanded.
+    pub explore_at_start: bool,
+    pub rates: Rates,
+    pub drive: DriveConfig,
+    pub teleop: TeleopConfig,
+    /// Capacity of the bounded inbound queue between Zenoh's callbacks and the agent.
+    pub ingest_queue: usize,
+    pub mesh: MeshConfig,
+}
+
+/// Publish rates in hertz (0 turns a stream off).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rates {
+    pub scan_hz: f64,
+    pub odom_hz: f64,
+    pub gyro_hz: f64,
+    pub pose_hz: f64,
+    pub status_hz: f64,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Self {
+            scan_hz: 10.0,
+            odom_hz: 20.0,
+            gyro_hz: 20.0,
+            pose_hz: 10.0,
+            status_hz: 1.0,
+        }
+    }
+}
+
+/// Where sensor data comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DriveKind {
+    /// The built-in seeded robot looping in an analytic room.
+    Synthetic,
+    /// A recorded CARMEN log (`drive.file`).
+    Replay,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveConfig {
+    pub kind: DriveKind,
+    /// Seed of the synthetic drive's noise (mixed with the robot id).
+    pub seed: u64,
+    pub room_width_m: f64,
+    pub room_height_m: f64,
+    /// Replay: the CARMEN log (`.gz` is decompressed).
+    pub file: Option<PathBuf>,
+    /// Replay: ranges at or beyond this are "no return" (SICK logs use 81.83 m).
+    pub replay_range_max_m: f64,
+    /// Physics / sensor step of the drive.
+    pub step_hz: f64,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            kind: DriveKind::Synthetic,
+            seed: 1,
+            room_width_m: 12.0,
+            room_height_m: 9.0,
+            file: None,
+            replay_range_max_m: 80.0,
+            step_hz: 50.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TeleopConfig {
+    pub max_speed_mps: f64,
+    pub max_turn_radps: f64,
+    /// A teleop command is obeyed at most this long, whatever its expiry says.
+    pub max_horizon_ms: u64,
+}
+
+impl Default for TeleopConfig {
+    fn default() -> Self {
+        Self {
+            max_speed_mps: 1.0,
+            max_turn_radps: 1.5,
+            max_horizon_ms: 1_000,
+        }
+    }
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        Self {
+            robot_id: 1,
+            mission: "sar".to_owned(),
+            may_be_master: true,
+            carries_relay: false,
+            explore_at_start: true,
+            rates: Rates::default(),
+            drive: DriveConfig::default(),
+            teleop: TeleopConfig::default(),
+            ingest_queue: 256,
+            mesh: MeshConfig {
+                connect: vec!["tcp/127.0.0.1:7447".to_owned()],
+                ..MeshConfig::default()
+            },
+        }
+    }
+}
+
+fn check_rate(key: &str, hz: f64, max: f64) -> Result<(), ConfigError> {
+    if hz.is_finite() && (0.0..=max).contains(&hz) {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("{hz} is outside 0 ..= {max} Hz"),
+        ))
+    }
+}
+
+fn check_positive(key: &str, value: f64, max: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 && value <= max {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            format!("{value} is outside (0, {max}]"),
+        ))
+    }
+}
+
+impl AgentConfig {
+    /// The region this robot's session uses unless `mesh.region_name` says otherwise.
+    pub fn region_name(&self) -> String {
+        self.mesh
+            .region_name
+            .clone()
+            .unwrap_or_else(|| robot_region_name(self.robot_id))
+    }
+
+    /// Checks every value; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if let Err(err) = meshslam_wire::MissionId::new(&self.mission) {
+            return Err(ConfigError::invalid(
+                "mission",
+                format!("{:?}: {err}", self.mission),
+            ));
+        }
+        let r = &self.rates;
+        check_rate("rates.scan_hz", r.scan_hz, 100.0)?;
+        check_rate("rates.odom_hz", r.odom_hz, 200.0)?;
+        check_rate("rates.gyro_hz", r.gyro_hz, 200.0)?;
+        check_rate("rates.pose_hz", r.pose_hz, 100.0)?;
+        check_rate("rates.status_hz", r.status_hz, 10.0)?;
+        let d = &self.drive;
+        check_positive("drive.room_width_m", d.room_width_m, 1_000.0)?;
+        check_positive("drive.room_height_m", d.room_height_m, 1_000.0)?;
+        check_positive("drive.replay_range_max_m", d.replay_range_max_m, 1_000.0)?;
+        check_positive("drive.step_hz", d.step_hz, 1_000.0)?;
+        if d.room_width_m < 3.0 || d.room_height_m < 3.0 {
+            return Err(ConfigError::invalid(
+                "drive.room_width_m",
+                "the synthetic room must be at least 3 m x 3 m",
+            ));
+        }
+        match (d.kind, &d.file) {
+            (DriveKind::Replay, None) => {
+                return Err(ConfigError::invalid(
+                    "drive.file",
+                    "drive.kind = \"replay\" needs a file",
+                ));
+            }
+            (DriveKind::Replay, Some(file)) if !file.is_file() => {
+                return Err(ConfigError::invalid(
+                    "drive.file",
+                    format!("{} is not a readable file", file.display()),
+                ));
+            }
+            _ => {}
+        }
+        let t = &self.teleop;
+        check_positive("teleop.max_speed_mps", t.max_speed_mps, 10.0)?;
+        check_positive("teleop.max_turn_radps", t.max_turn_radps, 10.0)?;
+        if !(1..=10_000).contains(&t.max_horizon_ms) {
+            return Err(ConfigError::invalid(
+                "teleop.max_horizon_ms",
+                format!("{} is outside 1 ..= 10000", t.max_horizon_ms),
+            ));
+        }
+        if !(1..=65_536).contains(&self.ingest_queue) {
+            return Err(ConfigError::invalid(
+                "ingest_queue",
+                format!("{} is outside 1 ..= 65536", self.ingest_queue),
+            ));
+        }
+        self.mesh.validate("mesh")
+    }
+}
+
+/// Command-line flags of `meshslam-agent`. Every flag overrides the file.
+#[derive(Debug, Clone, Default, clap::Parser)]
+#[command(
+    name = "meshslam-agent",
+    version,
+    about = "meshslam robot agent: one binary for every robot"
+)]
+pub struct AgentArgs {
+    /// TOML config file (keys as printed by --print-config).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// robot_id.
+    #[arg(long = "robot-id", value_name = "N")]
+    pub robot_id: Option<u16>,
+    /// mission.
+    #[arg(long)]
+    pub mission: Option<String>,
+    /// may_be_master.
+    #[arg(long, value_name = "BOOL")]
+    pub may_be_master: Option<bool>,
+    /// carries_relay (the session runs as a router).
+    #[arg(long, value_name = "BOOL")]
+    pub carries_relay: Option<bool>,
+    /// explore_at_start.
+    #[arg(long, value_name = "BOOL")]
+    pub explore_at_start: Option<bool>,
+    /// rates.scan_hz.
+    #[arg(long, value_name = "HZ")]
+    pub scan_hz: Option<f64>,
+    /// rates.odom_hz.
+    #[arg(long, value_name = "HZ")]
+    pub odom_hz: Option<f64>,
+    /// rates.pose_hz.
+    #[arg(long, value_name = "HZ")]
+    pub pose_hz: Option<f64>,
+    /// rates.status_hz.
+    #[arg(long, value_name = "HZ")]
+    pub status_hz: Option<f64>,
+    /// drive.kind (synthetic | replay).
+    #[arg(long, value_name = "KIND")]
+    pub drive: Option<DriveKindArg>,
+    /// drive.file (implies --drive replay).
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
+    /// drive.seed.
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Dial nothing (mesh.connect = []).
+    #[arg(long, conflicts_with = "connect")]
+    pub no_connect: bool,
+    /// mesh.connect_timeout_ms.
+    #[arg(long, value_name = "MS")]
+    pub connect_timeout_ms: Option<u64>,
+    /// mesh.lease_ms.
+    #[arg(long, value_name = "MS")]
+    pub lease_ms: Option<u64>,
+    /// mesh.multicast_scouting.
+    #[arg(long, value_name = "BOOL")]
+    pub multicast_scouting: Option<bool>,
+    /// mesh.gossip_scouting.
+    #[arg(long, value_name = "BOOL")]
+    pub gossip_scouting: Option<bool>,
+    /// mesh.region_name.
+    #[arg(long, value_name = "NAME")]
+    pub region_name: Option<String>,
+    /// Peer region to relay between when carrying a relay (mesh.south_regions); repeat.
+    #[arg(long = "south-region", value_name = "NAME")]
+    pub south_regions: Vec<String>,
+}
+
+/// `--drive` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DriveKindArg {
+    Synthetic,
+    Replay,
+}
+
+impl AgentArgs {
+    /// Builds and validates the effective configuration.
+    pub fn load(&self) -> Result<AgentConfig, ConfigError> {
+        let mut c: AgentConfig = layers::load_file(self.config.as_deref())?;
+        let set = |dst: &mut f64, v: Option<f64>| {
+            if let Some(v) = v {
+                *dst = v;
+            }
+        };
+        if let Some(v) = self.robot_id {
+            c.robot_id = v;
+        }
+        if let Some(v) = &self.mission {
+            c.mission = v.clone();
+        }
+        if let Some(v) = self.may_be_master {
+            c.may_be_master = v;
+        }
+        if let Some(v) = self.carries_relay {
+            c.carries_relay = v;
+        }
+        if let Some(v) = self.explore_at_start {
+            c.explore_at_start = v;
+        }
+        set(&mut c.rates.scan_hz, self.scan_hz);
+        set(&mut c.rates.odom_hz, self.odom_hz);
+        set(&mut c.rates.pose_hz, self.pose_hz);
+        set(&mut c.rates.status_hz, self.status_hz);
+        if let Some(kind) = self.drive {
+            c.drive.kind = match kind {
+                DriveKindArg::Synthetic => DriveKind::Synthetic,
+                DriveKindArg::Replay => DriveKind::Replay,
+            };
+        }
+        if let Some(file) = &self.replay {
+            c.drive.kind = DriveKind::Replay;
+            c.drive.file = Some(file.clone());
+        }
+        if let Some(v) = self.seed {
+            c.drive.seed = v;
+        }
+        if self.no_connect {
+            c.mesh.connect.clear();
+        }
+        apply_mesh_flags(
+            &mut c.mesh,
+            &MeshFlags {
+                listen: &self.listen,
+                connect: &self.connect,
+                connect_timeout_ms: self.connect_timeout_ms,
+                lease_ms: self.lease_ms,
+                multicast_scouting: self.multicast_scouting,
+                gossip_scouting: self.gossip_scouting,
+                region_name: self.region_name.as_deref(),
+                south_regions: &self.south_regions,
+            },
+        );
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_round_trip_through_toml() {
+        let config = AgentConfig::default();
+        config.validate().unwrap();
+        let text = layers::to_toml(&config).unwrap();
+        let back: AgentConfig = layers::parse_str(&text, Path::new("printed.toml")).unwrap();
+        assert_eq!(back, config);
+    }
+
+    #[test]
+    fn unknown_nested_key_is_named() {
+        let err = layers::parse_str::<AgentConfig>(
+            "robot_id = 2\n[rates]\nscan_hz = 5.0\nscna_hz = 5.0\n",
+            Path::new("agent.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("scna_hz") && err.contains("line 4"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let err = layers::parse_str::<AgentConfig>("robot_id = \"two\"\n", Path::new("a.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("robot_id"), "{err}");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let cases: [(&str, AgentArgs); 4] = [
+            (
+                "rates.scan_hz",
+                AgentArgs {
+                    scan_hz: Some(-1.0),
+                    ..AgentArgs::default()
+                },
+            ),
+            (
+                "mission",
+                AgentArgs {
+                    mission: Some("a/b".into()),
+                    ..AgentArgs::default()
+                },
+            ),
+            (
+                "mesh.connect[0]",
+                AgentArgs {
+                    connect: vec!["127.0.0.1".into()],
+                    ..AgentArgs::default()
+                },
+            ),
+            (
+                "drive.file",
+                AgentArgs {
+                    drive: Some(DriveKindArg::Replay),
+                    ..AgentArgs::default()
+                },
+            ),
+        ];
+        for (key, args) in cases {
+            let err = args.load().unwrap_err().to_string();
+            assert!(err.contains(key), "{key}: {err}");
+        }
+    }
+
+    #[test]
+    fn flags_override_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("agent.toml");
+        std::fs::write(
+            &path,
+            "robot_id = 3\n[rates]\nscan_hz = 5.0\n[mesh]\nlease_ms = 4000\n",
+        )
+        .unwrap();
+        let args = AgentArgs {
+            config: Some(path),
+            robot_id: Some(7),
+            lease_ms: Some(2500),
+            no_connect: true,
+            ..AgentArgs::default()
+        };
+        let c = args.load().unwrap();
+        assert_eq!(c.robot_id, 7);
+        assert_eq!(c.rates.scan_hz, 5.0);
+        assert_eq!(c.mesh.lease_ms, 2500);
+        assert!(c.mesh.connect.is_empty());
+        assert_eq!(c.region_name(), "robot-7");
+    }
+
+    #[test]
+    fn example_configs_in_deploy_are_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/examples");
+        for name in ["agent.toml", "agent-carrying-relay.toml"] {
+            let c: AgentConfig = layers::load_file(Some(&dir.join(name))).unwrap();
+            c.validate().unwrap();
+        }
+    }
+}

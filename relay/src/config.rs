@@ -1,0 +1,251 @@
+//! The relay's configuration: `[mesh]` settings plus identity and telemetry period.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::ConfigError;
+use crate::layers;
+use crate::mesh::MeshConfig;
+
+/// Effective relay configuration (defaults < file < flags).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RelayConfig {
+    /// This relay's number; its liveliness token is `alive/relay/<id>`.
+    pub relay_id: u16,
+    /// Mission name: the key-expression namespace shared by every node of one mission.
+    pub mission: String,
+    /// Link telemetry is published this often.
+    pub telemetry_period_ms: u64,
+    pub mesh: MeshConfig,
+}
+
+impl Default for RelayConfig {
+    fn default() -> Self {
+        Self {
+            relay_id: 1,
+            mission: "sar".to_owned(),
+            telemetry_period_ms: 1_000,
+            mesh: MeshConfig {
+                listen: vec!["tcp/0.0.0.0:7447".to_owned()],
+                // A relay is infrastructure: it starts even when the relays it dials are
+                // not up yet and keeps retrying them (like zenohd).
+                connect_timeout_ms: 0,
+                ..MeshConfig::default()
+            },
+        }
+    }
+}
+
+impl RelayConfig {
+    /// The default region name of this relay.
+    pub fn region_name(&self) -> String {
+        self.mesh
+            .region_name
+            .clone()
+            .unwrap_or_else(|| format!("relay-{}", self.relay_id))
+    }
+
+    /// Checks every value; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if let Err(err) = meshslam_wire::MissionId::new(&self.mission) {
+            return Err(ConfigError::invalid(
+                "mission",
+                format!("{:?}: {err}", self.mission),
+            ));
+        }
+        if !(100..=60_000).contains(&self.telemetry_period_ms) {
+            return Err(ConfigError::invalid(
+                "telemetry_period_ms",
+                format!("{} is outside 100 ..= 60000", self.telemetry_period_ms),
+            ));
+        }
+        self.mesh.validate("mesh")
+    }
+}
+
+/// Command-line flags of `meshslam-relay`. Every flag overrides the file.
+#[derive(Debug, Clone, Default, clap::Parser)]
+#[command(
+    name = "meshslam-relay",
+    version,
+    about = "meshslam relay: a Zenoh router for relay nodes, with link telemetry"
+)]
+pub struct RelayArgs {
+    /// TOML config file (keys as printed by --print-config).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// Relay number (relay_id).
+    #[arg(long = "id", value_name = "N")]
+    pub relay_id: Option<u16>,
+    /// Mission name (mission).
+    #[arg(long)]
+    pub mission: Option<String>,
+    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// mesh.connect_timeout_ms (0: start at once, keep dialling in the background).
+    #[arg(long, value_name = "MS")]
+    pub connect_timeout_ms: Option<u64>,
+    /// mesh.lease_ms.
+    #[arg(long, value_name = "MS")]
+    pub lease_ms: Option<u64>,
+    /// mesh.multicast_scouting.
+    #[arg(long, value_name = "BOOL")]
+    pub multicast_scouting: Option<bool>,
+    /// mesh.gossip_scouting.
+    #[arg(long, value_name = "BOOL")]
+    pub gossip_scouting: Option<bool>,
+    /// mesh.region_name.
+    #[arg(long, value_name = "NAME")]
+    pub region_name: Option<String>,
+    /// Peer region to relay between (mesh.south_regions); repeat, replaces the list.
+    #[arg(long = "south-region", value_name = "NAME")]
+    pub south_regions: Vec<String>,
+    /// telemetry_period_ms.
+    #[arg(long, value_name = "MS")]
+    pub telemetry_period_ms: Option<u64>,
+}
+
+impl RelayArgs {
+    /// Builds and validates the effective configuration.
+    pub fn load(&self) -> Result<RelayConfig, ConfigError> {
+        let mut config: RelayConfig = layers::load_file(self.config.as_deref())?;
+        if let Some(v) = self.relay_id {
+            config.relay_id = v;
+        }
+        if let Some(v) = &self.mission {
+            config.mission = v.clone();
+        }
+        if let Some(v) = self.telemetry_period_ms {
+            config.telemetry_period_ms = v;
+        }
+        apply_mesh_flags(
+            &mut config.mesh,
+            &MeshFlags {
+                listen: &self.listen,
+                connect: &self.connect,
+                connect_timeout_ms: self.connect_timeout_ms,
+                lease_ms: self.lease_ms,
+                multicast_scouting: self.multicast_scouting,
+                gossip_scouting: self.gossip_scouting,
+                region_name: self.region_name.as_deref(),
+                south_regions: &self.south_regions,
+            },
+        );
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+/// Mesh flags common to the agent and the relay.
+#[derive(Debug, Default)]
+pub struct MeshFlags<'a> {
+    pub listen: &'a [String],
+    pub connect: &'a [String],
+    pub connect_timeout_ms: Option<u64>,
+    pub lease_ms: Option<u64>,
+    pub multicast_scouting: Option<bool>,
+    pub gossip_scouting: Option<bool>,
+    pub region_name: Option<&'a str>,
+    pub south_regions: &'a [String],
+}
+
+/// Applies the flags that were given on top of `mesh`.
+pub fn apply_mesh_flags(mesh: &mut MeshConfig, flags: &MeshFlags<'_>) {
+    if !flags.listen.is_empty() {
+        mesh.listen = flags.listen.to_vec();
+    }
+    if !flags.connect.is_empty() {
+        mesh.connect = flags.connect.to_vec();
+    }
+    if let Some(v) = flags.connect_timeout_ms {
+        mesh.connect_timeout_ms = v;
+    }
+    if let Some(v) = flags.lease_ms {
+        mesh.lease_ms = v;
+    }
+    if let Some(v) = flags.multicast_scouting {
+        mesh.multicast_scouting = v;
+    }
+    if let Some(v) = flags.gossip_scouting {
+        mesh.gossip_scouting = v;
+    }
+    if let Some(v) = flags.region_name {
+        mesh.region_name = Some(v.to_owned());
+    }
+    if !flags.south_regions.is_empty() {
+        mesh.south_regions = flags.south_regions.to_vec();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_round_trip_through_toml() {
+        let config = RelayConfig::default();
+        config.validate().unwrap();
+        let text = layers::to_toml(&config).unwrap();
+        let back: RelayConfig = layers::parse_str(&text, Path::new("printed.toml")).unwrap();
+        assert_eq!(back, config);
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_line() {
+        let err = layers::parse_str::<RelayConfig>(
+            "relay_id = 3\n[mesh]\nlisten = []\nlistne = []\n",
+            Path::new("relay.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("relay.toml"), "{err}");
+        assert!(err.contains("listne"), "{err}");
+        assert!(err.contains("line 4"), "{err}");
+    }
+
+    #[test]
+    fn flags_override_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("relay.toml");
+        std::fs::write(&path, "relay_id = 3\nmission = \"m1\"\n").unwrap();
+        let args = RelayArgs {
+            config: Some(path),
+            relay_id: Some(4),
+            listen: vec!["tcp/127.0.0.1:7000".into()],
+            ..RelayArgs::default()
+        };
+        let config = args.load().unwrap();
+        assert_eq!(config.relay_id, 4);
+        assert_eq!(config.mission, "m1");
+        assert_eq!(config.mesh.listen, vec!["tcp/127.0.0.1:7000".to_owned()]);
+    }
+
+    #[test]
+    fn out_of_range_period_names_the_key() {
+        let args = RelayArgs {
+            telemetry_period_ms: Some(5),
+            ..RelayArgs::default()
+        };
+        let err = args.load().unwrap_err().to_string();
+        assert!(err.contains("telemetry_period_ms"), "{err}");
+    }
+
+    #[test]
+    fn example_config_in_deploy_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/examples/relay.toml");
+        let c: RelayConfig = layers::load_file(Some(&path)).unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.mesh.south_regions.len(), 4);
+    }
+}

@@ -1,0 +1,317 @@
+//! The mesh settings every meshslam node shares (agents, relays, the console, the simulator),
+//! and their translation into a Zenoh 1.10 configuration.
+//!
+//! The topology rules behind the defaults are in `docs/mesh.md`; in short:
+//! - Zenoh peers never forward for each other; routers forward between *different* south
+//!   regions and for clients. So every robot is a peer in a region of its own
+//!   (`robot-<id>`), and every router (a relay, or a robot that carries one) declares one
+//!   south subregion per robot region it may meet, plus a catch-all subregion for anything
+//!   else. Two robots then reach each other through any router between them, whether or
+//!   not they also hear each other directly.
+//! - Only one side of a link dials (`connect`); the other only listens (zenoh issue #2806:
+//!   when both sides dial each other, a split can stay unhealed).
+//! - Multicast scouting is off by default: a SAR mesh is set up with explicit endpoints, and
+//!   multicast over a lossy multi-hop radio mesh floods every link and (in containers and
+//!   CI) leaks between unrelated runs on the same host.
+
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use zenoh::config::{EndPoint, WhatAmI};
+
+use crate::error::{ConfigError, RunError};
+
+/// Default number of robot regions a router relays between (`robot-1` ..= `robot-32`).
+pub const DEFAULT_ROBOT_REGIONS: u16 = 32;
+
+/// Zenoh region names are non-empty UTF-8 strings of at most 32 bytes.
+const MAX_REGION_NAME_BYTES: usize = 32;
+
+/// The region name a robot uses by default: one region per robot.
+pub fn robot_region_name(robot_id: u16) -> String {
+    format!("robot-{robot_id}")
+}
+
+/// The default south regions of a router: `robot-1` ..= `robot-32`.
+pub fn default_south_regions() -> Vec<String> {
+    (1..=DEFAULT_ROBOT_REGIONS).map(robot_region_name).collect()
+}
+
+/// Mesh settings of one node (the `[mesh]` table of agent and relay config files).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeshConfig {
+    /// Endpoints this node listens on, e.g. `tcp/0.0.0.0:7447`. Empty: dial only (nobody can
+    /// open a link to this node).
+    pub listen: Vec<String>,
+    /// Endpoints this node dials. Let only one side of each link dial.
+    pub connect: Vec<String>,
+    /// Start-up fails (exit code 2) unless every `connect` endpoint is reached within this
+    /// time. 0 means: do not wait, keep retrying in the background.
+    pub connect_timeout_ms: u64,
+    /// Zenoh link lease: a neighbour that stays silent this long is declared gone (its
+    /// liveliness tokens are deleted). Four keep-alives are sent per lease.
+    pub lease_ms: u64,
+    /// UDP multicast scouting (off by default, see the module docs).
+    pub multicast_scouting: bool,
+    /// Gossip scouting: neighbours tell each other about more nodes to connect to.
+    pub gossip_scouting: bool,
+    /// This node's region name. Agents default to `robot-<id>`, relays to `relay-<id>`.
+    pub region_name: Option<String>,
+    /// Routers only: the peer regions this node relays between (one south subregion each).
+    /// Peers of any other region, and clients, share one catch-all subregion.
+    /// Default: `robot-1` ..= `robot-32`.
+    pub south_regions: Vec<String>,
+}
+
+impl Default for MeshConfig {
+    fn default() -> Self {
+        Self {
+            listen: Vec::new(),
+            connect: Vec::new(),
+            connect_timeout_ms: 5_000,
+            lease_ms: 3_000,
+            multicast_scouting: false,
+            gossip_scouting: true,
+            region_name: None,
+            south_regions: default_south_regions(),
+        }
+    }
+}
+
+/// Session mode of a node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshMode {
+    /// A robot that carries no relay.
+    Peer,
+    /// A relay, or a robot that carries one.
+    Router,
+    /// A node that only ever talks through one router (console, observers, test clients).
+    Client,
+}
+
+impl MeshMode {
+    fn whatami(self) -> WhatAmI {
+        match self {
+            MeshMode::Peer => WhatAmI::Peer,
+            MeshMode::Router => WhatAmI::Router,
+            MeshMode::Client => WhatAmI::Client,
+        }
+    }
+}
+
+impl MeshConfig {
+    /// Checks every value; errors name the key (`<prefix>.<field>`).
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        for (field, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for (i, endpoint) in list.iter().enumerate() {
+                if let Err(err) = EndPoint::from_str(endpoint) {
+                    return Err(ConfigError::invalid(
+                        format!("{prefix}.{field}[{i}]"),
+                        format!(
+                            "{endpoint:?} is not a Zenoh endpoint (e.g. tcp/10.0.0.1:7447): {err}"
+                        ),
+                    ));
+                }
+            }
+        }
+        if self.lease_ms < 100 || self.lease_ms > 600_000 {
+            return Err(ConfigError::invalid(
+                format!("{prefix}.lease_ms"),
+                format!("{} is outside 100 ..= 600000", self.lease_ms),
+            ));
+        }
+        if self.connect_timeout_ms > 600_000 {
+            return Err(ConfigError::invalid(
+                format!("{prefix}.connect_timeout_ms"),
+                format!("{} is above 600000", self.connect_timeout_ms),
+            ));
+        }
+        if let Some(name) = &self.region_name {
+            check_region_name(name).map_err(|why| {
+                ConfigError::invalid(format!("{prefix}.region_name"), format!("{name:?} {why}"))
+            })?;
+        }
+        for (i, name) in self.south_regions.iter().enumerate() {
+            check_region_name(name).map_err(|why| {
+                ConfigError::invalid(
+                    format!("{prefix}.south_regions[{i}]"),
+                    format!("{name:?} {why}"),
+                )
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The Zenoh configuration of a node in `mode`, whose region is `region_name` unless the
+    /// config sets one.
+    pub fn zenoh_config(
+        &self,
+        mode: MeshMode,
+        default_region_name: &str,
+    ) -> Result<zenoh::Config, ConfigError> {
+        let region_name = self.region_name.as_deref().unwrap_or(default_region_name);
+        check_region_name(region_name).map_err(|why| {
+            ConfigError::invalid("mesh.region_name", format!("{region_name:?} {why}"))
+        })?;
+        let mut entries: Vec<(&str, serde_json::Value)> = vec![
+            ("mode", serde_json::json!(mode.whatami().to_str())),
+            ("listen/endpoints", serde_json::json!(self.listen)),
+            ("connect/endpoints", serde_json::json!(self.connect)),
+            (
+                "scouting/multicast/enabled",
+                serde_json::json!(self.multicast_scouting),
+            ),
+            (
+                "scouting/gossip/enabled",
+                serde_json::json!(self.gossip_scouting),
+            ),
+            // Two peers that learn of each other both dial unless one of them defers
+            // (zenoh #2806): let only the greater ZID dial.
+            (
+                "scouting/gossip/autoconnect_strategy",
+                serde_json::json!({"peer": {"to_router": "always", "to_peer": "greater-zid"}}),
+            ),
+            ("transport/link/tx/lease", serde_json::json!(self.lease_ms)),
+            ("transport/link/tx/keep_alive", serde_json::json!(4)),
+            ("region_name", serde_json::json!(region_name)),
+        ];
+        if self.connect_timeout_ms > 0 {
+            entries.push((
+                "connect/timeout_ms",
+                serde_json::json!(self.connect_timeout_ms),
+            ));
+            entries.push(("connect/exit_on_failure", serde_json::json!(true)));
+        } else {
+            entries.push(("connect/timeout_ms", serde_json::json!(0)));
+            entries.push(("connect/exit_on_failure", serde_json::json!(false)));
+        }
+        if mode == MeshMode::Router {
+            let mut south: Vec<serde_json::Value> = self
+                .south_regions
+                .iter()
+                .map(|name| {
+                    serde_json::json!({"filters": [{"modes": ["peer"], "region_names": [name]}]})
+                })
+                .collect();
+            // Catch-all: peers of unknown regions or without a region name, and clients.
+            // Without it they would land in the north region, which Zenoh rejects for peers
+            // and clients of a router with a custom gateway. Routers match no subregion:
+            // they stay north and route among themselves (link state).
+            south.push(serde_json::json!({"filters": [{"modes": ["peer", "client"]}]}));
+            entries.push(("gateway/south", serde_json::Value::Array(south)));
+        }
+        let mut config = zenoh::Config::default();
+        for (key, value) in entries {
+            config
+                .insert_json5(key, &value.to_string())
+                .map_err(|err| {
+                    ConfigError::invalid(
+                        format!("zenoh:{key}"),
+                        format!("rejected value {value}: {err}"),
+                    )
+                })?;
+        }
+        Ok(config)
+    }
+}
+
+/// Opens this node's Zenoh session. Fails with [`RunError::Open`] (exit code 2) when a
+/// listen endpoint cannot be bound or a `connect` endpoint is not reached in time.
+pub async fn open_session(
+    mesh: &MeshConfig,
+    mode: MeshMode,
+    default_region_name: &str,
+) -> Result<zenoh::Session, RunError> {
+    let config = mesh.zenoh_config(mode, default_region_name)?;
+    open_with_config(mesh, config).await
+}
+
+/// Like [`open_session`] with a configuration the caller has extended.
+pub async fn open_with_config(
+    mesh: &MeshConfig,
+    config: zenoh::Config,
+) -> Result<zenoh::Session, RunError> {
+    let open_error = |reason: String| RunError::Open {
+        listen: mesh.listen.clone(),
+        connect: mesh.connect.clone(),
+        reason,
+    };
+    // Zenoh enforces `connect_timeout_ms` itself; this outer bound only guards against a
+    // hang inside the open handshake.
+    let guard = std::time::Duration::from_millis(mesh.connect_timeout_ms + 10_000);
+    match tokio::time::timeout(guard, zenoh::open(config)).await {
+        Ok(Ok(session)) => Ok(session),
+        Ok(Err(err)) => Err(open_error(err.to_string())),
+        Err(_) => Err(open_error(format!(
+            "no answer within {} ms",
+            guard.as_millis()
+        ))),
+    }
+}
+
+fn check_region_name(name: &str) -> Result<(), &'static str> {
+    if name.is_empty() {
+        Err("is empty")
+    } else if name.len() > MAX_REGION_NAME_BYTES {
+        Err("is longer than 32 bytes")
+    } else {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_translates_for_every_mode() {
+        let mesh = MeshConfig {
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            ..MeshConfig::default()
+        };
+        mesh.validate("mesh").unwrap();
+        for mode in [MeshMode::Peer, MeshMode::Router, MeshMode::Client] {
+            let config = mesh.zenoh_config(mode, "robot-1").unwrap();
+            assert_eq!(config.get_json("region_name").unwrap(), "\"robot-1\"");
+            assert_eq!(
+                config.get_json("scouting/multicast/enabled").unwrap(),
+                "false"
+            );
+        }
+    }
+
+    #[test]
+    fn router_gets_one_subregion_per_robot_region_plus_catch_all() {
+        let mesh = MeshConfig {
+            south_regions: vec!["robot-1".into(), "robot-2".into()],
+            ..MeshConfig::default()
+        };
+        let config = mesh.zenoh_config(MeshMode::Router, "relay-1").unwrap();
+        let south: serde_json::Value =
+            serde_json::from_str(&config.get_json("gateway/south").unwrap()).unwrap();
+        let south = south.as_array().unwrap();
+        assert_eq!(south.len(), 3);
+        assert_eq!(south[1]["filters"][0]["region_names"][0], "robot-2");
+    }
+
+    #[test]
+    fn bad_endpoint_names_the_key() {
+        let mesh = MeshConfig {
+            connect: vec!["tcp/127.0.0.1:7447".into(), "nonsense".into()],
+            ..MeshConfig::default()
+        };
+        let err = mesh.validate("mesh").unwrap_err().to_string();
+        assert!(err.contains("mesh.connect[1]"), "{err}");
+    }
+
+    #[test]
+    fn long_region_name_is_rejected() {
+        let mesh = MeshConfig {
+            region_name: Some("x".repeat(33)),
+            ..MeshConfig::default()
+        };
+        let err = mesh.validate("mesh").unwrap_err().to_string();
+        assert!(err.contains("mesh.region_name"), "{err}");
+    }
+}
