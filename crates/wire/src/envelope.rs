@@ -158,13 +158,19 @@ pub fn encode<P: Message>(env: &Envelope<P>) -> Result<Vec<u8>, WireError> {
         });
     }
     env.payload.validate()?;
-    let bytes = postcard::to_stdvec(env)?;
-    if bytes.len() > MAX_MESSAGE_BYTES {
+    // Size first, then one exact allocation written by postcard's slice writer: refuses
+    // oversize messages before writing them, and copies byte strings in bulk (growing a
+    // Vec through `to_stdvec` pushes them byte by byte: 2.5x slower on a sub-map chunk).
+    let len = postcard::experimental::serialized_size(env)?;
+    if len > MAX_MESSAGE_BYTES {
         return Err(WireError::Oversize {
-            len: bytes.len(),
+            len,
             max: MAX_MESSAGE_BYTES,
         });
     }
+    let mut bytes = vec![0u8; len];
+    let written = postcard::to_slice(env, &mut bytes)?.len();
+    bytes.truncate(written);
     Ok(bytes)
 }
 
