@@ -8,13 +8,17 @@ pub mod grid;
 pub mod landmark;
 pub mod likelihood;
 pub mod local_slam;
+pub mod loop_closure;
 pub mod matching;
 pub mod motion;
+pub mod options;
 pub mod particle_filter;
 pub mod pose;
 pub mod pose_graph;
+pub mod render;
 pub mod scan;
 pub mod sensor;
+pub mod slam;
 pub mod submap;
 
 pub use pose::{Pose2, normalize_angle};

@@ -5,10 +5,10 @@
 //! weight `ρ'(s)`. Loop closures get a robust kernel so that one wrong match cannot bend
 //! the whole map; local SLAM constraints are trusted (`None`).
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Robust kernel applied to a constraint's squared Mahalanobis error.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RobustKernel {
     /// Plain least squares.

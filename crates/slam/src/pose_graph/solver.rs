@@ -14,11 +14,11 @@ use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 use faer::{Mat, Side};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Solver settings.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SolverOptions {
     /// Levenberg-Marquardt iterations per solve.
     pub max_iterations: u32,

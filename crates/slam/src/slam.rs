@@ -1,0 +1,453 @@
+//! The top-level SLAM engine of one robot: local SLAM (particle filter over sub-maps) plus
+//! global SLAM (pose graph of sub-maps and nodes with loop closures).
+//!
+//! Frames: local SLAM works in its `local` frame; the graph estimates `world_from_submap`
+//! and `world_from_robot` for every inserted node (gauge: the first node is fixed at its
+//! local pose, so `world == local` until loops are closed). Nodes skipped by the motion
+//! filter are not graph variables: they keep their local relative pose to the previous
+//! inserted node. New nodes enter the graph at `world_from_local · local_from_robot`, with
+//! `world_from_local` taken from the newest optimised node.
+
+use crate::grid::OccupancyGrid;
+use crate::local_slam::{LocalSlam, LocalSlamOutput, TrajectoryNode};
+use crate::loop_closure::{FixedRatioSampler, SubmapMatcher};
+use crate::options::SlamOptions;
+use crate::pose::Pose2;
+use crate::pose_graph::{
+    Constraint, ConstraintKind, OptimizationReport, PoseGraph, RobustKernel, SolverOptions,
+    VertexId, diagonal_information,
+};
+use crate::render;
+use crate::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
+use crate::submap::{Submap, SubmapIndex};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// Counters of global SLAM.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SlamStats {
+    pub nodes: u64,
+    pub inserted_nodes: u64,
+    pub finished_submaps: u64,
+    pub loop_closures_tried: u64,
+    pub loop_closures_accepted: u64,
+    /// Loop closures later deactivated by the solver's consistency check.
+    pub loop_closures_rejected: u64,
+    pub optimizations: u64,
+    pub solver_iterations: u64,
+    /// Bytes held by the loop-closure matchers' precomputed grids.
+    pub matcher_bytes: u64,
+}
+
+#[derive(Debug, Clone)]
+struct NodeRecord {
+    stamp_ns: u64,
+    local_from_robot: Pose2,
+    /// Graph vertex (inserted nodes only).
+    vertex: Option<VertexId>,
+    /// Index into `nodes` of the last inserted node at or before this one.
+    anchor: Option<usize>,
+}
+
+#[derive(Debug)]
+struct SubmapRecord {
+    matcher: SubmapMatcher,
+    vertex: VertexId,
+    sampler: FixedRatioSampler,
+}
+
+/// The SLAM engine (see the module docs).
+#[derive(Debug)]
+pub struct Slam {
+    options: SlamOptions,
+    local: LocalSlam,
+    graph: PoseGraph,
+    nodes: Vec<NodeRecord>,
+    submaps: BTreeMap<SubmapIndex, SubmapRecord>,
+    /// Node-in-sub-map constraints waiting for their sub-map to finish: (node index, sub-map).
+    pending_intra: Vec<(usize, SubmapIndex)>,
+    last_inserted: Option<usize>,
+    world_from_local: Pose2,
+    nodes_since_optimization: u32,
+    loop_closures_since_optimization: u32,
+    stats: SlamStats,
+}
+
+impl Slam {
+    #[must_use]
+    pub fn new(options: SlamOptions, seed: u64) -> Self {
+        let local = LocalSlam::new(options.local.clone(), seed);
+        Self {
+            options,
+            local,
+            graph: PoseGraph::new(),
+            nodes: Vec::new(),
+            submaps: BTreeMap::new(),
+            pending_intra: Vec::new(),
+            last_inserted: None,
+            world_from_local: Pose2::IDENTITY,
+            nodes_since_optimization: 0,
+            loop_closures_since_optimization: 0,
+            stats: SlamStats::default(),
+        }
+    }
+
+    #[must_use]
+    pub fn options(&self) -> &SlamOptions {
+        &self.options
+    }
+
+    #[must_use]
+    pub fn local_slam(&self) -> &LocalSlam {
+        &self.local
+    }
+
+    pub fn add_odometry(&mut self, odom: &OdometryInput) {
+        self.local.add_odometry(odom);
+    }
+
+    pub fn add_gyro(&mut self, gyro: &GyroInput) {
+        self.local.add_gyro(gyro);
+    }
+
+    pub fn add_sonar(&mut self, sonar: &SonarInput) {
+        self.local.add_sonar(sonar);
+    }
+
+    /// Feeds one scan; nodes become visible in [`Self::trajectory`] once local SLAM
+    /// commits them.
+    pub fn add_scan(&mut self, scan: &LaserScanInput) {
+        let out = self.local.add_scan(scan);
+        self.absorb(out);
+    }
+
+    /// Flushes local SLAM and runs the final optimisation.
+    pub fn finish(&mut self) {
+        let out = self.local.finish();
+        self.absorb(out);
+        let solver = self.options.global.final_solver.clone();
+        self.optimize(&solver);
+    }
+
+    /// One `(stamp_ns, world_from_robot)` per committed scan, in input order.
+    #[must_use]
+    pub fn trajectory(&self) -> Vec<(u64, Pose2)> {
+        let mut out = Vec::with_capacity(self.nodes.len());
+        for node in &self.nodes {
+            out.push((node.stamp_ns, self.world_from_node(node)));
+        }
+        out
+    }
+
+    /// The current estimate of the robot (newest scan, not yet committed included).
+    #[must_use]
+    pub fn current_world_from_robot(&self) -> Pose2 {
+        self.world_from_local * self.local.current_local_pose()
+    }
+
+    /// Finished sub-maps with their optimised `world_from_submap`, in index order, then the
+    /// active ones at `world_from_local · local_from_submap`.
+    #[must_use]
+    pub fn submaps(&self) -> Vec<(Arc<Submap>, Pose2)> {
+        let mut out: Vec<(Arc<Submap>, Pose2)> = self
+            .submaps
+            .values()
+            .map(|r| {
+                (
+                    Arc::clone(&r.matcher.submap),
+                    self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY),
+                )
+            })
+            .collect();
+        for s in self.local.active_submaps() {
+            if !self.submaps.contains_key(&s.id) {
+                let pose = self.world_from_local * s.local_from_submap;
+                out.push((s, pose));
+            }
+        }
+        out
+    }
+
+    /// The global map: all sub-maps merged at their optimised poses.
+    #[must_use]
+    pub fn render_map(&self, resolution_m: f64) -> OccupancyGrid {
+        render::render(&self.submaps(), resolution_m)
+    }
+
+    #[must_use]
+    pub fn stats(&self) -> SlamStats {
+        let mut s = self.stats;
+        s.nodes = self.nodes.len() as u64;
+        s.matcher_bytes = self
+            .submaps
+            .values()
+            .map(|r| r.matcher.memory_bytes() as u64)
+            .sum();
+        s
+    }
+
+    fn world_from_node(&self, node: &NodeRecord) -> Pose2 {
+        if let Some(v) = node.vertex
+            && let Some(p) = self.graph.pose(v)
+        {
+            return p;
+        }
+        if let Some(a) = node.anchor
+            && let Some(anchor) = self.nodes.get(a)
+            && let Some(v) = anchor.vertex
+            && let Some(p) = self.graph.pose(v)
+        {
+            return p * anchor.local_from_robot.between(&node.local_from_robot);
+        }
+        self.world_from_local * node.local_from_robot
+    }
+
+    fn absorb(&mut self, out: LocalSlamOutput) {
+        let mut new_nodes = Vec::new();
+        for node in out.committed_nodes {
+            if let Some(job) = self.add_node(&node) {
+                new_nodes.push(job);
+            }
+        }
+        for submap in out.finished_submaps {
+            self.add_submap(submap);
+        }
+        self.resolve_pending_intra();
+        if !new_nodes.is_empty() {
+            self.find_loop_closures(&new_nodes);
+        }
+        if self.nodes_since_optimization >= self.options.global.optimize_every_n_nodes
+            && self.loop_closures_since_optimization > 0
+        {
+            let solver = self.options.global.solver.clone();
+            self.optimize(&solver);
+        }
+    }
+
+    /// Records a committed node; inserted nodes become graph vertices and are returned for
+    /// loop-closure search.
+    fn add_node(&mut self, node: &TrajectoryNode) -> Option<NewNode> {
+        let index = self.nodes.len();
+        if !node.inserted {
+            self.nodes.push(NodeRecord {
+                stamp_ns: node.stamp_ns,
+                local_from_robot: node.local_from_robot,
+                vertex: None,
+                anchor: self.last_inserted,
+            });
+            return None;
+        }
+        let world_from_robot = self.world_from_local * node.local_from_robot;
+        // Gauge: the first inserted node is fixed.
+        let fixed = self.stats.inserted_nodes == 0;
+        let vertex = self.graph.add_vertex(world_from_robot, fixed);
+        if let Some(prev) = self.last_inserted.and_then(|p| self.nodes.get(p))
+            && let Some(prev_vertex) = prev.vertex
+        {
+            let g = &self.options.global;
+            let constraint = Constraint {
+                from: prev_vertex,
+                to: vertex,
+                from_from_to: prev.local_from_robot.between(&node.local_from_robot),
+                information: diagonal_information(
+                    g.consecutive_translation_weight,
+                    g.consecutive_rotation_weight,
+                ),
+                kernel: RobustKernel::None,
+                kind: ConstraintKind::Consecutive,
+                active: true,
+            };
+            self.add_constraint(constraint);
+        }
+        self.nodes.push(NodeRecord {
+            stamp_ns: node.stamp_ns,
+            local_from_robot: node.local_from_robot,
+            vertex: Some(vertex),
+            anchor: Some(index),
+        });
+        self.last_inserted = Some(index);
+        for s in &node.submaps {
+            self.pending_intra.push((index, *s));
+        }
+        self.stats.inserted_nodes += 1;
+        self.nodes_since_optimization += 1;
+        let points = node
+            .scan
+            .thinned_hits(self.options.global.loop_closure.voxel_size_m);
+        Some(NewNode {
+            vertex,
+            points,
+            own_submaps: node.submaps.clone(),
+        })
+    }
+
+    fn add_constraint(&mut self, constraint: Constraint) {
+        // Constraints are built from validated poses and finite weights; a refusal would be
+        // a bug upstream (non-finite local pose): drop the constraint, keep running.
+        if let Err(e) = self.graph.add_constraint(constraint) {
+            tracing::error!(error = %e, "pose-graph constraint refused; dropped");
+        }
+    }
+
+    fn add_submap(&mut self, submap: Arc<Submap>) {
+        if self.submaps.contains_key(&submap.id) {
+            return;
+        }
+        let world_from_submap = self.world_from_local * submap.local_from_submap;
+        let vertex = self.graph.add_vertex(world_from_submap, false);
+        let id = submap.id;
+        let matcher = SubmapMatcher::new(submap, &self.options.global.loop_closure);
+        let sampler = FixedRatioSampler::new(self.options.global.loop_closure.sampling_ratio);
+        self.submaps.insert(
+            id,
+            SubmapRecord {
+                matcher,
+                vertex,
+                sampler,
+            },
+        );
+        self.stats.finished_submaps += 1;
+    }
+
+    /// Adds node-in-sub-map constraints whose sub-map has finished (its anchor is final).
+    fn resolve_pending_intra(&mut self) {
+        let pending = std::mem::take(&mut self.pending_intra);
+        let g = &self.options.global;
+        let information = diagonal_information(
+            g.intra_submap_translation_weight,
+            g.intra_submap_rotation_weight,
+        );
+        let mut still = Vec::new();
+        let mut constraints = Vec::new();
+        for (node_index, submap_index) in pending {
+            let Some(record) = self.submaps.get(&submap_index) else {
+                still.push((node_index, submap_index));
+                continue;
+            };
+            let Some(node) = self.nodes.get(node_index) else {
+                continue;
+            };
+            let Some(node_vertex) = node.vertex else {
+                continue;
+            };
+            constraints.push(Constraint {
+                from: record.vertex,
+                to: node_vertex,
+                from_from_to: record
+                    .matcher
+                    .submap
+                    .local_from_submap
+                    .between(&node.local_from_robot),
+                information,
+                kernel: RobustKernel::None,
+                kind: ConstraintKind::IntraSubmap,
+                active: true,
+            });
+        }
+        self.pending_intra = still;
+        for c in constraints {
+            self.add_constraint(c);
+        }
+    }
+
+    fn find_loop_closures(&mut self, new_nodes: &[NewNode]) {
+        let lc = &self.options.global.loop_closure;
+        let max_distance = lc.max_constraint_distance_m;
+        let mut jobs: Vec<(usize, SubmapIndex, Pose2)> = Vec::new();
+        for (k, node) in new_nodes.iter().enumerate() {
+            let Some(world_from_robot) = self.graph.pose(node.vertex) else {
+                continue;
+            };
+            for (id, record) in &mut self.submaps {
+                if node.own_submaps.contains(id) {
+                    continue;
+                }
+                let Some(world_from_submap) = self.graph.pose(record.vertex) else {
+                    continue;
+                };
+                let submap_from_robot = world_from_submap.between(&world_from_robot);
+                if submap_from_robot.translation_norm_m() > max_distance || !record.sampler.pulse()
+                {
+                    continue;
+                }
+                jobs.push((k, *id, submap_from_robot));
+            }
+        }
+        if jobs.is_empty() {
+            return;
+        }
+        let submaps = &self.submaps;
+        let results: Vec<Option<(usize, SubmapIndex, Pose2)>> = jobs
+            .par_iter()
+            .map(|&(k, id, initial)| {
+                let record = submaps.get(&id)?;
+                let m = record
+                    .matcher
+                    .match_local(&initial, &new_nodes[k].points, lc)?;
+                Some((k, id, m.submap_from_robot))
+            })
+            .collect();
+        self.stats.loop_closures_tried += jobs.len() as u64;
+        let information = diagonal_information(lc.translation_weight, lc.rotation_weight);
+        let kernel = lc.kernel;
+        let mut constraints = Vec::new();
+        for (k, id, submap_from_robot) in results.into_iter().flatten() {
+            let Some(record) = self.submaps.get(&id) else {
+                continue;
+            };
+            constraints.push(Constraint {
+                from: record.vertex,
+                to: new_nodes[k].vertex,
+                from_from_to: submap_from_robot,
+                information,
+                kernel,
+                kind: ConstraintKind::LoopClosure,
+                active: true,
+            });
+        }
+        self.stats.loop_closures_accepted += constraints.len() as u64;
+        self.loop_closures_since_optimization += constraints.len() as u32;
+        for c in constraints {
+            self.add_constraint(c);
+        }
+    }
+
+    fn optimize(&mut self, solver: &SolverOptions) {
+        match self.graph.optimize(solver) {
+            Ok(report) => self.after_optimization(&report),
+            Err(e) => {
+                tracing::error!(error = %e, "pose-graph optimisation failed; keeping the previous estimate")
+            }
+        }
+        self.nodes_since_optimization = 0;
+        self.loop_closures_since_optimization = 0;
+    }
+
+    fn after_optimization(&mut self, report: &OptimizationReport) {
+        self.stats.optimizations += 1;
+        self.stats.solver_iterations += u64::from(report.iterations);
+        self.stats.loop_closures_rejected += report.rejected.len() as u64;
+        if let Some(last) = self.last_inserted.and_then(|i| self.nodes.get(i))
+            && let Some(v) = last.vertex
+            && let Some(world_from_robot) = self.graph.pose(v)
+        {
+            self.world_from_local = world_from_robot * last.local_from_robot.inverse();
+        }
+        tracing::debug!(
+            iterations = report.iterations,
+            initial_cost = report.initial_cost,
+            final_cost = report.final_cost,
+            rejected = report.rejected.len(),
+            "pose graph optimised"
+        );
+    }
+}
+
+/// An inserted node waiting for loop-closure search.
+#[derive(Debug)]
+struct NewNode {
+    vertex: VertexId,
+    points: Vec<[f32; 2]>,
+    own_submaps: Vec<SubmapIndex>,
+}
