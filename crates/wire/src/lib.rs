@@ -14,6 +14,7 @@ pub mod ids;
 pub mod keys;
 pub mod msg;
 pub mod samples;
+pub mod seq;
 mod validate;
 
 pub use any::{AnyMessage, decode_any};
@@ -31,6 +32,7 @@ pub use msg::relay::{Neighbour, RelayTelemetry, WhatAmI};
 pub use msg::sensor::{Gyro, LaserScan, Odometry, Sonar, SonarLayout, SonarMount};
 pub use msg::status::{LinkSummary, MapVersion, Mode, RobotRole, Status};
 pub use msg::submap::{SubmapChunk, SubmapGeometry, SubmapId};
+pub use seq::{SeqEvent, SeqTracker};
 
 /// The protocol version this build speaks (see the versioning rule in [`envelope`]).
 pub const PROTOCOL_VERSION: u16 = 1;

@@ -612,6 +612,9 @@ fn random_bytes_never_panic() {
             bytes[1] = rng.random_range(1..=MessageKind::ALL.len() as u8);
         }
         accepted += decode_everything(&bytes);
+        // Zero-free strings reach the COBS decoder itself.
+        let zero_free: Vec<u8> = bytes.iter().map(|&b| b.max(1)).collect();
+        let _ = decode_cobs::<Odometry>(&zero_free);
     }
     // Random bytes that happen to be a valid tiny message (e.g. a gyro) are fine; most
     // must be rejected.

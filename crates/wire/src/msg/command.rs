@@ -29,14 +29,29 @@ pub enum MissionCommand {
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Command {
-    /// Drive with this twist until `expires_at_ns` (the sender's clock, as the envelope's
-    /// `stamp_ns`); after that the robot stops unless a newer command arrived (deadman).
+    /// Drive with this twist until `expires_at_ns`; after that the robot stops unless a
+    /// newer command arrived (deadman). `expires_at_ns` is on the sender's clock, like the
+    /// envelope's `stamp_ns`. On a site without GPS or NTP the clocks may disagree: a
+    /// receiver that cannot trust them uses [`Command::ttl_ns`] from the moment it
+    /// received the command (always capped by its own maximum horizon).
     Teleop {
         v_mps: f32,
         omega_radps: f32,
         expires_at_ns: u64,
     },
     Mission(MissionCommand),
+}
+
+impl Command {
+    /// For a teleop command sent at `stamp_ns` (the envelope's stamp), how long it stays
+    /// valid: `expires_at_ns - stamp_ns`, 0 if it was already expired when sent. `None`
+    /// for mission commands, which do not expire.
+    pub fn ttl_ns(&self, stamp_ns: u64) -> Option<u64> {
+        match *self {
+            Command::Teleop { expires_at_ns, .. } => Some(expires_at_ns.saturating_sub(stamp_ns)),
+            Command::Mission(_) => None,
+        }
+    }
 }
 
 impl Message for Command {
@@ -69,5 +84,34 @@ impl Message for Command {
             }
             Command::Mission(_) => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ttl_and_limits() {
+        let t = Command::Teleop {
+            v_mps: 0.5,
+            omega_radps: 0.0,
+            expires_at_ns: 1_500,
+        };
+        assert_eq!(t.ttl_ns(1_000), Some(500));
+        assert_eq!(t.ttl_ns(2_000), Some(0));
+        assert_eq!(Command::Mission(MissionCommand::EStop).ttl_ns(0), None);
+        t.validate().unwrap();
+        let fast = Command::Teleop {
+            v_mps: 11.0,
+            omega_radps: 0.0,
+            expires_at_ns: 0,
+        };
+        assert!(fast.validate().is_err());
+        let nan = Command::Mission(MissionCommand::GoTo {
+            x_m: f32::NAN,
+            y_m: 0.0,
+        });
+        assert!(nan.validate().is_err());
     }
 }
