@@ -7,6 +7,7 @@
 //! Key expressions are built and parsed only by [`keys`]. See `docs/wire.md`.
 
 mod any;
+mod bytes_serde;
 pub mod chunking;
 pub mod envelope;
 pub mod error;

@@ -82,6 +82,7 @@ pub struct SubmapChunk {
     /// SHA-256 of the whole sub-map (see [`crate::chunking::Submap::content_hash`]).
     pub content_hash: [u8; 32],
     /// This chunk's slice of the compressed cell stream.
+    #[serde(with = "crate::bytes_serde")]
     pub cells: Vec<u8>,
 }
 
