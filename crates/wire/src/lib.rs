@@ -9,6 +9,7 @@
 mod any;
 mod bytes_serde;
 pub mod chunking;
+mod delta_serde;
 pub mod envelope;
 pub mod error;
 pub mod ids;

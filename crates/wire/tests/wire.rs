@@ -698,3 +698,122 @@ fn mutated_chunks_never_reassemble_wrongly() {
     }
     assert!(rejected > 1_900, "{rejected}");
 }
+
+// ---------------------------------------------------------------- real scans
+
+/// `MESHSLAM_DATASETS`, else `<workspace root>/../shared/datasets` (the workspace root is
+/// the ancestor of this crate holding `Cargo.lock`); `None` when the folder is missing.
+fn datasets_dir() -> Option<std::path::PathBuf> {
+    if let Some(dir) = std::env::var_os("MESHSLAM_DATASETS") {
+        let dir = std::path::PathBuf::from(dir);
+        return dir.is_dir().then_some(dir);
+    }
+    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = manifest
+        .ancestors()
+        .find(|d| d.join("Cargo.lock").is_file())?;
+    let dir = root.join("../shared/datasets");
+    dir.is_dir().then_some(dir)
+}
+
+/// `(num_beams, ranges_m)` of every `FLASER` line of a CARMEN log.
+fn carmen_flaser(text: &str) -> Vec<Vec<f32>> {
+    text.lines()
+        .filter_map(|line| line.strip_prefix("FLASER "))
+        .map(|rest| {
+            let mut fields = rest.split_ascii_whitespace();
+            let n: usize = fields.next().unwrap().parse().unwrap();
+            fields.take(n).map(|r| r.parse().unwrap()).collect()
+        })
+        .collect()
+}
+
+/// Every scan of a real log through the wire: ranges come back within half a step,
+/// "no return" readings (SICK's 81.83 / 81.91 m) come back as no return. Returns the
+/// mean envelope size.
+fn check_real_scans(name: &str, scans: &[Vec<f32>], angle_min_rad: f32, inc_rad: f32) -> f64 {
+    const RANGE_MAX_M: f32 = 81.0;
+    assert!(!scans.is_empty(), "{name}: no FLASER lines");
+    let mut total_bytes = 0usize;
+    let mut no_return = 0usize;
+    let mut worst_err_m = 0f32;
+    for (i, ranges) in scans.iter().enumerate() {
+        let scan = LaserScan::from_ranges_m(angle_min_rad, inc_rad, RANGE_MAX_M, ranges).unwrap();
+        let env = Envelope::new(
+            NodeId::Robot(RobotId(1)),
+            i as u64,
+            i as u64 * 100_000_000,
+            scan,
+        );
+        let bytes = encode(&env).unwrap();
+        total_bytes += bytes.len();
+        let back = decode::<LaserScan>(&bytes).unwrap().payload;
+        for (b, &r) in ranges.iter().enumerate() {
+            match back.range_m(b) {
+                Some(got) => {
+                    assert!(r < RANGE_MAX_M, "{name} scan {i} beam {b}: {r} m kept");
+                    worst_err_m = worst_err_m.max((got - r).abs());
+                }
+                None => {
+                    assert!(
+                        r >= RANGE_MAX_M || r <= 0.0,
+                        "{name} scan {i} beam {b}: {r} m lost"
+                    );
+                    no_return += 1;
+                }
+            }
+        }
+    }
+    let step = RANGE_MAX_M / 16_383.0;
+    assert!(
+        worst_err_m <= step / 2.0 + 1e-4,
+        "{name}: worst error {worst_err_m} m"
+    );
+    let mean = total_bytes as f64 / scans.len() as f64;
+    println!(
+        "{name}: {} scans of {} beams, mean envelope {mean:.1} bytes, {no_return} no-return \
+         beams, worst quantisation error {:.2} mm",
+        scans.len(),
+        scans[0].len(),
+        worst_err_m * 1000.0
+    );
+    mean
+}
+
+#[test]
+fn real_scans_survive_the_wire() {
+    let Some(dir) = datasets_dir() else {
+        eprintln!(
+            "SKIPPED real_scans_survive_the_wire: datasets folder not found \
+                   (set MESHSLAM_DATASETS or put shared/datasets beside the repo)"
+        );
+        return;
+    };
+    let csail = dir.join("mit-csail/mit-csail.clf");
+    let intel = dir.join("intel/intel.from-bag.log.gz");
+    if !csail.is_file() || !intel.is_file() {
+        eprintln!(
+            "SKIPPED real_scans_survive_the_wire: {} or {} missing",
+            csail.display(),
+            intel.display()
+        );
+        return;
+    }
+    let text = std::fs::read_to_string(&csail).unwrap();
+    let scans = carmen_flaser(&text);
+    assert_eq!(scans.len(), 1988);
+    let mean = check_real_scans("mit-csail", &scans, -PI / 2.0, 0.5f32.to_radians());
+    // Delta coding: most of the 361 beams take one byte (measured 425 bytes).
+    assert!(mean <= 361.0 * 1.3 + 40.0, "{mean}");
+
+    let mut text = String::new();
+    std::io::Read::read_to_string(
+        &mut flate2::read::GzDecoder::new(std::fs::File::open(&intel).unwrap()),
+        &mut text,
+    )
+    .unwrap();
+    let scans = carmen_flaser(&text);
+    assert_eq!(scans.len(), 13_631);
+    let mean = check_real_scans("intel", &scans, -PI / 2.0, 1f32.to_radians());
+    assert!(mean <= 180.0 * 1.3 + 40.0, "{mean}");
+}

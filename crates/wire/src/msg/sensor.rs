@@ -10,7 +10,8 @@ use crate::validate::{finite, in_range, max_len, non_negative, positive};
 
 /// Most beams a scan may carry (a 0.044° scanner over 360°).
 pub const MAX_SCAN_BEAMS: usize = 8192;
-/// Largest quantised range: keeps every range in 2 postcard varint bytes.
+/// Largest quantised range [`LaserScan::from_ranges_m`] produces (14 bits: the range
+/// quantum is at most `range_max_m / 16383`).
 pub const MAX_RANGE_STEPS: u16 = 16_383;
 /// Finest range quantum used by [`LaserScan::from_ranges_m`].
 pub const MIN_RANGE_STEP_M: f32 = 0.001;
@@ -19,9 +20,10 @@ pub const MIN_RANGE_STEP_M: f32 = 0.001;
 ///
 /// Ranges are quantised: `ranges[i] * range_step_m` metres, `0` meaning "no return" (the
 /// beam saw nothing up to `range_max_m`: free space, never an obstacle).
-/// [`LaserScan::from_ranges_m`] picks `range_step_m = max(1 mm, range_max_m / 16383)` so
-/// every range fits two varint bytes: 1 mm up to a 16 m scanner, 1.8 mm for a 30 m one,
-/// 5 mm for an 80 m SICK, far below those sensors' noise.
+/// [`LaserScan::from_ranges_m`] picks `range_step_m = max(1 mm, range_max_m / 16383)`:
+/// 1 mm up to a 16 m scanner, 1.8 mm for a 30 m one, 5 mm for an 81 m SICK, far below
+/// those sensors' noise. On the wire each range is the difference from the previous
+/// beam's as a zigzag varint: one byte while neighbouring beams differ by under 64 steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LaserScan {
     pub angle_min_rad: f32,
@@ -29,7 +31,9 @@ pub struct LaserScan {
     pub angle_increment_rad: f32,
     pub range_max_m: f32,
     pub range_step_m: f32,
-    /// Quantised ranges; 0 = no return.
+    /// Quantised ranges; 0 = no return. On the wire each is sent as the zigzag-varint
+    /// difference from the previous beam's (one byte for most beams).
+    #[serde(with = "crate::delta_serde")]
     pub ranges: Vec<u16>,
 }
 
