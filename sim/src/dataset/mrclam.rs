@@ -305,6 +305,7 @@ mod tests {
         write(tmp.path(), "Robot1_Odometry.dat", "# c\n\n-5.0 0.1 0.0\n");
         let err = read_robot(tmp.path(), 1).unwrap_err().to_string();
         assert!(err.contains("Robot1_Odometry.dat:3"), "{err}");
+        fixture(tmp.path());
         write(tmp.path(), "Robot1_Groundtruth.dat", "1.0 0.0 NaN 0.0\n");
         assert!(
             read_robot(tmp.path(), 1)
