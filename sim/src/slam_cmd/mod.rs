@@ -2,10 +2,12 @@
 //! engine (or the odometry-only baseline), scores it with the relation metric and writes
 //! trajectory, map and metrics.
 
+mod engine;
 mod odometry;
 pub mod process_stats;
 mod summary;
 
+pub use engine::raster_of;
 pub use odometry::interpolate as interpolate_odometry;
 
 use std::path::{Path, PathBuf};
@@ -41,6 +43,13 @@ pub struct SlamArgs {
     /// Largest gap between a relation stamp and a trajectory stamp that still matches, ms.
     #[arg(long, default_value_t = 10.0)]
     pub match_tolerance_ms: f64,
+    /// Engine parameters (TOML, the format of crates/slam/config/default.toml); default:
+    /// the shipped defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed of the engine's random numbers (same seed, same log: same result).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// What one run produced, also written as `metrics.json`.
@@ -59,6 +68,8 @@ pub struct SlamRunReport {
     pub peak_rss_bytes: Option<u64>,
     pub peak_rss_mib: Option<f64>,
     pub map_written: bool,
+    /// The engine's own counters (empty for the odometry baseline).
+    pub engine_stats: serde_json::Value,
     /// Why there is no map, when there is none.
     pub map_note: Option<String>,
     pub log: LogMeta,
@@ -101,6 +112,22 @@ fn run_odometry_only(
         bar.inc(1);
     }
     Ok(out)
+}
+
+/// The engine options: the shipped defaults, or a TOML file.
+///
+/// # Errors
+/// Unreadable file or invalid options (the message names the file).
+pub fn slam_options(config: Option<&Path>) -> anyhow::Result<meshslam_slam::options::SlamOptions> {
+    match config {
+        None => Ok(meshslam_slam::options::SlamOptions::default()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            meshslam_slam::options::SlamOptions::from_toml_str(&text)
+                .with_context(|| format!("{}", p.display()))
+        }
+    }
 }
 
 /// Default output folder for an input: `out/<stem>`.
@@ -158,18 +185,30 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
 
     let engine_started = Instant::now();
     let bar = progress_bar(log.meta.num_scans);
-    let (engine, trajectory, map, map_note) = if args.odometry_only {
+    let (engine, trajectory, map, map_note, engine_stats) = if args.odometry_only {
         let t = run_odometry_only(&log, &bar)?;
+        let note = Some("odometry-only baseline builds no map".to_owned());
         (
             "odometry-only".to_owned(),
             t,
             None,
-            Some("odometry-only baseline builds no map".to_owned()),
+            note,
+            serde_json::json!({}),
         )
     } else {
-        anyhow::bail!(
-            "the SLAM engine (meshslam_slam::Slam) is not in this build yet; run with --odometry-only"
-        );
+        let options = slam_options(args.config.as_deref())?;
+        let run = engine::run(&log, options, args.seed, &bar)?;
+        let note = run
+            .map
+            .is_none()
+            .then(|| "the engine mapped no cell".to_owned());
+        (
+            "meshslam".to_owned(),
+            run.trajectory,
+            run.map,
+            note,
+            run.stats,
+        )
     };
     bar.finish_and_clear();
     let engine_wall_s = engine_started.elapsed().as_secs_f64();
@@ -214,6 +253,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         peak_rss_bytes: peak,
         peak_rss_mib: peak.map(|b| b as f64 / (1024.0 * 1024.0)),
         map_written,
+        engine_stats,
         map_note,
         log: log.meta.clone(),
         out_dir: out_dir.clone(),

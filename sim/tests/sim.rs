@@ -1,0 +1,7 @@
+//! meshslam-sim integration tests (one binary; one module per topic).
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod carmen_reader;
+mod datasets;
+mod relations_metric;
