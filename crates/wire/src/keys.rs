@@ -232,6 +232,20 @@ impl ParsedKey {
         }
     }
 
+    /// The message kind that travels on this key (`None` for the global map, whose
+    /// format comes with the global-map issue, and for liveliness tokens, which carry
+    /// none). Receivers check it against the envelope's header.
+    pub fn kind(&self) -> Option<MessageKind> {
+        match self {
+            ParsedKey::Robot { topic, .. } => Some(topic.kind()),
+            ParsedKey::Submap { .. } => Some(MessageKind::SubmapChunk),
+            ParsedKey::Link { .. } => Some(MessageKind::LinkQuality),
+            ParsedKey::RelayTelemetry { .. } => Some(MessageKind::RelayTelemetry),
+            ParsedKey::Ooi { .. } => Some(MessageKind::ObjectOfInterest),
+            ParsedKey::GlobalMap { .. } | ParsedKey::Alive { .. } => None,
+        }
+    }
+
     /// The key this was parsed from (`parse(k)?.to_key() == k`).
     pub fn to_key(&self) -> String {
         match self {
@@ -418,6 +432,15 @@ mod tests {
             assert_eq!(parse(&key).unwrap(), parsed, "{key}");
             assert_eq!(parse(&key).unwrap().mission(), &m);
         }
+        assert_eq!(
+            parse("meshslam/site-7/robot/2/cmd").unwrap().kind(),
+            Some(MessageKind::Command)
+        );
+        assert_eq!(
+            parse("meshslam/site-7/robot/2/submap/0").unwrap().kind(),
+            Some(MessageKind::SubmapChunk)
+        );
+        assert_eq!(parse("meshslam/site-7/alive/robot/2").unwrap().kind(), None);
         assert_eq!(
             parse_alive("meshslam/site-7/alive/relay/5").unwrap(),
             (m.clone(), NodeId::Relay(5))

@@ -350,7 +350,13 @@ fn round_trip<P: Message + PartialEq + std::fmt::Debug + Clone>(
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    #![proptest_config(ProptestConfig {
+        cases: 200,
+        failure_persistence: Some(Box::new(
+            proptest::test_runner::FileFailurePersistence::Direct("tests/wire.proptest-regressions"),
+        )),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn scan_round_trips(s in node_id(), q in any::<u64>(), t in any::<u64>(), p in laser_scan()) {
