@@ -4,4 +4,5 @@
 
 mod carmen_reader;
 mod datasets;
+mod end_to_end;
 mod relations_metric;

@@ -1,0 +1,62 @@
+//! The `slam` command end to end on the first 500 scans of the intel log: the real engine,
+//! every output file, and the relations among those scans scored.
+
+use meshslam_sim::slam_cmd::{SlamArgs, run};
+
+use crate::datasets::dataset_file;
+
+fn args(input: std::path::PathBuf, relations: std::path::PathBuf, out: &std::path::Path, odometry_only: bool) -> SlamArgs {
+    SlamArgs {
+        input,
+        relations: Some(relations),
+        out: Some(out.to_owned()),
+        odometry_only,
+        skip_malformed: false,
+        max_scans: Some(500),
+        match_tolerance_ms: 10.0,
+        config: None,
+        seed: 0,
+    }
+}
+
+#[test]
+fn intel_excerpt_through_the_engine_writes_all_outputs_and_scores_well() {
+    let (Some(bag), Some(rel)) = (
+        dataset_file("end_to_end", "intel/intel.orig.bag"),
+        dataset_file("end_to_end", "intel/intel.relations"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let report = run(&args(bag.clone(), rel.clone(), dir.path(), false)).unwrap();
+    assert_eq!(report.scans, 500);
+    assert_eq!(report.engine, "meshslam");
+
+    let traj = std::fs::read_to_string(dir.path().join("trajectory.txt")).unwrap();
+    let lines: Vec<&str> = traj.lines().collect();
+    assert_eq!(lines.len(), 500);
+    assert!(lines[0].starts_with("976052857."), "{}", lines[0]);
+    assert_eq!(lines[0].split_whitespace().count(), 4);
+    let pgm = std::fs::read(dir.path().join("map.pgm")).unwrap();
+    assert!(pgm.starts_with(b"P5\n"));
+    assert!(pgm.contains(&0) && pgm.contains(&254) && pgm.contains(&205), "map has occupied, free and unknown cells");
+    let yaml = std::fs::read_to_string(dir.path().join("map.yaml")).unwrap();
+    assert!(yaml.contains("image: map.pgm") && yaml.contains("negate: 0"));
+    assert!(dir.path().join("map.png").is_file());
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(json["scans"], 500);
+    assert!(json["peak_rss_bytes"].as_u64().unwrap() > 0);
+    assert!(json["engine_stats"]["nodes"].as_u64().unwrap() == 500);
+
+    let m = report.relations.unwrap();
+    // The intel relations whose both stamps fall in the first 500 scans.
+    assert!(m.matched >= 30, "{} relations matched", m.matched);
+    eprintln!(
+        "intel first 500 scans: {} relations, {:.4} ± {:.4} m, {:.3} ± {:.3} deg",
+        m.matched, m.translation_m.mean, m.translation_m.std, m.rotation_deg.mean, m.rotation_deg.std
+    );
+    // GMapping scores 0.070 m on the whole log; on this short stretch a working engine does
+    // better. A broken matcher or a frame mix-up gives decimetres.
+    assert!(m.translation_m.mean < 0.08, "translation {} m", m.translation_m.mean);
+    assert!(m.rotation_deg.mean < 1.5, "rotation {} deg", m.rotation_deg.mean);
+}
