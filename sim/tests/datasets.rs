@@ -123,3 +123,49 @@ fn raw_odometry_scores_as_the_readme_says() {
         assert!((mean - 7.4).abs() < 0.05, "intel odometry {mean}");
     }
 }
+
+/// A bag cut short (a recording killed) and bags with damaged bytes give errors naming the
+/// file, never a panic; in skip mode damaged messages are counted.
+#[test]
+fn damaged_intel_bag_gives_errors_not_panics() {
+    let Some(bag) = dataset_file("damaged_bag", "intel/intel.orig.bag") else {
+        return;
+    };
+    let bytes = std::fs::read(&bag).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("cut.bag");
+    for cut in [5usize, 13, 40, 100, 4096, 200_000, bytes.len() - 20_000] {
+        std::fs::write(&p, &bytes[..cut]).unwrap();
+        let e = read_log(&p, ReadOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("cut.bag"), "{e}");
+    }
+    // Flip bytes at spread positions inside the chunk section.
+    let p = dir.path().join("flipped.bag");
+    let mut failures = 0;
+    for k in 1..7usize {
+        let mut damaged = bytes.clone();
+        let at = 4200 + k * 331_117 % (bytes.len() - 30_000);
+        for b in &mut damaged[at..at + 8] {
+            *b ^= 0x5a;
+        }
+        std::fs::write(&p, &damaged).unwrap();
+        match read_log(&p, ReadOptions::default()) {
+            Ok(log) => assert!(log.meta.num_scans <= 13631),
+            Err(e) => {
+                failures += 1;
+                assert!(e.to_string().contains("flipped.bag"), "{e}");
+            }
+        }
+        if let Ok(log) = read_log(
+            &p,
+            ReadOptions {
+                skip_malformed: true,
+            },
+        ) {
+            assert!(log.meta.num_scans <= 13631);
+        }
+    }
+    eprintln!(
+        "damaged bags: {failures} of 6 rejected, the rest decoded (damage inside float payloads)"
+    );
+}

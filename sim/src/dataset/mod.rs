@@ -44,8 +44,9 @@ pub struct ReadOptions {
     pub skip_malformed: bool,
 }
 
-/// Reads a log, choosing the reader from the file's content (a bag starts with
-/// `#ROSBAG V2.0`; anything else is read as CARMEN text, gzip-compressed or not).
+/// Reads a log, choosing the reader from the file name and content (a `.bag` file or one
+/// starting with `#ROSBAG` is a bag; anything else is read as CARMEN text, gzip-compressed
+/// or not).
 ///
 /// # Errors
 /// When the file cannot be read or a record is malformed (unless skipping).
@@ -72,7 +73,10 @@ pub fn read_log(path: &Path, options: ReadOptions) -> Result<SensorLog, DatasetE
         }
         filled
     };
-    if n >= 9 && head.starts_with(b"#ROSBAG V") {
+    let is_bag_name = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("bag"));
+    if is_bag_name || head[..n].starts_with(b"#ROSBAG") {
         rosbag::read_bag(path, options)
     } else {
         carmen::read_carmen(path, options)

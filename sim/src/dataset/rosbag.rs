@@ -42,6 +42,7 @@ struct Raw {
 /// When the file is not a v2.0 bag, a record cannot be parsed or decompressed, or a message
 /// cannot be decoded (unless `skip_malformed`, then counted in the metadata).
 pub fn read_bag(path: &Path, options: ReadOptions) -> Result<SensorLog, DatasetError> {
+    check_bag_header(path)?;
     let bag = RosBag::new(path).map_err(|source| DatasetError::Io {
         path: path.to_owned(),
         source,
@@ -113,6 +114,62 @@ pub fn read_bag(path: &Path, options: ReadOptions) -> Result<SensorLog, DatasetE
         }
     }
     assemble(raw, meta, path)
+}
+
+/// Reads the bag header record and checks that the index section it points to lies inside
+/// the file. The `rosbag` crate slices the memory map with that offset unchecked, so a
+/// truncated bag (a recording cut short) would panic there instead of giving an error.
+fn check_bag_header(path: &Path) -> Result<(), DatasetError> {
+    use std::io::Read;
+    let bad = |what: String| DatasetError::File {
+        path: path.to_owned(),
+        what,
+    };
+    let io = |source| DatasetError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file_len = std::fs::metadata(path).map_err(io)?.len();
+    let mut head = Vec::with_capacity(4096);
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(4096)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    let magic = b"#ROSBAG V2.0\n";
+    if !head.starts_with(magic) {
+        return Err(bad("not a ROS bag version 2.0 (bad magic line)".to_owned()));
+    }
+    let rest = &head[magic.len()..];
+    let header_len = rest
+        .get(..4)
+        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+        .ok_or_else(|| bad("truncated in the bag header record".to_owned()))?;
+    let header = rest
+        .get(4..4 + header_len)
+        .ok_or_else(|| bad("truncated in the bag header record".to_owned()))?;
+    let mut index_pos = None;
+    let mut i = 0;
+    while let Some(len_bytes) = header.get(i..i + 4) {
+        let len =
+            u32::from_le_bytes([len_bytes[0], len_bytes[1], len_bytes[2], len_bytes[3]]) as usize;
+        let field = header
+            .get(i + 4..i + 4 + len)
+            .ok_or_else(|| bad("bag header field runs past the header".to_owned()))?;
+        if let Some(v) = field.strip_prefix(b"index_pos=")
+            && let Ok(b) = <[u8; 8]>::try_from(v)
+        {
+            index_pos = Some(u64::from_le_bytes(b));
+        }
+        i += 4 + len;
+    }
+    let index_pos = index_pos.ok_or_else(|| bad("bag header has no index_pos".to_owned()))?;
+    if index_pos == 0 || index_pos > file_len {
+        return Err(bad(format!(
+            "truncated or unindexed bag: index section at byte {index_pos}, file has {file_len} bytes (re-index it with `rosbag reindex`)"
+        )));
+    }
+    Ok(())
 }
 
 fn decode_into(raw: &mut Raw, conn: &Conn, data: &[u8]) -> Result<(), ros1::DecodeError> {

@@ -168,6 +168,11 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
     if let Some(n) = args.max_scans {
         log.truncate_to_scans(n);
     }
+    anyhow::ensure!(
+        log.meta.num_scans > 0,
+        "{}: no laser scans in the log (formats read: ROS 1 bag LaserScan; CARMEN FLASER, ROBOTLASER1, RAWLASER1)",
+        args.input.display()
+    );
     if log.meta.skipped_count > 0 {
         tracing::warn!(
             skipped = log.meta.skipped_count,
