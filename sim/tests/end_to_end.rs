@@ -5,7 +5,12 @@ use meshslam_sim::slam_cmd::{SlamArgs, run};
 
 use crate::datasets::dataset_file;
 
-fn args(input: std::path::PathBuf, relations: std::path::PathBuf, out: &std::path::Path, odometry_only: bool) -> SlamArgs {
+fn args(
+    input: std::path::PathBuf,
+    relations: std::path::PathBuf,
+    out: &std::path::Path,
+    odometry_only: bool,
+) -> SlamArgs {
     SlamArgs {
         input,
         relations: Some(relations),
@@ -39,11 +44,16 @@ fn intel_excerpt_through_the_engine_writes_all_outputs_and_scores_well() {
     assert_eq!(lines[0].split_whitespace().count(), 4);
     let pgm = std::fs::read(dir.path().join("map.pgm")).unwrap();
     assert!(pgm.starts_with(b"P5\n"));
-    assert!(pgm.contains(&0) && pgm.contains(&254) && pgm.contains(&205), "map has occupied, free and unknown cells");
+    assert!(
+        pgm.contains(&0) && pgm.contains(&254) && pgm.contains(&205),
+        "map has occupied, free and unknown cells"
+    );
     let yaml = std::fs::read_to_string(dir.path().join("map.yaml")).unwrap();
     assert!(yaml.contains("image: map.pgm") && yaml.contains("negate: 0"));
     assert!(dir.path().join("map.png").is_file());
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("metrics.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("metrics.json")).unwrap())
+            .unwrap();
     assert_eq!(json["scans"], 500);
     assert!(json["peak_rss_bytes"].as_u64().unwrap() > 0);
     assert!(json["engine_stats"]["nodes"].as_u64().unwrap() == 500);
@@ -53,10 +63,22 @@ fn intel_excerpt_through_the_engine_writes_all_outputs_and_scores_well() {
     assert!(m.matched >= 30, "{} relations matched", m.matched);
     eprintln!(
         "intel first 500 scans: {} relations, {:.4} ± {:.4} m, {:.3} ± {:.3} deg",
-        m.matched, m.translation_m.mean, m.translation_m.std, m.rotation_deg.mean, m.rotation_deg.std
+        m.matched,
+        m.translation_m.mean,
+        m.translation_m.std,
+        m.rotation_deg.mean,
+        m.rotation_deg.std
     );
     // GMapping scores 0.070 m on the whole log; on this short stretch a working engine does
     // better. A broken matcher or a frame mix-up gives decimetres.
-    assert!(m.translation_m.mean < 0.08, "translation {} m", m.translation_m.mean);
-    assert!(m.rotation_deg.mean < 1.5, "rotation {} deg", m.rotation_deg.mean);
+    assert!(
+        m.translation_m.mean < 0.08,
+        "translation {} m",
+        m.translation_m.mean
+    );
+    assert!(
+        m.rotation_deg.mean < 1.5,
+        "rotation {} deg",
+        m.rotation_deg.mean
+    );
 }
