@@ -5,4 +5,5 @@
 mod carmen_reader;
 mod datasets;
 mod end_to_end;
+mod landmark;
 mod relations_metric;

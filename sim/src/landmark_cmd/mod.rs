@@ -36,6 +36,10 @@ pub struct LandmarkArgs {
     /// Number of particles (default: the shipped default options).
     #[arg(long)]
     pub particles: Option<usize>,
+    /// Filter options as JSON (fields of `LandmarkSlamOptions`; missing ones keep their
+    /// defaults), for experiments. The defaults are the shipped parameter set.
+    #[arg(long)]
+    pub options: Option<PathBuf>,
 }
 
 /// Everything the command measured, also written as `metrics.json`.
@@ -84,7 +88,15 @@ pub fn run(args: &LandmarkArgs) -> anyhow::Result<LandmarkReport> {
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
     let dataset = mrclam::read_dataset(&args.dir, &robots)?;
-    let mut options = LandmarkSlamOptions::default();
+    let mut options = match &args.options {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            serde_json::from_str::<LandmarkSlamOptions>(&text)
+                .with_context(|| format!("{}: invalid landmark options", path.display()))?
+        }
+        None => LandmarkSlamOptions::default(),
+    };
     if let Some(n) = args.particles {
         options.num_particles = n;
     }

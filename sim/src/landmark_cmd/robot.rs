@@ -49,6 +49,11 @@ pub struct RobotRun {
     pub landmarks_best_fit: Option<LandmarkErrorStats>,
     pub landmarks_mapped: usize,
     pub resamples: u64,
+    /// Fraction of (particle, landmark observation) pairs beyond the Mahalanobis gate.
+    pub gated_fraction: f64,
+    /// Observation batches (camera frames with landmarks) and motion-only samplings.
+    pub observation_batches: u64,
+    pub motion_only_samples: u64,
     pub filter_wall_s: f64,
     #[serde(skip)]
     pub best_path: Vec<PathPoint>,
@@ -204,6 +209,10 @@ pub fn run_robot(
         landmarks_best_fit: ate::landmark_error(&estimated, &truth_landmarks, &fit),
         landmarks_mapped: landmarks.len(),
         resamples: slam.stats().resamples,
+        gated_fraction: slam.stats().gated_particle_observations as f64
+            / (slam.stats().observations_used.max(1) as f64 * options.num_particles as f64),
+        observation_batches: slam.stats().observation_batches,
+        motion_only_samples: slam.stats().motion_only_samples,
         filter_wall_s,
         best_path,
         online_path,
