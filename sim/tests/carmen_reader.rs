@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use meshslam_sim::dataset::{DatasetError, ReadOptions, SensorEvent, carmen, read_log};
+use meshslam_sim::dataset::{DatasetError, EventOrder, ReadOptions, SensorEvent, carmen, read_log};
 
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(name);
@@ -23,35 +23,61 @@ fn flaser(n: usize, range: f32, odom: (f64, f64, f64), stamp: &str) -> String {
 }
 
 #[test]
-fn flaser_only_log_gives_scan_odometry_in_stamp_order() {
+fn flaser_only_log_gives_scan_odometry_with_repaired_stamps() {
     let dir = tempfile::tempdir().unwrap();
     let mut text = String::from("# comment\nPARAM robot_frontlaser_offset 0.2 1.0 host 1.0\n");
-    // Lines out of stamp order on purpose.
-    text += &flaser(361, 2.0, (1.0, 2.0, 0.1), "100.200000");
     text += &flaser(361, 81.91, (0.0, 0.0, 0.0), "100.000001");
+    // Stamped too late for its place in the log: the line order is the truth.
+    text += &flaser(361, 2.0, (1.0, 2.0, 0.1), "100.900000");
+    text += &flaser(361, 2.0, (2.0, 2.0, 0.1), "100.400001");
     text += "SYNC 1 2 3\n\n";
     let p = write(dir.path(), "a.clf", &text);
-    let log = read_log(&p, ReadOptions::default()).unwrap();
-    assert_eq!(log.meta.num_scans, 2);
-    assert_eq!(log.meta.num_odometry, 2);
+    // Stamp order (default): merged by the stamps as written.
+    let by_stamp = read_log(&p, ReadOptions::default()).unwrap();
+    assert_eq!(by_stamp.meta.out_of_order_stamps, 2);
+    assert_eq!(by_stamp.meta.repaired_stamps, 0);
+    assert_eq!(
+        by_stamp.scan_stamps_ns,
+        vec![100_000_001_000, 100_400_001_000, 100_900_000_000]
+    );
+    // Record order: the line order is kept and the late stamp repaired.
+    let options = ReadOptions {
+        order: EventOrder::Record,
+        ..ReadOptions::default()
+    };
+    let log = read_log(&p, options).unwrap();
+    assert_eq!(log.meta.num_scans, 3);
+    assert_eq!(log.meta.num_odometry, 3);
     assert_eq!(
         log.meta.ignored_records, 1,
         "PARAM offset is used, SYNC ignored: {:?}",
         log.meta
     );
-    assert_eq!(log.meta.out_of_order_stamps, 1);
+    assert_eq!(
+        log.meta.out_of_order_stamps, 2,
+        "one step back in the scans and in their odometry"
+    );
+    assert_eq!(log.meta.repaired_stamps, 2);
     assert_eq!(log.meta.robot_from_laser.x_m, 0.2);
+    assert_eq!(
+        log.scan_stamps_ns,
+        vec![100_000_001_000, 100_900_000_000, 100_400_001_000]
+    );
     let stamps: Vec<u64> = log.events.iter().map(SensorEvent::stamp_ns).collect();
+    let mid = 100_000_001_000 + (100_400_001_000 - 100_000_001_000) / 2;
     assert_eq!(
         stamps,
         vec![
             100_000_001_000,
             100_000_001_000,
-            100_200_000_000,
-            100_200_000_000
+            mid,
+            mid,
+            100_400_001_000,
+            100_400_001_000
         ]
     );
-    // Odometry precedes the scan with the same stamp, and comes from the odom fields.
+    // Odometry precedes the scan with the same stamp, comes from the odom fields, and the
+    // log's order is kept.
     let SensorEvent::Odometry(o) = &log.events[2] else {
         panic!("{:?}", log.events[2])
     };
@@ -139,6 +165,7 @@ fn malformed_lines_name_file_and_line_or_are_counted() {
         &p,
         ReadOptions {
             skip_malformed: true,
+            ..ReadOptions::default()
         },
     )
     .unwrap();

@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use meshslam_sim::dataset::{ReadOptions, SensorEvent, datasets_dir, read_log};
+use meshslam_sim::dataset::{
+    EventOrder, ReadOptions, SensorEvent, count_backwards, datasets_dir, read_log,
+};
 use meshslam_sim::metrics::relations::{Stamped, evaluate, read_relations};
 use meshslam_sim::slam_cmd::{interpolate_odometry, scan_stamps};
 use meshslam_slam::OdometryInput;
@@ -46,6 +48,29 @@ fn intel_bag_matches_the_readme_and_the_derived_carmen_log() {
         stamps.windows(2).all(|w| w[0] <= w[1]),
         "events in stamp order"
     );
+    // In seq order stamps run backwards 631 times among the scans and 602 times among the
+    // odometry messages (by ~0.4 s). Default order: merged by stamp.
+    assert_eq!(log.meta.out_of_order_stamps, 631 + 602);
+    assert_eq!(log.meta.repaired_stamps, 0);
+    assert_eq!(count_backwards(&log.scan_stamps_ns), 0);
+    // Record order: seq order kept, stamps repaired for the engine, originals kept.
+    let record = read_log(
+        &bag,
+        ReadOptions {
+            order: EventOrder::Record,
+            ..ReadOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        record.meta.repaired_stamps >= 1233,
+        "{}",
+        record.meta.repaired_stamps
+    );
+    assert_eq!(record.scan_stamps_ns.len(), 13631);
+    assert_eq!(count_backwards(&record.scan_stamps_ns), 631);
+    let rs: Vec<u64> = record.events.iter().map(SensorEvent::stamp_ns).collect();
+    assert!(rs.windows(2).all(|w| w[0] <= w[1]));
     let first = log.scans().next().unwrap();
     assert_eq!(first.ranges_m.len(), 180);
     // The bag's LaserScan says angle_min -90°, angle_max +90° over 180 beams, so its
@@ -69,13 +94,16 @@ fn intel_bag_matches_the_readme_and_the_derived_carmen_log() {
     let text = read_log(&clf, ReadOptions::default()).unwrap();
     assert_eq!(text.meta.num_scans, 13631);
     assert_eq!(text.meta.num_odometry, 26915);
-    for (a, b) in log.scans().zip(text.scans()) {
-        assert!(
-            a.stamp_ns.abs_diff(b.stamp_ns) <= 1000,
-            "{} vs {}",
-            a.stamp_ns,
-            b.stamp_ns
-        );
+    // The derived log is in stamp order, the bag in seq order: compare by original stamp.
+    fn by_stamp(
+        l: &meshslam_sim::dataset::SensorLog,
+    ) -> Vec<(u64, &meshslam_slam::LaserScanInput)> {
+        let mut v: Vec<_> = l.scan_stamps_ns.iter().copied().zip(l.scans()).collect();
+        v.sort_by_key(|(s, _)| *s);
+        v
+    }
+    for ((sa, a), (sb, b)) in by_stamp(&log).into_iter().zip(by_stamp(&text)) {
+        assert!(sa.abs_diff(sb) <= 1000, "{sa} vs {sb}");
         assert_eq!(a.ranges_m.len(), b.ranges_m.len());
         for (ra, rb) in a.ranges_m.iter().zip(&b.ranges_m) {
             assert!((ra - rb).abs() <= 0.006, "{ra} vs {rb}");
@@ -89,8 +117,9 @@ fn odometry_score(log_rel: &str, relations_rel: &str) -> Option<(f64, usize, usi
     let rel_path = dataset_file("odometry_baseline", relations_rel)?;
     let log = read_log(&log_path, ReadOptions::default()).unwrap();
     let odometry: Vec<OdometryInput> = log.odometry().copied().collect();
-    let stamps = scan_stamps(&log);
-    let poses: Vec<_> = stamps
+    // Interpolate at the (repaired) event stamps, score with the log's own stamps.
+    let stamps = log.scan_stamps_ns.clone();
+    let poses: Vec<_> = scan_stamps(&log)
         .iter()
         .map(|&s| interpolate_odometry(&odometry, s).unwrap())
         .collect();
@@ -160,6 +189,7 @@ fn damaged_intel_bag_gives_errors_not_panics() {
             &p,
             ReadOptions {
                 skip_malformed: true,
+                ..ReadOptions::default()
             },
         ) {
             assert!(log.meta.num_scans <= 13631);

@@ -19,6 +19,7 @@ fn args(
         skip_malformed: false,
         max_scans: Some(500),
         match_tolerance_ms: 10.0,
+        order: meshslam_sim::dataset::EventOrder::Stamp,
         config: None,
         seed: 0,
     }

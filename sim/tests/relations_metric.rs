@@ -126,3 +126,36 @@ fn a_perfect_trajectory_scores_zero() {
     assert_eq!(rep.matched, 49);
     assert!(rep.translation_m.mean < 1e-12 && rep.rotation_deg.mean < 1e-9);
 }
+
+#[test]
+fn trajectory_stamps_may_be_out_of_order() {
+    // Same poses as a perfect trajectory, stored with the stamps permuted together.
+    let stamps = [3_000u64, 1_000, 2_000];
+    let poses = [
+        Pose2::new(2.0, 0.0, 0.0),
+        Pose2::new(0.0, 0.0, 0.0),
+        Pose2::new(1.0, 0.0, 0.0),
+    ];
+    let rels = [
+        Relation {
+            t1_ns: 1_000,
+            t2_ns: 3_000,
+            t1_from_t2: Pose2::new(2.0, 0.0, 0.0),
+        },
+        Relation {
+            t1_ns: 2_000,
+            t2_ns: 1_000,
+            t1_from_t2: Pose2::new(-1.0, 0.0, 0.0),
+        },
+    ];
+    let rep = evaluate(
+        Stamped {
+            stamps_ns: &stamps,
+            poses: &poses,
+        },
+        &rels,
+        0,
+    );
+    assert_eq!(rep.matched, 2);
+    assert!(rep.translation_m.mean < 1e-12, "{:?}", rep.errors);
+}

@@ -24,7 +24,7 @@ use std::path::Path;
 
 use meshslam_slam::{LaserScanInput, OdometryInput, Pose2};
 
-use super::log::{LogFormat, LogMeta, SensorEvent, SensorLog, sort_by_stamp};
+use super::log::{LogFormat, LogMeta, SensorLog, assemble};
 use super::{DatasetError, ReadOptions, parse_stamp_ns};
 
 /// The SICK scanners in these logs report "no return" as 81.83 m or 81.91 m; readings at or
@@ -127,10 +127,7 @@ pub fn parse_carmen(
         meta.robot_from_laser = Pose2::new(fwd, 0.0, 0.0);
     }
     let use_scan_odometry = odoms.is_empty();
-    let mut events = Vec::with_capacity(scans.len() * 2 + odoms.len());
-    for o in odoms {
-        events.push(SensorEvent::Odometry(o));
-    }
+    let mut scan_inputs = Vec::with_capacity(scans.len());
     for (mut scan, odom, mount_in_line) in scans {
         if mount_in_line {
             meta.robot_from_laser = scan.robot_from_laser;
@@ -139,32 +136,14 @@ pub fn parse_carmen(
             scan.robot_from_laser = m;
         }
         if use_scan_odometry && let Some(odom_from_robot) = odom {
-            events.push(SensorEvent::Odometry(OdometryInput {
+            odoms.push(OdometryInput {
                 stamp_ns: scan.stamp_ns,
                 odom_from_robot,
-            }));
+            });
         }
-        events.push(SensorEvent::Laser(scan));
+        scan_inputs.push(scan);
     }
-    // Events were gathered per kind; count disorder within the log's own line order only
-    // among scans (odometry from scan lines shares their stamps).
-    meta.out_of_order_stamps =
-        count_backwards(events.iter().filter(|e| matches!(e, SensorEvent::Laser(_))));
-    sort_by_stamp(&mut events);
-    meta.count(&events);
-    Ok(SensorLog { events, meta })
-}
-
-fn count_backwards<'a>(events: impl Iterator<Item = &'a SensorEvent>) -> usize {
-    let mut last = 0u64;
-    let mut n = 0;
-    for e in events {
-        if e.stamp_ns() < last {
-            n += 1;
-        }
-        last = e.stamp_ns();
-    }
-    n
+    Ok(assemble(odoms, scan_inputs, meta, options.order))
 }
 
 fn parse_line(text: &str) -> Result<Line, String> {

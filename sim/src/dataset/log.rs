@@ -39,15 +39,107 @@ impl SensorEvent {
     }
 }
 
-/// Sorts events by stamp (stable; equal stamps ordered odometry, gyro, sonar, laser) and
-/// returns how many events were out of stamp order before sorting.
-pub fn sort_by_stamp(events: &mut [SensorEvent]) -> usize {
-    let out_of_order = events
-        .windows(2)
-        .filter(|w| w[1].stamp_ns() < w[0].stamp_ns())
-        .count();
+/// Sorts events by stamp (stable; equal stamps ordered odometry, gyro, sonar, laser).
+pub fn sort_by_stamp(events: &mut [SensorEvent]) {
     events.sort_by_key(|e| (e.stamp_ns(), e.kind_rank()));
-    out_of_order
+}
+
+/// Number of steps where a stamp is smaller than its predecessor's.
+#[must_use]
+pub fn count_backwards(stamps: &[u64]) -> usize {
+    stamps.windows(2).filter(|w| w[1] < w[0]).count()
+}
+
+/// Repairs the stamps of one sensor stream given in its true (record) order so that they
+/// never decrease, and returns how many were changed.
+///
+/// Logs such as the intel log carry single stamps that are off by a fraction of a second
+/// (about one odometry message a second is stamped ~0.4 s late): the record order is right
+/// and the stamp is wrong, so sorting by stamp would scramble the motion. A stamp that is
+/// larger than its successor's while its neighbours are in order (or smaller than its
+/// predecessor's, symmetrically) is replaced by the midpoint of its neighbours; whatever is
+/// still decreasing after that is clamped to its predecessor's stamp.
+pub fn repair_stamps(stamps: &mut [u64]) -> usize {
+    let n = stamps.len();
+    let mut changed = 0;
+    for i in 0..n {
+        let prev = i.checked_sub(1).map(|k| stamps[k]);
+        let next = stamps.get(i + 1).copied();
+        let s = stamps[i];
+        let late =
+            next.is_some_and(|nx| s > nx) && prev.is_none_or(|p| next.is_some_and(|nx| p <= nx));
+        let early =
+            prev.is_some_and(|p| s < p) && next.is_none_or(|nx| prev.is_some_and(|p| nx >= p));
+        if late || early {
+            stamps[i] = match (prev, next) {
+                (Some(p), Some(nx)) => p + (nx - p) / 2,
+                (None, Some(nx)) => nx,
+                (Some(p), None) => p,
+                (None, None) => s,
+            };
+            changed += 1;
+        }
+    }
+    for i in 1..n {
+        if stamps[i] < stamps[i - 1] {
+            stamps[i] = stamps[i - 1];
+            changed += 1;
+        }
+    }
+    changed
+}
+
+/// Builds a log from per-sensor streams, each in record order (bag `header.seq`, text line
+/// order), and counts stamps that run backwards. [`super::EventOrder::Stamp`]: merges all
+/// by stamp. [`super::EventOrder::Record`]: repairs non-monotonic stamps per stream
+/// ([`repair_stamps`]), keeps the scans' original stamps in [`SensorLog::scan_stamps_ns`],
+/// and merges the streams by repaired stamp.
+pub(crate) fn assemble(
+    mut odometry: Vec<OdometryInput>,
+    mut scans: Vec<LaserScanInput>,
+    mut meta: LogMeta,
+    order: super::EventOrder,
+) -> SensorLog {
+    let scan_stamps_ns: Vec<u64> = scans.iter().map(|s| s.stamp_ns).collect();
+    let mut odom_stamps: Vec<u64> = odometry.iter().map(|o| o.stamp_ns).collect();
+    meta.out_of_order_stamps = count_backwards(&scan_stamps_ns) + count_backwards(&odom_stamps);
+    meta.order = order;
+    if order == super::EventOrder::Stamp {
+        let mut events: Vec<SensorEvent> = Vec::with_capacity(odometry.len() + scans.len());
+        events.extend(odometry.into_iter().map(SensorEvent::Odometry));
+        events.extend(scans.into_iter().map(SensorEvent::Laser));
+        sort_by_stamp(&mut events);
+        meta.count(&events);
+        let scan_stamps_ns = events
+            .iter()
+            .filter(|e| matches!(e, SensorEvent::Laser(_)))
+            .map(SensorEvent::stamp_ns)
+            .collect();
+        return SensorLog {
+            events,
+            meta,
+            scan_stamps_ns,
+        };
+    }
+    let mut repaired_scans = scan_stamps_ns.clone();
+    meta.repaired_stamps = repair_stamps(&mut repaired_scans) + repair_stamps(&mut odom_stamps);
+    for (s, t) in scans.iter_mut().zip(repaired_scans) {
+        s.stamp_ns = t;
+    }
+    for (o, t) in odometry.iter_mut().zip(odom_stamps) {
+        o.stamp_ns = t;
+    }
+    let mut events: Vec<SensorEvent> = Vec::with_capacity(odometry.len() + scans.len());
+    events.extend(odometry.into_iter().map(SensorEvent::Odometry));
+    events.extend(scans.into_iter().map(SensorEvent::Laser));
+    // Stable: each stream is non-decreasing now, so its order is kept.
+    sort_by_stamp(&mut events);
+    meta.count(&events);
+    SensorLog {
+        events,
+        meta,
+        scan_stamps_ns,
+    }
 }
 
 /// The file formats the readers understand.
@@ -82,9 +174,14 @@ pub struct LogMeta {
     pub robot_from_laser: Pose2,
     /// Where `robot_from_laser` came from.
     pub laser_offset_source: String,
-    /// Events whose stamp was smaller than their predecessor's, in the order the reader
-    /// produced them (before the final sort).
+    /// Steps where a stamp was smaller than its predecessor's in the same sensor stream, in
+    /// record order (bag `header.seq`, text line order).
     pub out_of_order_stamps: usize,
+    /// Stamps changed by [`repair_stamps`] in `record` order (the engine sees the repaired
+    /// stamps; outputs and the metric use the original ones).
+    pub repaired_stamps: usize,
+    /// The event order used.
+    pub order: super::EventOrder,
     /// Number of skipped records (only non-zero in skip-malformed mode).
     pub skipped_count: usize,
     /// The first few skipped records, with reasons.
@@ -108,6 +205,8 @@ impl LogMeta {
             robot_from_laser: Pose2::IDENTITY,
             laser_offset_source: "none in log: identity".to_owned(),
             out_of_order_stamps: 0,
+            repaired_stamps: 0,
+            order: super::EventOrder::Stamp,
             skipped_count: 0,
             skipped_examples: Vec::new(),
             ignored_records: 0,
@@ -141,8 +240,13 @@ impl LogMeta {
 /// A whole log read into memory, events in stamp order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensorLog {
+    /// Events in non-decreasing stamp order (stamps repaired where the log's were out of
+    /// order, see [`repair_stamps`]).
     pub events: Vec<SensorEvent>,
     pub meta: LogMeta,
+    /// The scans' stamps as the log wrote them, one per scan in event order: what outputs
+    /// and ground truth refer to.
+    pub scan_stamps_ns: Vec<u64>,
 }
 
 impl SensorLog {
@@ -179,6 +283,32 @@ impl SensorLog {
             cut = 0;
         }
         self.events.truncate(cut);
+        self.scan_stamps_ns.truncate(max_scans);
         self.meta.count(&self.events);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn single_late_and_early_stamps_are_repaired_to_the_midpoint() {
+        // The intel pattern: one message stamped ~0.4 s late.
+        let mut s = vec![840, 941, 1404, 1140, 1240];
+        assert_eq!(repair_stamps(&mut s), 1);
+        assert_eq!(s, vec![840, 941, 1040, 1140, 1240]);
+        let mut s = vec![100, 200, 50, 400];
+        assert_eq!(repair_stamps(&mut s), 1);
+        assert_eq!(s, vec![100, 200, 300, 400]);
+        let mut s = vec![500, 100, 200];
+        assert_eq!(repair_stamps(&mut s), 1);
+        assert_eq!(s, vec![100, 100, 200]);
+        let mut ok = vec![1, 2, 2, 3];
+        assert_eq!(repair_stamps(&mut ok), 0);
+        // Anything worse is clamped: never decreasing afterwards.
+        let mut bad = vec![10, 9, 8, 7, 6];
+        repair_stamps(&mut bad);
+        assert!(bad.windows(2).all(|w| w[0] <= w[1]), "{bad:?}");
     }
 }

@@ -7,7 +7,10 @@ pub mod mrclam;
 pub mod ros1;
 pub mod rosbag;
 
-pub use log::{LogFormat, LogMeta, MAX_SKIPPED_EXAMPLES, SensorEvent, SensorLog, SkippedRecord};
+pub use log::{
+    LogFormat, LogMeta, MAX_SKIPPED_EXAMPLES, SensorEvent, SensorLog, SkippedRecord,
+    count_backwards, repair_stamps,
+};
 
 use std::path::{Path, PathBuf};
 
@@ -42,6 +45,24 @@ pub struct ReadOptions {
     /// Skip malformed records and count them (in [`LogMeta::skipped_count`]) instead of
     /// failing on the first one.
     pub skip_malformed: bool,
+    /// How events are ordered when the log's stamps are not monotonic in record order.
+    pub order: EventOrder,
+}
+
+/// Event ordering for logs whose stamps run backwards in record order (the intel log:
+/// about one message in twenty, by ~0.4 s).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventOrder {
+    /// All events merged by their stamps as the log wrote them (default). Measured on the
+    /// intel bag, raw odometry interpolated this way agrees best with the ground-truth
+    /// relations (first 1500 scans: 0.031 m against 0.044 m for `record`), so the stamps
+    /// are what scans and odometry are consistently associated by.
+    #[default]
+    Stamp,
+    /// Each sensor stream kept in record order (bag `header.seq`, text line order) with
+    /// backward stamps repaired ([`repair_stamps`]), then merged by repaired stamp.
+    Record,
 }
 
 /// Reads a log, choosing the reader from the file name and content (a `.bag` file or one

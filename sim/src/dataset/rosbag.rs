@@ -4,9 +4,9 @@
 //! [`super::ros1`].
 //!
 //! Ordering: each topic's messages are put in `header.seq` order (the intel bag's seq is the
-//! original log order), then all events are merged by stamp, which is the order the engine
-//! needs. How many stamps ran backwards in seq order is reported in
-//! [`LogMeta::out_of_order_stamps`].
+//! original log order) and stamps that run backwards in that order are counted
+//! ([`LogMeta::out_of_order_stamps`]); then, per [`super::EventOrder`], events are merged by
+//! their stamps, or kept in seq order with repaired stamps.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -14,7 +14,7 @@ use std::path::Path;
 use ::rosbag::{ChunkRecord, MessageRecord, RosBag};
 use meshslam_slam::{LaserScanInput, OdometryInput, Pose2};
 
-use super::log::{LogFormat, LogMeta, SensorEvent, SensorLog, sort_by_stamp};
+use super::log::{self, LogFormat, LogMeta, SensorLog};
 use super::ros1::{self, Transform};
 use super::{DatasetError, ReadOptions};
 
@@ -113,7 +113,7 @@ pub fn read_bag(path: &Path, options: ReadOptions) -> Result<SensorLog, DatasetE
             }
         }
     }
-    assemble(raw, meta, path)
+    assemble(raw, meta, path, options.order)
 }
 
 /// Reads the bag header record and checks that the index section it points to lies inside
@@ -221,32 +221,25 @@ fn static_chain(
     None
 }
 
-fn assemble(mut raw: Raw, mut meta: LogMeta, path: &Path) -> Result<SensorLog, DatasetError> {
+fn assemble(
+    mut raw: Raw,
+    mut meta: LogMeta,
+    path: &Path,
+    order: super::EventOrder,
+) -> Result<SensorLog, DatasetError> {
     raw.scans.sort_by_key(|(seq, _)| *seq);
     raw.odoms.sort_by_key(|(seq, _)| *seq);
-    let backwards = |stamps: &mut dyn Iterator<Item = u64>| {
-        let mut last = 0;
-        let mut n = 0;
-        for s in stamps {
-            if s < last {
-                n += 1;
-            }
-            last = s;
-        }
-        n
-    };
-    meta.out_of_order_stamps = backwards(&mut raw.scans.iter().map(|(_, s)| s.header.stamp_ns))
-        + backwards(&mut raw.odoms.iter().map(|(_, o)| o.header.stamp_ns));
-
     let robot_frame = raw.odom_child_frames.first().cloned();
     let mut mounts: HashMap<String, Pose2> = HashMap::new();
-    let mut events = Vec::with_capacity(raw.scans.len() + raw.odoms.len());
-    for (_, o) in raw.odoms {
-        events.push(SensorEvent::Odometry(OdometryInput {
+    let odometry: Vec<OdometryInput> = raw
+        .odoms
+        .into_iter()
+        .map(|(_, o)| OdometryInput {
             stamp_ns: o.header.stamp_ns,
             odom_from_robot: Pose2::new(o.x_m, o.y_m, o.yaw_rad),
-        }));
-    }
+        })
+        .collect();
+    let mut scans = Vec::with_capacity(raw.scans.len());
     for (_, s) in raw.scans {
         let robot_from_laser = match mounts.get(&s.header.frame_id) {
             Some(m) => *m,
@@ -281,16 +274,14 @@ fn assemble(mut raw: Raw, mut meta: LogMeta, path: &Path) -> Result<SensorLog, D
                 ),
             });
         }
-        events.push(SensorEvent::Laser(LaserScanInput {
+        scans.push(LaserScanInput {
             stamp_ns: s.header.stamp_ns,
             angle_min_rad: f64::from(s.angle_min_rad),
             angle_increment_rad: f64::from(s.angle_increment_rad),
             range_max_m: f64::from(s.range_max_m),
             ranges_m: s.ranges_m,
             robot_from_laser,
-        }));
+        });
     }
-    sort_by_stamp(&mut events);
-    meta.count(&events);
-    Ok(SensorLog { events, meta })
+    Ok(log::assemble(odometry, scans, meta, order))
 }

@@ -175,7 +175,7 @@ pub struct RelationReport {
     pub errors: Vec<RelationError>,
 }
 
-/// A trajectory as the metric sees it: stamps strictly increasing (the caller sorts).
+/// A trajectory as the metric sees it: one stamp per pose, in any order.
 #[derive(Debug, Clone, Copy)]
 pub struct Stamped<'a> {
     pub stamps_ns: &'a [u64],
@@ -205,15 +205,21 @@ pub fn evaluate(
     relations: &[Relation],
     tolerance_ns: u64,
 ) -> RelationReport {
+    // Stamps sorted with their pose index (logs like intel have stamps out of order).
+    let mut order: Vec<usize> =
+        (0..trajectory.stamps_ns.len().min(trajectory.poses.len())).collect();
+    order.sort_by_key(|&i| trajectory.stamps_ns[i]);
+    let sorted: Vec<u64> = order.iter().map(|&i| trajectory.stamps_ns[i]).collect();
     let mut errors = Vec::with_capacity(relations.len());
     let mut max_gap_ns = 0u64;
     for r in relations {
-        let (Some((i1, g1)), Some((i2, g2))) = (
-            nearest(trajectory.stamps_ns, r.t1_ns, tolerance_ns),
-            nearest(trajectory.stamps_ns, r.t2_ns, tolerance_ns),
+        let (Some((j1, g1)), Some((j2, g2))) = (
+            nearest(&sorted, r.t1_ns, tolerance_ns),
+            nearest(&sorted, r.t2_ns, tolerance_ns),
         ) else {
             continue;
         };
+        let (i1, i2) = (order[j1], order[j2]);
         max_gap_ns = max_gap_ns.max(g1).max(g2);
         let est = trajectory.poses[i1].between(&trajectory.poses[i2]);
         let gt = r.t1_from_t2;

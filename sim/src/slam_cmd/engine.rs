@@ -37,13 +37,21 @@ pub(super) fn run(
         }
     }
     slam.finish();
-    let (stamps_ns, poses): (Vec<u64>, Vec<_>) = slam.trajectory().into_iter().unzip();
+    let (engine_stamps_ns, poses): (Vec<u64>, Vec<_>) = slam.trajectory().into_iter().unzip();
     anyhow::ensure!(
         poses.len() == log.meta.num_scans,
         "engine returned {} poses for {} scans",
         poses.len(),
         log.meta.num_scans
     );
+    // One node per scan, in input order: the engine saw repaired stamps, the outputs carry
+    // the log's own.
+    let input_stamps: Vec<u64> = log.scans().map(|s| s.stamp_ns).collect();
+    anyhow::ensure!(
+        engine_stamps_ns == input_stamps,
+        "engine trajectory is not one node per scan in input order"
+    );
+    let stamps_ns = log.scan_stamps_ns.clone();
     let grid = slam.render_map(resolution_m);
     let s = slam.stats();
     let stats = serde_json::json!({

@@ -16,7 +16,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use meshslam_slam::{OdometryInput, Pose2};
 
-use crate::dataset::{self, LogMeta, ReadOptions, SensorEvent, SensorLog};
+use crate::dataset::{self, EventOrder, LogMeta, ReadOptions, SensorEvent, SensorLog};
 use crate::metrics::relations::{self, RelationReport, Stamped};
 use crate::output;
 
@@ -43,6 +43,9 @@ pub struct SlamArgs {
     /// Largest gap between a relation stamp and a trajectory stamp that still matches, ms.
     #[arg(long, default_value_t = 10.0)]
     pub match_tolerance_ms: f64,
+    /// Event order for logs whose stamps run backwards in record order.
+    #[arg(long, value_enum, default_value_t = EventOrder::Stamp)]
+    pub order: EventOrder,
     /// Engine parameters (TOML, the format of crates/slam/config/default.toml); default:
     /// the shipped defaults.
     #[arg(long)]
@@ -104,10 +107,11 @@ fn run_odometry_only(
         log.meta.source.display()
     );
     let mut out = TrajectoryResult::default();
-    for scan in log.scans() {
+    // Interpolate at the (repaired) stamps the events carry; report the log's own stamps.
+    for (scan, &stamp_ns) in log.scans().zip(&log.scan_stamps_ns) {
         let pose = odometry::interpolate(&odometry, scan.stamp_ns)
             .context("odometry interpolation failed")?;
-        out.stamps_ns.push(scan.stamp_ns);
+        out.stamps_ns.push(stamp_ns);
         out.poses.push(pose);
         bar.inc(1);
     }
@@ -163,6 +167,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         &args.input,
         ReadOptions {
             skip_malformed: args.skip_malformed,
+            order: args.order,
         },
     )?;
     if let Some(n) = args.max_scans {
