@@ -28,7 +28,9 @@ const TILE_CELLS: usize = (TILE_SIDE * TILE_SIDE) as usize;
 pub const DEFAULT_MAX_EXTENT_CELLS: u32 = 8192;
 
 /// Integer index of a grid cell.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize,
+)]
 pub struct CellIndex {
     pub x: i32,
     pub y: i32,
@@ -50,7 +52,10 @@ pub struct CellBounds {
 
 impl CellBounds {
     /// The empty rectangle.
-    pub const EMPTY: Self = Self { min: CellIndex::new(0, 0), max: CellIndex::new(-1, -1) };
+    pub const EMPTY: Self = Self {
+        min: CellIndex::new(0, 0),
+        max: CellIndex::new(-1, -1),
+    };
 
     #[must_use]
     pub fn is_empty(&self) -> bool {
@@ -60,13 +65,21 @@ impl CellBounds {
     /// Width in cells (0 when empty).
     #[must_use]
     pub fn width(&self) -> u32 {
-        if self.is_empty() { 0 } else { (self.max.x - self.min.x + 1).unsigned_abs() }
+        if self.is_empty() {
+            0
+        } else {
+            (self.max.x - self.min.x + 1).unsigned_abs()
+        }
     }
 
     /// Height in cells (0 when empty).
     #[must_use]
     pub fn height(&self) -> u32 {
-        if self.is_empty() { 0 } else { (self.max.y - self.min.y + 1).unsigned_abs() }
+        if self.is_empty() {
+            0
+        } else {
+            (self.max.y - self.min.y + 1).unsigned_abs()
+        }
     }
 
     #[must_use]
@@ -90,17 +103,28 @@ impl CellBounds {
     }
 }
 
-/// One square block of cells (log-odds; 0.0 = unknown).
+/// One square block of cells: log-odds (0.0 = unknown) and, per cell, the running mean of
+/// the scan endpoints that fell into it (offset from the cell centre, metres, and a weight).
+/// The mean keeps the sub-cell position of walls, which the occupancy value alone loses: it
+/// is what makes GMapping's matcher accurate at 5 cm cells, and our refinement uses it too.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tile {
     log_odds: [f32; TILE_CELLS],
+    hit_mean: [[f32; 3]; TILE_CELLS],
 }
 
 impl Default for Tile {
     fn default() -> Self {
-        Self { log_odds: [0.0; TILE_CELLS] }
+        Self {
+            log_odds: [0.0; TILE_CELLS],
+            hit_mean: [[0.0; 3]; TILE_CELLS],
+        }
     }
 }
+
+/// Weight at which a cell's endpoint mean starts forgetting old endpoints (exponential
+/// averaging beyond it), so walls that moved are followed and f32 sums stay exact enough.
+const HIT_MEAN_MAX_WEIGHT: f32 = 64.0;
 
 /// A tiled log-odds occupancy grid with copy-on-write tiles (see the module docs).
 #[derive(Debug, Clone)]
@@ -168,14 +192,21 @@ impl OccupancyGrid {
                 }
             }
         }
-        if any { CellBounds { min, max } } else { CellBounds::EMPTY }
+        if any {
+            CellBounds { min, max }
+        } else {
+            CellBounds::EMPTY
+        }
     }
 
     /// The rectangle of cells this grid may ever hold (its growth bound).
     #[must_use]
     pub fn limits(&self) -> CellBounds {
         let h = self.half_extent_cells;
-        CellBounds { min: CellIndex::new(-h, -h), max: CellIndex::new(h - 1, h - 1) }
+        CellBounds {
+            min: CellIndex::new(-h, -h),
+            max: CellIndex::new(h - 1, h - 1),
+        }
     }
 
     /// Log-odds of occupancy; 0.0 for unknown cells.
@@ -205,7 +236,10 @@ impl OccupancyGrid {
     #[must_use]
     #[inline]
     pub fn cell_of(&self, x_m: f64, y_m: f64) -> CellIndex {
-        CellIndex::new(to_cell(x_m / self.resolution_m), to_cell(y_m / self.resolution_m))
+        CellIndex::new(
+            to_cell(x_m / self.resolution_m),
+            to_cell(y_m / self.resolution_m),
+        )
     }
 
     /// Centre of the cell, in metres, in the grid's own frame.
@@ -244,6 +278,17 @@ impl OccupancyGrid {
         shared
     }
 
+    /// Identities of the allocated tiles (addresses of their shared allocations): equal ids
+    /// in two grids mean one tile in memory. For memory accounting and tests.
+    #[must_use]
+    pub fn tile_ids(&self) -> Vec<usize> {
+        self.tiles
+            .iter()
+            .flatten()
+            .map(|t| Arc::as_ptr(t) as usize)
+            .collect()
+    }
+
     /// Updates dropped because they fell outside the growth bound.
     #[must_use]
     pub fn clipped_updates(&self) -> u64 {
@@ -260,8 +305,46 @@ impl OccupancyGrid {
         let v = &mut tile.log_odds[cell_offset(cell)];
         // A cell that reaches exactly 0.0 would read as unknown; nudge it.
         let nv = (*v + delta).clamp(min, max);
-        *v = if nv == 0.0 { f32::EPSILON.copysign(delta) } else { nv };
+        *v = if nv == 0.0 {
+            f32::EPSILON.copysign(delta)
+        } else {
+            nv
+        };
         true
+    }
+
+    /// Adds a scan endpoint at `(x_m, y_m)` (grid frame) to its cell's endpoint mean.
+    pub fn add_hit_point(&mut self, x_m: f64, y_m: f64) {
+        let cell = self.cell_of(x_m, y_m);
+        let (cx, cy) = self.cell_center_m(cell);
+        let Some(tile) = self.tile_mut(cell) else {
+            return;
+        };
+        let m = &mut tile.hit_mean[cell_offset(cell)];
+        if m[2] >= HIT_MEAN_MAX_WEIGHT {
+            let k = (HIT_MEAN_MAX_WEIGHT - 1.0) / m[2];
+            m[0] *= k;
+            m[1] *= k;
+            m[2] *= k;
+        }
+        m[0] += (x_m - cx) as f32;
+        m[1] += (y_m - cy) as f32;
+        m[2] += 1.0;
+    }
+
+    /// Mean position (grid frame, metres) of the endpoints that fell into an occupied cell
+    /// (log-odds > 0); None for free, unknown or never-hit cells.
+    #[must_use]
+    #[inline]
+    pub fn hit_mean_m(&self, cell: CellIndex) -> Option<(f64, f64)> {
+        let tile = self.tile(cell)?;
+        let i = cell_offset(cell);
+        let m = tile.hit_mean[i];
+        if tile.log_odds[i] <= 0.0 || m[2] <= 0.0 {
+            return None;
+        }
+        let (cx, cy) = self.cell_center_m(cell);
+        Some((cx + f64::from(m[0] / m[2]), cy + f64::from(m[1] / m[2])))
     }
 
     /// Visits every allocated cell that is known, with its log-odds.
@@ -276,7 +359,10 @@ impl OccupancyGrid {
                 for (i, &l) in tile.log_odds.iter().enumerate() {
                     if l != 0.0 {
                         let i = i as i32;
-                        f(CellIndex::new(bx + (i & TILE_MASK), by + (i >> TILE_BITS)), l);
+                        f(
+                            CellIndex::new(bx + (i & TILE_MASK), by + (i >> TILE_BITS)),
+                            l,
+                        );
                     }
                 }
             }
@@ -285,7 +371,8 @@ impl OccupancyGrid {
 
     #[inline]
     fn tile(&self, cell: CellIndex) -> Option<&Tile> {
-        self.tile_at(cell.x >> TILE_BITS, cell.y >> TILE_BITS).map(|t| &**t)
+        self.tile_at(cell.x >> TILE_BITS, cell.y >> TILE_BITS)
+            .map(|t| &**t)
     }
 
     #[inline]
@@ -309,7 +396,9 @@ impl OccupancyGrid {
         let tx = gx - self.origin_tile_x;
         let ty = gy - self.origin_tile_y;
         let slot = &mut self.tiles[(ty * self.width_tiles + tx) as usize];
-        Some(Arc::make_mut(slot.get_or_insert_with(|| Arc::new(Tile::default()))))
+        Some(Arc::make_mut(
+            slot.get_or_insert_with(|| Arc::new(Tile::default())),
+        ))
     }
 
     /// Grows the tile array (not the tiles) to cover the tile rectangle, clipped to the
@@ -337,7 +426,8 @@ impl OccupancyGrid {
         }
         const SLACK: i32 = 2;
         let limit = self.half_extent_cells >> TILE_BITS;
-        let (mut nx0, mut ny0, mut nx1, mut ny1) = (min_x - SLACK, min_y - SLACK, max_x + SLACK, max_y + SLACK);
+        let (mut nx0, mut ny0, mut nx1, mut ny1) =
+            (min_x - SLACK, min_y - SLACK, max_x + SLACK, max_y + SLACK);
         if self.width_tiles > 0 {
             nx0 = nx0.min(self.origin_tile_x);
             ny0 = ny0.min(self.origin_tile_y);

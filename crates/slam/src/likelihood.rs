@@ -1,8 +1,10 @@
 //! The scan likelihood used for matching and for particle weights: the occupancy
 //! probability of the sub-map at each scan point, read per cell (correlative search) or
 //! bicubically interpolated with its gradient (refinement), as Cartographer's scan matchers
-//! do. Unknown cells read as `unknown_probability` (a point in unexplored space is weak
-//! evidence, not neutral).
+//! do, with one change: free cells read like unknown ones (`floor_probability`). Otherwise a
+//! wall has free cells on the robot's side and unknown cells behind it, the interpolated
+//! ridge is lopsided, and refinement drags every scan a fraction of a cell toward the robot
+//! (measured: 2.6 cm on a synthetic room after four scans).
 
 use crate::grid::{CellIndex, OccupancyGrid};
 use std::sync::LazyLock;
@@ -26,15 +28,21 @@ static SIGMOID: LazyLock<Vec<f32>> = LazyLock::new(|| {
 #[derive(Debug, Clone, Copy)]
 pub struct ProbabilityView<'a> {
     grid: &'a OccupancyGrid,
-    unknown_probability: f32,
+    floor_probability: f32,
     table: &'a [f32],
     inv_resolution: f64,
 }
 
 impl<'a> ProbabilityView<'a> {
     #[must_use]
-    pub fn new(grid: &'a OccupancyGrid, unknown_probability: f32) -> Self {
-        Self { grid, unknown_probability, table: &SIGMOID, inv_resolution: 1.0 / grid.resolution_m() }
+    /// `floor_probability` is read for unknown and free cells (log-odds ≤ 0).
+    pub fn new(grid: &'a OccupancyGrid, floor_probability: f32) -> Self {
+        Self {
+            grid,
+            floor_probability,
+            table: &SIGMOID,
+            inv_resolution: 1.0 / grid.resolution_m(),
+        }
     }
 
     #[must_use]
@@ -42,13 +50,13 @@ impl<'a> ProbabilityView<'a> {
         self.grid
     }
 
-    /// Probability of the cell (unknown -> `unknown_probability`).
+    /// Occupancy probability of the cell; `floor_probability` for unknown and free cells.
     #[must_use]
     #[inline]
     pub fn cell(&self, x: i32, y: i32) -> f32 {
         let l = self.grid.log_odds(CellIndex::new(x, y));
-        if l == 0.0 {
-            return self.unknown_probability;
+        if l <= 0.0 {
+            return self.floor_probability;
         }
         let i = ((l + TABLE_RANGE) * TABLE_SCALE) as isize;
         self.table[i.clamp(0, TABLE_SIZE as isize - 1) as usize]
@@ -98,14 +106,54 @@ fn cubic(p: [f64; 4], t: f64) -> (f64, f64) {
     let b = p[0] - 2.5 * p[1] + 2.0 * p[2] - 0.5 * p[3];
     let c = -0.5 * p[0] + 0.5 * p[2];
     let d = p[1];
-    (((a * t + b) * t + c) * t + d, (3.0 * a * t + 2.0 * b) * t + c)
+    (
+        ((a * t + b) * t + c) * t + d,
+        (3.0 * a * t + 2.0 * b) * t + c,
+    )
 }
 
-/// Log-likelihood of scan points (grid frame, metres) under the view: Σ ln max(p, floor),
-/// p bicubically interpolated.
+/// The nearest endpoint mean of an occupied cell within `radius_cells` cells (Chebyshev) of
+/// the cell containing `(x_m, y_m)`: `(mean_x, mean_y, squared distance)`.
 #[must_use]
-pub fn log_likelihood(view: &ProbabilityView<'_>, points_grid_m: impl Iterator<Item = (f64, f64)>, floor: f64) -> f64 {
-    points_grid_m.map(|(x, y)| view.interpolate(x, y).0.max(floor).ln()).sum()
+#[inline]
+pub fn nearest_hit_mean(
+    grid: &OccupancyGrid,
+    x_m: f64,
+    y_m: f64,
+    radius_cells: i32,
+) -> Option<(f64, f64, f64)> {
+    let c = grid.cell_of(x_m, y_m);
+    let mut best: Option<(f64, f64, f64)> = None;
+    for dy in -radius_cells..=radius_cells {
+        for dx in -radius_cells..=radius_cells {
+            if let Some((mx, my)) = grid.hit_mean_m(CellIndex::new(c.x + dx, c.y + dy)) {
+                let d2 = (mx - x_m) * (mx - x_m) + (my - y_m) * (my - y_m);
+                if best.is_none_or(|b| d2 < b.2) {
+                    best = Some((mx, my, d2));
+                }
+            }
+        }
+    }
+    best
+}
+
+/// GMapping-style endpoint log-likelihood of scan points (grid frame, metres): each point
+/// contributes -min(d², d_max²) / 2σ², d the distance to the nearest endpoint mean.
+#[must_use]
+pub fn endpoint_log_likelihood(
+    grid: &OccupancyGrid,
+    points_grid_m: impl Iterator<Item = (f64, f64)>,
+    sigma_m: f64,
+    radius_cells: i32,
+) -> f64 {
+    let d_max = (f64::from(radius_cells) + 0.5) * grid.resolution_m();
+    let d2_max = d_max * d_max;
+    let k = -0.5 / (sigma_m * sigma_m);
+    points_grid_m
+        .map(|(x, y)| {
+            k * nearest_hit_mean(grid, x, y, radius_cells).map_or(d2_max, |n| n.2.min(d2_max))
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -116,13 +164,18 @@ mod tests {
     #[test]
     fn table_matches_sigmoid() {
         let mut g = OccupancyGrid::new(0.1);
-        for (i, l) in [-3.0f32, -0.4, 0.3, 1.0, 2.5, 20.0].iter().enumerate() {
+        for (i, l) in [0.01f32, 0.3, 1.0, 2.5, 20.0].iter().enumerate() {
             let c = CellIndex::new(i as i32, 0);
             g.update_log_odds(c, *l, -30.0, 30.0);
             let v = ProbabilityView::new(&g, 0.1);
-            assert!((v.cell(c.x, c.y) - g.probability(c)).abs() < 2e-3, "l = {l}");
+            assert!(
+                (v.cell(c.x, c.y) - g.probability(c)).abs() < 2e-3,
+                "l = {l}"
+            );
         }
-        assert_eq!(ProbabilityView::new(&g, 0.1).cell(100, 100), 0.1);
+        g.update_log_odds(CellIndex::new(50, 0), -1.0, -30.0, 30.0);
+        assert_eq!(ProbabilityView::new(&g, 0.1).cell(100, 100), 0.1, "unknown");
+        assert_eq!(ProbabilityView::new(&g, 0.1).cell(50, 0), 0.1, "free");
     }
 
     #[test]
@@ -130,7 +183,12 @@ mod tests {
         let mut g = OccupancyGrid::new(0.1);
         for x in -5..5 {
             for y in -5..5 {
-                g.update_log_odds(CellIndex::new(x, y), 0.1 * x as f32 + 0.05 * y as f32 + 0.01, -30.0, 30.0);
+                g.update_log_odds(
+                    CellIndex::new(x, y),
+                    0.1 * x as f32 + 0.05 * y as f32 + 0.8,
+                    -30.0,
+                    30.0,
+                );
             }
         }
         let v = ProbabilityView::new(&g, 0.1);
@@ -140,6 +198,9 @@ mod tests {
         let (_, gx, gy) = v.interpolate(x, y);
         let nx = (v.interpolate(x + h, y).0 - v.interpolate(x - h, y).0) / (2.0 * h);
         let ny = (v.interpolate(x, y + h).0 - v.interpolate(x, y - h).0) / (2.0 * h);
-        assert!((gx - nx).abs() < 1e-4 && (gy - ny).abs() < 1e-4, "{gx} {nx} {gy} {ny}");
+        assert!(
+            (gx - nx).abs() < 1e-4 && (gy - ny).abs() < 1e-4,
+            "{gx} {nx} {gy} {ny}"
+        );
     }
 }

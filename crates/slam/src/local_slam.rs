@@ -16,7 +16,8 @@ use crate::grid::InsertionModel;
 use crate::matching::MatchingOptions;
 use crate::motion::{GyroIntegrator, MotionModelOptions, OdometryBuffer};
 use crate::particle_filter::{
-    Particle, ParticleFilterOptions, StepInput, effective_sample_size, normalized_weights, systematic_resample,
+    Particle, ParticleFilterOptions, StepInput, effective_sample_size, normalized_weights,
+    systematic_resample,
 };
 use crate::pose::Pose2;
 use crate::scan::{RangeScan, ScanOptions};
@@ -39,7 +40,11 @@ pub struct MotionFilterOptions {
 
 impl Default for MotionFilterOptions {
     fn default() -> Self {
-        Self { max_distance_m: 0.1, max_angle_rad: 0.05, max_time_s: 5.0 }
+        Self {
+            max_distance_m: 0.1,
+            max_angle_rad: 0.05,
+            max_time_s: 5.0,
+        }
     }
 }
 
@@ -61,7 +66,12 @@ impl Default for SonarOptions {
             enabled: true,
             max_range_m: 3.0,
             rays_per_cone: 5,
-            insertion: InsertionModel { hit_log_odds: 0.1, miss_log_odds: -0.04, min_log_odds: -2.0, max_log_odds: 2.44 },
+            insertion: InsertionModel {
+                hit_log_odds: 0.1,
+                miss_log_odds: -0.04,
+                min_log_odds: -2.0,
+                max_log_odds: 2.44,
+            },
         }
     }
 }
@@ -240,12 +250,23 @@ impl LocalSlam {
                     let submap_from_sonar = submap_from_robot.compose(&robot_from_sonar);
                     let mut misses = Vec::with_capacity(rays as usize);
                     for k in 0..rays {
-                        let a = if rays == 1 { 0.0 } else { -half + 2.0 * half * f64::from(k) / f64::from(rays - 1) };
+                        let a = if rays == 1 {
+                            0.0
+                        } else {
+                            -half + 2.0 * half * f64::from(k) / f64::from(rays - 1)
+                        };
                         let free = (r - resolution).max(0.0);
-                        misses.push(submap_from_sonar.transform_point(free * a.cos(), free * a.sin()));
+                        misses.push(
+                            submap_from_sonar.transform_point(free * a.cos(), free * a.sin()),
+                        );
                     }
                     let hit = submap_from_sonar.transform_point(r, 0.0);
-                    submap.grid.insert_rays((submap_from_sonar.x_m, submap_from_sonar.y_m), &[hit], &misses, &opts.insertion);
+                    submap.grid.insert_rays(
+                        (submap_from_sonar.x_m, submap_from_sonar.y_m),
+                        &[hit],
+                        &misses,
+                        &opts.insertion,
+                    );
                 }
             }
         }
@@ -260,7 +281,9 @@ impl LocalSlam {
         self.stats.scans += 1;
         let odom_now = self.odometry.at(input.stamp_ns);
         let Some(last) = self.last else {
-            self.particles = (0..self.options.particles.num_particles.max(1)).map(|_| Particle::new(Pose2::IDENTITY)).collect();
+            self.particles = (0..self.options.particles.num_particles.max(1))
+                .map(|_| Particle::new(Pose2::IDENTITY))
+                .collect();
             self.gyro.take(0);
             return self.process(index, scan, Pose2::IDENTITY, odom_now, true);
         };
@@ -270,7 +293,9 @@ impl LocalSlam {
         };
         let dt_s = input.stamp_ns.saturating_sub(last.stamp_ns) as f64 * 1e-9;
         let mf = &self.options.motion_filter;
-        let moved = delta.translation_norm_m() > mf.max_distance_m || delta.theta_rad.abs() > mf.max_angle_rad || dt_s > mf.max_time_s;
+        let moved = delta.translation_norm_m() > mf.max_distance_m
+            || delta.theta_rad.abs() > mf.max_angle_rad
+            || dt_s > mf.max_time_s;
         if !moved {
             let anchor = last.node_index;
             self.pending.push(PendingNode {
@@ -292,7 +317,14 @@ impl LocalSlam {
         self.process(index, scan, delta, odom_now, false)
     }
 
-    fn process(&mut self, index: u32, scan: Arc<RangeScan>, delta: Pose2, odom_now: Option<Pose2>, first: bool) -> LocalSlamOutput {
+    fn process(
+        &mut self,
+        index: u32,
+        scan: Arc<RangeScan>,
+        delta: Pose2,
+        odom_now: Option<Pose2>,
+        first: bool,
+    ) -> LocalSlamOutput {
         self.stats.processed_scans += 1;
         let half = (self.options.submaps.num_range_data / 2).max(1);
         let new_submap = match self.particles.first().and_then(|p| p.submaps.last()) {
@@ -321,21 +353,39 @@ impl LocalSlam {
         let step_seed: u64 = self.rng.random();
         if first {
             // The first scan defines the local frame: no motion, no noise.
-            let zero = MotionModelOptions { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, min_translation_sigma_m: 0.0, min_rotation_sigma_rad: 0.0, gyro_weight: 0.0 };
-            let step = StepInput { motion: &zero, ..step };
+            let zero = MotionModelOptions {
+                alpha1: 0.0,
+                alpha2: 0.0,
+                alpha3: 0.0,
+                alpha4: 0.0,
+                min_translation_sigma_m: 0.0,
+                min_rotation_sigma_rad: 0.0,
+                gyro_weight: 0.0,
+            };
+            let step = StepInput {
+                motion: &zero,
+                ..step
+            };
             let mut rng = ChaCha8Rng::seed_from_u64(step_seed);
             for p in &mut self.particles {
                 p.step(&step, &mut rng);
             }
         } else {
-            self.particles.par_iter_mut().enumerate().for_each(|(i, p)| {
-                let mut rng = ChaCha8Rng::seed_from_u64(step_seed);
-                rng.set_stream(i as u64);
-                p.step(&step, &mut rng);
-            });
+            self.particles
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, p)| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(step_seed);
+                    rng.set_stream(i as u64);
+                    p.step(&step, &mut rng);
+                });
         }
         let stamp = scan.stamp_ns;
-        let submaps: Vec<SubmapIndex> = self.particles.first().map(|p| p.submaps.iter().map(|s| s.id).collect()).unwrap_or_default();
+        let submaps: Vec<SubmapIndex> = self
+            .particles
+            .first()
+            .map(|p| p.submaps.iter().map(|s| s.id).collect())
+            .unwrap_or_default();
         self.pending.push(PendingNode {
             index,
             stamp_ns: stamp,
@@ -345,14 +395,22 @@ impl LocalSlam {
             anchor: index,
             anchor_from_robot: Pose2::IDENTITY,
         });
-        self.last = Some(Processed { node_index: index, stamp_ns: stamp, odom_from_robot: odom_now });
+        self.last = Some(Processed {
+            node_index: index,
+            stamp_ns: stamp,
+            odom_from_robot: odom_now,
+        });
         self.maybe_resample();
         let finished = self
             .particles
             .first()
             .and_then(|p| p.submaps.first())
             .is_some_and(|s| s.num_scans >= self.options.submaps.num_range_data);
-        if finished { self.commit(1) } else { LocalSlamOutput::default() }
+        if finished {
+            self.commit(1)
+        } else {
+            LocalSlamOutput::default()
+        }
     }
 
     fn maybe_resample(&mut self) {
@@ -403,7 +461,11 @@ impl LocalSlam {
             cur = n.parent.as_deref();
         }
         poses.reverse();
-        let mut anchors = self.committed_anchor.into_iter().chain(poses.iter().copied()).collect::<Vec<_>>();
+        let mut anchors = self
+            .committed_anchor
+            .into_iter()
+            .chain(poses.iter().copied())
+            .collect::<Vec<_>>();
         anchors.sort_by_key(|a| a.0);
         for node in self.pending.drain(..) {
             let anchor_pose = anchors
@@ -450,7 +512,10 @@ impl LocalSlam {
         let Some(p) = self.particles.get(self.best_index()) else {
             return Pose2::IDENTITY;
         };
-        let delta = match (self.last.and_then(|l| l.odom_from_robot), self.odometry.latest()) {
+        let delta = match (
+            self.last.and_then(|l| l.odom_from_robot),
+            self.odometry.latest(),
+        ) {
             (Some(a), Some(b)) => a.between(&b),
             _ => Pose2::IDENTITY,
         };
@@ -460,6 +525,9 @@ impl LocalSlam {
     /// Snapshot of the best particle's active sub-maps (for live display).
     #[must_use]
     pub fn active_submaps(&self) -> Vec<Arc<Submap>> {
-        self.particles.get(self.best_index()).map(|p| p.submaps.iter().cloned().map(Arc::new).collect()).unwrap_or_default()
+        self.particles
+            .get(self.best_index())
+            .map(|p| p.submaps.iter().cloned().map(Arc::new).collect())
+            .unwrap_or_default()
     }
 }

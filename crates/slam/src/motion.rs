@@ -55,7 +55,11 @@ struct Decomposed {
 fn decompose(delta: &Pose2) -> Decomposed {
     let trans = delta.translation_norm_m();
     if trans < 1e-4 {
-        return Decomposed { rot1: 0.0, trans: 0.0, rot2: delta.theta_rad };
+        return Decomposed {
+            rot1: 0.0,
+            trans: 0.0,
+            rot2: delta.theta_rad,
+        };
     }
     let mut rot1 = delta.y_m.atan2(delta.x_m);
     let mut t = trans;
@@ -63,7 +67,11 @@ fn decompose(delta: &Pose2) -> Decomposed {
         rot1 = normalize_angle(rot1 + std::f64::consts::PI);
         t = -trans;
     }
-    Decomposed { rot1, trans: t, rot2: normalize_angle(delta.theta_rad - rot1) }
+    Decomposed {
+        rot1,
+        trans: t,
+        rot2: normalize_angle(delta.theta_rad - rot1),
+    }
 }
 
 impl MotionModelOptions {
@@ -72,9 +80,12 @@ impl MotionModelOptions {
         let d = decompose(delta);
         let t2 = d.trans * d.trans;
         let n = |rng: &mut dyn rand::RngCore| -> f64 { StandardNormal.sample(rng) };
-        let s_rot1 = (self.alpha1 * d.rot1 * d.rot1 + self.alpha2 * t2).sqrt() + self.min_rotation_sigma_rad;
-        let s_trans = (self.alpha3 * t2 + self.alpha4 * (d.rot1 * d.rot1 + d.rot2 * d.rot2)).sqrt() + self.min_translation_sigma_m;
-        let s_rot2 = (self.alpha1 * d.rot2 * d.rot2 + self.alpha2 * t2).sqrt() + self.min_rotation_sigma_rad;
+        let s_rot1 =
+            (self.alpha1 * d.rot1 * d.rot1 + self.alpha2 * t2).sqrt() + self.min_rotation_sigma_rad;
+        let s_trans = (self.alpha3 * t2 + self.alpha4 * (d.rot1 * d.rot1 + d.rot2 * d.rot2)).sqrt()
+            + self.min_translation_sigma_m;
+        let s_rot2 =
+            (self.alpha1 * d.rot2 * d.rot2 + self.alpha2 * t2).sqrt() + self.min_rotation_sigma_rad;
         let rot1 = d.rot1 + s_rot1 * n(rng);
         let trans = d.trans + s_trans * n(rng);
         let rot2 = d.rot2 + s_rot2 * n(rng);
@@ -113,7 +124,10 @@ pub struct OdometryBuffer {
 impl OdometryBuffer {
     #[must_use]
     pub fn new(capacity: usize) -> Self {
-        Self { samples: VecDeque::with_capacity(capacity.min(4096)), capacity: capacity.max(2) }
+        Self {
+            samples: VecDeque::with_capacity(capacity.min(4096)),
+            capacity: capacity.max(2),
+        }
     }
 
     /// Adds a sample; samples older than the newest are ignored (input is in stamp order).
@@ -154,7 +168,11 @@ impl OdometryBuffer {
         }
         let (a, b) = (&self.samples[i - 1], &self.samples[i]);
         let span = (b.stamp_ns - a.stamp_ns) as f64;
-        let t = if span > 0.0 { (stamp_ns - a.stamp_ns) as f64 / span } else { 1.0 };
+        let t = if span > 0.0 {
+            (stamp_ns - a.stamp_ns) as f64 / span
+        } else {
+            1.0
+        };
         let (pa, pb) = (a.odom_from_robot, b.odom_from_robot);
         Some(Pose2::new(
             pa.x_m + t * (pb.x_m - pa.x_m),
@@ -188,7 +206,8 @@ impl GyroIntegrator {
     /// The heading change integrated since the previous call, if gyro data covered at least
     /// half of `interval_ns`; resets the accumulator.
     pub fn take(&mut self, interval_ns: u64) -> Option<f64> {
-        let out = (self.covered_ns > 0 && self.covered_ns.saturating_mul(2) >= interval_ns).then_some(self.yaw_rad);
+        let out = (self.covered_ns > 0 && self.covered_ns.saturating_mul(2) >= interval_ns)
+            .then_some(self.yaw_rad);
         self.yaw_rad = 0.0;
         self.covered_ns = 0;
         out
@@ -204,8 +223,14 @@ mod tests {
     #[test]
     fn interpolates_odometry() {
         let mut b = OdometryBuffer::new(10);
-        b.push(&OdometryInput { stamp_ns: 100, odom_from_robot: Pose2::new(0.0, 0.0, 3.0) });
-        b.push(&OdometryInput { stamp_ns: 200, odom_from_robot: Pose2::new(1.0, 2.0, -3.0) });
+        b.push(&OdometryInput {
+            stamp_ns: 100,
+            odom_from_robot: Pose2::new(0.0, 0.0, 3.0),
+        });
+        b.push(&OdometryInput {
+            stamp_ns: 200,
+            odom_from_robot: Pose2::new(1.0, 2.0, -3.0),
+        });
         let p = b.at(150).unwrap_or_default();
         assert!((p.x_m - 0.5).abs() < 1e-12 && (p.y_m - 1.0).abs() < 1e-12);
         // Interpolation takes the short way across ±π.
@@ -229,25 +254,45 @@ mod tests {
             sxx += (s.x_m - 0.5) * (s.x_m - 0.5);
         }
         let nf = f64::from(n);
-        assert!((sx / nf - 0.5).abs() < 0.01 && (sy / nf).abs() < 0.02 && (st / nf - 0.2).abs() < 0.01);
+        assert!(
+            (sx / nf - 0.5).abs() < 0.01 && (sy / nf).abs() < 0.02 && (st / nf - 0.2).abs() < 0.01
+        );
         let sd = (sxx / nf).sqrt();
         let (st_expected, _) = m.sigmas(&delta);
-        assert!(sd > 0.5 * st_expected && sd < 2.0 * st_expected, "{sd} vs {st_expected}");
+        assert!(
+            sd > 0.5 * st_expected && sd < 2.0 * st_expected,
+            "{sd} vs {st_expected}"
+        );
     }
 
     #[test]
     fn backwards_motion_stays_backwards() {
-        let m = MotionModelOptions { alpha1: 0.0, alpha2: 0.0, alpha3: 0.0, alpha4: 0.0, min_translation_sigma_m: 0.0, min_rotation_sigma_rad: 0.0, gyro_weight: 1.0 };
+        let m = MotionModelOptions {
+            alpha1: 0.0,
+            alpha2: 0.0,
+            alpha3: 0.0,
+            alpha4: 0.0,
+            min_translation_sigma_m: 0.0,
+            min_rotation_sigma_rad: 0.0,
+            gyro_weight: 1.0,
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let s = m.sample(&Pose2::new(-0.3, 0.01, 0.05), &mut rng);
-        assert!((s.x_m + 0.3).abs() < 1e-9 && (s.y_m - 0.01).abs() < 1e-9 && (s.theta_rad - 0.05).abs() < 1e-9);
+        assert!(
+            (s.x_m + 0.3).abs() < 1e-9
+                && (s.y_m - 0.01).abs() < 1e-9
+                && (s.theta_rad - 0.05).abs() < 1e-9
+        );
     }
 
     #[test]
     fn gyro_integrates() {
         let mut g = GyroIntegrator::default();
         for i in 0..=10u64 {
-            g.push(&GyroInput { stamp_ns: i * 100_000_000, yaw_rate_radps: 0.5 });
+            g.push(&GyroInput {
+                stamp_ns: i * 100_000_000,
+                yaw_rate_radps: 0.5,
+            });
         }
         let yaw = g.take(1_000_000_000).unwrap_or(f64::NAN);
         assert!((yaw - 0.5).abs() < 1e-9);

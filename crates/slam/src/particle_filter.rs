@@ -10,7 +10,7 @@
 //! η = ∫ p(z | x, m) p(x | x', u) dx.
 
 use crate::grid::InsertionModel;
-use crate::likelihood::{ProbabilityView, log_likelihood};
+use crate::likelihood::{ProbabilityView, endpoint_log_likelihood};
 use crate::matching::{MatchingOptions, match_scan, refine::det3, refine::solve3};
 use crate::motion::MotionModelOptions;
 use crate::pose::Pose2;
@@ -31,10 +31,8 @@ pub struct ParticleFilterOptions {
     /// Exponent applied to the scan likelihood (< 1 flattens it: scan points are not
     /// independent, and a full-strength product makes weights degenerate at once).
     pub likelihood_gain: f64,
-    /// Lower bound on a point's probability inside the log-likelihood.
-    pub likelihood_floor: f64,
-    /// Below this mean probability a match is distrusted: the particle follows the sampled
-    /// odometry instead.
+    /// Below this share of paired scan points a match is distrusted: the particle follows
+    /// the sampled odometry instead.
     pub min_match_score: f64,
     /// Scale of the scan information used for the proposal covariance (1 = the
     /// Gauss-Newton information as is; larger = wider proposal).
@@ -50,8 +48,7 @@ impl Default for ParticleFilterOptions {
             num_particles: 10,
             resample_threshold: 0.5,
             likelihood_gain: 0.1,
-            likelihood_floor: 0.05,
-            min_match_score: 0.15,
+            min_match_score: 0.3,
             proposal_variance_scale: 1.0,
             proposal_sample_scale: 1.0,
         }
@@ -96,7 +93,14 @@ pub struct Particle {
 impl Particle {
     #[must_use]
     pub fn new(local_from_robot: Pose2) -> Self {
-        Self { local_from_robot, log_weight: 0.0, submaps: Vec::new(), path: None, matched: 0, fallbacks: 0 }
+        Self {
+            local_from_robot,
+            log_weight: 0.0,
+            submaps: Vec::new(),
+            path: None,
+            matched: 0,
+            fallbacks: 0,
+        }
     }
 
     /// The pose this particle gave to node `node_index`, if still on its uncommitted path.
@@ -148,7 +152,12 @@ impl Particle {
             let view = ProbabilityView::new(&target.grid, input.matching.unknown_probability);
             let submap_from_local = target.local_from_submap.inverse();
             let predicted_in_submap = submap_from_local.compose(&predicted);
-            let m = match_scan(&view, &predicted_in_submap, input.match_points, input.matching);
+            let m = match_scan(
+                &view,
+                &predicted_in_submap,
+                input.match_points,
+                input.matching,
+            );
             if m.score >= input.filter.min_match_score {
                 let mode_in_submap = m.grid_from_robot;
                 // Proposal covariance: (I/c + Σ_motion⁻¹)⁻¹, in the sub-map frame.
@@ -163,16 +172,27 @@ impl Particle {
                 info[0][0] += 1.0 / (st * st);
                 info[1][1] += 1.0 / (st * st);
                 info[2][2] += 1.0 / (sr * sr);
-                let sampled = sample_gaussian(&mode_in_submap, &info, input.filter.proposal_sample_scale, rng);
-                let ll = log_likelihood(
-                    &view,
-                    input.match_points.iter().map(|p| mode_in_submap.transform_point(f64::from(p[0]), f64::from(p[1]))),
-                    input.filter.likelihood_floor,
+                let sampled = sample_gaussian(
+                    &mode_in_submap,
+                    &info,
+                    input.filter.proposal_sample_scale,
+                    rng,
+                );
+                let ll = endpoint_log_likelihood(
+                    &target.grid,
+                    input
+                        .match_points
+                        .iter()
+                        .map(|p| mode_in_submap.transform_point(f64::from(p[0]), f64::from(p[1]))),
+                    input.matching.refine.point_sigma_m,
+                    input.matching.refine.correspondence_radius_cells,
                 );
                 let mode_local = target.local_from_submap.compose(&mode_in_submap);
                 let log_det_cov = -det3(&info).max(1e-300).ln();
                 self.log_weight += input.filter.likelihood_gain * ll
-                    + input.motion.log_density(&input.delta, &predicted, &mode_local)
+                    + input
+                        .motion
+                        .log_density(&input.delta, &predicted, &mode_local)
                     + 0.5 * log_det_cov;
                 new_pose = Some(target.local_from_submap.compose(&sampled));
                 self.matched += 1;
@@ -184,17 +204,27 @@ impl Particle {
                 if !self.submaps.is_empty() {
                     self.fallbacks += 1;
                 }
-                self.local_from_robot.compose(&input.motion.sample(&input.delta, rng))
+                self.local_from_robot
+                    .compose(&input.motion.sample(&input.delta, rng))
             }
         };
         self.local_from_robot = pose;
         if let Some(id) = input.new_submap {
-            self.submaps.push(Submap::new(id, pose, input.resolution_m, input.max_extent_cells));
+            self.submaps.push(Submap::new(
+                id,
+                pose,
+                input.resolution_m,
+                input.max_extent_cells,
+            ));
         }
         for submap in &mut self.submaps {
             submap.insert_scan(&pose, input.scan, input.insertion);
         }
-        self.path = Some(Arc::new(PathNode { node_index: input.node_index, local_from_robot: pose, parent: self.path.take() }));
+        self.path = Some(Arc::new(PathNode {
+            node_index: input.node_index,
+            local_from_robot: pose,
+            parent: self.path.take(),
+        }));
     }
 }
 
@@ -241,7 +271,10 @@ fn sample_gaussian(mean: &Pose2, info: &[[f64; 3]; 3], scale: f64, rng: &mut imp
 /// Normalised weights from log-weights (max-shifted for stability).
 #[must_use]
 pub fn normalized_weights(log_weights: &[f64]) -> Vec<f64> {
-    let max = log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let max = log_weights
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
     if !max.is_finite() {
         return vec![1.0 / log_weights.len().max(1) as f64; log_weights.len()];
     }
@@ -316,14 +349,21 @@ mod tests {
             syy += p.y_m * p.y_m;
         }
         let (sx, sy) = ((sxx / f64::from(n)).sqrt(), (syy / f64::from(n)).sqrt());
-        assert!((sx - 0.01).abs() < 0.0008 && (sy - 0.005).abs() < 0.0004, "{sx} {sy}");
+        assert!(
+            (sx - 0.01).abs() < 0.0008 && (sy - 0.005).abs() < 0.0004,
+            "{sx} {sy}"
+        );
     }
 
     #[test]
     fn long_paths_drop_without_overflow() {
         let mut p = Particle::new(Pose2::IDENTITY);
         for i in 0..200_000 {
-            p.path = Some(Arc::new(PathNode { node_index: i, local_from_robot: Pose2::IDENTITY, parent: p.path.take() }));
+            p.path = Some(Arc::new(PathNode {
+                node_index: i,
+                local_from_robot: Pose2::IDENTITY,
+                parent: p.path.take(),
+            }));
         }
         assert_eq!(p.path_pose(199_999), Some(Pose2::IDENTITY));
         drop(p);

@@ -25,7 +25,12 @@ pub struct ScanOptions {
 
 impl Default for ScanOptions {
     fn default() -> Self {
-        Self { min_range_m: 0.1, max_range_m: 30.0, miss_range_m: 5.0, voxel_size_m: 0.025 }
+        Self {
+            min_range_m: 0.1,
+            max_range_m: 30.0,
+            miss_range_m: 5.0,
+            voxel_size_m: 0.025,
+        }
     }
 }
 
@@ -57,7 +62,9 @@ impl RangeScan {
                 continue;
             }
             if is_return && r <= options.max_range_m {
-                let (x, y) = input.robot_from_laser.transform_point(c * f64::from(r), s * f64::from(r));
+                let (x, y) = input
+                    .robot_from_laser
+                    .transform_point(c * f64::from(r), s * f64::from(r));
                 if options.voxel_size_m > 0.0 {
                     let inv = 1.0 / f64::from(options.voxel_size_m);
                     let key = ((x * inv).floor() as i32, (y * inv).floor() as i32);
@@ -116,9 +123,14 @@ mod tests {
     fn splits_hits_and_misses() {
         let s = RangeScan::from_input(&input(vec![2.0, 81.83, f32::NAN]), &ScanOptions::default());
         assert_eq!(s.hits_robot_m.len(), 1);
-        assert!((s.hits_robot_m[0][0] - 0.1).abs() < 1e-5 && (s.hits_robot_m[0][1] + 2.0).abs() < 1e-5);
+        assert!(
+            (s.hits_robot_m[0][0] - 0.1).abs() < 1e-5 && (s.hits_robot_m[0][1] + 2.0).abs() < 1e-5
+        );
         assert_eq!(s.misses_robot_m.len(), 2);
-        assert!((s.misses_robot_m[0][0] - 5.1).abs() < 1e-5, "no-return beam clipped to 5 m");
+        assert!(
+            (s.misses_robot_m[0][0] - 5.1).abs() < 1e-5,
+            "no-return beam clipped to 5 m"
+        );
     }
 
     #[test]

@@ -25,7 +25,10 @@ pub struct SubmapOptions {
 
 impl Default for SubmapOptions {
     fn default() -> Self {
-        Self { num_range_data: 90, max_extent_cells: 4096 }
+        Self {
+            num_range_data: 90,
+            max_extent_cells: 4096,
+        }
     }
 }
 
@@ -42,7 +45,12 @@ pub struct Submap {
 impl Submap {
     /// An empty sub-map anchored at `local_from_submap`.
     #[must_use]
-    pub fn new(id: SubmapIndex, local_from_submap: Pose2, resolution_m: f64, max_extent_cells: u32) -> Self {
+    pub fn new(
+        id: SubmapIndex,
+        local_from_submap: Pose2,
+        resolution_m: f64,
+        max_extent_cells: u32,
+    ) -> Self {
         Self {
             id,
             local_from_submap,
@@ -53,7 +61,12 @@ impl Submap {
     }
 
     /// Inserts a scan taken at `local_from_robot` (local frame) and counts it.
-    pub fn insert_scan(&mut self, local_from_robot: &Pose2, scan: &RangeScan, model: &InsertionModel) {
+    pub fn insert_scan(
+        &mut self,
+        local_from_robot: &Pose2,
+        scan: &RangeScan,
+        model: &InsertionModel,
+    ) {
         let submap_from_robot = self.local_from_submap.between(local_from_robot);
         self.grid.insert_scan(&submap_from_robot, scan, model);
         self.num_scans += 1;
@@ -66,7 +79,12 @@ mod tests {
 
     #[test]
     fn insertion_uses_the_submap_frame() {
-        let mut s = Submap::new(SubmapIndex(3), Pose2::new(10.0, 0.0, std::f64::consts::FRAC_PI_2), 0.05, 1024);
+        let mut s = Submap::new(
+            SubmapIndex(3),
+            Pose2::new(10.0, 0.0, std::f64::consts::FRAC_PI_2),
+            0.05,
+            1024,
+        );
         let scan = RangeScan {
             stamp_ns: 0,
             robot_from_laser: Pose2::IDENTITY,
@@ -74,7 +92,11 @@ mod tests {
             misses_robot_m: vec![],
         };
         // Robot at local (10, 0) facing +y: the hit is at local (10, 1) = sub-map (1, 0).
-        s.insert_scan(&Pose2::new(10.0, 0.0, std::f64::consts::FRAC_PI_2), &scan, &InsertionModel::default());
+        s.insert_scan(
+            &Pose2::new(10.0, 0.0, std::f64::consts::FRAC_PI_2),
+            &scan,
+            &InsertionModel::default(),
+        );
         assert!(s.grid.log_odds(s.grid.cell_of(1.0, 0.0)) > 0.0);
         assert_eq!(s.num_scans, 1);
     }

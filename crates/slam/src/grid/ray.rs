@@ -5,15 +5,30 @@
 /// given in cell units (cell `i` spans `[i, i+1)`), starting with the cell of the start
 /// point. The end cell is visited only when `include_end` is true.
 #[inline]
-pub fn for_each_ray_cell(x0: f64, y0: f64, x1: f64, y1: f64, include_end: bool, mut f: impl FnMut(i32, i32)) {
+pub fn for_each_ray_cell(
+    x0: f64,
+    y0: f64,
+    x1: f64,
+    y1: f64,
+    include_end: bool,
+    mut f: impl FnMut(i32, i32),
+) {
     let (mut cx, mut cy) = (super::to_cell(x0), super::to_cell(y0));
     let (ex, ey) = (super::to_cell(x1), super::to_cell(y1));
     let dx = x1 - x0;
     let dy = y1 - y0;
     let step_x = if dx > 0.0 { 1 } else { -1 };
     let step_y = if dy > 0.0 { 1 } else { -1 };
-    let t_delta_x = if dx == 0.0 { f64::INFINITY } else { 1.0 / dx.abs() };
-    let t_delta_y = if dy == 0.0 { f64::INFINITY } else { 1.0 / dy.abs() };
+    let t_delta_x = if dx == 0.0 {
+        f64::INFINITY
+    } else {
+        1.0 / dx.abs()
+    };
+    let t_delta_y = if dy == 0.0 {
+        f64::INFINITY
+    } else {
+        1.0 / dy.abs()
+    };
     let mut t_max_x = if dx > 0.0 {
         (f64::from(cx) + 1.0 - x0) * t_delta_x
     } else if dx < 0.0 {
@@ -63,9 +78,18 @@ mod tests {
 
     #[test]
     fn horizontal_and_vertical() {
-        assert_eq!(cells(0.5, 0.5, 3.5, 0.5, true), vec![(0, 0), (1, 0), (2, 0), (3, 0)]);
-        assert_eq!(cells(0.5, 0.5, 3.5, 0.5, false), vec![(0, 0), (1, 0), (2, 0)]);
-        assert_eq!(cells(0.5, 0.5, 0.5, -2.5, true), vec![(0, 0), (0, -1), (0, -2), (0, -3)]);
+        assert_eq!(
+            cells(0.5, 0.5, 3.5, 0.5, true),
+            vec![(0, 0), (1, 0), (2, 0), (3, 0)]
+        );
+        assert_eq!(
+            cells(0.5, 0.5, 3.5, 0.5, false),
+            vec![(0, 0), (1, 0), (2, 0)]
+        );
+        assert_eq!(
+            cells(0.5, 0.5, 0.5, -2.5, true),
+            vec![(0, 0), (0, -1), (0, -2), (0, -3)]
+        );
     }
 
     #[test]

@@ -48,25 +48,42 @@ pub struct CorrelativeResult {
 #[must_use]
 pub fn angular_step_rad(resolution_m: f64, range_m: f64) -> f64 {
     let d = range_m.max(resolution_m * 2.0);
-    (1.0 - resolution_m * resolution_m / (2.0 * d * d)).clamp(-1.0, 1.0).acos()
+    (1.0 - resolution_m * resolution_m / (2.0 * d * d))
+        .clamp(-1.0, 1.0)
+        .acos()
 }
 
 /// Searches around `initial` (grid frame). `points_robot_m` must not be empty.
 #[must_use]
-pub fn search(view: &ProbabilityView<'_>, initial: &Pose2, points_robot_m: &[[f32; 2]], options: &CorrelativeOptions) -> CorrelativeResult {
+pub fn search(
+    view: &ProbabilityView<'_>,
+    initial: &Pose2,
+    points_robot_m: &[[f32; 2]],
+    options: &CorrelativeOptions,
+) -> CorrelativeResult {
     let n = points_robot_m.len();
     if n == 0 || options.linear_window_m <= 0.0 && options.angular_window_rad <= 0.0 {
-        return CorrelativeResult { grid_from_robot: *initial, score: 0.0 };
+        return CorrelativeResult {
+            grid_from_robot: *initial,
+            score: 0.0,
+        };
     }
     let r = view.grid().resolution_m();
     let inv_r = 1.0 / r;
     // Range that sets the angular step: the 90th percentile, so a few far points do not
     // multiply the number of rotations.
-    let mut ranges: Vec<f64> = points_robot_m.iter().map(|p| f64::from(p[0]).hypot(f64::from(p[1]))).collect();
+    let mut ranges: Vec<f64> = points_robot_m
+        .iter()
+        .map(|p| f64::from(p[0]).hypot(f64::from(p[1])))
+        .collect();
     let k90 = (ranges.len() * 9 / 10).min(ranges.len() - 1);
     ranges.select_nth_unstable_by(k90, f64::total_cmp);
     let step = angular_step_rad(r, ranges[k90]);
-    let num_angles = if options.angular_window_rad > 0.0 { (options.angular_window_rad / step).ceil() as i32 } else { 0 };
+    let num_angles = if options.angular_window_rad > 0.0 {
+        (options.angular_window_rad / step).ceil() as i32
+    } else {
+        0
+    };
     let w = (options.linear_window_m * inv_r).ceil() as i32;
 
     // Points of each rotation, in integer cells at the initial translation.
@@ -89,7 +106,8 @@ pub fn search(view: &ProbabilityView<'_>, initial: &Pose2, points_robot_m: &[[f3
     let penalty = |k: i32, dx: i32, dy: i32| -> f64 {
         let dt = f64::from(dx).hypot(f64::from(dy)) * r;
         let da = f64::from(k).abs() * step;
-        (-(options.translation_delta_cost_weight * dt + options.rotation_delta_cost_weight * da)).exp()
+        (-(options.translation_delta_cost_weight * dt + options.rotation_delta_cost_weight * da))
+            .exp()
     };
 
     // Coarse blocks: origin (ox, oy) covers offsets {ox, ox+1} × {oy, oy+1} within [-w, w].
@@ -124,9 +142,22 @@ pub fn search(view: &ProbabilityView<'_>, initial: &Pose2, points_robot_m: &[[f3
                     sum += m;
                 }
                 // Closest child to the prediction bounds the penalty from above.
-                let cx = if ox <= 0 && ox + x1 >= 0 { 0 } else { ox.abs().min((ox + x1).abs()) };
-                let cy = if oy <= 0 && oy + y1 >= 0 { 0 } else { oy.abs().min((oy + y1).abs()) };
-                blocks.push(Block { angle: ai, ox, oy, bound: f64::from(sum) / n as f64 * penalty(k, cx, cy) });
+                let cx = if ox <= 0 && ox + x1 >= 0 {
+                    0
+                } else {
+                    ox.abs().min((ox + x1).abs())
+                };
+                let cy = if oy <= 0 && oy + y1 >= 0 {
+                    0
+                } else {
+                    oy.abs().min((oy + y1).abs())
+                };
+                blocks.push(Block {
+                    angle: ai,
+                    ox,
+                    oy,
+                    bound: f64::from(sum) / n as f64 * penalty(k, cx, cy),
+                });
                 oy += 2;
             }
             ox += 2;
@@ -143,7 +174,10 @@ pub fn search(view: &ProbabilityView<'_>, initial: &Pose2, points_robot_m: &[[f3
         let pts = &rotated[b.angle];
         for dx in b.ox..=(b.ox + 1).min(w) {
             for dy in b.oy..=(b.oy + 1).min(w) {
-                let sum: f32 = pts.iter().map(|&(px, py)| view.cell(px + dx, py + dy)).sum();
+                let sum: f32 = pts
+                    .iter()
+                    .map(|&(px, py)| view.cell(px + dx, py + dy))
+                    .sum();
                 let raw = f64::from(sum) / n as f64;
                 let score = raw * penalty(k, dx, dy);
                 if score > best.0 {

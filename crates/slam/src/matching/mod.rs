@@ -18,7 +18,7 @@ pub use refine::RefineOptions;
 pub struct MatchingOptions {
     pub correlative: CorrelativeOptions,
     pub refine: RefineOptions,
-    /// Probability read for never-observed cells.
+    /// Probability read for unknown and free cells (see [`crate::likelihood`]).
     pub unknown_probability: f32,
     /// Voxel size thinning the scan's hits before matching (fewer, evenly spread points).
     pub voxel_size_m: f32,
@@ -41,9 +41,10 @@ pub struct ScanMatch {
     pub grid_from_robot: Pose2,
     /// Mean cell probability at the correlative optimum (0..1).
     pub correlative_score: f64,
-    /// Mean interpolated probability at the refined pose (0..1).
+    /// Share of scan points paired with an occupied cell at the refined pose (0..1).
     pub score: f64,
-    /// Σᵢ JᵢᵀJᵢ of the per-point residuals at the refined pose, (x, y, θ) in the grid frame.
+    /// Information (inverse covariance) of the refined pose from the scan alone, (x, y, θ)
+    /// in the grid frame.
     pub information: [[f64; 3]; 3],
 }
 
@@ -56,7 +57,7 @@ pub fn match_scan(view: &ProbabilityView<'_>, predicted: &Pose2, points_robot_m:
     ScanMatch {
         grid_from_robot: refined.grid_from_robot,
         correlative_score: coarse.score,
-        score: refined.mean_probability,
+        score: refined.inlier_fraction,
         information: refined.information,
     }
 }
@@ -71,13 +72,13 @@ mod tests {
     /// casting against the segments.
     pub(crate) fn room_scan(pose: &Pose2) -> RangeScan {
         let walls: [((f64, f64), (f64, f64)); 7] = [
-            ((-4.0, -3.0), (5.0, -3.0)),
-            ((5.0, -3.0), (5.0, 1.0)),
-            ((5.0, 1.0), (2.0, 4.0)),
-            ((2.0, 4.0), (-4.0, 4.0)),
-            ((-4.0, 4.0), (-4.0, -3.0)),
-            ((1.0, 0.5), (1.5, 0.5)),
-            ((1.5, 0.5), (1.5, 1.2)),
+            ((-4.013, -3.031), (5.017, -3.031)),
+            ((5.017, -3.031), (5.017, 1.0)),
+            ((5.017, 1.0), (2.0, 4.009)),
+            ((2.0, 4.009), (-4.013, 4.009)),
+            ((-4.013, 4.009), (-4.013, -3.031)),
+            ((1.0, 0.512), (1.5, 0.512)),
+            ((1.5, 0.512), (1.5, 1.2)),
         ];
         let mut hits = Vec::new();
         for i in 0..360 {

@@ -1,9 +1,13 @@
-//! Local refinement of a scan pose on the bicubically interpolated probability grid:
-//! Levenberg-Marquardt on Σ (w_o/√N)²(1 - P(T·pᵢ))² + w_t²|t - t₀|² + w_r²(θ - θ₀)², the cost
-//! of Cartographer's Ceres scan matcher, solved here by a 3 × 3 Gauss-Newton step (no
-//! solver crate needed for three unknowns).
+//! Local refinement of a scan pose: robust point-to-endpoint-mean alignment. Each scan point
+//! is paired with the nearest endpoint mean of an occupied cell of the sub-map (see
+//! [`crate::grid::Tile`]) and Levenberg-Marquardt minimises
+//! Σ (w_o²/N) ρ(|T·pᵢ - μᵢ|²/σ²) + w_t²|t - t₀|² + w_r²(θ - θ₀)² (ρ: Cauchy), re-pairing at
+//! every step. The priors are Cartographer's Ceres scan matcher's; the data term replaces
+//! its interpolated probability (whose ridge sits on cell centres, biasing axis-aligned
+//! walls by up to half a cell) with the endpoint means, which keep sub-cell wall positions.
+//! A 3 × 3 system needs no solver crate.
 
-use crate::likelihood::ProbabilityView;
+use crate::likelihood::{ProbabilityView, nearest_hit_mean};
 use crate::pose::{Pose2, normalize_angle};
 use serde::{Deserialize, Serialize};
 
@@ -19,21 +23,35 @@ pub struct RefineOptions {
     /// Pull toward the prior heading (1/rad).
     pub rotation_weight: f64,
     pub max_iterations: u32,
+    /// Scale of the point residual (m): the Cauchy kernel's width, and the σ of the
+    /// information matrix handed to the particle filter.
+    pub point_sigma_m: f64,
+    /// Pairs are searched within this many cells around a point's cell.
+    pub correspondence_radius_cells: i32,
 }
 
 impl Default for RefineOptions {
     fn default() -> Self {
-        Self { occupied_space_weight: 1.0, translation_weight: 1.0, rotation_weight: 2.0, max_iterations: 12 }
+        Self {
+            occupied_space_weight: 1.0,
+            translation_weight: 0.5,
+            rotation_weight: 1.0,
+            max_iterations: 15,
+            point_sigma_m: 0.03,
+            correspondence_radius_cells: 1,
+        }
     }
 }
 
-/// Refined pose with the Gauss-Newton information matrix of the scan term (in (x, y, θ),
-/// grid frame) and the mean interpolated probability.
+/// Refined pose with the information matrix of the scan term, (x, y, θ) in the grid frame,
+/// and the share of points that found a pair.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Refined {
     pub grid_from_robot: Pose2,
-    /// JᵀJ of the point residuals (unweighted by w_o/√N: per point, summed).
+    /// Σ wᵢ JᵢᵀJᵢ / σ² over paired points (w: Cauchy weights).
     pub information: [[f64; 3]; 3],
+    pub inlier_fraction: f64,
+    /// Mean bicubically interpolated occupancy probability at the refined pose (0..1).
     pub mean_probability: f64,
 }
 
@@ -41,43 +59,67 @@ struct Eval {
     cost: f64,
     h: [[f64; 3]; 3],
     g: [f64; 3],
-    h_points: [[f64; 3]; 3],
-    mean_p: f64,
+    info: [[f64; 3]; 3],
+    inliers: f64,
 }
 
-fn evaluate(view: &ProbabilityView<'_>, pose: &Pose2, prior: &Pose2, points: &[[f32; 2]], o: &RefineOptions) -> Eval {
+fn evaluate(
+    view: &ProbabilityView<'_>,
+    pose: &Pose2,
+    prior: &Pose2,
+    points: &[[f32; 2]],
+    o: &RefineOptions,
+) -> Eval {
+    let grid = view.grid();
     let n = points.len().max(1) as f64;
-    let wp2 = o.occupied_space_weight * o.occupied_space_weight / n;
+    let wp = o.occupied_space_weight * o.occupied_space_weight / n;
+    let inv_s2 = 1.0 / (o.point_sigma_m * o.point_sigma_m);
+    let d_max = (f64::from(o.correspondence_radius_cells) + 0.5) * grid.resolution_m();
+    let u_max = d_max * d_max * inv_s2;
     let (s, c) = pose.theta_rad.sin_cos();
     let mut h = [[0.0; 3]; 3];
+    let mut info = [[0.0; 3]; 3];
     let mut g = [0.0; 3];
     let mut cost = 0.0;
-    let mut sum_p = 0.0;
+    let mut inliers = 0.0;
     for p in points {
         let (px, py) = (f64::from(p[0]), f64::from(p[1]));
         let x = pose.x_m + c * px - s * py;
         let y = pose.y_m + s * px + c * py;
-        let (v, gx, gy) = view.interpolate(x, y);
-        sum_p += v;
-        let res = 1.0 - v;
-        // d(res)/d(x, y, θ) = -∇P · d(point)/d(pose)
-        let j = [-gx, -gy, -(gx * (-s * px - c * py) + gy * (c * px - s * py))];
-        for a in 0..3 {
-            g[a] += wp2 * j[a] * res;
-            for b in 0..3 {
-                h[a][b] += j[a] * j[b];
+        let Some((mx, my, d2)) = nearest_hit_mean(grid, x, y, o.correspondence_radius_cells) else {
+            cost += wp * (1.0 + u_max).ln();
+            continue;
+        };
+        let u = d2 * inv_s2;
+        // Cauchy: ρ(u) = ln(1 + u), weight ρ'(u) = 1/(1 + u) (IRLS).
+        cost += wp * (1.0 + u).ln();
+        let w = 1.0 / (1.0 + u);
+        inliers += 1.0;
+        let (rx, ry) = (x - mx, y - my);
+        let jt = [-s * px - c * py, c * px - s * py];
+        // Rows of J for the residual (rx, ry): [1, 0, jt0], [0, 1, jt1].
+        let rows = [[1.0, 0.0, jt[0]], [0.0, 1.0, jt[1]]];
+        let r = [rx, ry];
+        for (row, &rk) in rows.iter().zip(&r) {
+            for a in 0..3 {
+                g[a] += wp * w * inv_s2 * row[a] * rk;
+                for b in 0..3 {
+                    let v = w * inv_s2 * row[a] * row[b];
+                    h[a][b] += wp * v;
+                    info[a][b] += v;
+                }
             }
         }
-        cost += wp2 * res * res;
     }
-    let h_points = h;
-    for row in &mut h {
-        for v in row.iter_mut() {
-            *v *= wp2;
-        }
-    }
-    let (wt2, wr2) = (o.translation_weight * o.translation_weight, o.rotation_weight * o.rotation_weight);
-    let d = [pose.x_m - prior.x_m, pose.y_m - prior.y_m, normalize_angle(pose.theta_rad - prior.theta_rad)];
+    let (wt2, wr2) = (
+        o.translation_weight * o.translation_weight,
+        o.rotation_weight * o.rotation_weight,
+    );
+    let d = [
+        pose.x_m - prior.x_m,
+        pose.y_m - prior.y_m,
+        normalize_angle(pose.theta_rad - prior.theta_rad),
+    ];
     cost += wt2 * (d[0] * d[0] + d[1] * d[1]) + wr2 * d[2] * d[2];
     g[0] += wt2 * d[0];
     g[1] += wt2 * d[1];
@@ -85,7 +127,13 @@ fn evaluate(view: &ProbabilityView<'_>, pose: &Pose2, prior: &Pose2, points: &[[
     h[0][0] += wt2;
     h[1][1] += wt2;
     h[2][2] += wr2;
-    Eval { cost, h, g, h_points, mean_p: sum_p / n }
+    Eval {
+        cost,
+        h,
+        g,
+        info,
+        inliers: inliers / n,
+    }
 }
 
 /// Solves the 3 × 3 system `a·x = b` (Cramer); None when singular.
@@ -108,16 +156,23 @@ pub fn solve3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
 
 #[must_use]
 pub fn det3(a: &[[f64; 3]; 3]) -> f64 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
         + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
 }
 
 /// Refines `start` (grid frame) with priors toward `prior`.
 #[must_use]
-pub fn refine(view: &ProbabilityView<'_>, start: &Pose2, prior: &Pose2, points_robot_m: &[[f32; 2]], options: &RefineOptions) -> Refined {
+pub fn refine(
+    view: &ProbabilityView<'_>,
+    start: &Pose2,
+    prior: &Pose2,
+    points_robot_m: &[[f32; 2]],
+    options: &RefineOptions,
+) -> Refined {
     let mut pose = *start;
     let mut cur = evaluate(view, &pose, prior, points_robot_m, options);
-    let mut lambda = 1e-4;
+    let mut lambda = 1e-3;
     for _ in 0..options.max_iterations {
         let mut a = cur.h;
         for (i, row) in a.iter_mut().enumerate() {
@@ -126,21 +181,41 @@ pub fn refine(view: &ProbabilityView<'_>, start: &Pose2, prior: &Pose2, points_r
         let Some(step) = solve3(&a, &[-cur.g[0], -cur.g[1], -cur.g[2]]) else {
             break;
         };
-        let cand = Pose2::new(pose.x_m + step[0], pose.y_m + step[1], pose.theta_rad + step[2]);
+        let cand = Pose2::new(
+            pose.x_m + step[0],
+            pose.y_m + step[1],
+            pose.theta_rad + step[2],
+        );
         let next = evaluate(view, &cand, prior, points_robot_m, options);
         if next.cost < cur.cost {
             pose = cand;
             cur = next;
-            lambda = (lambda * 0.1).max(1e-7);
+            lambda = (lambda * 0.3).max(1e-7);
             if step[0].hypot(step[1]) < 1e-5 && step[2].abs() < 1e-5 {
                 break;
             }
         } else {
             lambda *= 10.0;
-            if lambda > 1e3 {
+            if lambda > 1e4 {
                 break;
             }
         }
     }
-    Refined { grid_from_robot: pose, information: cur.h_points, mean_probability: cur.mean_p }
+    let (s, c) = pose.theta_rad.sin_cos();
+    let n = points_robot_m.len().max(1) as f64;
+    let mean_probability = points_robot_m
+        .iter()
+        .map(|p| {
+            let (px, py) = (f64::from(p[0]), f64::from(p[1]));
+            view.interpolate(pose.x_m + c * px - s * py, pose.y_m + s * px + c * py)
+                .0
+        })
+        .sum::<f64>()
+        / n;
+    Refined {
+        grid_from_robot: pose,
+        information: cur.info,
+        inlier_fraction: cur.inliers,
+        mean_probability,
+    }
 }
