@@ -135,8 +135,13 @@ impl Default for GlobalSlamOptions {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoopClosureOptions {
-    /// Fraction of (node, sub-map) candidate pairs actually matched, per sub-map.
+    /// Fraction of inserted nodes that search for loop closures (deterministic sampler).
     pub sampling_ratio: f64,
+    /// A searching node is matched against at most this many sub-maps, the nearest first.
+    pub max_submaps_per_node: u32,
+    /// Sub-maps whose index is within this of one of the node's own sub-maps are skipped
+    /// (local SLAM already ties them to the node).
+    pub min_submap_index_gap: u32,
     /// Candidates: finished sub-maps whose origin is this close to the node (current
     /// global estimate).
     pub max_constraint_distance_m: f64,
@@ -162,6 +167,8 @@ impl Default for LoopClosureOptions {
     fn default() -> Self {
         Self {
             sampling_ratio: 0.3,
+            max_submaps_per_node: 3,
+            min_submap_index_gap: 2,
             max_constraint_distance_m: 15.0,
             search_window: SearchWindow {
                 linear_m: 4.0,
@@ -172,10 +179,9 @@ impl Default for LoopClosureOptions {
             unknown_probability: 0.1,
             voxel_size_m: 0.1,
             refine: RefineOptions {
-                occupied_space_weight: 1.0,
                 translation_weight: 0.1,
                 rotation_weight: 0.1,
-                max_iterations: 12,
+                ..RefineOptions::default()
             },
             translation_weight: 1e4,
             rotation_weight: 1e5,

@@ -54,7 +54,6 @@ struct NodeRecord {
 struct SubmapRecord {
     matcher: SubmapMatcher,
     vertex: VertexId,
-    sampler: FixedRatioSampler,
 }
 
 /// The SLAM engine (see the module docs).
@@ -68,6 +67,8 @@ pub struct Slam {
     /// Node-in-sub-map constraints waiting for their sub-map to finish: (node index, sub-map).
     pending_intra: Vec<(usize, SubmapIndex)>,
     last_inserted: Option<usize>,
+    /// Picks the inserted nodes that search for loop closures.
+    node_sampler: FixedRatioSampler,
     world_from_local: Pose2,
     nodes_since_optimization: u32,
     loop_closures_since_optimization: u32,
@@ -78,6 +79,7 @@ impl Slam {
     #[must_use]
     pub fn new(options: SlamOptions, seed: u64) -> Self {
         let local = LocalSlam::new(options.local.clone(), seed);
+        let node_sampler = FixedRatioSampler::new(options.global.loop_closure.sampling_ratio);
         Self {
             options,
             local,
@@ -86,6 +88,7 @@ impl Slam {
             submaps: BTreeMap::new(),
             pending_intra: Vec::new(),
             last_inserted: None,
+            node_sampler,
             world_from_local: Pose2::IDENTITY,
             nodes_since_optimization: 0,
             loop_closures_since_optimization: 0,
@@ -298,15 +301,7 @@ impl Slam {
         let vertex = self.graph.add_vertex(world_from_submap, false);
         let id = submap.id;
         let matcher = SubmapMatcher::new(submap, &self.options.global.loop_closure);
-        let sampler = FixedRatioSampler::new(self.options.global.loop_closure.sampling_ratio);
-        self.submaps.insert(
-            id,
-            SubmapRecord {
-                matcher,
-                vertex,
-                sampler,
-            },
-        );
+        self.submaps.insert(id, SubmapRecord { matcher, vertex });
         self.stats.finished_submaps += 1;
     }
 
@@ -354,25 +349,42 @@ impl Slam {
     fn find_loop_closures(&mut self, new_nodes: &[NewNode]) {
         let lc = &self.options.global.loop_closure;
         let max_distance = lc.max_constraint_distance_m;
+        let gap = lc.min_submap_index_gap;
+        let per_node = lc.max_submaps_per_node as usize;
         let mut jobs: Vec<(usize, SubmapIndex, Pose2)> = Vec::new();
         for (k, node) in new_nodes.iter().enumerate() {
+            if !self.node_sampler.pulse() {
+                continue;
+            }
             let Some(world_from_robot) = self.graph.pose(node.vertex) else {
                 continue;
             };
-            for (id, record) in &mut self.submaps {
-                if node.own_submaps.contains(id) {
+            let mut candidates: Vec<(f64, SubmapIndex, Pose2)> = Vec::new();
+            for (id, record) in &self.submaps {
+                // The node's own sub-maps and their neighbours are tied to it by local SLAM.
+                if node
+                    .own_submaps
+                    .iter()
+                    .any(|own| own.0.abs_diff(id.0) <= gap)
+                {
                     continue;
                 }
                 let Some(world_from_submap) = self.graph.pose(record.vertex) else {
                     continue;
                 };
                 let submap_from_robot = world_from_submap.between(&world_from_robot);
-                if submap_from_robot.translation_norm_m() > max_distance || !record.sampler.pulse()
-                {
-                    continue;
+                let distance = submap_from_robot.translation_norm_m();
+                if distance <= max_distance {
+                    candidates.push((distance, *id, submap_from_robot));
                 }
-                jobs.push((k, *id, submap_from_robot));
             }
+            candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            jobs.extend(
+                candidates
+                    .into_iter()
+                    .take(per_node)
+                    .map(|(_, id, pose)| (k, id, pose)),
+            );
         }
         if jobs.is_empty() {
             return;

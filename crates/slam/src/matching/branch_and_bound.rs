@@ -165,11 +165,15 @@ impl PrecomputedGrids {
             return None;
         }
         let res = self.resolution_m;
-        let max_range_m = points_robot_m
+        // The angle that moves 90 % of the points by at most about one cell (the farthest
+        // few would set a needlessly fine step; refinement absorbs their sub-cell error).
+        let mut ranges: Vec<f64> = points_robot_m
             .iter()
             .map(|p| f64::from(p[0]).hypot(f64::from(p[1])))
-            .fold(res, f64::max);
-        // The angle that moves the farthest point by about one cell.
+            .collect();
+        let k = (ranges.len() * 9 / 10).min(ranges.len() - 1);
+        let (_, range_90, _) = ranges.select_nth_unstable_by(k, f64::total_cmp);
+        let max_range_m = range_90.max(res);
         let angular_step = (1.0 - res * res / (2.0 * max_range_m * max_range_m))
             .clamp(-1.0, 1.0)
             .acos()
