@@ -74,8 +74,9 @@ mod tests {
         s.grid.update_log_odds(c, 2.0, -5.0, 5.0);
         let pose = Pose2::new(10.0, 5.0, std::f64::consts::FRAC_PI_2);
         let map = render(&[(Arc::new(s), pose)], 0.05);
-        // Sub-map (1, 0) -> world (10, 6).
-        assert!(map.log_odds(map.cell_of(10.0, 6.0 + 0.025)) > 1.0);
+        // Sub-map cell [1.0, 1.05) x [0, 0.05) -> world (9.95, 10.0] x [6.0, 6.05).
+        assert!(map.log_odds(map.cell_of(9.975, 6.025)) > 1.0);
+        assert!(map.log_odds(map.cell_of(10.025, 6.025)).abs() < 1e-6);
         assert!(map.log_odds(map.cell_of(11.0, 5.0)).abs() < 1e-6);
     }
 
