@@ -47,7 +47,8 @@ pub struct MeshConfig {
     /// Endpoints this node dials. Let only one side of each link dial.
     pub connect: Vec<String>,
     /// Start-up fails (exit code 2) unless every `connect` endpoint is reached within this
-    /// time. 0 means: do not wait, keep retrying in the background.
+    /// time. 0 means: do not wait, keep dialling in the background. Either way, a link
+    /// that drops later is re-dialled (Zenoh's retry: 1 s, doubling up to 4 s between attempts).
     pub connect_timeout_ms: u64,
     /// Zenoh link lease: a neighbour that stays silent this long is declared gone (its
     /// liveliness tokens are deleted). Four keep-alives are sent per lease.
@@ -183,7 +184,9 @@ impl MeshConfig {
             ));
             entries.push(("connect/exit_on_failure", serde_json::json!(true)));
         } else {
-            entries.push(("connect/timeout_ms", serde_json::json!(0)));
+            // Zenoh reads timeout 0 as "try once, never retry"; an infinite timeout without
+            // exit-on-failure is what spawns a background connector that keeps dialling.
+            entries.push(("connect/timeout_ms", serde_json::json!(-1)));
             entries.push(("connect/exit_on_failure", serde_json::json!(false)));
         }
         if mode == MeshMode::Router {
