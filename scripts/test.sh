@@ -18,8 +18,4 @@ if [ -z "${MESHSLAM_DATASETS:-}" ] && [ ! -d ../shared/datasets ]; then
     echo "note: ../shared/datasets not found; real-data tests will be skipped (see docs/datasets.md)."
 fi
 
-# The end-to-end tests start the real agent and relay binaries as separate processes, so
-# build them first (same profile as the tests).
-cargo build --locked -p meshslam-agent -p meshslam-relay
-
 cargo test --workspace --locked "$@"

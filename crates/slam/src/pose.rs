@@ -29,12 +29,20 @@ pub struct Pose2 {
 }
 
 impl Pose2 {
-    pub const IDENTITY: Self = Self { x_m: 0.0, y_m: 0.0, theta_rad: 0.0 };
+    pub const IDENTITY: Self = Self {
+        x_m: 0.0,
+        y_m: 0.0,
+        theta_rad: 0.0,
+    };
 
     /// Builds a pose; the angle is normalised into `(-π, π]`.
     #[must_use]
     pub fn new(x_m: f64, y_m: f64, theta_rad: f64) -> Self {
-        Self { x_m, y_m, theta_rad: normalize_angle(theta_rad) }
+        Self {
+            x_m,
+            y_m,
+            theta_rad: normalize_angle(theta_rad),
+        }
     }
 
     /// The inverse transform: `(a_from_b).inverse() == b_from_a`.

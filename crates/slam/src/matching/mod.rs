@@ -51,9 +51,20 @@ pub struct ScanMatch {
 /// Matches `points_robot_m` against the view, searching around `predicted` (grid frame).
 /// The refinement's priors pull toward `predicted`.
 #[must_use]
-pub fn match_scan(view: &ProbabilityView<'_>, predicted: &Pose2, points_robot_m: &[[f32; 2]], options: &MatchingOptions) -> ScanMatch {
+pub fn match_scan(
+    view: &ProbabilityView<'_>,
+    predicted: &Pose2,
+    points_robot_m: &[[f32; 2]],
+    options: &MatchingOptions,
+) -> ScanMatch {
     let coarse = correlative::search(view, predicted, points_robot_m, &options.correlative);
-    let refined = refine::refine(view, &coarse.grid_from_robot, predicted, points_robot_m, &options.refine);
+    let refined = refine::refine(
+        view,
+        &coarse.grid_from_robot,
+        predicted,
+        points_robot_m,
+        &options.refine,
+    );
     ScanMatch {
         grid_from_robot: refined.grid_from_robot,
         correlative_score: coarse.score,
@@ -103,14 +114,23 @@ mod tests {
                 hits.push([(best * rel.cos()) as f32, (best * rel.sin()) as f32]);
             }
         }
-        RangeScan { stamp_ns: 0, robot_from_laser: Pose2::IDENTITY, hits_robot_m: hits, misses_robot_m: vec![] }
+        RangeScan {
+            stamp_ns: 0,
+            robot_from_laser: Pose2::IDENTITY,
+            hits_robot_m: hits,
+            misses_robot_m: vec![],
+        }
     }
 
     #[test]
     fn recovers_a_known_offset() {
         let mut g = OccupancyGrid::new(0.05);
         let model = InsertionModel::default();
-        for p in [Pose2::new(0.0, 0.0, 0.0), Pose2::new(-1.0, 1.0, 0.5), Pose2::new(2.0, -1.0, -0.3)] {
+        for p in [
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(-1.0, 1.0, 0.5),
+            Pose2::new(2.0, -1.0, -0.3),
+        ] {
             for _ in 0..3 {
                 g.insert_scan(&p, &room_scan(&p), &model);
             }
@@ -119,9 +139,17 @@ mod tests {
         let scan = room_scan(&truth);
         let predicted = Pose2::new(0.47, -0.14, 0.07);
         let view = ProbabilityView::new(&g, 0.1);
-        let m = match_scan(&view, &predicted, &scan.hits_robot_m, &MatchingOptions::default());
+        let m = match_scan(
+            &view,
+            &predicted,
+            &scan.hits_robot_m,
+            &MatchingOptions::default(),
+        );
         let e = truth.between(&m.grid_from_robot);
-        assert!(e.translation_norm_m() < 0.01 && e.theta_rad.abs() < 0.005, "error {e:?}");
+        assert!(
+            e.translation_norm_m() < 0.01 && e.theta_rad.abs() < 0.005,
+            "error {e:?}"
+        );
         assert!(m.score > 0.5, "score {}", m.score);
     }
 }
