@@ -3,5 +3,6 @@
 pub mod dataset;
 pub mod landmark_cmd;
 pub mod metrics;
+pub mod mission;
 pub mod output;
 pub mod slam_cmd;

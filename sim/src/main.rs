@@ -16,6 +16,9 @@ enum Command {
     Slam(meshslam_sim::slam_cmd::SlamArgs),
     /// Run the landmark FastSLAM filter on each MR.CLAM robot alone; ATE vs odometry.
     Landmark(meshslam_sim::landmark_cmd::LandmarkArgs),
+    /// Run a mission: a relay and N robot agents on a loopback Zenoh mesh (the default when
+    /// no subcommand is given).
+    Mission(meshslam_sim::mission::MissionArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -37,6 +40,8 @@ fn main() -> anyhow::Result<()> {
             meshslam_sim::landmark_cmd::print_summary(&meshslam_sim::landmark_cmd::run(&args)?);
             Ok(())
         }
-        None => anyhow::bail!("no subcommand given; see `meshslam-sim --help`"),
+        Some(Command::Mission(args)) => meshslam_sim::mission::run(&args),
+        // The main job: the default mission, no arguments needed.
+        None => meshslam_sim::mission::run(&meshslam_sim::mission::MissionArgs::default()),
     }
 }

@@ -123,7 +123,11 @@ async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
             stats: stats.clone(),
             ..RunOptions::default()
         };
-        let task = tokio::spawn(meshslam_agent::run(config, options, stopped(stop_rx.clone())));
+        let task = tokio::spawn(meshslam_agent::run(
+            config,
+            options,
+            stopped(stop_rx.clone()),
+        ));
         agents.push((robot, stats, task));
     }
 
@@ -142,11 +146,18 @@ async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
             break;
         }
         let (msgs, robots_heard) = observed.lock().map_or((0, 0), |o| {
-            let msgs: u64 = o.robots.values().map(|r| r.poses + r.scans + r.odom + r.gyro + r.status).sum();
+            let msgs: u64 = o
+                .robots
+                .values()
+                .map(|r| r.poses + r.scans + r.odom + r.gyro + r.status)
+                .sum();
             (msgs, o.robots.len())
         });
         bar.set_position(started.elapsed().as_secs());
-        bar.set_message(format!("{robots_heard}/{} robots heard, {msgs} messages", args.robots));
+        bar.set_message(format!(
+            "{robots_heard}/{} robots heard, {msgs} messages",
+            args.robots
+        ));
     }
     bar.finish_and_clear();
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -169,7 +180,11 @@ async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
                 None
             }
         };
-        outcomes.push(AgentOutcome { robot, stats, result });
+        outcomes.push(AgentOutcome {
+            robot,
+            stats,
+            result,
+        });
     }
     drop(subs);
     if let Err(err) = observer.close().await {
@@ -197,7 +212,12 @@ async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
 }
 
 #[allow(clippy::cast_precision_loss)]
-fn print_summary(args: &MissionArgs, elapsed_s: f64, observed: &Observed, outcomes: &[AgentOutcome]) {
+fn print_summary(
+    args: &MissionArgs,
+    elapsed_s: f64,
+    observed: &Observed,
+    outcomes: &[AgentOutcome],
+) {
     println!(
         "mission: {} robots, synthetic drives (seed {}), one relay, {:.1} s on 127.0.0.1; \
          every robot reaches the observer only through the relay",
@@ -206,13 +226,27 @@ fn print_summary(args: &MissionArgs, elapsed_s: f64, observed: &Observed, outcom
     println!();
     println!(
         "{:>5} | {:>6} {:>6} {:>6} {:>6} | {:>7} {:>7} {:>8} | {:>8} {:>8} | {:>5} | {:>7} {:>9} | {:>5}",
-        "robot", "poses", "scans", "odom", "status", "pose/s", "scan/s", "kB/s", "lat p50", "lat p99",
-        "lost", "dropped", "malformed", "mode"
+        "robot",
+        "poses",
+        "scans",
+        "odom",
+        "status",
+        "pose/s",
+        "scan/s",
+        "kB/s",
+        "lat p50",
+        "lat p99",
+        "lost",
+        "dropped",
+        "malformed",
+        "mode"
     );
     for o in outcomes {
         let seen = observed.robots.get(&o.robot).cloned().unwrap_or_default();
         let mut lat = seen.latencies_ns.clone();
-        let ms = |v: Option<u64>| v.map_or_else(|| "-".to_owned(), |ns| format!("{:.2} ms", ns as f64 / 1e6));
+        let ms = |v: Option<u64>| {
+            v.map_or_else(|| "-".to_owned(), |ns| format!("{:.2} ms", ns as f64 / 1e6))
+        };
         let p50 = ms(quantile(&mut lat, 0.5));
         let p99 = ms(quantile(&mut lat, 0.99));
         let snap = o.result.clone().unwrap_or_else(|| o.stats.snapshot());
@@ -239,8 +273,12 @@ fn print_summary(args: &MissionArgs, elapsed_s: f64, observed: &Observed, outcom
         );
     }
     println!();
-    println!("columns: what the observer received from each robot via the relay; lat = arrival - sender stamp");
-    println!("(one host clock); lost = sequence gaps; dropped/malformed = the robot's own inbound counters.");
+    println!(
+        "columns: what the observer received from each robot via the relay; lat = arrival - sender stamp"
+    );
+    println!(
+        "(one host clock); lost = sequence gaps; dropped/malformed = the robot's own inbound counters."
+    );
     for o in outcomes {
         let heard: Vec<String> = (1..=args.robots)
             .filter(|&r| r != o.robot)

@@ -8,8 +8,7 @@ use std::sync::{Arc, Mutex};
 
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Gyro, LaserScan, MissionId, Odometry, PoseEstimate, RelayTelemetry, Status, decode,
-    peek_header,
+    Gyro, LaserScan, MissionId, Odometry, PoseEstimate, RelayTelemetry, Status, decode, peek_header,
 };
 
 /// What the observer saw from one robot.
@@ -78,10 +77,10 @@ pub fn record(observed: &Mutex<Observed>, key: &str, bytes: &[u8]) {
                         Topic::Sonar | Topic::Cmd => {}
                     }
                     seen.bytes += bytes.len() as u64;
-                    if let Some(prev) = seen.last_seq.insert(topic.as_str(), h.seq) {
-                        if h.seq > prev + 1 {
-                            seen.seq_gaps += h.seq - prev - 1;
-                        }
+                    if let Some(prev) = seen.last_seq.insert(topic.as_str(), h.seq)
+                        && h.seq > prev + 1
+                    {
+                        seen.seq_gaps += h.seq - prev - 1;
                     }
                     seen.latencies_ns.push(rx_ns.saturating_sub(h.stamp_ns));
                 }
@@ -105,10 +104,16 @@ pub async fn subscribe(
     observed: &Arc<Mutex<Observed>>,
 ) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let mut subs = Vec::new();
-    let mut exprs: Vec<String> = [Topic::Pose, Topic::Scan, Topic::Odom, Topic::Gyro, Topic::Status]
-        .into_iter()
-        .map(|t| keys::all_robots(mission, t))
-        .collect();
+    let mut exprs: Vec<String> = [
+        Topic::Pose,
+        Topic::Scan,
+        Topic::Odom,
+        Topic::Gyro,
+        Topic::Status,
+    ]
+    .into_iter()
+    .map(|t| keys::all_robots(mission, t))
+    .collect();
     exprs.push(keys::all_relay_telemetry(mission));
     for expr in exprs {
         let o = observed.clone();
@@ -130,7 +135,11 @@ pub fn quantile(values: &mut [u64], q: f64) -> Option<u64> {
         return None;
     }
     values.sort_unstable();
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss, clippy::cast_precision_loss)]
+    #[allow(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        clippy::cast_precision_loss
+    )]
     let rank = ((q * values.len() as f64).ceil() as usize).clamp(1, values.len());
     Some(values[rank - 1])
 }
