@@ -202,7 +202,9 @@ impl MeshConfig {
             // and clients of a router with a custom gateway. Routers match no subregion:
             // they stay north and route among themselves (link state).
             south.push(serde_json::json!({"filters": [{"modes": ["peer", "client"]}]}));
-            entries.push(("gateway/south", serde_json::Value::Array(south)));
+            // Inserted as the whole `gateway` object: zenoh 1.10.2 cannot insert at
+            // `gateway/south` (an untagged enum) and answers "unknown key".
+            entries.push(("gateway", serde_json::json!({ "south": south })));
         }
         let mut config = zenoh::Config::default();
         for (key, value) in entries {
@@ -292,8 +294,8 @@ mod tests {
         };
         let config = mesh.zenoh_config(MeshMode::Router, "relay-1").unwrap();
         let south: serde_json::Value =
-            serde_json::from_str(&config.get_json("gateway/south").unwrap()).unwrap();
-        let south = south.as_array().unwrap();
+            serde_json::from_str(&config.get_json("gateway").unwrap()).unwrap();
+        let south = south["south"].as_array().unwrap();
         assert_eq!(south.len(), 3);
         assert_eq!(south[1]["filters"][0]["region_names"][0], "robot-2");
     }
