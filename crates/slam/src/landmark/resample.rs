@@ -1,7 +1,5 @@
 //! Weight normalisation, effective sample size and systematic resampling.
 
-use rand::Rng;
-
 /// Normalised weights from log-weights (max-shifted, so no under/overflow).
 #[must_use]
 pub fn normalized_weights(log_weights: &[f64]) -> Vec<f64> {
@@ -21,35 +19,9 @@ pub fn normalized_weights(log_weights: &[f64]) -> Vec<f64> {
     w
 }
 
-/// N_eff = 1 / Σ wᵢ² for normalised weights.
-#[must_use]
-pub fn effective_sample_size(weights: &[f64]) -> f64 {
-    let sum_sq: f64 = weights.iter().map(|w| w * w).sum();
-    if sum_sq > 0.0 { 1.0 / sum_sq } else { 0.0 }
-}
-
-/// Systematic (low-variance) resampling: one uniform draw, N evenly spaced pointers.
-/// Returns the index of the parent of each new particle, in ascending order.
-pub fn systematic<R: Rng>(weights: &[f64], rng: &mut R) -> Vec<usize> {
-    let n = weights.len();
-    if n == 0 {
-        return Vec::new();
-    }
-    let step = 1.0 / n as f64;
-    let mut pointer = rng.random::<f64>() * step;
-    let mut parents = Vec::with_capacity(n);
-    let mut cumulative = weights[0];
-    let mut i = 0;
-    for _ in 0..n {
-        while pointer > cumulative && i + 1 < n {
-            i += 1;
-            cumulative += weights[i];
-        }
-        parents.push(i);
-        pointer += step;
-    }
-    parents
-}
+// Effective sample size and systematic resampling are the same for every particle filter
+// in the crate: one implementation, in the laser filter's module.
+pub use crate::particle_filter::{effective_sample_size, systematic_resample as systematic};
 
 #[cfg(test)]
 mod tests {
