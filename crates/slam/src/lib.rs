@@ -4,6 +4,7 @@
 //! concurrency), reads no clock and uses no unseeded randomness. Time (`stamp_ns`) and seeds
 //! are parameters. It never depends on zenoh, tokio or axum.
 
+pub mod explore;
 pub mod grid;
 pub mod landmark;
 pub mod likelihood;

@@ -1,0 +1,268 @@
+//! One planning cycle: each robot's goal and the waypoints to it, from the current map.
+//! The master calls [`plan_goals`] with every robot it reaches; a robot cut off from the
+//! master calls it with itself alone, which is the per-robot fallback (its best frontier by
+//! the same cost). Robots in return-home or go-to-point mode are planned to their point and
+//! take no part in the task split.
+
+use super::assign::{TaskWeights, split_tasks};
+use super::costmap::Costmap;
+use super::frontier::Frontier;
+use super::search::{DistanceField, PlanError, astar, distance_field};
+use super::smooth::{DEFAULT_SHORTCUT_WINDOW, shortcut_path};
+use super::{ExploreError, non_negative};
+use crate::grid::CellIndex;
+use crate::pose::Pose2;
+use serde::{Deserialize, Serialize};
+
+/// What a robot has been told to do.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum RobotMode {
+    /// Take part in the frontier task split.
+    Explore,
+    /// Drive back to the robot's home point.
+    ReturnHome,
+    /// Drive to a point (metres, map frame).
+    GoTo { x_m: f64, y_m: f64 },
+    /// Stay where it is.
+    Hold,
+}
+
+/// A robot as the planner sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotState {
+    /// Pose in the frame of the costmap's grid.
+    pub map_from_robot: Pose2,
+    pub mode: RobotMode,
+    /// Home / dock point (metres, map frame).
+    pub home_m: (f64, f64),
+    /// The frontier goal of the previous cycle, if any (to keep goals stable as the map
+    /// grows).
+    pub previous_goal_m: Option<(f64, f64)>,
+}
+
+/// Planning parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanOptions {
+    pub weights: TaskWeights,
+    /// Node budget of every search (cells expanded).
+    pub max_expansions: usize,
+    /// How far a robot whose centre is in the inflated zone looks for a cell to plan from.
+    pub escape_radius_m: f64,
+    /// A frontier within this distance of a robot's previous goal costs `keep_goal_bonus`
+    /// less for that robot (hysteresis against goal flapping).
+    pub keep_goal_radius_m: f64,
+    pub keep_goal_bonus: f64,
+    /// The task split uses at most this many frontiers (largest gain first).
+    pub max_frontiers: usize,
+    /// How far ahead path shortcutting looks (cells).
+    pub shortcut_window: usize,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        Self {
+            weights: TaskWeights::default(),
+            max_expansions: 4_000_000,
+            escape_radius_m: 0.5,
+            keep_goal_radius_m: 0.5,
+            keep_goal_bonus: 2.0,
+            max_frontiers: 64,
+            shortcut_window: DEFAULT_SHORTCUT_WINDOW,
+        }
+    }
+}
+
+impl PlanOptions {
+    pub fn validate(&self) -> Result<(), ExploreError> {
+        self.weights.validate()?;
+        non_negative("escape_radius_m", self.escape_radius_m)?;
+        non_negative("keep_goal_radius_m", self.keep_goal_radius_m)?;
+        non_negative("keep_goal_bonus", self.keep_goal_bonus)?;
+        if self.max_expansions == 0 || self.max_frontiers == 0 {
+            return Err(ExploreError::InvalidParameter {
+                name: "max_expansions/max_frontiers",
+                reason: "must be >= 1".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a robot's goal is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GoalKind {
+    /// Explore the frontier with this index in the list given to [`plan_goals`];
+    /// `shared` when another robot was sent to the same frontier (more robots than
+    /// frontiers).
+    Frontier {
+        index: usize,
+        shared: bool,
+    },
+    ReturnHome,
+    GoTo,
+    Hold,
+    /// No frontier is left that this robot can reach: exploration is over for it.
+    NoReachableFrontier,
+    /// The robot's point goal (or its own cell) cannot be planned.
+    Failed(PlanError),
+}
+
+/// A robot's goal for this cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Goal {
+    pub kind: GoalKind,
+    /// Goal cell (None for hold and failures).
+    pub target: Option<CellIndex>,
+    /// Waypoints (metres, map frame) from the robot's planning cell to the goal,
+    /// shortcut; empty when there is nowhere to drive.
+    pub waypoints_m: Vec<(f64, f64)>,
+    /// Costmap-weighted path cost (metres), 0 when not moving.
+    pub path_cost: f64,
+}
+
+impl Goal {
+    fn idle(kind: GoalKind) -> Self {
+        Self {
+            kind,
+            target: None,
+            waypoints_m: Vec::new(),
+            path_cost: 0.0,
+        }
+    }
+}
+
+/// Plans every robot's goal on `costmap` (see the module docs). `frontiers` come from
+/// [`detect_frontiers`](super::frontier::detect_frontiers) on the same costmap.
+pub fn plan_goals(
+    costmap: &Costmap,
+    frontiers: &[Frontier],
+    robots: &[RobotState],
+    options: &PlanOptions,
+) -> Result<Vec<Goal>, ExploreError> {
+    options.validate()?;
+    let nav = costmap.nav();
+    let mut goals: Vec<Option<Goal>> = vec![None; robots.len()];
+    let mut starts = Vec::with_capacity(robots.len());
+    for r in robots {
+        let cell = nav.cell_of(r.map_from_robot.x_m, r.map_from_robot.y_m);
+        starts.push(
+            costmap
+                .nearest_traversable(cell, options.escape_radius_m)
+                .ok_or(PlanError::StartBlocked(cell)),
+        );
+    }
+    // Point goals.
+    for (i, r) in robots.iter().enumerate() {
+        let (kind, point) = match r.mode {
+            RobotMode::Explore => continue,
+            RobotMode::Hold => {
+                goals[i] = Some(Goal::idle(GoalKind::Hold));
+                continue;
+            }
+            RobotMode::ReturnHome => (GoalKind::ReturnHome, r.home_m),
+            RobotMode::GoTo { x_m, y_m } => (GoalKind::GoTo, (x_m, y_m)),
+        };
+        goals[i] = Some(match &starts[i] {
+            Err(e) => Goal::idle(GoalKind::Failed(e.clone())),
+            Ok(start) => point_goal(costmap, *start, point, kind, options),
+        });
+    }
+    // Frontier task split among the exploring robots that have a start cell.
+    let mut order: Vec<usize> = (0..frontiers.len()).collect();
+    order.sort_by(|&a, &b| {
+        frontiers[b]
+            .gain_m2
+            .total_cmp(&frontiers[a].gain_m2)
+            .then(a.cmp(&b))
+    });
+    order.truncate(options.max_frontiers);
+    let chosen: Vec<Frontier> = order.iter().map(|&j| frontiers[j].clone()).collect();
+    let mut explorers = Vec::new();
+    let mut fields: Vec<DistanceField> = Vec::new();
+    for (i, r) in robots.iter().enumerate() {
+        if r.mode != RobotMode::Explore {
+            continue;
+        }
+        match &starts[i] {
+            Err(e) => goals[i] = Some(Goal::idle(GoalKind::Failed(e.clone()))),
+            Ok(start) => match distance_field(costmap, *start, options.max_expansions) {
+                Ok(f) => {
+                    explorers.push(i);
+                    fields.push(f);
+                }
+                Err(e) => goals[i] = Some(Goal::idle(GoalKind::Failed(e))),
+            },
+        }
+    }
+    let field_refs: Vec<Option<&DistanceField>> = fields.iter().map(Some).collect();
+    let bonus = |k: usize, j: usize| -> f64 {
+        let Some(prev) = robots[explorers[k]].previous_goal_m else {
+            return 0.0;
+        };
+        let (x, y) = nav.cell_center_m(chosen[j].representative);
+        if (x - prev.0).hypot(y - prev.1) <= options.keep_goal_radius_m {
+            -options.keep_goal_bonus
+        } else {
+            0.0
+        }
+    };
+    let split = split_tasks(&field_refs, &chosen, &options.weights, bonus)?;
+    let mut taken = vec![0usize; chosen.len()];
+    for a in &split {
+        if let Some(j) = a.column {
+            taken[j] += 1;
+        }
+    }
+    for (k, a) in split.iter().enumerate() {
+        let i = explorers[k];
+        goals[i] = Some(match a.column {
+            None => Goal::idle(GoalKind::NoReachableFrontier),
+            Some(j) => {
+                let target = chosen[j].representative;
+                let cells = fields[k].path_to(target).unwrap_or_default();
+                Goal {
+                    kind: GoalKind::Frontier {
+                        index: order[j],
+                        shared: taken[j] > 1,
+                    },
+                    target: Some(target),
+                    waypoints_m: shortcut_path(costmap, &cells, options.shortcut_window),
+                    path_cost: fields[k].cost(target).unwrap_or(0.0),
+                }
+            }
+        });
+    }
+    Ok(goals
+        .into_iter()
+        .map(|g| g.unwrap_or_else(|| Goal::idle(GoalKind::Hold)))
+        .collect())
+}
+
+fn point_goal(
+    costmap: &Costmap,
+    start: CellIndex,
+    point_m: (f64, f64),
+    kind: GoalKind,
+    options: &PlanOptions,
+) -> Goal {
+    let nav = costmap.nav();
+    let cell = nav.cell_of(point_m.0, point_m.1);
+    let Some(goal) = costmap.nearest_traversable(cell, options.escape_radius_m) else {
+        let err = if nav.index_of(cell).is_none() {
+            PlanError::GoalOutside(cell)
+        } else {
+            PlanError::GoalBlocked(cell)
+        };
+        return Goal::idle(GoalKind::Failed(err));
+    };
+    match astar(costmap, start, goal, options.max_expansions) {
+        Ok(p) => Goal {
+            kind,
+            target: Some(goal),
+            waypoints_m: shortcut_path(costmap, &p.cells, options.shortcut_window),
+            path_cost: p.cost,
+        },
+        Err(e) => Goal::idle(GoalKind::Failed(e)),
+    }
+}
