@@ -85,8 +85,9 @@ fn relay_plan_connects_the_whole_corridor() {
         );
         nodes.push(p);
     }
-    // A standing relay already at the first corner: fewer new relays are needed.
-    let standing = plan_relays(&cm, base, &[(27.5, 2.0)], 4, &model, &opts).unwrap();
+    // A standing relay near the first corner (23 m from the base, linked to it): it
+    // already covers more, and no more new relays are needed than without it.
+    let standing = plan_relays(&cm, base, &[(25.0, 2.0)], 4, &model, &opts).unwrap();
     assert!(standing.covered_before > none.covered_before);
     assert!(standing.relays_m.len() <= plan.relays_m.len());
     assert!(standing.covered_after >= 0.999);
