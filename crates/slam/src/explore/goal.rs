@@ -266,3 +266,92 @@ fn point_goal(
         Err(e) => Goal::idle(GoalKind::Failed(e)),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::explore::costmap::CostmapOptions;
+    use crate::explore::frontier::{FrontierOptions, detect_frontiers};
+    use crate::explore::navgrid::{CellClass, NavGrid};
+
+    /// A 4 m × 1 m corridor (0.1 m cells), walled, open (unknown) at the right end.
+    fn corridor() -> Costmap {
+        let mut nav = NavGrid::new(0.1, CellIndex::new(0, 0), 50, 12).unwrap();
+        for i in 0..nav.len() {
+            let c = nav.cell_at(i);
+            let class = if c.y == 0 || c.y == 11 || c.x == 0 {
+                CellClass::Occupied
+            } else if c.x < 40 {
+                CellClass::Free
+            } else {
+                CellClass::Unknown
+            };
+            nav.set(c, class);
+        }
+        let opts = CostmapOptions {
+            robot_radius_m: 0.15,
+            inflation_radius_m: 0.3,
+            ..CostmapOptions::default()
+        };
+        Costmap::new(nav, &opts).unwrap()
+    }
+
+    fn robot(x: f64, mode: RobotMode) -> RobotState {
+        RobotState {
+            map_from_robot: Pose2::new(x, 0.6, 0.0),
+            mode,
+            home_m: (0.5, 0.6),
+            previous_goal_m: None,
+        }
+    }
+
+    #[test]
+    fn modes_and_more_robots_than_frontiers() {
+        let cm = corridor();
+        let frontiers = detect_frontiers(&cm, &FrontierOptions::default()).unwrap();
+        assert_eq!(frontiers.len(), 1);
+        let robots = [
+            robot(1.0, RobotMode::Explore),
+            robot(2.0, RobotMode::Explore),
+            robot(3.0, RobotMode::ReturnHome),
+            robot(3.0, RobotMode::GoTo { x_m: 9.0, y_m: 0.6 }),
+            robot(3.0, RobotMode::Hold),
+        ];
+        let goals = plan_goals(&cm, &frontiers, &robots, &PlanOptions::default()).unwrap();
+        // Both explorers get the one frontier; the second one sent is marked shared.
+        let shared: Vec<bool> = goals[..2]
+            .iter()
+            .map(|g| match g.kind {
+                GoalKind::Frontier { index: 0, shared } => shared,
+                ref other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(shared, vec![true, true]);
+        let last = goals[1].waypoints_m.last().copied().unwrap();
+        assert!((last.0 - 3.95).abs() < 1e-9, "{last:?}");
+        assert_eq!(goals[2].kind, GoalKind::ReturnHome);
+        let home = goals[2].waypoints_m.last().copied().unwrap();
+        assert!(
+            (home.0 - 0.55).abs() < 0.2 && (home.1 - 0.65).abs() < 0.2,
+            "{home:?}"
+        );
+        assert!(matches!(
+            goals[3].kind,
+            GoalKind::Failed(PlanError::GoalOutside(_))
+        ));
+        assert_eq!(goals[4].kind, GoalKind::Hold);
+        assert!(goals[4].waypoints_m.is_empty());
+        // A robot alone (cut off from the master) still gets the frontier.
+        let alone = plan_goals(&cm, &frontiers, &robots[..1], &PlanOptions::default()).unwrap();
+        assert!(matches!(
+            alone[0].kind,
+            GoalKind::Frontier {
+                index: 0,
+                shared: false
+            }
+        ));
+        // No frontier left: exploration is over.
+        let done = plan_goals(&cm, &[], &robots[..1], &PlanOptions::default()).unwrap();
+        assert_eq!(done[0].kind, GoalKind::NoReachableFrontier);
+    }
+}
