@@ -18,4 +18,19 @@ if [ -z "${MESHSLAM_DATASETS:-}" ] && [ ! -d ../shared/datasets ]; then
     echo "note: ../shared/datasets not found; real-data tests will be skipped (see docs/datasets.md)."
 fi
 
+# Kernel link-impairment tests (sim/tests/impair.rs) need ip, tc (iproute2) and nft
+# (nftables); install them quietly when missing and we are root with apt-get. Without them
+# those tests print SKIPPED with the reason.
+if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    missing=""
+    command -v ip >/dev/null 2>&1 && command -v tc >/dev/null 2>&1 || missing="$missing iproute2"
+    command -v nft >/dev/null 2>&1 || missing="$missing nftables"
+    if [ -n "$missing" ]; then
+        echo "installing$missing for the link-impairment tests"
+        # shellcheck disable=SC2086
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing) >/dev/null \
+            || echo "note: could not install$missing; kernel impairment tests will be skipped."
+    fi
+fi
+
 cargo test --workspace --locked "$@"

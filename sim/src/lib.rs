@@ -1,8 +1,11 @@
 //! meshslam-sim: simulator, dataset readers and the SLAM benchmark command.
 
 pub mod dataset;
+pub mod impair;
 pub mod landmark_cmd;
 pub mod metrics;
 pub mod mission;
 pub mod output;
+pub mod radio;
+pub mod scenario;
 pub mod slam_cmd;

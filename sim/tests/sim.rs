@@ -5,5 +5,6 @@
 mod carmen_reader;
 mod datasets;
 mod end_to_end;
+mod impair;
 mod landmark;
 mod relations_metric;
