@@ -127,7 +127,10 @@ async fn pump(mut from: OwnedReadHalf, mut to: OwnedWriteHalf, shared: Shared, d
         let mut params = shared.params.clone();
         let mut bucket = TokenBucket::new();
         while let Some(chunk) = rx.recv().await {
-            tokio::time::sleep_until(chunk.release).await;
+            // (A timer, even an elapsed one, costs a ~1 ms tick: only sleep when needed.)
+            if chunk.release > Instant::now() {
+                tokio::time::sleep_until(chunk.release).await;
+            }
             let imp = *params.borrow();
             let piece = match imp.rate_kbps {
                 Some(r) => (shared.config.burst_bytes(r) as usize).max(1),

@@ -53,7 +53,10 @@ async fn sender(
 ) {
     let mut bucket = TokenBucket::new();
     while let Some(d) = queue.recv().await {
-        tokio::time::sleep_until(d.release).await;
+        // (A timer, even an elapsed one, costs a ~1 ms tick: only sleep when needed.)
+        if d.release > Instant::now() {
+            tokio::time::sleep_until(d.release).await;
+        }
         let rate = shared.params.borrow().rate_kbps.filter(|r| *r > 0.0);
         if let Some(rate) = rate {
             let wait = bucket.take(d.data.len(), rate, shared.config.burst_bytes(rate));
