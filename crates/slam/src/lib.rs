@@ -10,6 +10,7 @@ pub mod likelihood;
 pub mod local_slam;
 pub mod loop_closure;
 pub mod matching;
+pub mod merge;
 pub mod motion;
 pub mod options;
 pub mod particle_filter;

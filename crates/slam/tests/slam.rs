@@ -11,3 +11,4 @@ mod local_cow;
 mod local_filter;
 mod local_matcher;
 mod local_world;
+mod merge_multi;
