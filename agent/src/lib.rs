@@ -15,6 +15,7 @@ mod ingest;
 pub mod ratelimit;
 mod runner;
 pub mod stats;
+pub mod store;
 
 pub use clock::{Clock, ManualClock, SystemClock};
 pub use config::{AgentArgs, AgentConfig};

@@ -2,6 +2,7 @@
 
 pub mod dataset;
 pub mod landmark_cmd;
+pub mod merge_cmd;
 pub mod metrics;
 pub mod mission;
 pub mod output;

@@ -16,6 +16,9 @@ enum Command {
     Slam(meshslam_sim::slam_cmd::SlamArgs),
     /// Run the landmark FastSLAM filter on each MR.CLAM robot alone; ATE vs odometry.
     Landmark(meshslam_sim::landmark_cmd::LandmarkArgs),
+    /// Cut a log into consecutive segments run as robots with unknown start poses, merge
+    /// their sub-maps and score the merged trajectory next to the single-robot run.
+    Merge(meshslam_sim::merge_cmd::MergeArgs),
     /// Run a mission: a relay and N robot agents on a loopback Zenoh mesh (the default when
     /// no subcommand is given).
     Mission(meshslam_sim::mission::MissionArgs),
@@ -38,6 +41,10 @@ fn main() -> anyhow::Result<()> {
         }
         Some(Command::Landmark(args)) => {
             meshslam_sim::landmark_cmd::print_summary(&meshslam_sim::landmark_cmd::run(&args)?);
+            Ok(())
+        }
+        Some(Command::Merge(args)) => {
+            meshslam_sim::merge_cmd::print_summary(&meshslam_sim::merge_cmd::run(&args)?);
             Ok(())
         }
         Some(Command::Mission(args)) => meshslam_sim::mission::run(&args),

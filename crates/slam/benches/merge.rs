@@ -10,8 +10,8 @@
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use meshslam_slam::Pose2;
 use meshslam_slam::merge::{
-    InterConstraintId, MapMerger, MergeOptions, MergeSubmap, RobotId, SubmapKey,
-    chain_constraints, submap_content_hash,
+    InterConstraintId, MapMerger, MergeOptions, MergeSubmap, RobotId, SubmapKey, chain_constraints,
+    submap_content_hash,
 };
 use meshslam_slam::pose_graph::diagonal_information;
 use meshslam_slam::submap::{Submap, SubmapIndex};
@@ -31,7 +31,15 @@ fn merger(num_submaps: usize, seed: u64) -> MapMerger {
     let truth = |k: usize| {
         let (row, col) = (k / 20, k % 20);
         let x = if row % 2 == 0 { col } else { 19 - col } as f64 * 2.0;
-        Pose2::new(x, row as f64 * 3.0, if row % 2 == 0 { 0.0 } else { std::f64::consts::PI })
+        Pose2::new(
+            x,
+            row as f64 * 3.0,
+            if row % 2 == 0 {
+                0.0
+            } else {
+                std::f64::consts::PI
+            },
+        )
     };
     let starts = [
         Pose2::IDENTITY,
@@ -48,7 +56,11 @@ fn merger(num_submaps: usize, seed: u64) -> MapMerger {
             if k > 0 {
                 let z = truth(k - 1).between(&truth(k));
                 est = est
-                    * Pose2::new(z.x_m * 1.005, z.y_m, z.theta_rad + rng.random_range(-0.003..0.003));
+                    * Pose2::new(
+                        z.x_m * 1.005,
+                        z.y_m,
+                        z.theta_rad + rng.random_range(-0.003..0.003),
+                    );
             }
             poses.push(est);
             let key = SubmapKey::new(r, k as u32);
@@ -56,7 +68,10 @@ fn merger(num_submaps: usize, seed: u64) -> MapMerger {
                 key,
                 robot_from_submap: est,
                 submap: Arc::clone(&empty),
-                content_hash: submap_content_hash(&est, &Submap::new(SubmapIndex(k as u32), est, 0.05, 64)),
+                content_hash: submap_content_hash(
+                    &est,
+                    &Submap::new(SubmapIndex(k as u32), est, 0.05, 64),
+                ),
             })
             .unwrap();
         }
@@ -79,7 +94,12 @@ fn merger(num_submaps: usize, seed: u64) -> MapMerger {
         let t = starts[ra as usize].inverse() * truth(k);
         let u = starts[rb as usize].inverse() * truth(k);
         let mut a_from_b = t.between(&u);
-        a_from_b = a_from_b * Pose2::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.01..0.01));
+        a_from_b = a_from_b
+            * Pose2::new(
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.01..0.01),
+            );
         if i % 10 == 9 {
             a_from_b = a_from_b * Pose2::new(2.0, -1.0, 0.7);
         }

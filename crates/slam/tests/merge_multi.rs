@@ -8,8 +8,8 @@ use crate::local_world::{Laser, Segment};
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::InsertionModel;
 use meshslam_slam::merge::{
-    InterConstraintId, InterStatus, IntraConstraint, MapMerger, MergeOptions, MergeSubmap,
-    RobotId, SubmapKey, chain_constraints, submap_content_hash,
+    InterConstraintId, InterStatus, IntraConstraint, MapMerger, MergeOptions, MergeSubmap, RobotId,
+    SubmapKey, chain_constraints, submap_content_hash,
 };
 use meshslam_slam::pose_graph::diagonal_information;
 use meshslam_slam::scan::{RangeScan, ScanOptions};
@@ -161,19 +161,40 @@ pub fn robots() -> Vec<Robot> {
     vec![
         robot(
             0,
-            &[(2.0, 2.0), (10.0, 2.0), (10.0, 4.5), (14.0, 4.5), (20.0, 4.0), (20.0, 6.0)],
+            &[
+                (2.0, 2.0),
+                (10.0, 2.0),
+                (10.0, 4.5),
+                (14.0, 4.5),
+                (20.0, 4.0),
+                (20.0, 6.0),
+            ],
             Pose2::new(2.0, 2.0, 0.0),
             1,
         ),
         robot(
             1,
-            &[(22.0, 12.0), (16.0, 12.0), (16.0, 6.0), (14.0, 4.5), (10.0, 4.5), (10.0, 2.0)],
+            &[
+                (22.0, 12.0),
+                (16.0, 12.0),
+                (16.0, 6.0),
+                (14.0, 4.5),
+                (10.0, 4.5),
+                (10.0, 2.0),
+            ],
             Pose2::new(22.0, 12.0, 2.4),
             2,
         ),
         robot(
             2,
-            &[(3.0, 12.0), (9.0, 12.0), (10.0, 9.0), (10.0, 6.0), (4.0, 6.0), (3.0, 3.0)],
+            &[
+                (3.0, 12.0),
+                (9.0, 12.0),
+                (10.0, 9.0),
+                (10.0, 6.0),
+                (4.0, 6.0),
+                (3.0, 3.0),
+            ],
             Pose2::new(-5.0, 30.0, -1.3),
             3,
         ),
@@ -261,7 +282,11 @@ fn three_robots_with_unknown_starts_are_aligned() {
         .collect();
     assert!(accepted.len() >= 4, "{:?}", m.inter_constraints());
     let (t, r) = max_error(&s.robots, m);
-    assert!(t < 0.2 && r < 0.03, "worst sub-map error {t} m, {r} rad; stats {:?}", m.stats());
+    assert!(
+        t < 0.2 && r < 0.03,
+        "worst sub-map error {t} m, {r} rad; stats {:?}",
+        m.stats()
+    );
     // The global map has the building's walls where the truth puts them.
     let map = m.render_main(0.1);
     assert!(map.bounds().width() > 0);
@@ -287,7 +312,12 @@ fn planted_false_matches_are_rejected_by_consistency() {
     }
     m.update(0).unwrap();
     for c in m.inter_constraints() {
-        if c.id.a.robot == RobotId(0) && c.id.b.robot == RobotId(1) && c.id.a.index.0 <= 1 && c.id.b.index.0 <= 1 && c.score == 0.99 {
+        if c.id.a.robot == RobotId(0)
+            && c.id.b.robot == RobotId(1)
+            && c.id.a.index.0 <= 1
+            && c.id.b.index.0 <= 1
+            && c.score == 0.99
+        {
             assert_eq!(c.status, InterStatus::RejectedByConsistency, "{c:?}");
         }
     }
@@ -332,11 +362,19 @@ fn operator_rejection_changes_the_version_and_is_undone() {
     let rejected = m.version();
     assert_ne!(rejected.digest, before.digest);
     assert!(rejected.number > before.number);
-    let c = m.inter_constraints().into_iter().find(|c| c.id == id).unwrap();
+    let c = m
+        .inter_constraints()
+        .into_iter()
+        .find(|c| c.id == id)
+        .unwrap();
     assert_eq!(c.status, InterStatus::RejectedByOperator);
     // It stays rejected through further updates.
     m.update(10).unwrap();
-    let c = m.inter_constraints().into_iter().find(|c| c.id == id).unwrap();
+    let c = m
+        .inter_constraints()
+        .into_iter()
+        .find(|c| c.id == id)
+        .unwrap();
     assert_eq!(c.status, InterStatus::RejectedByOperator);
     m.unreject(id).unwrap();
     assert_eq!(m.version().digest, before.digest);

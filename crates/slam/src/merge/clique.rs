@@ -77,7 +77,14 @@ pub fn maximum_clique(graph: &ConsistencyGraph, exact_max: usize, node_budget: u
         let mut nodes = 0u64;
         let all: Vec<usize> = (0..graph.len()).collect();
         let mut current = Vec::new();
-        expand(graph, &mut current, &all, &mut best, &mut nodes, node_budget);
+        expand(
+            graph,
+            &mut current,
+            &all,
+            &mut best,
+            &mut nodes,
+            node_budget,
+        );
     }
     best.sort_unstable();
     best

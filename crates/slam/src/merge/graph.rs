@@ -67,7 +67,13 @@ pub fn solve(
             .filter(|c| !rejected.contains(&c.id))
             .copied()
             .collect();
-        let built = build(robot_from_submap, intra, &kept, inter_information, options.inter_kernel)?;
+        let built = build(
+            robot_from_submap,
+            intra,
+            &kept,
+            inter_information,
+            options.inter_kernel,
+        )?;
         let mut graph = built.graph;
         reports.push(graph.optimize(&solver)?);
         let mut newly = Vec::new();

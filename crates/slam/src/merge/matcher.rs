@@ -172,12 +172,12 @@ pub fn match_pair(
     // Keep the refined pose unless it slid out of the fine search's basin.
     let jump = fine.grid_from_robot.between(&refined.grid_from_robot);
     let res = b.submap.grid.resolution_m();
-    let b_from_centroid_a = if jump.translation_norm_m() <= 2.0 * res && jump.theta_rad.abs() <= 0.05
-    {
-        refined.grid_from_robot
-    } else {
-        fine.grid_from_robot
-    };
+    let b_from_centroid_a =
+        if jump.translation_norm_m() <= 2.0 * res && jump.theta_rad.abs() <= 0.05 {
+            refined.grid_from_robot
+        } else {
+            fine.grid_from_robot
+        };
     let b_from_a = b_from_centroid_a * a.submap_from_centroid().inverse();
     let (score, overlap) = known_score(&view_b, &b_from_centroid_a, &a.fine_points_m);
     if score < options.min_score || overlap < options.min_overlap {
@@ -219,7 +219,10 @@ fn known_score(
     if known == 0 {
         return (0.0, 0.0);
     }
-    (sum / known as f64, known as f64 / points.len().max(1) as f64)
+    (
+        sum / known as f64,
+        known as f64 / points.len().max(1) as f64,
+    )
 }
 
 /// The branch-and-bound angular step for a cloud of this radius at this resolution.
@@ -237,12 +240,7 @@ fn thin(points: &[(f64, f64)], voxel_m: f64) -> Vec<(f64, f64)> {
     points
         .iter()
         .copied()
-        .filter(|&(x, y)| {
-            seen.insert((
-                (x / voxel_m).floor() as i64,
-                (y / voxel_m).floor() as i64,
-            ))
-        })
+        .filter(|&(x, y)| seen.insert(((x / voxel_m).floor() as i64, (y / voxel_m).floor() as i64)))
         .collect()
 }
 
@@ -255,10 +253,7 @@ pub fn max_pool(grid: &OccupancyGrid, resolution_m: f64) -> OccupancyGrid {
     let mut cells: BTreeMap<CellIndex, f32> = BTreeMap::new();
     grid.for_each_known(|cell, l| {
         let c = CellIndex::new(cell.x.div_euclid(factor), cell.y.div_euclid(factor));
-        cells
-            .entry(c)
-            .and_modify(|v| *v = v.max(l))
-            .or_insert(l);
+        cells.entry(c).and_modify(|v| *v = v.max(l)).or_insert(l);
     });
     let mut coarse = OccupancyGrid::new(fine * f64::from(factor));
     for (cell, l) in cells {

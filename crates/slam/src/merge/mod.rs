@@ -50,7 +50,9 @@ pub enum MergeError {
     SelfConstraint { from: SubmapKey, to: SubmapKey },
     #[error("intra-robot constraint {from}->{to} is not finite")]
     NonFinite { from: SubmapKey, to: SubmapKey },
-    #[error("inter-robot constraint {0} must join sub-maps of two robots (a < b) with a finite pose and score")]
+    #[error(
+        "inter-robot constraint {0} must join sub-maps of two robots (a < b) with a finite pose and score"
+    )]
     BadInterMatch(InterConstraintId),
     #[error("no inter-robot constraint {0}")]
     UnknownConstraint(InterConstraintId),
@@ -146,7 +148,7 @@ impl MapMerger {
         }
         let key = submap.key;
         let stride = self.options.matching.submap_stride;
-        let prepared = if key.index.0 % stride == 0 {
+        let prepared = if key.index.0.is_multiple_of(stride) {
             PreparedSubmap::new(Arc::clone(&submap.submap), &self.options.matching)
         } else {
             None
@@ -154,7 +156,11 @@ impl MapMerger {
         if prepared.is_some() {
             for (other, entry) in &self.submaps {
                 if other.robot != key.robot && entry.prepared.is_some() {
-                    let (a, b) = if *other < key { (*other, key) } else { (key, *other) };
+                    let (a, b) = if *other < key {
+                        (*other, key)
+                    } else {
+                        (key, *other)
+                    };
                     self.pending.insert(InterConstraintId { a, b });
                 }
             }
@@ -243,7 +249,10 @@ impl MapMerger {
         a_from_b: Pose2,
         score: f64,
     ) -> Result<(), MergeError> {
-        let finite = a_from_b.x_m.is_finite() && a_from_b.y_m.is_finite() && a_from_b.theta_rad.is_finite() && score.is_finite();
+        let finite = a_from_b.x_m.is_finite()
+            && a_from_b.y_m.is_finite()
+            && a_from_b.theta_rad.is_finite()
+            && score.is_finite();
         if id.a >= id.b || id.a.robot == id.b.robot || !finite {
             return Err(MergeError::BadInterMatch(id));
         }
@@ -421,7 +430,7 @@ impl MapMerger {
                 }
             }
         }
-        accepted.sort_by(|x, y| x.id.cmp(&y.id));
+        accepted.sort_by_key(|x| x.id);
         let robot_from_submap: BTreeMap<SubmapKey, Pose2> = self
             .submaps
             .iter()
@@ -486,10 +495,7 @@ pub fn robot_inputs(
         .iter()
         .filter(|(s, _)| s.finished)
         .map(|(s, pose)| MergeSubmap {
-            key: SubmapKey {
-                robot,
-                index: s.id,
-            },
+            key: SubmapKey { robot, index: s.id },
             robot_from_submap: *pose,
             submap: Arc::clone(s),
             content_hash: submap_content_hash(pose, s),

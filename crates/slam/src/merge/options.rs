@@ -174,8 +174,7 @@ impl MergeOptions {
         if c.chi2_threshold.is_nan() || c.chi2_threshold <= 0.0 {
             return bad("consistency.chi2_threshold must be > 0");
         }
-        if !(c.drift_translation_m_per_submap >= 0.0 && c.drift_rotation_rad_per_submap >= 0.0)
-        {
+        if !(c.drift_translation_m_per_submap >= 0.0 && c.drift_rotation_rad_per_submap >= 0.0) {
             return bad("consistency drifts must be >= 0");
         }
         if c.min_clique_size == 0 {
