@@ -7,4 +7,5 @@ mod datasets;
 mod end_to_end;
 mod impair;
 mod landmark;
+mod merge;
 mod relations_metric;
