@@ -1,0 +1,478 @@
+//! The web UI's HTTP side: embedded static files, login, the live state (snapshot and
+//! Server-Sent Events of incremental updates) and the command endpoints.
+//!
+//! | method, path | access | what |
+//! |---|---|---|
+//! | GET `/`, `/app.js`, `/style.css` | anyone | the UI (embedded in the binary) |
+//! | GET `/api/session` | anyone | logged in? operator, CSRF token, read-only view? |
+//! | POST `/api/login` `{operator, password}` | anyone (throttled) | sets the session cookie |
+//! | POST `/api/logout` | session | ends it |
+//! | GET `/api/state` | view | full snapshot (JSON) |
+//! | GET `/api/events` | view | SSE: a snapshot, then only what changed |
+//! | POST `/api/robots/{id}/teleop` `{v_mps, omega_radps}` | operator + CSRF | twist with expiry |
+//! | POST `/api/robots/{id}/mission` `{command, x_m?, y_m?}` | operator + CSRF | explore, pause, return_home, go_to, estop, clear_estop |
+//! | POST `/api/estop_all` | operator + CSRF | e-stop every robot seen |
+//!
+//! "view" is a session, or nothing when `auth.read_only_view` is set.
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use axum::Json;
+use axum::Router;
+use axum::extract::{ConnectInfo, Path, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::Stream;
+use meshslam_wire::{Command, MissionCommand, RobotId};
+use serde::{Deserialize, Serialize};
+use tracing::{info, warn};
+
+use crate::auth::{AccessError, Auth, CSRF_HEADER, LoginError, SESSION_COOKIE};
+use crate::config::ConsoleTeleopConfig;
+use crate::mesh::CommandSender;
+use crate::state::{Cursor, MissionState};
+use crate::web;
+
+/// Largest request body accepted (login and commands are tiny).
+const MAX_BODY_BYTES: usize = 4096;
+
+/// Everything the handlers share.
+#[derive(Debug)]
+pub struct App {
+    pub auth: Mutex<Auth>,
+    pub state: Arc<Mutex<MissionState>>,
+    pub commands: Arc<CommandSender>,
+    pub teleop: ConsoleTeleopConfig,
+    pub update_period: Duration,
+}
+
+/// The console's router.
+pub fn router(app: Arc<App>) -> Router {
+    Router::new()
+        .route("/", get(|| async { static_file("index.html") }))
+        .route("/app.js", get(|| async { static_file("app.js") }))
+        .route("/style.css", get(|| async { static_file("style.css") }))
+        .route("/api/session", get(session_info))
+        .route("/api/login", post(login))
+        .route("/api/logout", post(logout))
+        .route("/api/state", get(snapshot))
+        .route("/api/events", get(events))
+        .route("/api/robots/{id}/teleop", post(teleop))
+        .route("/api/robots/{id}/mission", post(mission))
+        .route("/api/estop_all", post(estop_all))
+        .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .with_state(app)
+}
+
+fn static_file(name: &str) -> Response {
+    match web::file(name) {
+        Some((body, content_type)) => (
+            [
+                (header::CONTENT_TYPE, content_type),
+                (header::CACHE_CONTROL, "no-cache"),
+                (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
+            ],
+            body,
+        )
+            .into_response(),
+        None => StatusCode::NOT_FOUND.into_response(),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct ErrorBody {
+    error: String,
+}
+
+fn error(status: StatusCode, message: impl Into<String>) -> Response {
+    (
+        status,
+        Json(ErrorBody {
+            error: message.into(),
+        }),
+    )
+        .into_response()
+}
+
+fn access_error(err: AccessError) -> Response {
+    let status = match err {
+        AccessError::NotLoggedIn => StatusCode::UNAUTHORIZED,
+        AccessError::BadCsrf => StatusCode::FORBIDDEN,
+        AccessError::RateLimited => StatusCode::TOO_MANY_REQUESTS,
+    };
+    error(status, err.to_string())
+}
+
+/// The session token from the `Cookie` header(s).
+fn session_token(headers: &HeaderMap) -> Option<String> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value.to_owned())
+}
+
+fn csrf_token(headers: &HeaderMap) -> Option<String> {
+    headers
+        .get(CSRF_HEADER)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_owned)
+}
+
+fn now_ns(app: &App) -> u64 {
+    app.commands.now_ns()
+}
+
+/// Whether this request may watch.
+fn may_view(app: &App, headers: &HeaderMap) -> Result<(), Response> {
+    let now = now_ns(app);
+    let mut auth = app
+        .auth
+        .lock()
+        .map_err(|_| error(StatusCode::INTERNAL_SERVER_ERROR, "auth state poisoned"))?;
+    if auth.read_only_view() {
+        return Ok(());
+    }
+    auth.session(session_token(headers).as_deref(), now)
+        .map(|_| ())
+        .map_err(access_error)
+}
+
+/// Authorises a command; returns the operator's name.
+fn may_command(app: &App, headers: &HeaderMap, rate_limited: bool) -> Result<String, Response> {
+    let now = now_ns(app);
+    let mut auth = app
+        .auth
+        .lock()
+        .map_err(|_| error(StatusCode::INTERNAL_SERVER_ERROR, "auth state poisoned"))?;
+    let token = session_token(headers);
+    let csrf = csrf_token(headers);
+    let result = auth.authorize_command(token.as_deref(), csrf.as_deref(), now);
+    match result {
+        Err(AccessError::RateLimited) if !rate_limited => {
+            // E-stops are never rate limited; the session and CSRF checks still passed.
+            auth.session(token.as_deref(), now)
+                .map(|s| s.operator.clone())
+                .map_err(access_error)
+        }
+        other => other.map_err(access_error),
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct SessionInfo {
+    logged_in: bool,
+    operator: Option<String>,
+    csrf_token: Option<String>,
+    read_only_view: bool,
+}
+
+async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    let now = now_ns(&app);
+    let Ok(mut auth) = app.auth.lock() else {
+        return error(StatusCode::INTERNAL_SERVER_ERROR, "auth state poisoned");
+    };
+    let read_only_view = auth.read_only_view();
+    let info = match auth.session(session_token(&headers).as_deref(), now) {
+        Ok(s) => SessionInfo {
+            logged_in: true,
+            operator: Some(s.operator.clone()),
+            csrf_token: Some(s.csrf_token.clone()),
+            read_only_view,
+        },
+        Err(_) => SessionInfo {
+            logged_in: false,
+            operator: None,
+            csrf_token: None,
+            read_only_view,
+        },
+    };
+    Json(info).into_response()
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoginBody {
+    operator: String,
+    password: String,
+}
+
+#[derive(Debug, Serialize)]
+struct LoginReply {
+    operator: String,
+    csrf_token: String,
+}
+
+async fn login(
+    State(app): State<Arc<App>>,
+    ConnectInfo(from): ConnectInfo<SocketAddr>,
+    Json(body): Json<LoginBody>,
+) -> Response {
+    let now = now_ns(&app);
+    let app2 = app.clone();
+    // Argon2 verification takes tens of milliseconds of CPU: off the async threads.
+    let result = tokio::task::spawn_blocking(move || {
+        app2.auth
+            .lock()
+            .map_err(|_| LoginError::WrongCredentials)
+            .and_then(|mut auth| auth.login(from.ip(), &body.operator, &body.password, now))
+    })
+    .await;
+    match result {
+        Ok(Ok((token, session))) => {
+            info!(operator = %session.operator, %from, "operator logged in");
+            let cookie = format!("{SESSION_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/");
+            let mut response = Json(LoginReply {
+                operator: session.operator,
+                csrf_token: session.csrf_token,
+            })
+            .into_response();
+            if let Ok(value) = HeaderValue::from_str(&cookie) {
+                response.headers_mut().insert(header::SET_COOKIE, value);
+            }
+            response
+        }
+        Ok(Err(err)) => {
+            warn!(%from, %err, "login refused");
+            let status = match err {
+                LoginError::WrongCredentials => StatusCode::UNAUTHORIZED,
+                LoginError::LockedOut { .. } => StatusCode::TOO_MANY_REQUESTS,
+                LoginError::NoPasswordConfigured => StatusCode::SERVICE_UNAVAILABLE,
+            };
+            error(status, err.to_string())
+        }
+        Err(err) => error(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("login task failed: {err}"),
+        ),
+    }
+}
+
+async fn logout(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if let Some(token) = session_token(&headers)
+        && let Ok(mut auth) = app.auth.lock()
+    {
+        auth.logout(&token);
+    }
+    let mut response = StatusCode::NO_CONTENT.into_response();
+    let expired = format!("{SESSION_COOKIE}=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0");
+    if let Ok(value) = HeaderValue::from_str(&expired) {
+        response.headers_mut().insert(header::SET_COOKIE, value);
+    }
+    response
+}
+
+async fn snapshot(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if let Err(response) = may_view(&app, &headers) {
+        return response;
+    }
+    let now = now_ns(&app);
+    let Ok(state) = app.state.lock() else {
+        return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned");
+    };
+    Json(state.delta_since(&mut Cursor::default(), now)).into_response()
+}
+
+async fn events(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    if let Err(response) = may_view(&app, &headers) {
+        return response;
+    }
+    Sse::new(delta_stream(app))
+        .keep_alive(KeepAlive::new().interval(Duration::from_secs(10)))
+        .into_response()
+}
+
+/// One SSE event per update period in which something changed.
+fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> {
+    let mut interval = tokio::time::interval(app.update_period);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    futures_util::stream::unfold(
+        (app, Cursor::default(), interval),
+        |(app, mut cursor, mut interval)| async move {
+            loop {
+                interval.tick().await;
+                let now = now_ns(&app);
+                let json = {
+                    let Ok(state) = app.state.lock() else {
+                        return None;
+                    };
+                    if cursor.rev != 0 && state.revision() == cursor.rev {
+                        continue;
+                    }
+                    serde_json::to_string(&state.delta_since(&mut cursor, now))
+                };
+                match json {
+                    Ok(data) => {
+                        return Some((
+                            Ok(Event::default().event("delta").data(data)),
+                            (app, cursor, interval),
+                        ));
+                    }
+                    Err(err) => {
+                        warn!(%err, "cannot serialise a UI update");
+                        return None;
+                    }
+                }
+            }
+        },
+    )
+}
+
+fn parse_robot(id: &str) -> Result<RobotId, Response> {
+    id.parse::<RobotId>()
+        .map_err(|e| error(StatusCode::BAD_REQUEST, format!("robot id {id:?}: {e}")))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TeleopBody {
+    v_mps: f64,
+    omega_radps: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Sent {
+    robot: u16,
+    command: String,
+}
+
+async fn send(app: &App, robot: RobotId, command: Command, operator: &str) -> Response {
+    match app.commands.send(robot, command).await {
+        Ok(()) => {
+            tracing::debug!(robot = robot.0, ?command, operator, "command sent");
+            Json(Sent {
+                robot: robot.0,
+                command: format!("{command:?}"),
+            })
+            .into_response()
+        }
+        Err(err) => error(StatusCode::BAD_GATEWAY, err),
+    }
+}
+
+async fn teleop(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    Json(body): Json<TeleopBody>,
+) -> Response {
+    let operator = match may_command(&app, &headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let robot = match parse_robot(&id) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    if !(body.v_mps.is_finite() && body.omega_radps.is_finite()) {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "v_mps and omega_radps must be finite",
+        );
+    }
+    let t = app.teleop;
+    let now = now_ns(&app);
+    let command = Command::Teleop {
+        v_mps: body.v_mps.clamp(-t.max_speed_mps, t.max_speed_mps) as f32,
+        omega_radps: body.omega_radps.clamp(-t.max_turn_radps, t.max_turn_radps) as f32,
+        expires_at_ns: now + t.ttl_ms * 1_000_000,
+    };
+    send(&app, robot, command, &operator).await
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MissionBody {
+    command: String,
+    #[serde(default)]
+    x_m: Option<f64>,
+    #[serde(default)]
+    y_m: Option<f64>,
+}
+
+fn mission_command(body: &MissionBody) -> Result<MissionCommand, String> {
+    Ok(match body.command.as_str() {
+        "explore" => MissionCommand::Explore,
+        "pause" => MissionCommand::Pause,
+        "return_home" => MissionCommand::ReturnHome,
+        "estop" => MissionCommand::EStop,
+        "clear_estop" => MissionCommand::ClearEStop,
+        "go_to" => match (body.x_m, body.y_m) {
+            (Some(x), Some(y)) if x.is_finite() && y.is_finite() => MissionCommand::GoTo {
+                x_m: x as f32,
+                y_m: y as f32,
+            },
+            _ => return Err("go_to needs finite x_m and y_m".to_owned()),
+        },
+        other => {
+            return Err(format!(
+                "unknown command {other:?} (explore, pause, return_home, go_to, estop, clear_estop)"
+            ));
+        }
+    })
+}
+
+async fn mission(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    Json(body): Json<MissionBody>,
+) -> Response {
+    let command = match mission_command(&body) {
+        Ok(c) => c,
+        Err(e) => return error(StatusCode::BAD_REQUEST, e),
+    };
+    let operator = match may_command(&app, &headers, command != MissionCommand::EStop) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let robot = match parse_robot(&id) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    info!(robot = robot.0, ?command, %operator, "mission command");
+    send(&app, robot, Command::Mission(command), &operator).await
+}
+
+#[derive(Debug, Serialize)]
+struct EStopAll {
+    robots: Vec<u16>,
+    failed: Vec<u16>,
+}
+
+async fn estop_all(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    let operator = match may_command(&app, &headers, false) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let robots = match app.state.lock() {
+        Ok(s) => s.robot_ids(),
+        Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+    };
+    warn!(%operator, ?robots, "E-STOP ALL");
+    let mut failed = Vec::new();
+    for &id in &robots {
+        if let Err(err) = app
+            .commands
+            .send(RobotId(id), Command::Mission(MissionCommand::EStop))
+            .await
+        {
+            warn!(robot = id, %err, "e-stop not sent");
+            failed.push(id);
+        }
+    }
+    let status = if failed.is_empty() {
+        StatusCode::OK
+    } else {
+        StatusCode::BAD_GATEWAY
+    };
+    (status, Json(EStopAll { robots, failed })).into_response()
+}

@@ -1,0 +1,276 @@
+//! The console's side of the mesh: subscriptions that feed [`MissionState`], and the
+//! command publisher.
+//!
+//! Zenoh callbacks only check the size and `try_send` the raw sample into a bounded queue
+//! (a full queue drops and counts; Zenoh's receive threads never block). One task decodes
+//! with the wire crate's strict decoder and applies the result to the state.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+use meshslam_agent::clock::Clock;
+use meshslam_relay::error::RunError;
+use meshslam_wire::keys::{self, ParsedKey, Topic};
+use meshslam_wire::{
+    Command, Envelope, LaserScan, LinkQuality, MAX_MESSAGE_BYTES, Message, MissionId, NodeId,
+    ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId, Status, decode, encode,
+};
+use tokio::sync::mpsc;
+use tracing::{trace, warn};
+use zenoh::Session;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Sample, SampleKind};
+
+use crate::state::MissionState;
+
+/// One raw inbound sample.
+#[derive(Debug)]
+pub(crate) enum Inbound {
+    Data { key: String, bytes: Vec<u8> },
+    Alive { key: String, alive: bool },
+}
+
+/// Counters of the ingest path.
+#[derive(Debug, Default)]
+pub struct IngestCounters {
+    pub received: AtomicU64,
+    pub dropped_queue_full: AtomicU64,
+    pub malformed: AtomicU64,
+}
+
+/// Declares every subscription of the console; the returned handles keep them alive.
+pub(crate) async fn subscribe(
+    session: &Session,
+    mission: &MissionId,
+    tx: &mpsc::Sender<Inbound>,
+    counters: &Arc<IngestCounters>,
+) -> Result<Subscriptions, RunError> {
+    let mut exprs: Vec<String> = [Topic::Status, Topic::Pose, Topic::Scan]
+        .into_iter()
+        .map(|t| keys::all_robots(mission, t))
+        .collect();
+    exprs.push(keys::all_links(mission));
+    exprs.push(keys::all_relay_telemetry(mission));
+    exprs.push(keys::all_ooi(mission));
+    let mut data = Vec::with_capacity(exprs.len());
+    for expr in exprs {
+        let tx = tx.clone();
+        let counters = counters.clone();
+        let sub = session
+            .declare_subscriber(expr)
+            .callback(move |sample: Sample| {
+                counters.received.fetch_add(1, Ordering::Relaxed);
+                let len = sample.payload().len();
+                if len > MAX_MESSAGE_BYTES {
+                    counters.malformed.fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+                let inbound = Inbound::Data {
+                    key: sample.key_expr().as_str().to_owned(),
+                    bytes: sample.payload().to_bytes().into_owned(),
+                };
+                if tx.try_send(inbound).is_err() {
+                    counters.dropped_queue_full.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(|e| RunError::zenoh("declare subscriber", e))?;
+        data.push(sub);
+    }
+    let alive_tx = tx.clone();
+    let alive_counters = counters.clone();
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys::alive_all(mission))
+        .history(true)
+        .callback(move |sample: Sample| {
+            let inbound = Inbound::Alive {
+                key: sample.key_expr().as_str().to_owned(),
+                alive: sample.kind() == SampleKind::Put,
+            };
+            // Presence changes are few; losing one would show a dead robot as alive, so a
+            // full queue is counted like any other drop and the silence timeout catches it.
+            if alive_tx.try_send(inbound).is_err() {
+                alive_counters
+                    .dropped_queue_full
+                    .fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .await
+        .map_err(|e| RunError::zenoh("declare liveliness subscriber", e))?;
+    Ok(Subscriptions {
+        _data: data,
+        _alive: alive,
+    })
+}
+
+/// Keeps the console's subscriptions declared.
+#[derive(Debug)]
+pub(crate) struct Subscriptions {
+    _data: Vec<zenoh::pubsub::Subscriber<()>>,
+    _alive: zenoh::pubsub::Subscriber<()>,
+}
+
+fn robot_sender<P: Message>(env: &Envelope<P>, robot: RobotId) -> Result<(), String> {
+    if env.sender == NodeId::Robot(robot) {
+        Ok(())
+    } else {
+        Err(format!(
+            "sender {} is not the key's robot {}",
+            env.sender, robot.0
+        ))
+    }
+}
+
+/// Decodes one sample and applies it to `state`. Errors are the reason it was rejected.
+pub(crate) fn apply(
+    state: &mut MissionState,
+    inbound: &Inbound,
+    now_ns: u64,
+) -> Result<(), String> {
+    match inbound {
+        Inbound::Alive { key, alive } => {
+            let (_, node) = keys::parse_alive(key).map_err(|e| e.to_string())?;
+            state.on_alive(node, *alive, now_ns);
+            Ok(())
+        }
+        Inbound::Data { key, bytes } => {
+            match keys::parse(key).map_err(|e| e.to_string())? {
+                ParsedKey::Robot { robot, topic, .. } => match topic {
+                    Topic::Status => {
+                        let env = decode::<Status>(bytes).map_err(|e| e.to_string())?;
+                        robot_sender(&env, robot)?;
+                        state.on_status(robot.0, &env.payload, now_ns);
+                    }
+                    Topic::Pose => {
+                        let env = decode::<PoseEstimate>(bytes).map_err(|e| e.to_string())?;
+                        robot_sender(&env, robot)?;
+                        state.on_pose(robot.0, &env.payload, now_ns);
+                    }
+                    Topic::Scan => {
+                        let env = decode::<LaserScan>(bytes).map_err(|e| e.to_string())?;
+                        robot_sender(&env, robot)?;
+                        state.on_scan(robot.0, &env.payload, now_ns);
+                    }
+                    other => return Err(format!("topic {other} is not subscribed")),
+                },
+                ParsedKey::Link { .. } => {
+                    let env = decode::<LinkQuality>(bytes).map_err(|e| e.to_string())?;
+                    state.on_link(&env.payload, now_ns);
+                }
+                ParsedKey::RelayTelemetry { relay, .. } => {
+                    let env = decode::<RelayTelemetry>(bytes).map_err(|e| e.to_string())?;
+                    if env.sender != NodeId::Relay(relay) {
+                        return Err(format!("sender {} is not relay {relay}", env.sender));
+                    }
+                    state.on_relay(relay, &env.payload, now_ns);
+                }
+                ParsedKey::Ooi { robot, .. } => {
+                    let env = decode::<ObjectOfInterest>(bytes).map_err(|e| e.to_string())?;
+                    if env.payload.robot != robot {
+                        return Err("the object's robot is not the key's robot".to_owned());
+                    }
+                    state.on_ooi(&env.payload, now_ns);
+                }
+                _ => return Err("not a key the console subscribes to".to_owned()),
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Drains the inbound queue into the state until the queue closes.
+pub(crate) async fn ingest_task(
+    mut rx: mpsc::Receiver<Inbound>,
+    state: Arc<Mutex<MissionState>>,
+    clock: Arc<dyn Clock>,
+    counters: Arc<IngestCounters>,
+) {
+    let mut last_warn_ns = 0u64;
+    while let Some(inbound) = rx.recv().await {
+        let now_ns = clock.now_ns();
+        let result = match state.lock() {
+            Ok(mut s) => {
+                let r = apply(&mut s, &inbound, now_ns);
+                if r.is_err() {
+                    s.malformed += 1;
+                }
+                r
+            }
+            Err(_) => return,
+        };
+        match result {
+            Ok(()) => trace!("applied a mesh sample"),
+            Err(reason) => {
+                let total = counters.malformed.fetch_add(1, Ordering::Relaxed) + 1;
+                if now_ns.saturating_sub(last_warn_ns) >= 1_000_000_000 {
+                    last_warn_ns = now_ns;
+                    let key = match &inbound {
+                        Inbound::Data { key, .. } | Inbound::Alive { key, .. } => key.as_str(),
+                    };
+                    warn!(key, %reason, malformed_total = total, "discarded a malformed message");
+                }
+            }
+        }
+    }
+}
+
+/// Publishes commands to robots, as this console.
+#[derive(Debug)]
+pub struct CommandSender {
+    session: Session,
+    mission: MissionId,
+    me: NodeId,
+    seq: AtomicU64,
+    clock: Arc<dyn Clock>,
+}
+
+impl CommandSender {
+    pub(crate) fn new(
+        session: Session,
+        mission: MissionId,
+        me: NodeId,
+        clock: Arc<dyn Clock>,
+    ) -> Self {
+        Self {
+            session,
+            mission,
+            me,
+            seq: AtomicU64::new(0),
+            clock,
+        }
+    }
+
+    /// The console's clock (also used for teleop expiries).
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now_ns()
+    }
+
+    /// Sends `command` to `robot`. E-stops go reliably at the highest priority (blocking
+    /// briefly under congestion); teleop twists are dropped under congestion (a stale twist
+    /// is worse than none: the deadman stops the robot).
+    pub async fn send(&self, robot: RobotId, command: Command) -> Result<(), String> {
+        let stamp_ns = self.clock.now_ns();
+        let envelope = Envelope::new(
+            self.me,
+            self.seq.fetch_add(1, Ordering::Relaxed),
+            stamp_ns,
+            command,
+        );
+        let bytes = encode(&envelope).map_err(|e| e.to_string())?;
+        let (congestion, priority) = match command {
+            Command::Teleop { .. } => (CongestionControl::Drop, Priority::InteractiveHigh),
+            Command::Mission(meshslam_wire::MissionCommand::EStop) => {
+                (CongestionControl::Block, Priority::RealTime)
+            }
+            Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
+        };
+        self.session
+            .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)
+            .congestion_control(congestion)
+            .priority(priority)
+            .express(true)
+            .await
+            .map_err(|e| format!("publishing the command failed: {e}"))
+    }
+}

@@ -1,0 +1,692 @@
+//! The console's live picture of the mission, fed by decoded mesh messages, and the
+//! incremental views sent to browsers.
+//!
+//! Every change bumps a revision counter; each robot, link and relay remembers the revision
+//! of its last change, and trajectories only grow at the end, so a browser that has seen
+//! revision `r` is sent only what changed after `r` plus the new trajectory points
+//! ([`MissionState::delta_since`]). That keeps the console usable over a thin link.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use meshslam_wire::{
+    Frame, LaserScan, LinkQuality, MapVersion, Mode, NodeId, ObjectOfInterest, OoiStatus,
+    PoseEstimate, RelayTelemetry, RobotRole, Status,
+};
+use serde::Serialize;
+
+use crate::config::UiConfig;
+
+/// Alerts kept for the UI.
+const MAX_ALERTS: usize = 200;
+/// Links and relays tracked (bounded against a flood of forged keys).
+const MAX_LINKS: usize = 4096;
+const MAX_RELAYS: usize = 256;
+const MAX_ROBOTS: usize = 256;
+const MAX_OOIS: usize = 10_000;
+
+/// A robot as the UI shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotView {
+    pub id: u16,
+    /// `map_from_robot`: x, y, θ, in `frame`.
+    pub pose: Option<[f32; 3]>,
+    pub frame: Option<&'static str>,
+    pub battery_pct: Option<f32>,
+    pub mode: Option<&'static str>,
+    pub role: Option<&'static str>,
+    pub carries_relay: bool,
+    pub map_version: Option<u64>,
+    /// Worst link the robot reported (dBm), for colouring.
+    pub min_rssi_dbm: Option<f32>,
+    pub last_seen_ns: u64,
+    /// Liveliness token present.
+    pub alive: bool,
+    pub lost: bool,
+    /// The latest scan's hit points in the robot frame (downsampled), metres.
+    pub scan_robot_m: Vec<[f32; 2]>,
+    #[serde(skip)]
+    pub trajectory_map_m: Vec<[f32; 2]>,
+    #[serde(skip)]
+    changed_rev: u64,
+}
+
+impl RobotView {
+    fn new(id: u16) -> Self {
+        Self {
+            id,
+            pose: None,
+            frame: None,
+            battery_pct: None,
+            mode: None,
+            role: None,
+            carries_relay: false,
+            map_version: None,
+            min_rssi_dbm: None,
+            last_seen_ns: 0,
+            alive: false,
+            lost: false,
+            scan_robot_m: Vec::new(),
+            trajectory_map_m: Vec::new(),
+            changed_rev: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkView {
+    pub a: String,
+    pub b: String,
+    pub rssi_dbm: f32,
+    pub loss: f32,
+    pub latency_ms: f32,
+    pub rate_kbps: f32,
+    pub up: bool,
+    pub last_seen_ns: u64,
+    #[serde(skip)]
+    changed_rev: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RelayView {
+    pub id: u16,
+    pub neighbours: usize,
+    pub uptime_s: f64,
+    pub alive: bool,
+    pub last_seen_ns: u64,
+    #[serde(skip)]
+    changed_rev: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct OoiView {
+    pub robot: u16,
+    pub id: u32,
+    pub kind: String,
+    pub status: &'static str,
+    pub x_m: f32,
+    pub y_m: f32,
+    /// Position covariance `[xx, xy, yy]` (m²), for the uncertainty ellipse.
+    pub covariance: [f32; 3],
+    pub confidence: f32,
+    #[serde(skip)]
+    changed_rev: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Alert {
+    pub rev: u64,
+    pub stamp_ns: u64,
+    pub kind: &'static str,
+    pub text: String,
+}
+
+/// What one browser update carries.
+#[derive(Debug, Clone, Serialize)]
+pub struct Delta {
+    pub rev: u64,
+    pub now_ns: u64,
+    /// True when this is a full snapshot (the browser drops what it had).
+    pub full: bool,
+    pub master: Option<u16>,
+    pub map: Option<MapView>,
+    pub robots: Vec<RobotView>,
+    /// New trajectory points per robot id: (index of the first point, points).
+    pub trajectories: BTreeMap<u16, (usize, Vec<[f32; 2]>)>,
+    pub links: Vec<LinkView>,
+    pub relays: Vec<RelayView>,
+    pub oois: Vec<OoiView>,
+    pub alerts: Vec<Alert>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MapView {
+    pub version: u64,
+    /// The version's SHA-256 digest, lowercase hex.
+    pub digest_hex: String,
+}
+
+fn digest_hex(v: &MapVersion) -> MapView {
+    MapView {
+        version: v.version,
+        digest_hex: v.digest.iter().map(|b| format!("{b:02x}")).collect(),
+    }
+}
+
+/// How far along one browser is (kept by its update stream).
+#[derive(Debug, Clone, Default)]
+pub struct Cursor {
+    pub rev: u64,
+    pub trajectory_len: BTreeMap<u16, usize>,
+}
+
+/// The live mission picture.
+#[derive(Debug)]
+pub struct MissionState {
+    ui: UiConfig,
+    rev: u64,
+    robots: BTreeMap<u16, RobotView>,
+    links: BTreeMap<(NodeId, NodeId), LinkView>,
+    relays: BTreeMap<u16, RelayView>,
+    oois: BTreeMap<(u16, u32), OoiView>,
+    alerts: VecDeque<Alert>,
+    master: Option<u16>,
+    map: Option<MapVersion>,
+    map_rev: u64,
+    master_rev: u64,
+    /// Messages rejected at decode (shown in the UI's footer).
+    pub malformed: u64,
+}
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Idle => "idle",
+        Mode::Exploring => "exploring",
+        Mode::Paused => "paused",
+        Mode::ReturningHome => "returning home",
+        Mode::GoingTo => "going to point",
+        Mode::Teleop => "teleop",
+        Mode::EStopped => "E-STOPPED",
+        Mode::Fault => "fault",
+    }
+}
+
+impl MissionState {
+    pub fn new(ui: UiConfig) -> Self {
+        Self {
+            ui,
+            rev: 0,
+            robots: BTreeMap::new(),
+            links: BTreeMap::new(),
+            relays: BTreeMap::new(),
+            oois: BTreeMap::new(),
+            alerts: VecDeque::new(),
+            master: None,
+            map: None,
+            map_rev: 0,
+            master_rev: 0,
+            malformed: 0,
+        }
+    }
+
+    pub fn revision(&self) -> u64 {
+        self.rev
+    }
+
+    /// Ids of every robot seen so far (alive or not), ascending.
+    pub fn robot_ids(&self) -> Vec<u16> {
+        self.robots.keys().copied().collect()
+    }
+
+    pub fn robot(&self, id: u16) -> Option<&RobotView> {
+        self.robots.get(&id)
+    }
+
+    pub fn master(&self) -> Option<u16> {
+        self.master
+    }
+
+    fn bump(&mut self) -> u64 {
+        self.rev += 1;
+        self.rev
+    }
+
+    fn alert(&mut self, now_ns: u64, kind: &'static str, text: String) {
+        let rev = self.bump();
+        if self.alerts.len() == MAX_ALERTS {
+            self.alerts.pop_front();
+        }
+        self.alerts.push_back(Alert {
+            rev,
+            stamp_ns: now_ns,
+            kind,
+            text,
+        });
+    }
+
+    /// The robot's entry, created on first sight (`None` when the table is full).
+    fn robot_mut(&mut self, id: u16, now_ns: u64) -> Option<&mut RobotView> {
+        if !self.robots.contains_key(&id) {
+            if self.robots.len() >= MAX_ROBOTS {
+                return None;
+            }
+            self.robots.insert(id, RobotView::new(id));
+            self.alert(now_ns, "robot-joined", format!("robot {id} joined"));
+        }
+        let rev = self.bump();
+        let robot = self.robots.get_mut(&id)?;
+        robot.changed_rev = rev;
+        if robot.lost {
+            robot.lost = false;
+        }
+        robot.last_seen_ns = now_ns;
+        Some(robot)
+    }
+
+    pub fn on_status(&mut self, id: u16, status: &Status, now_ns: u64) {
+        let was_lost = self.robots.get(&id).is_some_and(|r| r.lost);
+        let Some(r) = self.robot_mut(id, now_ns) else {
+            return;
+        };
+        r.battery_pct = Some(status.battery_pct);
+        r.mode = Some(mode_name(status.mode));
+        r.role = Some(match status.role {
+            RobotRole::Master => "master",
+            RobotRole::Follower => "follower",
+        });
+        r.carries_relay = status.carries_relay;
+        r.map_version = status.map.map(|m| m.version);
+        r.min_rssi_dbm = status
+            .link_summary
+            .iter()
+            .filter(|l| l.up)
+            .map(|l| l.rssi_dbm)
+            .reduce(f32::min);
+        if was_lost {
+            self.alert(now_ns, "robot-back", format!("robot {id} is back"));
+        }
+        if status.role == RobotRole::Master && self.master != Some(id) {
+            let before = self.master.replace(id);
+            self.master_rev = self.bump();
+            let why = match before {
+                Some(old) => format!("robot {id} is master (was robot {old})"),
+                None => format!("robot {id} is master"),
+            };
+            self.alert(now_ns, "master-change", why);
+        } else if status.role == RobotRole::Follower && self.master == Some(id) {
+            self.master = None;
+            self.master_rev = self.bump();
+            self.alert(
+                now_ns,
+                "master-change",
+                format!("robot {id} is no longer master"),
+            );
+        }
+        if let Some(map) = status.map
+            && self
+                .map
+                .is_none_or(|m| m.version < map.version || m.digest != map.digest)
+            && status.role == RobotRole::Master
+        {
+            self.map = Some(map);
+            self.map_rev = self.bump();
+        }
+    }
+
+    pub fn on_pose(&mut self, id: u16, pose: &PoseEstimate, now_ns: u64) {
+        let spacing = self.ui.trajectory_spacing_m as f32;
+        let max_points = self.ui.max_trajectory_points;
+        let Some(r) = self.robot_mut(id, now_ns) else {
+            return;
+        };
+        r.pose = Some([pose.x_m, pose.y_m, pose.theta_rad]);
+        r.frame = Some(match pose.frame {
+            Frame::Local => "local",
+            Frame::Global => "global",
+        });
+        let far_enough = r.trajectory_map_m.last().is_none_or(|p| {
+            let (dx, dy) = (p[0] - pose.x_m, p[1] - pose.y_m);
+            dx * dx + dy * dy >= spacing * spacing
+        });
+        if far_enough {
+            if r.trajectory_map_m.len() >= max_points {
+                // Keep every other point: the whole path stays visible at half the density.
+                // Browsers see this as a rewrite (the trajectory got shorter).
+                let halved: Vec<[f32; 2]> = r.trajectory_map_m.iter().step_by(2).copied().collect();
+                r.trajectory_map_m = halved;
+            }
+            r.trajectory_map_m.push([pose.x_m, pose.y_m]);
+        }
+    }
+
+    pub fn on_scan(&mut self, id: u16, scan: &LaserScan, now_ns: u64) {
+        let beams = self.ui.scan_display_beams;
+        let Some(r) = self.robot_mut(id, now_ns) else {
+            return;
+        };
+        let step = scan.len().div_ceil(beams.max(1)).max(1);
+        r.scan_robot_m = scan
+            .beams()
+            .step_by(step)
+            .filter_map(|(angle, range)| {
+                range.map(|range_m| [range_m * angle.cos(), range_m * angle.sin()])
+            })
+            .collect();
+    }
+
+    pub fn on_link(&mut self, link: &LinkQuality, now_ns: u64) {
+        let key = (link.a.min(link.b), link.a.max(link.b));
+        if !self.links.contains_key(&key) && self.links.len() >= MAX_LINKS {
+            return;
+        }
+        let was_up = self.links.get(&key).map(|l| l.up);
+        let rev = self.bump();
+        self.links.insert(
+            key,
+            LinkView {
+                a: key.0.to_string(),
+                b: key.1.to_string(),
+                rssi_dbm: link.rssi_dbm,
+                loss: link.loss,
+                latency_ms: link.latency_ms,
+                rate_kbps: link.rate_kbps,
+                up: link.up,
+                last_seen_ns: now_ns,
+                changed_rev: rev,
+            },
+        );
+        match (was_up, link.up) {
+            (Some(true), false) => {
+                self.alert(
+                    now_ns,
+                    "link-down",
+                    format!("link {} - {} is down", key.0, key.1),
+                );
+            }
+            (Some(false), true) => {
+                self.alert(
+                    now_ns,
+                    "link-up",
+                    format!("link {} - {} is up again", key.0, key.1),
+                );
+            }
+            _ => {}
+        }
+    }
+
+    pub fn on_relay(&mut self, id: u16, telemetry: &RelayTelemetry, now_ns: u64) {
+        if !self.relays.contains_key(&id) && self.relays.len() >= MAX_RELAYS {
+            return;
+        }
+        let rev = self.bump();
+        let alive = self.relays.get(&id).is_some_and(|r| r.alive);
+        self.relays.insert(
+            id,
+            RelayView {
+                id,
+                neighbours: telemetry.neighbours.len(),
+                uptime_s: telemetry.uptime_ns as f64 * 1e-9,
+                alive,
+                last_seen_ns: now_ns,
+                changed_rev: rev,
+            },
+        );
+    }
+
+    pub fn on_ooi(&mut self, ooi: &ObjectOfInterest, now_ns: u64) {
+        let key = (ooi.robot.0, ooi.id);
+        let is_new = !self.oois.contains_key(&key);
+        if is_new && self.oois.len() >= MAX_OOIS {
+            return;
+        }
+        let rev = self.bump();
+        self.oois.insert(
+            key,
+            OoiView {
+                robot: ooi.robot.0,
+                id: ooi.id,
+                kind: format!("{:?}", ooi.kind).to_lowercase(),
+                status: match ooi.status {
+                    OoiStatus::Unconfirmed => "unconfirmed",
+                    OoiStatus::Confirmed => "confirmed",
+                    OoiStatus::Resolved => "resolved",
+                },
+                x_m: ooi.x_m,
+                y_m: ooi.y_m,
+                covariance: ooi.covariance,
+                confidence: ooi.confidence,
+                changed_rev: rev,
+            },
+        );
+        if is_new {
+            self.alert(
+                now_ns,
+                "new-ooi",
+                format!(
+                    "robot {} found a {:?} at ({:.1}, {:.1}) m",
+                    ooi.robot.0, ooi.kind, ooi.x_m, ooi.y_m
+                ),
+            );
+        }
+    }
+
+    /// A liveliness token appeared (`true`) or went away.
+    pub fn on_alive(&mut self, node: NodeId, alive: bool, now_ns: u64) {
+        match node {
+            NodeId::Robot(id) => {
+                let Some(r) = self.robot_mut(id.0, now_ns) else {
+                    return;
+                };
+                r.alive = alive;
+                if !alive {
+                    r.lost = true;
+                    self.alert(
+                        now_ns,
+                        "robot-lost",
+                        format!("robot {} left the mesh", id.0),
+                    );
+                    if self.master == Some(id.0) {
+                        self.master = None;
+                        self.master_rev = self.bump();
+                    }
+                }
+            }
+            NodeId::Relay(id) => {
+                let rev = self.bump();
+                let relay = self.relays.entry(id).or_insert_with(|| RelayView {
+                    id,
+                    neighbours: 0,
+                    uptime_s: 0.0,
+                    alive,
+                    last_seen_ns: now_ns,
+                    changed_rev: rev,
+                });
+                relay.alive = alive;
+                relay.changed_rev = rev;
+                if !alive {
+                    self.alert(now_ns, "relay-lost", format!("relay {id} left the mesh"));
+                }
+            }
+            NodeId::Console(_) | NodeId::Simulator => {}
+        }
+    }
+
+    /// Marks robots not heard from for `ui.robot_lost_after_ms` as lost (with an alert).
+    pub fn tick(&mut self, now_ns: u64) {
+        let limit_ns = self.ui.robot_lost_after_ms * 1_000_000;
+        let newly_lost: Vec<u16> = self
+            .robots
+            .values()
+            .filter(|r| !r.lost && now_ns.saturating_sub(r.last_seen_ns) > limit_ns)
+            .map(|r| r.id)
+            .collect();
+        for id in newly_lost {
+            let rev = self.bump();
+            if let Some(r) = self.robots.get_mut(&id) {
+                r.lost = true;
+                r.changed_rev = rev;
+            }
+            self.alert(
+                now_ns,
+                "robot-lost",
+                format!("robot {id} silent for {} s", limit_ns / 1_000_000_000),
+            );
+        }
+    }
+
+    /// Everything changed after `cursor`, advancing it. A fresh cursor gets everything.
+    pub fn delta_since(&self, cursor: &mut Cursor, now_ns: u64) -> Delta {
+        let since = cursor.rev;
+        let full = since == 0;
+        let mut trajectories = BTreeMap::new();
+        for (id, r) in &self.robots {
+            let sent = cursor.trajectory_len.get(id).copied().unwrap_or(0);
+            let len = r.trajectory_map_m.len();
+            // A halved (shortened) trajectory is re-sent whole.
+            let from = if len < sent { 0 } else { sent };
+            if len > from || (len < sent) {
+                trajectories.insert(*id, (from, r.trajectory_map_m[from..].to_vec()));
+            }
+            cursor.trajectory_len.insert(*id, len);
+        }
+        let delta = Delta {
+            rev: self.rev,
+            now_ns,
+            full,
+            master: self.master,
+            map: if full || self.map_rev > since {
+                self.map.as_ref().map(digest_hex)
+            } else {
+                None
+            },
+            robots: self
+                .robots
+                .values()
+                .filter(|r| r.changed_rev > since)
+                .cloned()
+                .collect(),
+            trajectories,
+            links: self
+                .links
+                .values()
+                .filter(|l| l.changed_rev > since)
+                .cloned()
+                .collect(),
+            relays: self
+                .relays
+                .values()
+                .filter(|r| r.changed_rev > since)
+                .cloned()
+                .collect(),
+            oois: self
+                .oois
+                .values()
+                .filter(|o| o.changed_rev > since)
+                .cloned()
+                .collect(),
+            alerts: self
+                .alerts
+                .iter()
+                .filter(|a| a.rev > since)
+                .cloned()
+                .collect(),
+        };
+        cursor.rev = self.rev;
+        delta
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use meshslam_wire::{LinkSummary, RobotId};
+
+    use super::*;
+
+    fn status(role: RobotRole) -> Status {
+        Status {
+            battery_pct: 80.0,
+            mode: Mode::Exploring,
+            role,
+            carries_relay: false,
+            map: None,
+            link_summary: vec![LinkSummary {
+                peer: NodeId::Relay(1),
+                rssi_dbm: -60.0,
+                loss: 0.0,
+                up: true,
+            }],
+        }
+    }
+
+    fn pose(x: f32) -> PoseEstimate {
+        PoseEstimate {
+            x_m: x,
+            y_m: 0.0,
+            theta_rad: 0.0,
+            covariance: [0.0; 6],
+            frame: Frame::Local,
+        }
+    }
+
+    #[test]
+    fn deltas_carry_only_what_changed() {
+        let mut s = MissionState::new(UiConfig::default());
+        s.on_status(1, &status(RobotRole::Follower), 1);
+        s.on_status(2, &status(RobotRole::Follower), 1);
+        let mut cursor = Cursor::default();
+        let first = s.delta_since(&mut cursor, 2);
+        assert!(first.full);
+        assert_eq!(first.robots.len(), 2);
+        assert_eq!(first.alerts.len(), 2, "two robot-joined alerts");
+        let nothing = s.delta_since(&mut cursor, 3);
+        assert!(nothing.robots.is_empty() && nothing.alerts.is_empty() && !nothing.full);
+        s.on_pose(2, &pose(1.0), 4);
+        let one = s.delta_since(&mut cursor, 5);
+        assert_eq!(one.robots.iter().map(|r| r.id).collect::<Vec<_>>(), vec![2]);
+        assert_eq!(one.trajectories[&2], (0, vec![[1.0, 0.0]]));
+    }
+
+    #[test]
+    fn trajectory_grows_by_spacing_and_is_sent_incrementally() {
+        let mut s = MissionState::new(UiConfig::default());
+        let mut cursor = Cursor::default();
+        for i in 0..10 {
+            s.on_pose(1, &pose(i as f32 * 0.05), i);
+        }
+        let d = s.delta_since(&mut cursor, 10);
+        assert_eq!(d.trajectories[&1].1.len(), 5, "one point per 0.1 m");
+        s.on_pose(1, &pose(1.0), 11);
+        let d = s.delta_since(&mut cursor, 12);
+        assert_eq!(d.trajectories[&1], (5, vec![[1.0, 0.0]]));
+    }
+
+    #[test]
+    fn master_changes_and_silence_raise_alerts() {
+        let mut s = MissionState::new(UiConfig::default());
+        s.on_status(1, &status(RobotRole::Master), 0);
+        assert_eq!(s.master(), Some(1));
+        s.on_status(2, &status(RobotRole::Master), 0);
+        assert_eq!(s.master(), Some(2));
+        s.tick(10_000_000_000);
+        let mut cursor = Cursor::default();
+        let d = s.delta_since(&mut cursor, 0);
+        let kinds: Vec<&str> = d.alerts.iter().map(|a| a.kind).collect();
+        assert_eq!(
+            kinds,
+            [
+                "robot-joined",
+                "master-change",
+                "robot-joined",
+                "master-change",
+                "robot-lost",
+                "robot-lost"
+            ]
+        );
+        assert!(d.robots.iter().all(|r| r.lost));
+        s.on_alive(NodeId::Robot(RobotId(2)), false, 11);
+        assert_eq!(s.master(), None);
+    }
+
+    #[test]
+    fn link_down_and_up_alerts() {
+        let mut s = MissionState::new(UiConfig::default());
+        let mut link = LinkQuality {
+            a: NodeId::Robot(RobotId(1)),
+            b: NodeId::Relay(1),
+            rssi_dbm: -70.0,
+            loss: 0.1,
+            latency_ms: 3.0,
+            rate_kbps: 1000.0,
+            up: true,
+        };
+        s.on_link(&link, 0);
+        link.up = false;
+        s.on_link(&link, 1);
+        link.up = true;
+        s.on_link(&link, 2);
+        let d = s.delta_since(&mut Cursor::default(), 3);
+        let kinds: Vec<&str> = d.alerts.iter().map(|a| a.kind).collect();
+        assert_eq!(kinds, ["link-down", "link-up"]);
+        assert_eq!(d.links.len(), 1);
+    }
+}

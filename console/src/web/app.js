@@ -1,0 +1,216 @@
+// meshslam console UI: plain JavaScript, no build step. Live updates arrive as
+// Server-Sent Events carrying only what changed (see console/src/state.rs).
+"use strict";
+
+const S = {
+  robots: new Map(),      // id -> robot view
+  traj: new Map(),        // id -> [[x, y], ...]
+  links: new Map(),       // "a|b" -> link view
+  relays: new Map(),
+  oois: new Map(),
+  alerts: [],
+  master: null,
+  map: null,
+  session: { logged_in: false, csrf_token: null, read_only_view: false },
+  selected: null,
+  view: { scale: 30, cx: 0, cy: 0 }, // pixels per metre; map point at the canvas centre
+  nowNs: 0,
+};
+
+const $ = (id) => document.getElementById(id);
+
+async function api(path, body) {
+  const opts = { method: body === undefined ? "GET" : "POST", credentials: "same-origin", headers: {} };
+  if (body !== undefined) {
+    opts.headers["Content-Type"] = "application/json";
+    if (S.session.csrf_token) opts.headers["X-CSRF-Token"] = S.session.csrf_token;
+    opts.body = JSON.stringify(body);
+  }
+  const r = await fetch(path, opts);
+  let data = null;
+  try { data = await r.json(); } catch (_) { /* empty body */ }
+  return { ok: r.ok, status: r.status, data };
+}
+
+async function refreshSession() {
+  const r = await api("/api/session");
+  if (r.ok) S.session = r.data;
+  $("login-panel").hidden = S.session.logged_in;
+  $("who").textContent = S.session.logged_in ? `operator: ${S.session.operator}` : "not logged in";
+  const canCommand = S.session.logged_in;
+  document.querySelectorAll("#control button, #estop-all").forEach((b) => { b.disabled = !canCommand; });
+  if (S.session.logged_in || S.session.read_only_view) connectEvents();
+}
+
+$("login-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const r = await api("/api/login", { operator: $("login-operator").value, password: $("login-password").value });
+  $("login-password").value = "";
+  if (!r.ok) { $("login-error").textContent = (r.data && r.data.error) || `login failed (${r.status})`; return; }
+  $("login-error").textContent = "";
+  await refreshSession();
+});
+
+let events = null;
+function connectEvents() {
+  if (events) return;
+  events = new EventSource("/api/events");
+  events.addEventListener("delta", (e) => { apply(JSON.parse(e.data)); $("conn").textContent = "live"; $("conn").className = "good"; });
+  events.onerror = () => { $("conn").textContent = "reconnecting…"; $("conn").className = "bad"; };
+}
+
+function apply(d) {
+  if (d.full) {
+    S.robots.clear(); S.traj.clear(); S.links.clear(); S.relays.clear(); S.oois.clear(); S.alerts = [];
+  }
+  S.nowNs = d.now_ns;
+  S.master = d.master;
+  if (d.map) S.map = d.map;
+  for (const r of d.robots) S.robots.set(r.id, r);
+  for (const [id, [from, pts]] of Object.entries(d.trajectories)) {
+    const t = from === 0 ? [] : (S.traj.get(Number(id)) || []).slice(0, from);
+    S.traj.set(Number(id), t.concat(pts));
+  }
+  for (const l of d.links) S.links.set(`${l.a}|${l.b}`, l);
+  for (const r of d.relays) S.relays.set(r.id, r);
+  for (const o of d.oois) S.oois.set(`${o.robot}/${o.id}`, o);
+  S.alerts = S.alerts.concat(d.alerts).slice(-200);
+  if (S.selected === null && S.robots.size > 0) S.selected = Math.min(...S.robots.keys());
+  renderTables();
+  draw();
+}
+
+function ago(ns) { return ns ? `${Math.max(0, (S.nowNs - ns) / 1e9).toFixed(1)} s` : "–"; }
+function esc(s) { return String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c])); }
+
+function renderTables() {
+  $("map-version").textContent = S.map ? `v${S.map.version} ${S.map.digest_hex.slice(0, 12)}…` : "no global map yet";
+  $("master").textContent = S.master === null ? "none" : `robot ${S.master}`;
+  const rows = [...S.robots.values()].sort((a, b) => a.id - b.id).map((r) =>
+    `<tr data-robot="${r.id}" class="${r.id === S.selected ? "selected" : ""} ${r.lost ? "lost" : ""}">` +
+    `<td>${r.id}${r.carries_relay ? " (relay)" : ""}</td><td>${esc(r.role || "?")}</td><td>${esc(r.mode || "?")}</td>` +
+    `<td>${r.battery_pct === null ? "?" : r.battery_pct.toFixed(0) + " %"}</td>` +
+    `<td>${r.min_rssi_dbm === null ? "–" : r.min_rssi_dbm.toFixed(0) + " dBm"}</td><td>${r.lost ? "LOST " : ""}${ago(r.last_seen_ns)}</td></tr>`);
+  $("robots").tBodies[0].innerHTML = rows.join("");
+  $("selected").textContent = S.selected === null ? "(select a robot)" : `robot ${S.selected}`;
+  $("links").tBodies[0].innerHTML = [...S.links.values()].map((l) =>
+    `<tr><td>${esc(l.a)} – ${esc(l.b)}</td><td>${l.rssi_dbm.toFixed(0)} dBm</td><td>${(l.loss * 100).toFixed(0)} %</td>` +
+    `<td class="${l.up ? "good" : "bad"}">${l.up ? "up" : "DOWN"}</td></tr>`).join("");
+  $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
+  $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
+    `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");
+  $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
+}
+
+$("robots").addEventListener("click", (e) => {
+  const tr = e.target.closest("tr[data-robot]");
+  if (tr) { S.selected = Number(tr.dataset.robot); renderTables(); draw(); }
+});
+
+// ---- map drawing ----
+const canvas = $("map");
+const ctx = canvas.getContext("2d");
+const COLORS = ["#4cf", "#fc4", "#f6c", "#6f6", "#f84", "#c9f", "#9ff", "#ff9"];
+function toPx(x, y) { return [canvas.width / 2 + (x - S.view.cx) * S.view.scale, canvas.height / 2 - (y - S.view.cy) * S.view.scale]; }
+function toMap(px, py) { return [S.view.cx + (px - canvas.width / 2) / S.view.scale, S.view.cy - (py - canvas.height / 2) / S.view.scale]; }
+
+function draw() {
+  ctx.fillStyle = "#000"; ctx.fillRect(0, 0, canvas.width, canvas.height);
+  // 1 m grid
+  ctx.strokeStyle = "#1a1a1a"; ctx.lineWidth = 1;
+  const [x0, y1] = toMap(0, 0), [x1, y0] = toMap(canvas.width, canvas.height);
+  if (S.view.scale > 4) {
+    for (let x = Math.floor(x0); x <= x1; x++) { const [px] = toPx(x, 0); ctx.beginPath(); ctx.moveTo(px, 0); ctx.lineTo(px, canvas.height); ctx.stroke(); }
+    for (let y = Math.floor(y0); y <= y1; y++) { const [, py] = toPx(0, y); ctx.beginPath(); ctx.moveTo(0, py); ctx.lineTo(canvas.width, py); ctx.stroke(); }
+  }
+  for (const [id, r] of S.robots) {
+    const color = COLORS[id % COLORS.length];
+    const t = S.traj.get(id) || [];
+    ctx.strokeStyle = color; ctx.globalAlpha = 0.6; ctx.beginPath();
+    t.forEach(([x, y], i) => { const [px, py] = toPx(x, y); if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py); });
+    ctx.stroke(); ctx.globalAlpha = 1;
+    if (!r.pose) continue;
+    const [x, y, th] = r.pose;
+    // latest scan, robot frame -> map frame
+    ctx.fillStyle = color;
+    for (const [sx, sy] of r.scan_robot_m) {
+      const mx = x + Math.cos(th) * sx - Math.sin(th) * sy, my = y + Math.sin(th) * sx + Math.cos(th) * sy;
+      const [px, py] = toPx(mx, my); ctx.fillRect(px - 1, py - 1, 2, 2);
+    }
+    const [px, py] = toPx(x, y);
+    ctx.save(); ctx.translate(px, py); ctx.rotate(-th);
+    ctx.fillStyle = r.lost ? "#666" : color; ctx.strokeStyle = id === S.selected ? "#fff" : "#000"; ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.moveTo(12, 0); ctx.lineTo(-8, 7); ctx.lineTo(-8, -7); ctx.closePath(); ctx.fill(); ctx.stroke();
+    ctx.restore();
+    ctx.fillStyle = "#fff"; ctx.fillText(`${id}${r.role === "master" ? " ★" : ""}`, px + 10, py - 10);
+  }
+  for (const o of S.oois.values()) {
+    const [px, py] = toPx(o.x_m, o.y_m);
+    // 2-sigma ellipse radius from the larger covariance eigenvalue (approximation for display)
+    const [xx, xy, yy] = o.covariance; const tr = xx + yy, det = xx * yy - xy * xy;
+    const l1 = tr / 2 + Math.sqrt(Math.max(0, tr * tr / 4 - det));
+    ctx.strokeStyle = o.status === "resolved" ? "#6f6" : "#f44";
+    ctx.beginPath(); ctx.arc(px, py, Math.max(4, 2 * Math.sqrt(l1) * S.view.scale), 0, 2 * Math.PI); ctx.stroke();
+    ctx.fillStyle = "#f44"; ctx.fillText(o.kind, px + 6, py + 12);
+  }
+}
+
+let drag = null;
+canvas.addEventListener("mousedown", (e) => { drag = { x: e.offsetX, y: e.offsetY, cx: S.view.cx, cy: S.view.cy, moved: false }; });
+canvas.addEventListener("mousemove", (e) => {
+  if (!drag) return;
+  const k = canvas.width / canvas.clientWidth;
+  const dx = (e.offsetX - drag.x) * k, dy = (e.offsetY - drag.y) * k;
+  if (Math.abs(dx) + Math.abs(dy) > 3) drag.moved = true;
+  S.view.cx = drag.cx - dx / S.view.scale; S.view.cy = drag.cy + dy / S.view.scale; draw();
+});
+canvas.addEventListener("mouseup", async (e) => {
+  const wasClick = drag && !drag.moved; drag = null;
+  if (wasClick && e.shiftKey && S.selected !== null) {
+    const k = canvas.width / canvas.clientWidth;
+    const [x, y] = toMap(e.offsetX * k, e.offsetY * k);
+    await mission(S.selected, "go_to", { x_m: x, y_m: y });
+  }
+});
+canvas.addEventListener("wheel", (e) => { e.preventDefault(); S.view.scale = Math.min(400, Math.max(1, S.view.scale * (e.deltaY < 0 ? 1.2 : 1 / 1.2))); draw(); }, { passive: false });
+
+// ---- commands ----
+async function mission(id, command, extra) {
+  const r = await api(`/api/robots/${id}/mission`, Object.assign({ command }, extra || {}));
+  $("command-status").textContent = r.ok ? `robot ${id}: ${command} sent` : `robot ${id}: ${(r.data && r.data.error) || r.status}`;
+}
+document.querySelectorAll("[data-mission]").forEach((b) => b.addEventListener("click", () => { if (S.selected !== null) mission(S.selected, b.dataset.mission); }));
+$("estop-all").addEventListener("click", async () => {
+  const r = await api("/api/estop_all", {});
+  $("command-status").textContent = r.ok ? `E-STOP sent to ${r.data.robots.length} robots` : `E-STOP ALL: ${(r.data && r.data.error) || r.status}`;
+});
+
+// Teleop: while a drive key or button is held, a twist goes out every 100 ms; each expires
+// after the console's teleop.ttl_ms, so the robot stops by itself when they stop coming.
+const held = new Set();
+const KEYS = { ArrowUp: "fwd", w: "fwd", W: "fwd", ArrowDown: "back", s: "back", S: "back", ArrowLeft: "left", a: "left", A: "left", ArrowRight: "right", d: "right", D: "right" };
+function twist() {
+  let v = 0, w = 0;
+  if (held.has("fwd")) v += 0.5; if (held.has("back")) v -= 0.3;
+  if (held.has("left")) w += 1.0; if (held.has("right")) w -= 1.0;
+  return { v_mps: v, omega_radps: w };
+}
+async function sendTwist() {
+  if (S.selected === null || !S.session.logged_in || held.size === 0) return;
+  const r = await api(`/api/robots/${S.selected}/teleop`, twist());
+  if (!r.ok) $("command-status").textContent = `teleop: ${(r.data && r.data.error) || r.status}`;
+}
+setInterval(sendTwist, 100);
+document.addEventListener("keydown", (e) => { const k = KEYS[e.key]; if (k && e.target.tagName !== "INPUT") { e.preventDefault(); if (!held.has(k)) { held.add(k); sendTwist(); } } });
+document.addEventListener("keyup", (e) => { const k = KEYS[e.key]; if (k) held.delete(k); });
+window.addEventListener("blur", () => held.clear());
+document.querySelectorAll("[data-drive]").forEach((b) => {
+  const k = b.dataset.drive;
+  if (k === "stop") { b.addEventListener("click", () => { held.clear(); if (S.selected !== null) api(`/api/robots/${S.selected}/teleop`, { v_mps: 0, omega_radps: 0 }); }); return; }
+  b.addEventListener("pointerdown", () => { held.add(k); sendTwist(); });
+  b.addEventListener("pointerup", () => held.delete(k));
+  b.addEventListener("pointerleave", () => held.delete(k));
+});
+
+refreshSession();
+draw();
