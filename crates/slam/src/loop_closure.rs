@@ -2,7 +2,7 @@
 //! (branch and bound, then refinement on the interpolated sub-map) and acceptance.
 
 use crate::likelihood::ProbabilityView;
-use crate::matching::branch_and_bound::PrecomputedGrids;
+use crate::matching::branch_and_bound::{PrecomputedGrids, SearchWindow};
 use crate::matching::refine;
 use crate::options::LoopClosureOptions;
 use crate::pose::Pose2;
@@ -33,7 +33,8 @@ impl SubmapMatcher {
         self.grids.memory_bytes()
     }
 
-    /// Matches scan points (robot frame) near `initial_submap_from_robot`.
+    /// Matches scan points (robot frame) near `initial_submap_from_robot` in the options'
+    /// base `search_window`, accepted at `min_score`.
     #[must_use]
     pub fn match_local(
         &self,
@@ -41,11 +42,31 @@ impl SubmapMatcher {
         points_robot_m: &[[f32; 2]],
         options: &LoopClosureOptions,
     ) -> Option<LoopClosureMatch> {
-        let coarse = self.grids.match_in_window(
+        self.match_in_window(
             initial_submap_from_robot,
             points_robot_m,
             &options.search_window,
             options.min_score,
+            options,
+        )
+    }
+
+    /// Matches scan points in an explicit window, accepted at `min_score` (the window and
+    /// the score follow the pair's uncertainty, see [`search_window_for`]).
+    #[must_use]
+    pub fn match_in_window(
+        &self,
+        initial_submap_from_robot: &Pose2,
+        points_robot_m: &[[f32; 2]],
+        window: &SearchWindow,
+        min_score: f64,
+        options: &LoopClosureOptions,
+    ) -> Option<LoopClosureMatch> {
+        let coarse = self.grids.match_in_window(
+            initial_submap_from_robot,
+            points_robot_m,
+            window,
+            min_score,
         )?;
         self.refine(
             coarse.grid_from_robot,
@@ -98,6 +119,41 @@ impl SubmapMatcher {
     }
 }
 
+/// The search window, the extra candidate distance (m) and the acceptance score for a
+/// node and a sub-map `graph_distance_m` apart along the pose graph (see
+/// [`crate::pose_graph::distance`]): the base window grows linearly with the distance up
+/// to `max_search_window`; a window wider than the base needs `wide_min_score`.
+#[must_use]
+pub fn search_window_for(
+    graph_distance_m: f64,
+    options: &LoopClosureOptions,
+) -> (SearchWindow, f64, f64) {
+    let (base, growth, cap) = (
+        &options.search_window,
+        &options.search_window_growth_per_m,
+        &options.max_search_window,
+    );
+    let d = if graph_distance_m.is_finite() {
+        graph_distance_m.max(0.0)
+    } else {
+        f64::MAX
+    };
+    let grow = |b: f64, g: f64, c: f64| (b + g * d).min(c.max(b));
+    let window = SearchWindow {
+        linear_m: grow(base.linear_m, growth.linear_m, cap.linear_m),
+        angular_rad: grow(base.angular_rad, growth.angular_rad, cap.angular_rad),
+    };
+    let extra_distance_m = window.linear_m - base.linear_m;
+    let wide =
+        window.linear_m > base.linear_m + 1e-9 || window.angular_rad > base.angular_rad + 1e-9;
+    let min_score = if wide {
+        options.wide_min_score.max(options.min_score)
+    } else {
+        options.min_score
+    };
+    (window, extra_distance_m, min_score)
+}
+
 /// An accepted match.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopClosureMatch {
@@ -142,6 +198,20 @@ impl FixedRatioSampler {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn window_grows_with_graph_distance_and_is_capped() {
+        let o = LoopClosureOptions::default();
+        let (w0, extra0, s0) = search_window_for(0.0, &o);
+        assert_eq!(w0, o.search_window);
+        assert_eq!((extra0, s0), (0.0, o.min_score));
+        let (w1, extra1, s1) = search_window_for(20.0, &o);
+        assert!(w1.linear_m > w0.linear_m && w1.angular_rad > w0.angular_rad);
+        assert!((extra1 - (w1.linear_m - w0.linear_m)).abs() < 1e-12);
+        assert_eq!(s1, o.wide_min_score);
+        let (w2, _, _) = search_window_for(f64::INFINITY, &o);
+        assert_eq!(w2, o.max_search_window);
+    }
 
     #[test]
     fn sampler_keeps_its_ratio() {

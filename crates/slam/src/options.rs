@@ -51,6 +51,28 @@ impl SlamOptions {
         if !(0.0..=1.0).contains(&lc.min_score) {
             return bad("global.loop_closure.min_score must be in [0, 1]");
         }
+        if !(0.0..=1.0).contains(&lc.wide_min_score) {
+            return bad("global.loop_closure.wide_min_score must be in [0, 1]");
+        }
+        for (name, w) in [
+            ("global.loop_closure.search_window", &lc.search_window),
+            (
+                "global.loop_closure.search_window_growth_per_m",
+                &lc.search_window_growth_per_m,
+            ),
+            (
+                "global.loop_closure.max_search_window",
+                &lc.max_search_window,
+            ),
+        ] {
+            if !(w.linear_m >= 0.0 && w.linear_m.is_finite())
+                || !(w.angular_rad >= 0.0 && w.angular_rad.is_finite())
+            {
+                return Err(OptionsError(format!(
+                    "{name}: linear_m and angular_rad must be finite and >= 0"
+                )));
+            }
+        }
         if lc.branch_and_bound_depth > 10 {
             return bad("global.loop_closure.branch_and_bound_depth must be <= 10");
         }
@@ -145,12 +167,21 @@ pub struct LoopClosureOptions {
     /// Candidates: finished sub-maps whose origin is this close to the node (current
     /// global estimate).
     pub max_constraint_distance_m: f64,
-    /// Search window around the current estimate of the node in the sub-map.
+    /// Search window around the current estimate of the node in the sub-map, right after
+    /// a loop closure was accepted.
     pub search_window: SearchWindow,
+    /// Growth of the window (and of `max_constraint_distance_m`) per metre travelled since
+    /// the last accepted loop closure: the drift of local SLAM grows with the distance.
+    pub search_window_growth_per_m: SearchWindow,
+    /// The window never grows beyond this.
+    pub max_search_window: SearchWindow,
     /// Levels of the precomputed max grids (block side 2^depth cells).
     pub branch_and_bound_depth: u32,
     /// Minimum mean probability of the scan points for a match to be accepted.
     pub min_score: f64,
+    /// Minimum score when the window has grown beyond `search_window` (a wide search
+    /// has more chances of a wrong match scoring high: stricter acceptance).
+    pub wide_min_score: f64,
     /// Probability of never-observed cells while matching.
     pub unknown_probability: f32,
     /// Voxel size thinning the scan before matching.
@@ -174,8 +205,17 @@ impl Default for LoopClosureOptions {
                 linear_m: 4.0,
                 angular_rad: 0.35,
             },
+            search_window_growth_per_m: SearchWindow {
+                linear_m: 0.05,
+                angular_rad: 0.005,
+            },
+            max_search_window: SearchWindow {
+                linear_m: 10.0,
+                angular_rad: 0.8,
+            },
             branch_and_bound_depth: 6,
             min_score: 0.55,
+            wide_min_score: 0.62,
             unknown_probability: 0.1,
             voxel_size_m: 0.1,
             refine: RefineOptions {

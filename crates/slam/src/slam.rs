@@ -10,9 +10,11 @@
 
 use crate::grid::OccupancyGrid;
 use crate::local_slam::{LocalSlam, LocalSlamOutput, TrajectoryNode};
-use crate::loop_closure::{FixedRatioSampler, SubmapMatcher};
+use crate::loop_closure::{FixedRatioSampler, SubmapMatcher, search_window_for};
+use crate::matching::branch_and_bound::SearchWindow;
 use crate::options::SlamOptions;
 use crate::pose::Pose2;
+use crate::pose_graph::distance::graph_distances_m;
 use crate::pose_graph::{
     Constraint, ConstraintKind, OptimizationReport, PoseGraph, RobustKernel, SolverOptions,
     VertexId, diagonal_information,
@@ -351,7 +353,25 @@ impl Slam {
         let max_distance = lc.max_constraint_distance_m;
         let gap = lc.min_submap_index_gap;
         let per_node = lc.max_submaps_per_node as usize;
-        let mut jobs: Vec<(usize, SubmapIndex, Pose2)> = Vec::new();
+        // The relative uncertainty of a node and a sub-map grows with their distance along
+        // the graph (loop closures are shortcuts): one search from the batch's newest node
+        // (the batch spans a few metres).
+        let horizon_m = {
+            let (base, growth, cap) = (
+                &lc.search_window,
+                &lc.search_window_growth_per_m,
+                &lc.max_search_window,
+            );
+            let rate = growth.linear_m.max(1e-9);
+            let ang_rate = growth.angular_rad.max(1e-9);
+            ((cap.linear_m - base.linear_m).max(0.0) / rate)
+                .max((cap.angular_rad - base.angular_rad).max(0.0) / ang_rate)
+        };
+        let distances = new_nodes
+            .last()
+            .map(|n| graph_distances_m(&self.graph, n.vertex, horizon_m))
+            .unwrap_or_default();
+        let mut jobs: Vec<(usize, SubmapIndex, Pose2, SearchWindow, f64)> = Vec::new();
         for (k, node) in new_nodes.iter().enumerate() {
             if !self.node_sampler.pulse() {
                 continue;
@@ -359,7 +379,7 @@ impl Slam {
             let Some(world_from_robot) = self.graph.pose(node.vertex) else {
                 continue;
             };
-            let mut candidates: Vec<(f64, SubmapIndex, Pose2)> = Vec::new();
+            let mut candidates: Vec<(f64, SubmapIndex, Pose2, SearchWindow, f64)> = Vec::new();
             for (id, record) in &self.submaps {
                 // The node's own sub-maps and their neighbours are tied to it by local SLAM.
                 if node
@@ -372,10 +392,15 @@ impl Slam {
                 let Some(world_from_submap) = self.graph.pose(record.vertex) else {
                     continue;
                 };
+                let graph_distance_m = distances
+                    .get(record.vertex.0 as usize)
+                    .copied()
+                    .unwrap_or(f64::INFINITY);
+                let (window, extra_m, min_score) = search_window_for(graph_distance_m, lc);
                 let submap_from_robot = world_from_submap.between(&world_from_robot);
                 let distance = submap_from_robot.translation_norm_m();
-                if distance <= max_distance {
-                    candidates.push((distance, *id, submap_from_robot));
+                if distance <= max_distance + extra_m {
+                    candidates.push((distance, *id, submap_from_robot, window, min_score));
                 }
             }
             candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -383,7 +408,7 @@ impl Slam {
                 candidates
                     .into_iter()
                     .take(per_node)
-                    .map(|(_, id, pose)| (k, id, pose)),
+                    .map(|(_, id, pose, window, min_score)| (k, id, pose, window, min_score)),
             );
         }
         if jobs.is_empty() {
@@ -392,11 +417,15 @@ impl Slam {
         let submaps = &self.submaps;
         let results: Vec<Option<(usize, SubmapIndex, Pose2)>> = jobs
             .par_iter()
-            .map(|&(k, id, initial)| {
+            .map(|&(k, id, initial, window, min_score)| {
                 let record = submaps.get(&id)?;
-                let m = record
-                    .matcher
-                    .match_local(&initial, &new_nodes[k].points, lc)?;
+                let m = record.matcher.match_in_window(
+                    &initial,
+                    &new_nodes[k].points,
+                    &window,
+                    min_score,
+                    lc,
+                )?;
                 Some((k, id, m.submap_from_robot))
             })
             .collect();

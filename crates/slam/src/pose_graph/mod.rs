@@ -4,6 +4,7 @@
 //! The graph is solved by Levenberg-Marquardt on the normal equations, factorised with
 //! faer's sparse Cholesky (see [`solver`]). Vertices marked `fixed` fix the gauge.
 
+pub mod distance;
 pub mod factor;
 pub mod robust;
 pub mod solver;
