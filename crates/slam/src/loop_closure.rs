@@ -201,7 +201,13 @@ mod tests {
 
     #[test]
     fn window_grows_with_graph_distance_and_is_capped() {
-        let o = LoopClosureOptions::default();
+        let o = LoopClosureOptions {
+            search_window_growth_per_m: SearchWindow {
+                linear_m: 0.05,
+                angular_rad: 0.005,
+            },
+            ..LoopClosureOptions::default()
+        };
         let (w0, extra0, s0) = search_window_for(0.0, &o);
         assert_eq!(w0, o.search_window);
         assert_eq!((extra0, s0), (0.0, o.min_score));

@@ -65,9 +65,8 @@ impl SlamOptions {
                 &lc.max_search_window,
             ),
         ] {
-            if !(w.linear_m >= 0.0 && w.linear_m.is_finite())
-                || !(w.angular_rad >= 0.0 && w.angular_rad.is_finite())
-            {
+            let ok = |v: f64| v >= 0.0 && v.is_finite();
+            if !ok(w.linear_m) || !ok(w.angular_rad) {
                 return Err(OptionsError(format!(
                     "{name}: linear_m and angular_rad must be finite and >= 0"
                 )));
@@ -171,7 +170,7 @@ pub struct LoopClosureOptions {
     /// a loop closure was accepted.
     pub search_window: SearchWindow,
     /// Growth of the window (and of `max_constraint_distance_m`) per metre travelled since
-    /// the last accepted loop closure: the drift of local SLAM grows with the distance.
+    /// the pair's graph distance (see `pose_graph::distance`): local SLAM drifts with distance.
     pub search_window_growth_per_m: SearchWindow,
     /// The window never grows beyond this.
     pub max_search_window: SearchWindow,
@@ -205,9 +204,11 @@ impl Default for LoopClosureOptions {
                 linear_m: 4.0,
                 angular_rad: 0.35,
             },
+            // Off by default: on the whole intel log 0.05 m/m and 0.005 rad/m (with
+            // wide_min_score 0.62) measured 0.3239 m against 0.3233 m without growth.
             search_window_growth_per_m: SearchWindow {
-                linear_m: 0.05,
-                angular_rad: 0.005,
+                linear_m: 0.0,
+                angular_rad: 0.0,
             },
             max_search_window: SearchWindow {
                 linear_m: 10.0,

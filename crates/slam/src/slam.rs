@@ -367,8 +367,11 @@ impl Slam {
             ((cap.linear_m - base.linear_m).max(0.0) / rate)
                 .max((cap.angular_rad - base.angular_rad).max(0.0) / ang_rate)
         };
+        let grows = lc.search_window_growth_per_m.linear_m > 0.0
+            || lc.search_window_growth_per_m.angular_rad > 0.0;
         let distances = new_nodes
             .last()
+            .filter(|_| grows)
             .map(|n| graph_distances_m(&self.graph, n.vertex, horizon_m))
             .unwrap_or_default();
         let mut jobs: Vec<(usize, SubmapIndex, Pose2, SearchWindow, f64)> = Vec::new();
