@@ -1,5 +1,10 @@
 //! The agent's motion authority: mission mode, teleop with a deadman, and a latching
 //! e-stop. Pure: every decision takes the current time as a parameter.
+//!
+//! The teleop deadman never compares the sender's clock with ours (robots' clocks are not
+//! synchronised on a site without GPS or NTP): a teleop command is obeyed for its relative
+//! lifetime [`Command::ttl_ns`] (`expires_at_ns - stamp_ns`, both on the sender's clock),
+//! counted from the moment it arrived here on our clock, capped by `max_horizon_ns`.
 
 use meshslam_wire::{Command, MissionCommand, Mode};
 use tracing::warn;
@@ -11,8 +16,8 @@ use crate::drive::Motion;
 pub struct TeleopLimits {
     pub max_speed_mps: f64,
     pub max_turn_radps: f64,
-    /// A teleop command is obeyed at most this long after it arrived, whatever its expiry
-    /// says (a console with a skewed clock cannot make the robot drive on forever).
+    /// A teleop command is obeyed at most this long after it arrived, whatever its
+    /// lifetime says (a faulty console cannot make the robot drive on forever).
     pub max_horizon_ns: u64,
 }
 
@@ -21,7 +26,7 @@ pub struct TeleopLimits {
 pub enum Rejected {
     /// The e-stop is latched; only `ClearEStop` is accepted.
     EStopped,
-    /// The teleop command had already expired when it arrived.
+    /// The teleop command had no lifetime left (its expiry was not after its stamp).
     Expired,
     /// The drive cannot be steered (a replay).
     NotSteerable,
@@ -60,8 +65,9 @@ impl CommandState {
         }
     }
 
-    /// Applies `command` received at `now_ns`.
-    pub fn apply(&mut self, command: &Command, now_ns: u64) -> Result<(), Rejected> {
+    /// Applies `command`, stamped `stamp_ns` by its sender (sender's clock), received at
+    /// `now_ns` (our clock).
+    pub fn apply(&mut self, command: &Command, stamp_ns: u64, now_ns: u64) -> Result<(), Rejected> {
         match *command {
             Command::Mission(MissionCommand::EStop) => {
                 self.estopped = true;
@@ -79,14 +85,13 @@ impl CommandState {
             _ if self.estopped => Err(Rejected::EStopped),
             _ if !self.steerable => Err(Rejected::NotSteerable),
             Command::Teleop {
-                v_mps,
-                omega_radps,
-                expires_at_ns,
+                v_mps, omega_radps, ..
             } => {
-                if expires_at_ns <= now_ns {
+                let ttl_ns = command.ttl_ns(stamp_ns).unwrap_or(0);
+                if ttl_ns == 0 {
                     return Err(Rejected::Expired);
                 }
-                let until_ns = expires_at_ns.min(now_ns.saturating_add(self.limits.max_horizon_ns));
+                let until_ns = now_ns.saturating_add(ttl_ns.min(self.limits.max_horizon_ns));
                 self.teleop = Some(Teleop {
                     v_mps: f64::from(v_mps)
                         .clamp(-self.limits.max_speed_mps, self.limits.max_speed_mps),
@@ -162,36 +167,84 @@ mod tests {
         max_horizon_ns: 2_000_000_000,
     };
 
-    fn teleop(v: f32, expires_at_ns: u64) -> Command {
-        Command::Teleop {
-            v_mps: v,
-            omega_radps: 0.1,
-            expires_at_ns,
-        }
+    /// A teleop command stamped `stamp_ns` that stays valid for `ttl_ns`.
+    fn teleop(v: f32, stamp_ns: u64, ttl_ns: u64) -> (Command, u64) {
+        (
+            Command::Teleop {
+                v_mps: v,
+                omega_radps: 0.1,
+                expires_at_ns: stamp_ns + ttl_ns,
+            },
+            stamp_ns,
+        )
+    }
+
+    fn apply(
+        s: &mut CommandState,
+        (c, stamp_ns): (Command, u64),
+        now_ns: u64,
+    ) -> Result<(), Rejected> {
+        s.apply(&c, stamp_ns, now_ns)
+    }
+
+    fn mission(c: MissionCommand) -> (Command, u64) {
+        (Command::Mission(c), 0)
     }
 
     #[test]
-    fn teleop_holds_only_until_expiry_then_stops() {
+    fn teleop_holds_only_for_its_lifetime_then_stops() {
         let mut s = CommandState::new(LIMITS, true, true);
         assert_eq!(s.motion(0), Motion::Autonomous);
-        s.apply(&teleop(0.5, 1_000), 100).unwrap();
+        // Sent at 50 on the sender's clock, valid 900 ns, received at 100 on ours.
+        apply(&mut s, teleop(0.5, 50, 900), 100).unwrap();
         assert_eq!(s.mode(500), Mode::Teleop);
         assert!(matches!(s.motion(999), Motion::Twist { v_mps, .. } if (v_mps - 0.5).abs() < 1e-6));
-        // Deadman: expired means stop, not resume exploring.
+        // Deadman: 900 ns after arrival means stop, not resume exploring.
         assert_eq!(s.motion(1_000), Motion::Stop);
         assert_eq!(s.mode(1_000), Mode::Paused);
-        s.apply(&Command::Mission(MissionCommand::Explore), 2_000)
-            .unwrap();
+        apply(&mut s, mission(MissionCommand::Explore), 2_000).unwrap();
         assert_eq!(s.motion(2_000), Motion::Autonomous);
     }
 
     #[test]
-    fn expired_and_far_future_teleop() {
+    fn lifetime_is_independent_of_the_senders_clock() {
+        // The console's clock is an hour ahead of ours, then an hour behind: the robot
+        // drives for the command's lifetime either way, counted from arrival.
+        let hour_ns = 3_600_000_000_000;
+        let now_ns = 2 * hour_ns;
+        for stamp_ns in [now_ns + hour_ns, now_ns - hour_ns] {
+            let mut s = CommandState::new(LIMITS, true, false);
+            apply(&mut s, teleop(0.5, stamp_ns, 500_000_000), now_ns).unwrap();
+            assert!(matches!(
+                s.motion(now_ns + 499_999_999),
+                Motion::Twist { .. }
+            ));
+            assert_eq!(s.motion(now_ns + 500_000_000), Motion::Stop);
+        }
+    }
+
+    #[test]
+    fn expired_and_overlong_teleop() {
         let mut s = CommandState::new(LIMITS, true, false);
-        assert_eq!(s.apply(&teleop(0.5, 10), 10), Err(Rejected::Expired));
+        // No lifetime left when sent (expiry at or before its own stamp).
+        assert_eq!(
+            apply(&mut s, teleop(0.5, 10, 0), 10),
+            Err(Rejected::Expired)
+        );
+        let backwards = Command::Teleop {
+            v_mps: 0.5,
+            omega_radps: 0.0,
+            expires_at_ns: 5,
+        };
+        assert_eq!(s.apply(&backwards, 10, 0), Err(Rejected::Expired));
         assert_eq!(s.motion(10), Motion::Stop);
-        // Expiry far in the future is capped to the horizon; speed is clamped.
-        s.apply(&teleop(5.0, u64::MAX), 0).unwrap();
+        // A lifetime far beyond the horizon is capped to it; speed is clamped.
+        let forever = Command::Teleop {
+            v_mps: 5.0,
+            omega_radps: 0.0,
+            expires_at_ns: u64::MAX,
+        };
+        s.apply(&forever, 0, 0).unwrap();
         assert!(matches!(s.motion(1_999_999_999), Motion::Twist { v_mps, .. } if v_mps == 1.0));
         assert_eq!(s.motion(2_000_000_000), Motion::Stop);
     }
@@ -199,39 +252,41 @@ mod tests {
     #[test]
     fn estop_latches_until_cleared() {
         let mut s = CommandState::new(LIMITS, true, true);
-        s.apply(&Command::Mission(MissionCommand::EStop), 0)
-            .unwrap();
-        assert_eq!(s.apply(&teleop(0.5, 10_000), 1), Err(Rejected::EStopped));
+        apply(&mut s, mission(MissionCommand::EStop), 0).unwrap();
         assert_eq!(
-            s.apply(&Command::Mission(MissionCommand::Explore), 2),
+            apply(&mut s, teleop(0.5, 1, 10_000), 1),
+            Err(Rejected::EStopped)
+        );
+        assert_eq!(
+            apply(&mut s, mission(MissionCommand::Explore), 2),
             Err(Rejected::EStopped)
         );
         assert_eq!(s.motion(3), Motion::Stop);
         assert_eq!(s.mode(3), Mode::EStopped);
-        s.apply(&Command::Mission(MissionCommand::ClearEStop), 4)
-            .unwrap();
+        apply(&mut s, mission(MissionCommand::ClearEStop), 4).unwrap();
         // Cleared: idle, still not moving until told.
         assert_eq!(s.mode(5), Mode::Idle);
         assert_eq!(s.motion(5), Motion::Stop);
-        s.apply(&teleop(0.5, 10_000), 6).unwrap();
+        apply(&mut s, teleop(0.5, 6, 10_000), 6).unwrap();
         assert!(matches!(s.motion(7), Motion::Twist { .. }));
     }
 
     #[test]
     fn estop_cancels_running_teleop() {
         let mut s = CommandState::new(LIMITS, true, true);
-        s.apply(&teleop(0.5, 1_000_000), 0).unwrap();
-        s.apply(&Command::Mission(MissionCommand::EStop), 10)
-            .unwrap();
+        apply(&mut s, teleop(0.5, 0, 1_000_000), 0).unwrap();
+        apply(&mut s, mission(MissionCommand::EStop), 10).unwrap();
         assert_eq!(s.motion(11), Motion::Stop);
     }
 
     #[test]
     fn replay_cannot_be_steered_but_can_be_estopped() {
         let mut s = CommandState::new(LIMITS, false, true);
-        assert_eq!(s.apply(&teleop(0.5, 1_000), 0), Err(Rejected::NotSteerable));
-        s.apply(&Command::Mission(MissionCommand::EStop), 0)
-            .unwrap();
+        assert_eq!(
+            apply(&mut s, teleop(0.5, 0, 1_000), 0),
+            Err(Rejected::NotSteerable)
+        );
+        apply(&mut s, mission(MissionCommand::EStop), 0).unwrap();
         assert_eq!(s.mode(1), Mode::EStopped);
     }
 }

@@ -221,8 +221,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<StatsSnapshot, AgentError> {
     config.validate()?;
-    let mission = MissionId::new(&config.mission)
-        .map_err(|e| meshslam_relay::error::ConfigError::invalid("mission", e.to_string()))?;
+    let mission = meshslam_relay::config::check_mission(&config.mission)?;
     let robot = RobotId(config.robot_id);
     let me = NodeId::Robot(robot);
     let mut drive = make_drive(&config)?;
@@ -514,14 +513,14 @@ fn apply_command(
     now_ns: u64,
     stats: &AgentStats,
 ) {
-    match commands.apply(&env.payload, now_ns) {
+    match commands.apply(&env.payload, env.stamp_ns, now_ns) {
         Ok(()) => {
             AgentStats::bump(&stats.commands_applied);
             debug!(sender = %env.sender, command = ?env.payload, "command applied");
         }
         Err(why) => {
             AgentStats::bump(&stats.commands_rejected);
-            // Expired teleop is normal under link delay: not worth a WARN each time.
+            // Expired teleop is normal with a stale console: not worth a WARN each time.
             debug!(sender = %env.sender, command = ?env.payload, ?why, "command rejected");
         }
     }
