@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use meshslam_relay::config::{MeshFlags, apply_mesh_flags};
+use meshslam_relay::config::{MeshArgs, check_mission};
 use meshslam_relay::error::ConfigError;
 use meshslam_relay::layers;
 use meshslam_relay::mesh::{MeshConfig, robot_region_name};
@@ -167,12 +167,7 @@ impl AgentConfig {
 
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if let Err(err) = meshslam_wire::MissionId::new(&self.mission) {
-            return Err(ConfigError::invalid(
-                "mission",
-                format!("{:?}: {err}", self.mission),
-            ));
-        }
+        check_mission(&self.mission)?;
         let r = &self.rates;
         check_rate("rates.scan_hz", r.scan_hz, 100.0)?;
         check_rate("rates.odom_hz", r.odom_hz, 200.0)?;
@@ -274,33 +269,8 @@ pub struct AgentArgs {
     /// drive.seed.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
-    #[arg(long = "listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// Dial nothing (mesh.connect = []).
-    #[arg(long, conflicts_with = "connect")]
-    pub no_connect: bool,
-    /// mesh.connect_timeout_ms.
-    #[arg(long, value_name = "MS")]
-    pub connect_timeout_ms: Option<u64>,
-    /// mesh.lease_ms.
-    #[arg(long, value_name = "MS")]
-    pub lease_ms: Option<u64>,
-    /// mesh.multicast_scouting.
-    #[arg(long, value_name = "BOOL")]
-    pub multicast_scouting: Option<bool>,
-    /// mesh.gossip_scouting.
-    #[arg(long, value_name = "BOOL")]
-    pub gossip_scouting: Option<bool>,
-    /// mesh.region_name.
-    #[arg(long, value_name = "NAME")]
-    pub region_name: Option<String>,
-    /// Peer region to relay between when carrying a relay (mesh.south_regions); repeat.
-    #[arg(long = "south-region", value_name = "NAME")]
-    pub south_regions: Vec<String>,
+    #[command(flatten)]
+    pub mesh: MeshArgs,
 }
 
 /// `--drive` values.
@@ -351,22 +321,7 @@ impl AgentArgs {
         if let Some(v) = self.seed {
             c.drive.seed = v;
         }
-        if self.no_connect {
-            c.mesh.connect.clear();
-        }
-        apply_mesh_flags(
-            &mut c.mesh,
-            &MeshFlags {
-                listen: &self.listen,
-                connect: &self.connect,
-                connect_timeout_ms: self.connect_timeout_ms,
-                lease_ms: self.lease_ms,
-                multicast_scouting: self.multicast_scouting,
-                gossip_scouting: self.gossip_scouting,
-                region_name: self.region_name.as_deref(),
-                south_regions: &self.south_regions,
-            },
-        );
+        self.mesh.apply(&mut c.mesh);
         c.validate()?;
         Ok(c)
     }
@@ -426,7 +381,10 @@ mod tests {
             (
                 "mesh.connect[0]",
                 AgentArgs {
-                    connect: vec!["127.0.0.1".into()],
+                    mesh: MeshArgs {
+                        connect: vec!["127.0.0.1".into()],
+                        ..MeshArgs::default()
+                    },
                     ..AgentArgs::default()
                 },
             ),
@@ -456,8 +414,11 @@ mod tests {
         let args = AgentArgs {
             config: Some(path),
             robot_id: Some(7),
-            lease_ms: Some(2500),
-            no_connect: true,
+            mesh: MeshArgs {
+                lease_ms: Some(2500),
+                no_connect: true,
+                ..MeshArgs::default()
+            },
             ..AgentArgs::default()
         };
         let c = args.load().unwrap();

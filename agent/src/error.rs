@@ -26,3 +26,9 @@ impl AgentError {
         }
     }
 }
+
+impl meshslam_relay::app::ExitCodeError for AgentError {
+    fn exit_code(&self) -> u8 {
+        AgentError::exit_code(self)
+    }
+}

@@ -4,61 +4,19 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use meshslam_agent::{AgentArgs, RunOptions, run};
-use tracing_subscriber::EnvFilter;
+use meshslam_agent::{AgentArgs, AgentError, RunOptions, run};
+use meshslam_relay::{app, signals};
 
 fn main() -> ExitCode {
     let args = AgentArgs::parse();
-    let config = match args.load() {
-        Ok(c) => c,
-        Err(err) => {
-            eprintln!("meshslam-agent: {err}");
-            return ExitCode::from(2);
-        }
-    };
-    if args.print_config {
-        return match meshslam_relay::layers::to_toml(&config) {
-            Ok(text) => {
-                print!("{text}");
-                ExitCode::SUCCESS
-            }
-            Err(err) => {
-                eprintln!("meshslam-agent: {err}");
-                ExitCode::from(2)
-            }
-        };
-    }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .thread_name("agent-rt")
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(err) => {
-            eprintln!("meshslam-agent: cannot start the async runtime: {err}");
-            return ExitCode::from(1);
-        }
-    };
-    let result = runtime.block_on(run(
-        config,
-        RunOptions::default(),
-        meshslam_relay::signals::shutdown_signal(),
-    ));
-    match result {
-        Ok(stats) => {
+    app::main(
+        "meshslam-agent",
+        args.load(),
+        args.print_config,
+        |config| async move {
+            let stats = run(config, RunOptions::default(), signals::shutdown_signal()).await?;
             tracing::info!(?stats, "clean shutdown");
-            ExitCode::SUCCESS
-        }
-        Err(err) => {
-            tracing::error!(%err, "agent failed");
-            eprintln!("meshslam-agent: {err}");
-            ExitCode::from(err.exit_code())
-        }
-    }
+            Ok::<(), AgentError>(())
+        },
+    )
 }

@@ -49,12 +49,7 @@ impl RelayConfig {
 
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if let Err(err) = meshslam_wire::MissionId::new(&self.mission) {
-            return Err(ConfigError::invalid(
-                "mission",
-                format!("{:?}: {err}", self.mission),
-            ));
-        }
+        check_mission(&self.mission)?;
         if !(100..=60_000).contains(&self.telemetry_period_ms) {
             return Err(ConfigError::invalid(
                 "telemetry_period_ms",
@@ -85,33 +80,11 @@ pub struct RelayArgs {
     /// Mission name (mission).
     #[arg(long)]
     pub mission: Option<String>,
-    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
-    #[arg(long = "listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// mesh.connect_timeout_ms (0: start at once, keep dialling in the background).
-    #[arg(long, value_name = "MS")]
-    pub connect_timeout_ms: Option<u64>,
-    /// mesh.lease_ms.
-    #[arg(long, value_name = "MS")]
-    pub lease_ms: Option<u64>,
-    /// mesh.multicast_scouting.
-    #[arg(long, value_name = "BOOL")]
-    pub multicast_scouting: Option<bool>,
-    /// mesh.gossip_scouting.
-    #[arg(long, value_name = "BOOL")]
-    pub gossip_scouting: Option<bool>,
-    /// mesh.region_name.
-    #[arg(long, value_name = "NAME")]
-    pub region_name: Option<String>,
-    /// Peer region to relay between (mesh.south_regions); repeat, replaces the list.
-    #[arg(long = "south-region", value_name = "NAME")]
-    pub south_regions: Vec<String>,
     /// telemetry_period_ms.
     #[arg(long, value_name = "MS")]
     pub telemetry_period_ms: Option<u64>,
+    #[command(flatten)]
+    pub mesh: MeshArgs,
 }
 
 impl RelayArgs {
@@ -127,63 +100,82 @@ impl RelayArgs {
         if let Some(v) = self.telemetry_period_ms {
             config.telemetry_period_ms = v;
         }
-        apply_mesh_flags(
-            &mut config.mesh,
-            &MeshFlags {
-                listen: &self.listen,
-                connect: &self.connect,
-                connect_timeout_ms: self.connect_timeout_ms,
-                lease_ms: self.lease_ms,
-                multicast_scouting: self.multicast_scouting,
-                gossip_scouting: self.gossip_scouting,
-                region_name: self.region_name.as_deref(),
-                south_regions: &self.south_regions,
-            },
-        );
+        self.mesh.apply(&mut config.mesh);
         config.validate()?;
         Ok(config)
     }
 }
 
-/// Mesh flags common to the agent and the relay.
-#[derive(Debug, Default)]
-pub struct MeshFlags<'a> {
-    pub listen: &'a [String],
-    pub connect: &'a [String],
+/// The `[mesh]` flags every meshslam binary takes (flattened into its own flags).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct MeshArgs {
+    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Dial nothing (mesh.connect = []).
+    #[arg(long, conflicts_with = "connect")]
+    pub no_connect: bool,
+    /// mesh.connect_timeout_ms (0: start at once, keep dialling in the background).
+    #[arg(long, value_name = "MS")]
     pub connect_timeout_ms: Option<u64>,
+    /// mesh.lease_ms.
+    #[arg(long, value_name = "MS")]
     pub lease_ms: Option<u64>,
+    /// mesh.multicast_scouting.
+    #[arg(long, value_name = "BOOL")]
     pub multicast_scouting: Option<bool>,
+    /// mesh.gossip_scouting.
+    #[arg(long, value_name = "BOOL")]
     pub gossip_scouting: Option<bool>,
-    pub region_name: Option<&'a str>,
-    pub south_regions: &'a [String],
+    /// mesh.region_name.
+    #[arg(long, value_name = "NAME")]
+    pub region_name: Option<String>,
+    /// Peer region to relay between when running as a router (mesh.south_regions);
+    /// repeat, replaces the list.
+    #[arg(long = "south-region", value_name = "NAME")]
+    pub south_regions: Vec<String>,
 }
 
-/// Applies the flags that were given on top of `mesh`.
-pub fn apply_mesh_flags(mesh: &mut MeshConfig, flags: &MeshFlags<'_>) {
-    if !flags.listen.is_empty() {
-        mesh.listen = flags.listen.to_vec();
+impl MeshArgs {
+    /// Applies the flags that were given on top of `mesh`.
+    pub fn apply(&self, mesh: &mut MeshConfig) {
+        if !self.listen.is_empty() {
+            mesh.listen.clone_from(&self.listen);
+        }
+        if self.no_connect {
+            mesh.connect.clear();
+        }
+        if !self.connect.is_empty() {
+            mesh.connect.clone_from(&self.connect);
+        }
+        if let Some(v) = self.connect_timeout_ms {
+            mesh.connect_timeout_ms = v;
+        }
+        if let Some(v) = self.lease_ms {
+            mesh.lease_ms = v;
+        }
+        if let Some(v) = self.multicast_scouting {
+            mesh.multicast_scouting = v;
+        }
+        if let Some(v) = self.gossip_scouting {
+            mesh.gossip_scouting = v;
+        }
+        if let Some(v) = &self.region_name {
+            mesh.region_name = Some(v.clone());
+        }
+        if !self.south_regions.is_empty() {
+            mesh.south_regions.clone_from(&self.south_regions);
+        }
     }
-    if !flags.connect.is_empty() {
-        mesh.connect = flags.connect.to_vec();
-    }
-    if let Some(v) = flags.connect_timeout_ms {
-        mesh.connect_timeout_ms = v;
-    }
-    if let Some(v) = flags.lease_ms {
-        mesh.lease_ms = v;
-    }
-    if let Some(v) = flags.multicast_scouting {
-        mesh.multicast_scouting = v;
-    }
-    if let Some(v) = flags.gossip_scouting {
-        mesh.gossip_scouting = v;
-    }
-    if let Some(v) = flags.region_name {
-        mesh.region_name = Some(v.to_owned());
-    }
-    if !flags.south_regions.is_empty() {
-        mesh.south_regions = flags.south_regions.to_vec();
-    }
+}
+
+/// Checks a mission name (the `mission` key of every binary's config).
+pub fn check_mission(mission: &str) -> Result<meshslam_wire::MissionId, ConfigError> {
+    meshslam_wire::MissionId::new(mission)
+        .map_err(|err| ConfigError::invalid("mission", format!("{mission:?}: {err}")))
 }
 
 #[cfg(test)]
@@ -222,7 +214,10 @@ mod tests {
         let args = RelayArgs {
             config: Some(path),
             relay_id: Some(4),
-            listen: vec!["tcp/127.0.0.1:7000".into()],
+            mesh: MeshArgs {
+                listen: vec!["tcp/127.0.0.1:7000".into()],
+                ..MeshArgs::default()
+            },
             ..RelayArgs::default()
         };
         let config = args.load().unwrap();

@@ -2,9 +2,10 @@
 //!
 //! A relay is a Zenoh router (see [`mesh`] for why the mesh needs routers and how their
 //! regions are set up), with a liveliness token `alive/relay/<id>` and link telemetry on
-//! `relay/<id>/telemetry` every `telemetry_period_ms`. [`mesh`], [`layers`] and [`error`]
-//! are shared with the agent, which opens its session the same way.
+//! `relay/<id>/telemetry` every `telemetry_period_ms`. [`mesh`], [`layers`], [`config::MeshArgs`],
+//! [`app`] and [`error`] are shared with the agent, which opens its session the same way.
 
+pub mod app;
 pub mod config;
 pub mod error;
 pub mod layers;

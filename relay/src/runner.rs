@@ -7,7 +7,7 @@ use meshslam_wire::{Envelope, MissionId, NodeId, encode, keys};
 use tracing::{debug, error, info, warn};
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::config::RelayConfig;
+use crate::config::{RelayConfig, check_mission};
 use crate::error::{ConfigError, RunError};
 use crate::mesh::{MeshMode, open_with_config};
 use crate::telemetry::{NeighbourBook, query_transports, telemetry};
@@ -18,8 +18,7 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), RunError> {
     config.validate()?;
-    let mission = MissionId::new(&config.mission)
-        .map_err(|e| ConfigError::invalid("mission", e.to_string()))?;
+    let mission = check_mission(&config.mission)?;
     let me = NodeId::Relay(config.relay_id);
     let mut zconfig = config
         .mesh
