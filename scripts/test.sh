@@ -18,4 +18,9 @@ if [ -z "${MESHSLAM_DATASETS:-}" ] && [ ! -d ../shared/datasets ]; then
     echo "note: ../shared/datasets not found; real-data tests will be skipped (see docs/datasets.md)."
 fi
 
+# The end-to-end tests (tests/e2e) spawn the real agent and relay binaries, which they look
+# for next to their own executable: build them first, in the same (dev) profile and target
+# directory as `cargo test` (the test profile inherits dev, so nothing is built twice).
+cargo build --locked -p meshslam-agent -p meshslam-relay
+
 cargo test --workspace --locked "$@"

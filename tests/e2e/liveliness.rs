@@ -59,14 +59,22 @@ async fn killed_agent_is_lost_then_found_again() {
         .history(true)
         .callback(move |sample| {
             if let Ok((_, node)) = keys::parse_alive(sample.key_expr().as_str()) {
-                events_cb.lock().unwrap().push((Instant::now(), node, sample.kind()));
+                events_cb
+                    .lock()
+                    .unwrap()
+                    .push((Instant::now(), node, sample.kind()));
             }
         })
         .await
         .unwrap();
 
     let robot = NodeId::Robot(RobotId(5));
-    let mut agent = Proc::spawn("meshslam-agent", &agent_args(5, relay_port), &dir, "agent-5.log");
+    let mut agent = Proc::spawn(
+        "meshslam-agent",
+        &agent_args(5, relay_port),
+        &dir,
+        "agent-5.log",
+    );
     wait_for("agent 5 alive", Duration::from_secs(10), || {
         let e = last_event(&events, robot);
         async move { matches!(e, Some((_, SampleKind::Put))) }
@@ -85,7 +93,12 @@ async fn killed_agent_is_lost_then_found_again() {
     eprintln!("test 4: SIGKILL seen as lost after {lost_after:?} (limit {limit:?})");
 
     let restarted_at = Instant::now();
-    let _agent = Proc::spawn("meshslam-agent", &agent_args(5, relay_port), &dir, "agent-5b.log");
+    let _agent = Proc::spawn(
+        "meshslam-agent",
+        &agent_args(5, relay_port),
+        &dir,
+        "agent-5b.log",
+    );
     wait_for("agent 5 alive again", Duration::from_secs(2), || {
         let e = last_event(&events, robot);
         async move { matches!(e, Some((_, SampleKind::Put))) }

@@ -5,16 +5,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{
-    Command, Envelope, MissionId, NodeId, PoseEstimate, RobotId, decode, encode,
-};
 use meshslam_wire::Frame;
+use meshslam_wire::keys::{self, Topic};
+use meshslam_wire::{Command, Envelope, MissionId, NodeId, PoseEstimate, RobotId, decode, encode};
 
 use crate::liveliness::agent_args;
 use crate::support::{
     InProcAgent, MISSION, Proc, agent_config, client, endpoint, free_port, spawn_relay, tempdir,
-    wait_for, wait_listening,
+    wait_for, wait_listening, wait_subscribed,
 };
 
 fn fake_pose() -> PoseEstimate {
@@ -76,15 +74,26 @@ async fn rogue_messages_are_counted() {
     let victim = InProcAgent::start(agent_config(2, vec![], vec![endpoint(relay_port)]));
     victim.wait_ready(Duration::from_secs(10)).await;
     let rogue = client(relay_port).await;
-    // Let the agent's subscriptions reach the relay before attacking.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Attack only once the victim's subscriptions are known on the rogue's side.
+    let mission = MissionId::new(MISSION).unwrap();
+    for key in [
+        keys::robot(&mission, RobotId(2), Topic::Cmd),
+        keys::robot(&mission, RobotId(42), Topic::Pose),
+        keys::robot(&mission, RobotId(42), Topic::Scan),
+    ] {
+        wait_subscribed(&rogue, &key, Duration::from_secs(5)).await;
+    }
     let published_before = victim.stats.snapshot().published_poses;
     let sent = attack(&rogue, RobotId(2), 20).await;
     let stats = victim.stats.clone();
-    wait_for("every rogue message counted", Duration::from_secs(5), || {
-        let s = stats.snapshot();
-        async move { s.malformed + s.dropped >= sent }
-    })
+    wait_for(
+        "every rogue message counted",
+        Duration::from_secs(5),
+        || {
+            let s = stats.snapshot();
+            async move { s.malformed + s.dropped >= sent }
+        },
+    )
     .await;
     // Still publishing.
     wait_for("agent keeps publishing", Duration::from_secs(2), || {
@@ -106,7 +115,12 @@ async fn rogue_messages_do_not_crash_an_agent_process() {
     let relay_port = free_port();
     let _relay = spawn_relay(1, relay_port, &dir);
     wait_listening(relay_port, Duration::from_secs(10)).await;
-    let mut agent = Proc::spawn("meshslam-agent", &agent_args(2, relay_port), &dir, "agent-2.log");
+    let mut agent = Proc::spawn(
+        "meshslam-agent",
+        &agent_args(2, relay_port),
+        &dir,
+        "agent-2.log",
+    );
 
     let observer = client(relay_port).await;
     let mission = MissionId::new(MISSION).unwrap();
@@ -127,19 +141,42 @@ async fn rogue_messages_do_not_crash_an_agent_process() {
     })
     .await;
 
+    wait_subscribed(
+        &observer,
+        &keys::robot(&mission, RobotId(2), Topic::Cmd),
+        Duration::from_secs(5),
+    )
+    .await;
     attack(&observer, RobotId(2), 50).await;
     let after_attack = poses.load(Ordering::Relaxed);
-    wait_for("agent 2 keeps publishing after the attack", Duration::from_secs(3), || {
-        let n = poses.load(Ordering::Relaxed);
-        async move { n > after_attack + 10 }
-    })
+    wait_for(
+        "agent 2 keeps publishing after the attack",
+        Duration::from_secs(3),
+        || {
+            let n = poses.load(Ordering::Relaxed);
+            async move { n > after_attack + 10 }
+        },
+    )
     .await;
-    assert!(agent.is_running(), "agent process died: {}", agent.log_text());
+    assert!(
+        agent.is_running(),
+        "agent process died: {}",
+        agent.log_text()
+    );
+    wait_for(
+        "the agent logged the malformed messages",
+        Duration::from_secs(3),
+        || {
+            let log = agent.log_text();
+            async move { log.contains("malformed message") && log.contains("malformed_total") }
+        },
+    )
+    .await;
+    assert!(
+        agent.is_running(),
+        "agent process died: {}",
+        agent.log_text()
+    );
     let log = agent.log_text();
-    wait_for("the agent logged the malformed messages", Duration::from_secs(3), || {
-        let log = agent.log_text();
-        async move { log.contains("malformed message") && log.contains("malformed_total") }
-    })
-    .await;
     assert!(!log.contains("panicked"), "{log}");
 }

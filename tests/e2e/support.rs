@@ -33,7 +33,8 @@ pub fn binary(name: &str) -> PathBuf {
     let path = bin_dir().join(name);
     assert!(
         path.is_file(),
-        "{} is missing: run `cargo build -p meshslam-agent -p meshslam-relay` (same profile and \
+        "{} is missing: the end-to-end tests spawn the real binaries. Run `bash scripts/test.sh`, \
+         or `cargo build --locked -p meshslam-agent -p meshslam-relay` (same profile and \
          CARGO_TARGET_DIR as the tests) before `cargo test -p meshslam-tests`",
         path.display()
     );
@@ -104,7 +105,12 @@ pub fn spawn_relay(id: u16, port: u16, dir: &Arc<tempfile::TempDir>) -> Proc {
         "--lease-ms".to_owned(),
         "1000".to_owned(),
     ];
-    Proc::spawn("meshslam-relay", &args, dir, &format!("relay-{id}-{port}.log"))
+    Proc::spawn(
+        "meshslam-relay",
+        &args,
+        dir,
+        &format!("relay-{id}-{port}.log"),
+    )
 }
 
 /// Agent config for in-process agents: fast rates, short lease, given endpoints.
@@ -129,7 +135,8 @@ pub fn agent_config(robot_id: u16, listen: Vec<String>, connect: Vec<String>) ->
 pub struct InProcAgent {
     pub stats: Arc<AgentStats>,
     stop: Option<oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<Result<meshslam_agent::StatsSnapshot, meshslam_agent::AgentError>>,
+    task:
+        tokio::task::JoinHandle<Result<meshslam_agent::StatsSnapshot, meshslam_agent::AgentError>>,
 }
 
 impl InProcAgent {
@@ -195,19 +202,44 @@ where
         if check().await {
             return start.elapsed();
         }
-        assert!(start.elapsed() < within, "timed out after {within:?} waiting for: {what}");
+        assert!(
+            start.elapsed() < within,
+            "timed out after {within:?} waiting for: {what}"
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 
 /// Waits until something listens on `port` (a relay process coming up).
 pub async fn wait_listening(port: u16, within: Duration) {
-    wait_for(&format!("a listener on 127.0.0.1:{port}"), within, || async move {
-        tokio::net::TcpStream::connect(("127.0.0.1", port)).await.is_ok()
-    })
+    wait_for(
+        &format!("a listener on 127.0.0.1:{port}"),
+        within,
+        || async move {
+            tokio::net::TcpStream::connect(("127.0.0.1", port))
+                .await
+                .is_ok()
+        },
+    )
     .await;
 }
 
 pub fn tempdir() -> Arc<tempfile::TempDir> {
     Arc::new(tempfile::tempdir().expect("tempdir"))
+}
+
+/// Waits until `session` knows a subscriber (not its own) matching `key`: the routers
+/// between here and there have propagated the subscription.
+pub async fn wait_subscribed(session: &zenoh::Session, key: &str, within: Duration) -> Duration {
+    let publisher = session
+        .declare_publisher(key.to_owned())
+        .await
+        .expect("declare publisher");
+    let p = &publisher;
+    wait_for(
+        &format!("a subscriber matching {key}"),
+        within,
+        || async move { p.matching_status().await.is_ok_and(|s| s.matching()) },
+    )
+    .await
 }

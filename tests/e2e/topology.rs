@@ -52,15 +52,19 @@ async fn relay_and_three_agents_all_hear_every_pose() {
         a.wait_ready(Duration::from_secs(10)).await;
     }
 
-    let took = wait_for("every pose at every agent and the observer", Duration::from_secs(2), || {
-        let all_agents = agents.iter().zip(ids).all(|(a, me)| {
-            ids.iter()
-                .filter(|&&other| other != me)
-                .all(|&other| a.stats.peer(RobotId(other), Topic::Pose).is_some())
-        });
-        let observer_ok = heard.lock().unwrap().len() == ids.len();
-        async move { all_agents && observer_ok }
-    })
+    let took = wait_for(
+        "every pose at every agent and the observer",
+        Duration::from_secs(2),
+        || {
+            let all_agents = agents.iter().zip(ids).all(|(a, me)| {
+                ids.iter()
+                    .filter(|&&other| other != me)
+                    .all(|&other| a.stats.peer(RobotId(other), Topic::Pose).is_some())
+            });
+            let observer_ok = heard.lock().unwrap().len() == ids.len();
+            async move { all_agents && observer_ok }
+        },
+    )
     .await;
     eprintln!("test 1: all poses everywhere {took:?} after the agents were up");
 
@@ -97,7 +101,10 @@ async fn scans_cross_a_relay() {
     a.wait_ready(Duration::from_secs(10)).await;
     c.wait_ready(Duration::from_secs(10)).await;
     let took = wait_for("C hears 5 of A's scans", Duration::from_secs(5), || {
-        let n = c.stats.peer(RobotId(1), Topic::Scan).map_or(0, |p| p.messages);
+        let n = c
+            .stats
+            .peer(RobotId(1), Topic::Scan)
+            .map_or(0, |p| p.messages);
         async move { n >= 5 }
     })
     .await;
@@ -122,10 +129,17 @@ async fn scans_cross_a_relay_carrying_robot() {
     let c = InProcAgent::start(agent_config(3, vec![], vec![endpoint(b_port)]));
     a.wait_ready(Duration::from_secs(10)).await;
     c.wait_ready(Duration::from_secs(10)).await;
-    let took = wait_for("C hears 5 of A's scans through B", Duration::from_secs(5), || {
-        let n = c.stats.peer(RobotId(1), Topic::Scan).map_or(0, |p| p.messages);
-        async move { n >= 5 }
-    })
+    let took = wait_for(
+        "C hears 5 of A's scans through B",
+        Duration::from_secs(5),
+        || {
+            let n = c
+                .stats
+                .peer(RobotId(1), Topic::Scan)
+                .map_or(0, |p| p.messages);
+            async move { n >= 5 }
+        },
+    )
     .await;
     eprintln!("test 3: C had 5 of A's scans {took:?} after A and C were up");
     // B itself hears both, and A hears C back.
