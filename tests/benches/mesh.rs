@@ -53,7 +53,7 @@ fn ep(port: u16) -> String {
 }
 
 fn zerr(e: zenoh::Error) -> anyhow::Error {
-    anyhow::anyhow!("zenoh: {e}")
+    anyhow::anyhow!(e).context("zenoh")
 }
 
 /// A session configured like agent `robot`'s.

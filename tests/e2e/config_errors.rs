@@ -5,7 +5,7 @@ use std::process::Output;
 use crate::support::{binary, endpoint, free_port, tempdir};
 
 async fn run(bin: &str, args: &[&str]) -> Output {
-    let out = tokio::time::timeout(
+    tokio::time::timeout(
         std::time::Duration::from_secs(30),
         tokio::process::Command::new(binary(bin))
             .args(args)
@@ -14,8 +14,7 @@ async fn run(bin: &str, args: &[&str]) -> Output {
     )
     .await
     .expect("the binary exits within 30 s")
-    .expect("run the binary");
-    out
+    .expect("run the binary")
 }
 
 fn assert_exit2_naming(out: &Output, needle: &str) {
