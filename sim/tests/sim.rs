@@ -6,4 +6,5 @@ mod carmen_reader;
 mod datasets;
 mod end_to_end;
 mod landmark;
+mod mission;
 mod relations_metric;

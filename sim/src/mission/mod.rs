@@ -53,8 +53,16 @@ fn free_port() -> anyhow::Result<u16> {
     Ok(listener.local_addr()?.port())
 }
 
-/// Runs the mission and prints the summary.
+/// Runs the mission, prints the summary, and fails unless it ran cleanly (see
+/// [`MissionReport::check`]).
 pub fn run(args: &MissionArgs) -> anyhow::Result<()> {
+    let report = simulate(args)?;
+    print_summary(&report);
+    report.check()
+}
+
+/// Runs the mission and returns what happened, printing nothing but the progress bar.
+pub fn simulate(args: &MissionArgs) -> anyhow::Result<MissionReport> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("mission-rt")
@@ -64,14 +72,75 @@ pub fn run(args: &MissionArgs) -> anyhow::Result<()> {
 }
 
 /// What one agent did, from its own counters.
-struct AgentOutcome {
-    robot: u16,
-    stats: Arc<AgentStats>,
-    result: Option<StatsSnapshot>,
+#[derive(Debug)]
+pub struct AgentOutcome {
+    pub robot: u16,
+    pub stats: Arc<AgentStats>,
+    /// The final counters, or `None` when the agent failed (the error was printed).
+    pub result: Option<StatsSnapshot>,
+}
+
+/// Everything a mission run measured.
+#[derive(Debug)]
+pub struct MissionReport {
+    pub args: MissionArgs,
+    pub elapsed_s: f64,
+    pub observed: Observed,
+    pub agents: Vec<AgentOutcome>,
+}
+
+impl MissionReport {
+    /// Poses robot `listener` received from robot `speaker`.
+    pub fn poses_heard(&self, listener: u16, speaker: u16) -> u64 {
+        self.agents
+            .iter()
+            .find(|o| o.robot == listener)
+            .and_then(|o| {
+                o.stats.peer(
+                    meshslam_wire::RobotId(speaker),
+                    meshslam_wire::keys::Topic::Pose,
+                )
+            })
+            .map_or(0, |p| p.messages)
+    }
+
+    /// A clean run: every agent stopped cleanly, the observer got poses from every robot,
+    /// every robot got poses from every other one, and nobody saw a malformed message.
+    pub fn check(&self) -> anyhow::Result<()> {
+        for o in &self.agents {
+            let Some(snap) = &o.result else {
+                anyhow::bail!(
+                    "robot {}: the agent did not run cleanly (see above)",
+                    o.robot
+                );
+            };
+            anyhow::ensure!(
+                snap.malformed == 0,
+                "robot {}: {} malformed messages from its peers",
+                o.robot,
+                snap.malformed
+            );
+            let seen = self.observed.robots.get(&o.robot);
+            anyhow::ensure!(
+                seen.is_some_and(|r| r.poses > 0 && r.malformed == 0),
+                "robot {}: the observer got no (valid) poses from it",
+                o.robot
+            );
+            for other in self.agents.iter().filter(|a| a.robot != o.robot) {
+                anyhow::ensure!(
+                    self.poses_heard(o.robot, other.robot) > 0,
+                    "robot {} got no pose from robot {}",
+                    o.robot,
+                    other.robot
+                );
+            }
+        }
+        Ok(())
+    }
 }
 
 #[allow(clippy::too_many_lines)]
-async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
+async fn run_async(args: &MissionArgs) -> anyhow::Result<MissionReport> {
     let mission = MissionId::new(MISSION)?;
     let relay_port = free_port()?;
     let relay_endpoint = format!("tcp/127.0.0.1:{relay_port}");
@@ -197,27 +266,29 @@ async fn run_async(args: &MissionArgs) -> anyhow::Result<()> {
         Err(_) => eprintln!("relay did not stop within 10 s"),
     }
 
-    let observed = observed
-        .lock()
-        .map_err(|_| anyhow::anyhow!("observer state poisoned"))?;
-    print_summary(args, elapsed_s, &observed, &outcomes);
-    let all_heard = outcomes
-        .iter()
-        .all(|o| observed.robots.get(&o.robot).is_some_and(|r| r.poses > 0));
-    anyhow::ensure!(
-        outcomes.iter().all(|o| o.result.is_some()) && all_heard,
-        "the mission did not run cleanly (see above)"
+    let observed = std::mem::take(
+        &mut *observed
+            .lock()
+            .map_err(|_| anyhow::anyhow!("observer state poisoned"))?,
     );
-    Ok(())
+    Ok(MissionReport {
+        args: args.clone(),
+        elapsed_s,
+        observed,
+        agents: outcomes,
+    })
 }
 
+/// Prints the mission's tables.
 #[allow(clippy::cast_precision_loss)]
-fn print_summary(
-    args: &MissionArgs,
-    elapsed_s: f64,
-    observed: &Observed,
-    outcomes: &[AgentOutcome],
-) {
+pub fn print_summary(report: &MissionReport) {
+    let MissionReport {
+        args,
+        elapsed_s,
+        observed,
+        agents: outcomes,
+    } = report;
+    let elapsed_s = *elapsed_s;
     println!(
         "mission: {} robots, synthetic drives (seed {}), one relay, {:.1} s on 127.0.0.1; \
          every robot reaches the observer only through the relay",
@@ -282,13 +353,7 @@ fn print_summary(
     for o in outcomes {
         let heard: Vec<String> = (1..=args.robots)
             .filter(|&r| r != o.robot)
-            .map(|r| {
-                let n = o
-                    .stats
-                    .peer(meshslam_wire::RobotId(r), meshslam_wire::keys::Topic::Pose)
-                    .map_or(0, |p| p.messages);
-                format!("robot {r}: {n}")
-            })
+            .map(|r| format!("robot {r}: {}", report.poses_heard(o.robot, r)))
             .collect();
         println!("robot {} heard poses from {}", o.robot, heard.join(", "));
     }
