@@ -18,19 +18,29 @@ if [ -z "${MESHSLAM_DATASETS:-}" ] && [ ! -d ../shared/datasets ]; then
     echo "note: ../shared/datasets not found; real-data tests will be skipped (see docs/datasets.md)."
 fi
 
-# Kernel link-impairment tests (sim/tests/impair.rs) need ip, tc (iproute2) and nft
-# (nftables); install them quietly when missing and we are root with apt-get. Without them
-# those tests print SKIPPED with the reason.
+# System packages some tests need, installed quietly when missing and we are root with
+# apt-get: ip, tc (iproute2) and nft (nftables) for the kernel link-impairment tests
+# (sim/tests/impair.rs), chromium and chromedriver for the console's real-browser test
+# (console/tests/browser.rs). Without them those tests print SKIPPED with the reason (the
+# browser test fails instead when CI=true).
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     missing=""
     command -v ip >/dev/null 2>&1 && command -v tc >/dev/null 2>&1 || missing="$missing iproute2"
     command -v nft >/dev/null 2>&1 || missing="$missing nftables"
+    command -v chromium >/dev/null 2>&1 || missing="$missing chromium"
+    command -v chromedriver >/dev/null 2>&1 || missing="$missing chromium-driver"
     if [ -n "$missing" ]; then
-        echo "installing$missing for the link-impairment tests"
+        echo "installing$missing (system packages some tests need)"
         # shellcheck disable=SC2086
         (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing) >/dev/null \
-            || echo "note: could not install$missing; kernel impairment tests will be skipped."
+            || echo "note: could not install$missing; the tests that need them will say so."
     fi
 fi
+
+# The end-to-end tests (tests/e2e) spawn the real agent and relay binaries, which they look
+# for next to their own executable. `cargo test --workspace` builds them in the same run
+# (agent/ and relay/ each have an integration test, and Cargo builds a package's binaries
+# for its integration tests), so they share one feature resolution with everything else;
+# a separate `cargo build -p ...` would resolve features differently and compile zenoh twice.
 
 cargo test --workspace --locked "$@"

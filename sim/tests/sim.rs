@@ -8,4 +8,5 @@ mod end_to_end;
 mod impair;
 mod landmark;
 mod merge;
+mod mission;
 mod relations_metric;
