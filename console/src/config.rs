@@ -4,7 +4,7 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use meshslam_relay::config::{MeshFlags, apply_mesh_flags};
+use meshslam_relay::config::{MeshArgs, check_mission};
 use meshslam_relay::error::ConfigError;
 use meshslam_relay::layers;
 use meshslam_relay::mesh::MeshConfig;
@@ -160,12 +160,7 @@ impl ConsoleConfig {
 
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if let Err(err) = meshslam_wire::MissionId::new(&self.mission) {
-            return Err(ConfigError::invalid(
-                "mission",
-                format!("{:?}: {err}", self.mission),
-            ));
-        }
+        check_mission(&self.mission)?;
         self.http_addr()?;
         let a = &self.auth;
         if a.operator.is_empty() || a.operator.len() > 64 {
@@ -237,18 +232,8 @@ pub struct ConsoleArgs {
     /// auth.read_only_view.
     #[arg(long, value_name = "BOOL")]
     pub read_only_view: Option<bool>,
-    /// Endpoint to dial (mesh.connect); repeat for several, replaces the file's list.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// Listen endpoint (mesh.listen); repeat for several, replaces the file's list.
-    #[arg(long = "listen", value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// mesh.connect_timeout_ms.
-    #[arg(long, value_name = "MS")]
-    pub connect_timeout_ms: Option<u64>,
-    /// mesh.lease_ms.
-    #[arg(long, value_name = "MS")]
-    pub lease_ms: Option<u64>,
+    #[command(flatten)]
+    pub mesh: MeshArgs,
 }
 
 /// Subcommands besides running the console.
@@ -272,19 +257,7 @@ impl ConsoleArgs {
         if let Some(v) = self.read_only_view {
             c.auth.read_only_view = v;
         }
-        apply_mesh_flags(
-            &mut c.mesh,
-            &MeshFlags {
-                listen: &self.listen,
-                connect: &self.connect,
-                connect_timeout_ms: self.connect_timeout_ms,
-                lease_ms: self.lease_ms,
-                multicast_scouting: None,
-                gossip_scouting: None,
-                region_name: None,
-                south_regions: &[],
-            },
-        );
+        self.mesh.apply(&mut c.mesh);
         c.validate()?;
         Ok(c)
     }

@@ -7,8 +7,9 @@ use std::process::ExitCode;
 use clap::Parser;
 use meshslam_console::config::ConsoleCommand;
 use meshslam_console::{ConsoleArgs, RunOptions, run};
-use tracing_subscriber::EnvFilter;
+use meshslam_relay::{app, signals};
 
+/// `hash-password`: one line from standard input, its Argon2id hash on standard output.
 fn hash_password() -> ExitCode {
     eprintln!("password (one line on standard input):");
     let mut line = String::new();
@@ -17,7 +18,7 @@ fn hash_password() -> ExitCode {
         return ExitCode::from(2);
     }
     let password = line.trim_end_matches(['\r', '\n']);
-    if password.len() < 8 {
+    if password.chars().count() < 8 {
         eprintln!("meshslam-console: use a password of at least 8 characters");
         return ExitCode::from(2);
     }
@@ -38,53 +39,10 @@ fn main() -> ExitCode {
     if let Some(ConsoleCommand::HashPassword) = args.command {
         return hash_password();
     }
-    let config = match args.load() {
-        Ok(c) => c,
-        Err(err) => {
-            eprintln!("meshslam-console: {err}");
-            return ExitCode::from(2);
-        }
-    };
-    if args.print_config {
-        return match meshslam_relay::layers::to_toml(&config) {
-            Ok(text) => {
-                print!("{text}");
-                ExitCode::SUCCESS
-            }
-            Err(err) => {
-                eprintln!("meshslam-console: {err}");
-                ExitCode::from(2)
-            }
-        };
-    }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .thread_name("console-rt")
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(err) => {
-            eprintln!("meshslam-console: cannot start the async runtime: {err}");
-            return ExitCode::from(1);
-        }
-    };
-    let result = runtime.block_on(run(
-        config,
-        RunOptions::default(),
-        meshslam_relay::signals::shutdown_signal(),
-    ));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            tracing::error!(%err, "console failed");
-            eprintln!("meshslam-console: {err}");
-            ExitCode::from(err.exit_code())
-        }
-    }
+    app::main(
+        "meshslam-console",
+        args.load(),
+        args.print_config,
+        |config| run(config, RunOptions::default(), signals::shutdown_signal()),
+    )
 }
