@@ -5,4 +5,7 @@ pub mod landmark_cmd;
 pub mod metrics;
 pub mod mission;
 pub mod output;
+pub mod robot;
+pub mod sensors;
 pub mod slam_cmd;
+pub mod world;

@@ -19,6 +19,8 @@ enum Command {
     /// Run a mission: a relay and N robot agents on a loopback Zenoh mesh (the default when
     /// no subcommand is given).
     Mission(meshslam_sim::mission::MissionArgs),
+    /// Generate simulated sites (map_server YAML + PNG + TOML marks).
+    World(meshslam_sim::world::cmd::WorldArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -41,6 +43,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Some(Command::Mission(args)) => meshslam_sim::mission::run(&args),
+        Some(Command::World(args)) => meshslam_sim::world::cmd::run(&args).map(|_| ()),
         // The main job: the default mission, no arguments needed.
         None => meshslam_sim::mission::run(&meshslam_sim::mission::MissionArgs::default()),
     }

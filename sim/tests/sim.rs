@@ -7,3 +7,7 @@ mod datasets;
 mod end_to_end;
 mod landmark;
 mod relations_metric;
+mod robot;
+mod sensors;
+mod world_files;
+mod world_generator;

@@ -11,6 +11,7 @@ pub mod local_slam;
 pub mod loop_closure;
 pub mod matching;
 pub mod motion;
+pub mod ooi;
 pub mod options;
 pub mod particle_filter;
 pub mod pose;
