@@ -46,7 +46,9 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 let mut n = 0;
                 for p in &poses {
-                    n += site.world.walls_crossed([home.x_m, home.y_m], [p.x_m, p.y_m]);
+                    n += site
+                        .world
+                        .walls_crossed([home.x_m, home.y_m], [p.x_m, p.y_m]);
                 }
                 black_box(n)
             });

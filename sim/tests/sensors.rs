@@ -37,14 +37,21 @@ fn box_range(x: f64, y: f64, angle: f64, lo: f64, hi: f64) -> f64 {
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
-    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt(),
+    )
 }
 
 #[test]
 fn laser_in_a_box_gives_the_box_ranges() {
     let w = room();
     let robot = Pose2::new(4.0, 6.0, 0.3);
-    let p = LaserParams { range_noise_std_m: 0.0, dropout_probability: 0.0, ..LaserParams::default() };
+    let p = LaserParams {
+        range_noise_std_m: 0.0,
+        dropout_probability: 0.0,
+        ..LaserParams::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let scan = laser_scan(&w, &robot, &p, 42, &mut rng);
     assert_eq!(scan.stamp_ns, 42);
@@ -54,10 +61,16 @@ fn laser_in_a_box_gives_the_box_ranges() {
     for (i, &r) in scan.ranges_m.iter().enumerate() {
         let a = laser.theta_rad + scan.angle_min_rad + i as f64 * scan.angle_increment_rad;
         let expect = box_range(laser.x_m, laser.y_m, a, 0.05, 9.95);
-        assert!((f64::from(r) - expect).abs() < 1e-4, "beam {i}: {r} vs {expect}");
+        assert!(
+            (f64::from(r) - expect).abs() < 1e-4,
+            "beam {i}: {r} vs {expect}"
+        );
     }
     // Nothing within range: exactly range_max (no return).
-    let short = LaserParams { range_max_m: 2.0, ..p };
+    let short = LaserParams {
+        range_max_m: 2.0,
+        ..p
+    };
     let scan = laser_scan(&w, &Pose2::new(5.0, 5.0, 0.0), &short, 0, &mut rng);
     assert!(scan.ranges_m.iter().all(|&r| r == 2.0));
 }
@@ -66,8 +79,16 @@ fn laser_in_a_box_gives_the_box_ranges() {
 fn laser_noise_and_dropouts_have_the_configured_statistics() {
     let w = room();
     let robot = Pose2::new(5.0, 5.0, 1.0);
-    let p = LaserParams { range_noise_std_m: 0.05, dropout_probability: 0.1, ..LaserParams::default() };
-    let clean = LaserParams { range_noise_std_m: 0.0, dropout_probability: 0.0, ..p };
+    let p = LaserParams {
+        range_noise_std_m: 0.05,
+        dropout_probability: 0.1,
+        ..LaserParams::default()
+    };
+    let clean = LaserParams {
+        range_noise_std_m: 0.0,
+        dropout_probability: 0.0,
+        ..p
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let truth = laser_scan(&w, &robot, &clean, 0, &mut rng).ranges_m;
     let (mut errors, mut dropouts, mut total) = (Vec::new(), 0usize, 0usize);
@@ -83,7 +104,10 @@ fn laser_noise_and_dropouts_have_the_configured_statistics() {
         }
     }
     let (m, s) = mean_std(&errors);
-    assert!(m.abs() < 4.0 * 0.05 / (errors.len() as f64).sqrt(), "mean {m}");
+    assert!(
+        m.abs() < 4.0 * 0.05 / (errors.len() as f64).sqrt(),
+        "mean {m}"
+    );
     assert!((s - 0.05).abs() < 0.003, "std {s}");
     let frac = dropouts as f64 / total as f64;
     assert!((frac - 0.1).abs() < 0.015, "dropouts {frac}");
@@ -92,7 +116,10 @@ fn laser_noise_and_dropouts_have_the_configured_statistics() {
 #[test]
 fn sonar_ring_reports_the_nearest_echo_in_each_cone() {
     let w = room();
-    let p = SonarParams { range_noise_std_m: 0.0, ..SonarParams::default() };
+    let p = SonarParams {
+        range_noise_std_m: 0.0,
+        ..SonarParams::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let s = sonar_ring(&w, &Pose2::new(5.0, 6.5, 0.0), &p, 7, &mut rng);
     assert_eq!(s.readings.len(), 16);
@@ -102,7 +129,11 @@ fn sonar_ring_reports_the_nearest_echo_in_each_cone() {
     assert!((mount.x_m - 0.2).abs() < 1e-12 && mount.theta_rad == 0.0);
     assert!((f64::from(r0) - 4.75).abs() < 1e-4, "{r0}");
     // Transducer 4 looks along +y: wall 9.95 - 6.7 = 3.25 m.
-    assert!((f64::from(s.readings[4].1) - 3.25).abs() < 1e-4, "{}", s.readings[4].1);
+    assert!(
+        (f64::from(s.readings[4].1) - 3.25).abs() < 1e-4,
+        "{}",
+        s.readings[4].1
+    );
     // Transducer 12 looks along -y: 6.3 - 0.05 = 6.25 m is beyond 5 m, no echo.
     assert!(s.readings[12].1.is_infinite());
 }
@@ -128,48 +159,92 @@ fn odometry_drift_follows_the_four_noise_terms() {
         heading.push(r.theta_rad);
         // A quarter turn in place: heading variance a1 (π/2)², translation variance a4 (π/2)².
         let mut odo = Odometry::new(p, Pose2::IDENTITY);
-        let r = odo.read(&Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), 1, &mut rng).odom_from_robot;
+        let r = odo
+            .read(
+                &Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+                1,
+                &mut rng,
+            )
+            .odom_from_robot;
         spin_heading.push(r.theta_rad);
         spin_trans.push(r.x_m.hypot(r.y_m));
     }
     let q = std::f64::consts::FRAC_PI_2.powi(2);
     let check = |name: &str, v: &[f64], mean: f64, var: f64| {
         let (m, s) = mean_std(v);
-        assert!((m - mean).abs() < 4.0 * (var / n as f64).sqrt(), "{name}: mean {m} vs {mean}");
-        assert!((s * s / var - 1.0).abs() < 0.1, "{name}: var {} vs {var}", s * s);
+        assert!(
+            (m - mean).abs() < 4.0 * (var / n as f64).sqrt(),
+            "{name}: mean {m} vs {mean}"
+        );
+        assert!(
+            (s * s / var - 1.0).abs() < 0.1,
+            "{name}: var {} vs {var}",
+            s * s
+        );
     };
     check("trans", &trans, 1.0, p.a3_trans_from_trans);
     check("heading", &heading, 0.0, 2.0 * p.a2_rot_from_trans);
-    check("spin heading", &spin_heading, std::f64::consts::FRAC_PI_2, p.a1_rot_from_rot * q);
+    check(
+        "spin heading",
+        &spin_heading,
+        std::f64::consts::FRAC_PI_2,
+        p.a1_rot_from_rot * q,
+    );
     // |N(0, σ²)| has mean σ √(2/π).
     let (m, _) = mean_std(&spin_trans);
     let sigma = (p.a4_trans_from_rot * q).sqrt();
-    assert!((m / (sigma * (2.0 / std::f64::consts::PI).sqrt()) - 1.0).abs() < 0.05, "spin trans {m}");
+    assert!(
+        (m / (sigma * (2.0 / std::f64::consts::PI).sqrt()) - 1.0).abs() < 0.05,
+        "spin trans {m}"
+    );
     // Drift accumulates: odometry of a square drive is off, but not wildly.
     let mut odo = Odometry::new(OdometryParams::default(), Pose2::IDENTITY);
     let mut truth = Pose2::IDENTITY;
     for k in 0..400 {
-        truth = truth.compose(&Pose2::new(0.05, 0.0, if k % 100 == 99 { std::f64::consts::FRAC_PI_2 } else { 0.0 }));
+        truth = truth.compose(&Pose2::new(
+            0.05,
+            0.0,
+            if k % 100 == 99 {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                0.0
+            },
+        ));
         odo.read(&truth, k, &mut rng);
     }
     let end = odo.read(&truth, 400, &mut rng).odom_from_robot;
     let err = end.x_m.hypot(end.y_m);
-    assert!(err > 1e-4 && err < 2.0, "square drive closes within {err} m");
+    assert!(
+        err > 1e-4 && err < 2.0,
+        "square drive closes within {err} m"
+    );
 }
 
 #[test]
 fn gyro_mean_is_rate_plus_bias() {
-    let p = GyroParams { noise_std_radps: 0.005, bias_radps: 0.01, bias_walk_radps_per_sqrt_s: 0.0 };
+    let p = GyroParams {
+        noise_std_radps: 0.005,
+        bias_radps: 0.01,
+        bias_walk_radps_per_sqrt_s: 0.0,
+    };
     let mut gyro = Gyro::new(p);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for rate in [0.0, 0.7] {
-        let v: Vec<f64> = (0..2000).map(|k| gyro.read(rate, 0.01, k, &mut rng).yaw_rate_radps).collect();
+        let v: Vec<f64> = (0..2000)
+            .map(|k| gyro.read(rate, 0.01, k, &mut rng).yaw_rate_radps)
+            .collect();
         let (m, s) = mean_std(&v);
-        assert!((m - rate - 0.01).abs() < 4.0 * 0.005 / 2000f64.sqrt(), "rate {rate}: mean {m}");
+        assert!(
+            (m - rate - 0.01).abs() < 4.0 * 0.005 / 2000f64.sqrt(),
+            "rate {rate}: mean {m}"
+        );
         assert!((s - 0.005).abs() < 0.0005, "std {s}");
     }
     // A bias random walk moves the bias, and readings follow it.
-    let mut walking = Gyro::new(GyroParams { bias_walk_radps_per_sqrt_s: 0.01, ..p });
+    let mut walking = Gyro::new(GyroParams {
+        bias_walk_radps_per_sqrt_s: 0.01,
+        ..p
+    });
     for k in 0..10_000 {
         walking.read(0.0, 0.01, k, &mut rng);
     }
@@ -179,21 +254,56 @@ fn gyro_mean_is_rate_plus_bias() {
 #[test]
 fn camera_sees_objects_in_view_with_line_of_sight_and_they_locate_back() {
     let mut w = room();
-    let victim = ObjectOfInterest { id: 7, kind: ObjectKind::Victim, x_m: 6.0, y_m: 5.5, radius_m: 0.25, height_m: 0.3 };
-    let beside = ObjectOfInterest { id: 8, x_m: 2.0, y_m: 9.0, ..victim.clone() };
-    let far = ObjectOfInterest { id: 9, x_m: 9.5, y_m: 1.0, ..victim.clone() };
+    let victim = ObjectOfInterest {
+        id: 7,
+        kind: ObjectKind::Victim,
+        x_m: 6.0,
+        y_m: 5.5,
+        radius_m: 0.25,
+        height_m: 0.3,
+    };
+    let beside = ObjectOfInterest {
+        id: 8,
+        x_m: 2.0,
+        y_m: 9.0,
+        ..victim.clone()
+    };
+    let far = ObjectOfInterest {
+        id: 9,
+        x_m: 9.5,
+        y_m: 1.0,
+        ..victim.clone()
+    };
     let objects = [victim.clone(), beside, far];
-    let p = CameraParams { max_range_m: 6.0, ..CameraParams::default() };
+    let p = CameraParams {
+        max_range_m: 6.0,
+        ..CameraParams::default()
+    };
     let robot = Pose2::new(2.0, 5.0, 0.0);
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     let seen = camera_detections(&w, &robot, &objects, &p, 99, &mut rng);
-    assert_eq!(seen.len(), 1, "only the victim ahead: the others are out of view or range");
+    assert_eq!(
+        seen.len(),
+        1,
+        "only the victim ahead: the others are out of view or range"
+    );
     let d = &seen[0];
-    assert_eq!((d.truth_id, d.kind, d.stamp_ns), (7, ObjectKind::Victim, 99));
+    assert_eq!(
+        (d.truth_id, d.kind, d.stamp_ns),
+        (7, ObjectKind::Victim, 99)
+    );
     assert_eq!(d.edge_points_px.len(), p.edge_points);
     let e = fit_ellipse(&d.edge_points_px).unwrap();
     let noise = LocateNoise::from_pixel_noise(p.pixel_noise_std_px, d.edge_points_px.len());
-    let est = locate(&e, &p.intrinsics(), &p.robot_from_camera, d.object_width_m, &robot, &noise).unwrap();
+    let est = locate(
+        &e,
+        &p.intrinsics(),
+        &p.robot_from_camera,
+        d.object_width_m,
+        &robot,
+        &noise,
+    )
+    .unwrap();
     let err = (est.position_m[0] - 6.0).hypot(est.position_m[1] - 5.5);
     assert!(err < 0.15, "located {:?}, {err} m off", est.position_m);
     // Mahalanobis distance of the truth is plausible for the stated covariance.

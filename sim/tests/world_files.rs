@@ -37,7 +37,11 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> std::path::PathBuf {
 fn reads_ascii_pgm_negate_and_raw_mode_like_map_server() {
     let dir = tempfile::tempdir().unwrap();
     // 3 x 2, top row first: free, occupied, unknown / occupied(rubble), free, free.
-    write(dir.path(), "a.pgm", b"P2\n# made by hand\n3 2\n255\n254 0 205\n64 254 255\n");
+    write(
+        dir.path(),
+        "a.pgm",
+        b"P2\n# made by hand\n3 2\n255\n254 0 205\n64 254 255\n",
+    );
     let yaml = write(
         dir.path(),
         "a.yaml",
@@ -47,7 +51,14 @@ fn reads_ascii_pgm_negate_and_raw_mode_like_map_server() {
     assert_eq!((w.width(), w.height(), w.origin_m()), (3, 2, [1.0, 2.0]));
     assert_eq!(
         w.cells(),
-        &[Cell::Rubble, Cell::Free, Cell::Free, Cell::Free, Cell::Wall, Cell::Unknown]
+        &[
+            Cell::Rubble,
+            Cell::Free,
+            Cell::Free,
+            Cell::Free,
+            Cell::Wall,
+            Cell::Unknown
+        ]
     );
     // negate: 1 flips the meaning of grey values.
     let yaml = write(
@@ -71,8 +82,15 @@ fn reads_ascii_pgm_negate_and_raw_mode_like_map_server() {
     let mut p5 = b"P5 2 1 65535\n".to_vec();
     p5.extend([0xff, 0xfe, 0x00, 0x00]);
     write(dir.path(), "b.pgm", &p5);
-    let yaml = write(dir.path(), "b.yaml", b"image: b.pgm\nresolution: 1\norigin: [0, 0, 0]\n");
-    assert_eq!(map_server::read(&yaml).unwrap().cells(), &[Cell::Free, Cell::Wall]);
+    let yaml = write(
+        dir.path(),
+        "b.yaml",
+        b"image: b.pgm\nresolution: 1\norigin: [0, 0, 0]\n",
+    );
+    assert_eq!(
+        map_server::read(&yaml).unwrap().cells(),
+        &[Cell::Free, Cell::Wall]
+    );
 }
 
 /// The error for a YAML body next to a valid 2 x 1 PGM.
@@ -89,11 +107,18 @@ fn yaml_error(body: &str) -> (MapServerError, String) {
 #[test]
 fn malformed_yaml_is_a_clear_error() {
     let ok = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n";
-    assert!(yaml_error(&ok.replace("m.pgm", "m.pgm\nimage: x.pgm")).1.contains(":2: duplicate key `image`"));
+    assert!(
+        yaml_error(&ok.replace("m.pgm", "m.pgm\nimage: x.pgm"))
+            .1
+            .contains(":2: duplicate key `image`")
+    );
     let (_, t) = yaml_error("resolution: 0.05\norigin: [0, 0, 0]\n");
     assert!(t.contains("key `image`: missing"), "{t}");
     let (_, t) = yaml_error(&ok.replace("0.05", "fast"));
-    assert!(t.contains("key `resolution`: `fast` is not a finite number"), "{t}");
+    assert!(
+        t.contains("key `resolution`: `fast` is not a finite number"),
+        "{t}"
+    );
     let (_, t) = yaml_error(&ok.replace("0.05", "-1"));
     assert!(t.contains("key `resolution`: must be > 0"), "{t}");
     let (_, t) = yaml_error(&ok.replace("[0, 0, 0]", "[0, 0]"));
@@ -105,7 +130,10 @@ fn malformed_yaml_is_a_clear_error() {
     let (_, t) = yaml_error(&format!("{ok}negate: 2\n"));
     assert!(t.contains("key `negate`"), "{t}");
     let (_, t) = yaml_error(&format!("{ok}free_thresh: 0.9\n"));
-    assert!(t.contains("key `free_thresh`: 0.9 must be below occupied_thresh"), "{t}");
+    assert!(
+        t.contains("key `free_thresh`: 0.9 must be below occupied_thresh"),
+        "{t}"
+    );
     let (e, t) = yaml_error(&format!("{ok}  nested: 1\n"));
     assert!(matches!(e, MapServerError::Yaml { line: 4, .. }), "{t}");
 }
@@ -113,7 +141,11 @@ fn malformed_yaml_is_a_clear_error() {
 #[test]
 fn malformed_images_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let yaml = write(dir.path(), "m.yaml", b"image: m.pgm\nresolution: 1\norigin: [0, 0, 0]\n");
+    let yaml = write(
+        dir.path(),
+        "m.yaml",
+        b"image: m.pgm\nresolution: 1\norigin: [0, 0, 0]\n",
+    );
     let t = map_server::read(&yaml).unwrap_err().to_string();
     assert!(t.contains("m.pgm") && t.contains("No such file"), "{t}");
     for (bytes, what) in [
@@ -135,7 +167,12 @@ fn a_site_round_trips_with_its_sidecar_and_a_bad_sidecar_names_the_line() {
     let dir = tempfile::tempdir().unwrap();
     let mut marks = Marks::home_only(Pose2::new(-1.3, 2.4, 0.0));
     marks.docks.push(Pose2::new(-1.4, 2.4, 0.0));
-    let site = Site { name: "tiny".into(), generated: None, world: sample_world(), marks };
+    let site = Site {
+        name: "tiny".into(),
+        generated: None,
+        world: sample_world(),
+        marks,
+    };
     let yaml = save_site(dir.path(), "tiny", &site).unwrap();
     assert_eq!(load_site(&yaml).unwrap(), site);
 
@@ -143,10 +180,16 @@ fn a_site_round_trips_with_its_sidecar_and_a_bad_sidecar_names_the_line() {
     let text = std::fs::read_to_string(&toml_path).unwrap();
     std::fs::write(&toml_path, format!("{text}\n[marks.extra]\nx = 1\n")).unwrap();
     let t = load_site(&yaml).unwrap_err().to_string();
-    assert!(t.contains("tiny.toml") && t.contains("line") && t.contains("extra"), "{t}");
+    assert!(
+        t.contains("tiny.toml") && t.contains("line") && t.contains("extra"),
+        "{t}"
+    );
     std::fs::write(&toml_path, text.replace("x_m = -1.3", "x_m = 40.0")).unwrap();
     let t = load_site(&yaml).unwrap_err().to_string();
-    assert!(t.contains("marks.home") && t.contains("outside the map"), "{t}");
+    assert!(
+        t.contains("marks.home") && t.contains("outside the map"),
+        "{t}"
+    );
 
     // A plain ROS map without a sidecar still loads, with a home on a free cell.
     std::fs::remove_file(&toml_path).unwrap();

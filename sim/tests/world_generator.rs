@@ -27,13 +27,22 @@ fn every_object_is_reachable_from_home_and_the_site_has_damage() {
             let p = kind.params();
             assert_eq!(m.objects.len(), p.victims + p.hazards);
             for o in &m.objects {
-                assert!(reach.is_reachable_m(o.x_m, o.y_m), "{kind:?} seed {seed}: object {o:?}");
+                assert!(
+                    reach.is_reachable_m(o.x_m, o.y_m),
+                    "{kind:?} seed {seed}: object {o:?}"
+                );
             }
             for d in &m.docks {
-                assert!(reach.is_reachable_m(d.x_m, d.y_m), "{kind:?} seed {seed}: dock {d:?}");
+                assert!(
+                    reach.is_reachable_m(d.x_m, d.y_m),
+                    "{kind:?} seed {seed}: dock {d:?}"
+                );
             }
             let [free, wall, rubble, unknown] = site.world.cell_counts();
-            assert!(wall > 0 && rubble > 0 && unknown > 0, "{kind:?} seed {seed}");
+            assert!(
+                wall > 0 && rubble > 0 && unknown > 0,
+                "{kind:?} seed {seed}"
+            );
             // Most of the floor is reachable, not just a pocket around home.
             assert!(
                 reach.count() as f64 > 0.5 * free as f64,
@@ -63,11 +72,20 @@ fn shipped_worlds_equal_the_generator_output() {
             panic!("{e}: regenerate with `cargo run -p meshslam-sim -- world shipped`")
         });
         let fresh = generate(kind, seed, stem).unwrap();
-        assert_eq!(shipped.world, fresh.world, "{stem}: cells drifted from the generator");
+        assert_eq!(
+            shipped.world, fresh.world,
+            "{stem}: cells drifted from the generator"
+        );
         assert_eq!(shipped.marks, fresh.marks, "{stem}: marks drifted");
         assert_eq!(shipped.generated, fresh.generated, "{stem}");
         let yaml_text = std::fs::read_to_string(&yaml).unwrap();
-        assert_eq!(yaml_text, map_server::yaml_text(&fresh.world, &format!("{stem}.png")));
-        assert_eq!(std::fs::read_to_string(&toml).unwrap(), sidecar_text(&fresh).unwrap());
+        assert_eq!(
+            yaml_text,
+            map_server::yaml_text(&fresh.world, &format!("{stem}.png"))
+        );
+        assert_eq!(
+            std::fs::read_to_string(&toml).unwrap(),
+            sidecar_text(&fresh).unwrap()
+        );
     }
 }

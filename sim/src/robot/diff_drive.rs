@@ -130,7 +130,10 @@ impl DiffDrive {
         let v = self.v_mps + (v_cmd - self.v_mps).clamp(-dv, dv);
         let w = self.omega_radps + (w_cmd - self.omega_radps).clamp(-dw, dw);
         let half_cell = world.resolution_m() / 2.0;
-        let n = ((v.abs() * dt_s / half_cell).max(w.abs() * dt_s / 0.1).ceil() as usize).max(1);
+        let n = ((v.abs() * dt_s / half_cell)
+            .max(w.abs() * dt_s / 0.1)
+            .ceil() as usize)
+            .max(1);
         let h = dt_s / n as f64;
         let mut out = StepOutcome::default();
         let mut v_actual = v;
@@ -165,7 +168,11 @@ impl DiffDrive {
         if out.collided {
             self.collisions += 1;
             // Speed along the heading that the obstacle left it (zero when stopped).
-            v_actual = if out.moved_m > 0.0 { v_actual.signum() * out.moved_m / dt_s } else { 0.0 };
+            v_actual = if out.moved_m > 0.0 {
+                v_actual.signum() * out.moved_m / dt_s
+            } else {
+                0.0
+            };
         }
         self.v_mps = v_actual;
         self.omega_radps = w;
@@ -181,7 +188,11 @@ pub fn arc(from: &Pose2, v_mps: f64, omega_radps: f64, dt_s: f64) -> Pose2 {
     let dth = omega_radps * dt_s;
     if dth.abs() < 1e-9 {
         let (s, c) = (th + dth / 2.0).sin_cos();
-        return Pose2::new(from.x_m + v_mps * dt_s * c, from.y_m + v_mps * dt_s * s, th + dth);
+        return Pose2::new(
+            from.x_m + v_mps * dt_s * c,
+            from.y_m + v_mps * dt_s * s,
+            th + dth,
+        );
     }
     let r = v_mps / omega_radps;
     Pose2::new(
@@ -204,7 +215,10 @@ mod tests {
         for _ in 0..100 {
             p = arc(&p, 0.5, 2.0 * PI / 10.0, 0.1);
         }
-        assert!((p.x_m - 1.0).abs() < 1e-9 && (p.y_m - 2.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x_m - 1.0).abs() < 1e-9 && (p.y_m - 2.0).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!(normalize_angle(p.theta_rad - 0.3).abs() < 1e-9);
     }
 
@@ -212,12 +226,23 @@ mod tests {
     fn limits_clamp_speed_and_acceleration() {
         let w = World::new(0.05, -50.0, -50.0, 2000, 2000, Cell::Free).unwrap();
         let mut r = DiffDrive::new(DiffDriveParams::default(), Pose2::IDENTITY);
-        let cmd = VelocityCommand { v_mps: 5.0, omega_radps: 0.0 };
+        let cmd = VelocityCommand {
+            v_mps: 5.0,
+            omega_radps: 0.0,
+        };
         r.step(&w, cmd, 0.1);
-        assert!((r.v_mps() - 0.1).abs() < 1e-12, "accel limit: {}", r.v_mps());
+        assert!(
+            (r.v_mps() - 0.1).abs() < 1e-12,
+            "accel limit: {}",
+            r.v_mps()
+        );
         for _ in 0..50 {
             r.step(&w, cmd, 0.1);
         }
-        assert!((r.v_mps() - 1.0).abs() < 1e-12, "speed limit: {}", r.v_mps());
+        assert!(
+            (r.v_mps() - 1.0).abs() < 1e-12,
+            "speed limit: {}",
+            r.v_mps()
+        );
     }
 }

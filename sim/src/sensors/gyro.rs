@@ -56,7 +56,10 @@ impl Gyro {
         stamp_ns: u64,
         rng: &mut impl Rng,
     ) -> GyroInput {
-        self.bias_radps += gaussian(rng, self.params.bias_walk_radps_per_sqrt_s * dt_s.max(0.0).sqrt());
+        self.bias_radps += gaussian(
+            rng,
+            self.params.bias_walk_radps_per_sqrt_s * dt_s.max(0.0).sqrt(),
+        );
         let noise = gaussian(rng, self.params.noise_std_radps);
         GyroInput {
             stamp_ns,

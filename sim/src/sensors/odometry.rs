@@ -55,11 +55,20 @@ impl Odometry {
     }
 
     /// The odometry reading after the robot moved to `world_from_robot`.
-    pub fn read(&mut self, world_from_robot: &Pose2, stamp_ns: u64, rng: &mut impl Rng) -> OdometryInput {
+    pub fn read(
+        &mut self,
+        world_from_robot: &Pose2,
+        stamp_ns: u64,
+        rng: &mut impl Rng,
+    ) -> OdometryInput {
         let delta = self.last_true.between(world_from_robot);
         self.last_true = *world_from_robot;
         let mut trans = delta.x_m.hypot(delta.y_m);
-        let mut rot1 = if trans < 1e-9 { 0.0 } else { delta.y_m.atan2(delta.x_m) };
+        let mut rot1 = if trans < 1e-9 {
+            0.0
+        } else {
+            delta.y_m.atan2(delta.x_m)
+        };
         // Driving backwards is a small rotation and a negative translation, not a half turn.
         if rot1.abs() > std::f64::consts::FRAC_PI_2 {
             rot1 = normalize_angle(rot1 + std::f64::consts::PI);
@@ -69,11 +78,26 @@ impl Odometry {
         let p = &self.params;
         let std = |v: f64| v.max(0.0).sqrt();
         let t2 = trans * trans;
-        let rot1_n = rot1 + gaussian(rng, std(p.a1_rot_from_rot * rot1 * rot1 + p.a2_rot_from_trans * t2));
+        let rot1_n = rot1
+            + gaussian(
+                rng,
+                std(p.a1_rot_from_rot * rot1 * rot1 + p.a2_rot_from_trans * t2),
+            );
         let trans_n = trans
-            + gaussian(rng, std(p.a3_trans_from_trans * t2 + p.a4_trans_from_rot * (rot1 * rot1 + rot2 * rot2)));
-        let rot2_n = rot2 + gaussian(rng, std(p.a1_rot_from_rot * rot2 * rot2 + p.a2_rot_from_trans * t2));
-        let noisy = Pose2::new(trans_n * rot1_n.cos(), trans_n * rot1_n.sin(), rot1_n + rot2_n);
+            + gaussian(
+                rng,
+                std(p.a3_trans_from_trans * t2 + p.a4_trans_from_rot * (rot1 * rot1 + rot2 * rot2)),
+            );
+        let rot2_n = rot2
+            + gaussian(
+                rng,
+                std(p.a1_rot_from_rot * rot2 * rot2 + p.a2_rot_from_trans * t2),
+            );
+        let noisy = Pose2::new(
+            trans_n * rot1_n.cos(),
+            trans_n * rot1_n.sin(),
+            rot1_n + rot2_n,
+        );
         self.odom_from_robot = self.odom_from_robot.compose(&noisy);
         OdometryInput {
             stamp_ns,

@@ -48,8 +48,11 @@ pub fn sonar_ring(
     let readings = (0..params.count)
         .map(|k| {
             let a = 2.0 * std::f64::consts::PI * k as f64 / params.count as f64;
-            let robot_from_sonar =
-                Pose2::new(params.ring_radius_m * a.cos(), params.ring_radius_m * a.sin(), a);
+            let robot_from_sonar = Pose2::new(
+                params.ring_radius_m * a.cos(),
+                params.ring_radius_m * a.sin(),
+                a,
+            );
             let ws = world_from_robot.compose(&robot_from_sonar);
             let nearest = (0..rays)
                 .filter_map(|j| {

@@ -42,7 +42,12 @@ pub enum WorldCommand {
 /// Generation failures and unwritable files.
 pub fn run(args: &WorldArgs) -> anyhow::Result<Vec<PathBuf>> {
     let jobs: Vec<(String, WorldKind, u64, PathBuf)> = match &args.command {
-        WorldCommand::Generate { kind, seed, out, name } => {
+        WorldCommand::Generate {
+            kind,
+            seed,
+            out,
+            name,
+        } => {
             let name = name.clone().unwrap_or_else(|| kind_name(*kind).to_owned());
             vec![(name, *kind, *seed, out.clone())]
         }
@@ -53,8 +58,7 @@ pub fn run(args: &WorldArgs) -> anyhow::Result<Vec<PathBuf>> {
     };
     let mut written = Vec::new();
     for (name, kind, seed, out) in jobs {
-        std::fs::create_dir_all(&out)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+        std::fs::create_dir_all(&out).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
         let site = generate(kind, seed, &name)?;
         let yaml = save_site(&out, &name, &site)?;
         let [free, wall, rubble, _] = site.world.cell_counts();

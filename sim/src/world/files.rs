@@ -135,16 +135,24 @@ fn validate_marks(world: &World, marks: &Marks) -> Result<(), String> {
     }
     for (i, d) in marks.docks.iter().enumerate() {
         if !inside(d.x_m, d.y_m) {
-            return Err(format!("marks.docks[{i}] ({}, {}) is outside the map", d.x_m, d.y_m));
+            return Err(format!(
+                "marks.docks[{i}] ({}, {}) is outside the map",
+                d.x_m, d.y_m
+            ));
         }
     }
     let mut ids = std::collections::BTreeSet::new();
     for (i, o) in marks.objects.iter().enumerate() {
         if !inside(o.x_m, o.y_m) {
-            return Err(format!("marks.objects[{i}] ({}, {}) is outside the map", o.x_m, o.y_m));
+            return Err(format!(
+                "marks.objects[{i}] ({}, {}) is outside the map",
+                o.x_m, o.y_m
+            ));
         }
         if !(o.radius_m > 0.0 && o.height_m > 0.0) {
-            return Err(format!("marks.objects[{i}]: radius_m and height_m must be > 0"));
+            return Err(format!(
+                "marks.objects[{i}]: radius_m and height_m must be > 0"
+            ));
         }
         if !ids.insert(o.id) {
             return Err(format!("marks.objects[{i}]: duplicate id {}", o.id));

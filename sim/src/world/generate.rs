@@ -187,9 +187,19 @@ impl Door {
     fn rect(&self) -> Rect {
         let w = self.wall;
         if w.vertical {
-            Rect { x0: w.pos, y0: self.at, x1: w.pos + w.thick, y1: self.at + self.len }
+            Rect {
+                x0: w.pos,
+                y0: self.at,
+                x1: w.pos + w.thick,
+                y1: self.at + self.len,
+            }
         } else {
-            Rect { x0: self.at, y0: w.pos, x1: self.at + self.len, y1: w.pos + w.thick }
+            Rect {
+                x0: self.at,
+                y0: w.pos,
+                x1: self.at + self.len,
+                y1: w.pos + w.thick,
+            }
         }
     }
     fn centre(&self) -> (i64, i64) {
@@ -233,11 +243,23 @@ pub fn generate_with(p: &GeneratorParams, seed: u64, name: &str) -> Result<Site,
         walls: Vec::new(),
         doors: Vec::new(),
     };
-    let outer = Rect { x0: margin, y0: margin, x1: margin + bw, y1: margin + bh };
-    g.world.fill_cells(outer.x0, outer.y0, outer.x1, outer.y1, Cell::Wall);
+    let outer = Rect {
+        x0: margin,
+        y0: margin,
+        x1: margin + bw,
+        y1: margin + bh,
+    };
+    g.world
+        .fill_cells(outer.x0, outer.y0, outer.x1, outer.y1, Cell::Wall);
     let ow = cells(p.outer_wall_m, res);
-    let inner = Rect { x0: outer.x0 + ow, y0: outer.y0 + ow, x1: outer.x1 - ow, y1: outer.y1 - ow };
-    g.world.fill_cells(inner.x0, inner.y0, inner.x1, inner.y1, Cell::Free);
+    let inner = Rect {
+        x0: outer.x0 + ow,
+        y0: outer.y0 + ow,
+        x1: outer.x1 - ow,
+        y1: outer.y1 - ow,
+    };
+    g.world
+        .fill_cells(inner.x0, inner.y0, inner.x1, inner.y1, Cell::Free);
 
     let home = g.layout(inner);
     g.place_doors();
@@ -288,7 +310,11 @@ impl Gen<'_> {
 
     fn range_cells(&mut self, m: [f64; 2]) -> i64 {
         let (a, b) = (self.c(m[0]), self.c(m[1]));
-        if b > a { self.rng.random_range(a..=b) } else { a }
+        if b > a {
+            self.rng.random_range(a..=b)
+        } else {
+            a
+        }
     }
 
     fn wall(&mut self, seg: WallSeg) {
@@ -312,25 +338,70 @@ impl Gen<'_> {
         let c = self.c(corridor_m);
         let jitter = self.c(1.0);
         let mid = (inner.y0 + inner.y1 - c) / 2 + self.rng.random_range(-jitter..=jitter);
-        let below = WallSeg { vertical: false, pos: mid - t, thick: t, start: inner.x0, end: inner.x1 };
-        let above = WallSeg { vertical: false, pos: mid + c, thick: t, start: inner.x0, end: inner.x1 };
+        let below = WallSeg {
+            vertical: false,
+            pos: mid - t,
+            thick: t,
+            start: inner.x0,
+            end: inner.x1,
+        };
+        let above = WallSeg {
+            vertical: false,
+            pos: mid + c,
+            thick: t,
+            start: inner.x0,
+            end: inner.x1,
+        };
         self.wall(below);
         self.wall(above);
         for (band, corridor_wall) in [
-            (Rect { y1: mid - t, ..inner }, below),
-            (Rect { y0: mid + c + t, ..inner }, above),
+            (
+                Rect {
+                    y1: mid - t,
+                    ..inner
+                },
+                below,
+            ),
+            (
+                Rect {
+                    y0: mid + c + t,
+                    ..inner
+                },
+                above,
+            ),
         ] {
             // Rooms side by side along the corridor, each with a door onto it.
-            let (min, max) = (self.c(self.p.min_room_m), self.c(self.p.max_room_m) / 2 + self.c(1.0));
+            let (min, max) = (
+                self.c(self.p.min_room_m),
+                self.c(self.p.max_room_m) / 2 + self.c(1.0),
+            );
             let mut x = band.x0;
             while x < band.x1 {
                 let left = band.x1 - x;
-                let width = if left < 2 * min + t { left } else { self.rng.random_range(min..=max.min(left - min - t)) };
-                let room = Rect { x0: x, x1: x + width, ..band };
-                let seg = WallSeg { start: room.x0, end: room.x1, ..corridor_wall };
+                let width = if left < 2 * min + t {
+                    left
+                } else {
+                    self.rng.random_range(min..=max.min(left - min - t))
+                };
+                let room = Rect {
+                    x0: x,
+                    x1: x + width,
+                    ..band
+                };
+                let seg = WallSeg {
+                    start: room.x0,
+                    end: room.x1,
+                    ..corridor_wall
+                };
                 self.door_in(seg);
                 if room.x1 < band.x1 {
-                    let side = WallSeg { vertical: true, pos: room.x1, thick: t, start: band.y0, end: band.y1 };
+                    let side = WallSeg {
+                        vertical: true,
+                        pos: room.x1,
+                        thick: t,
+                        start: band.y0,
+                        end: band.y1,
+                    };
                     self.wall(side);
                 }
                 self.partition(room);
@@ -356,13 +427,29 @@ impl Gen<'_> {
         let (lo, hi) = if vertical { (r.x0, r.x1) } else { (r.y0, r.y1) };
         let pos = self.rng.random_range(lo + min..=hi - min - t);
         let seg = if vertical {
-            WallSeg { vertical, pos, thick: t, start: r.y0, end: r.y1 }
+            WallSeg {
+                vertical,
+                pos,
+                thick: t,
+                start: r.y0,
+                end: r.y1,
+            }
         } else {
-            WallSeg { vertical, pos, thick: t, start: r.x0, end: r.x1 }
+            WallSeg {
+                vertical,
+                pos,
+                thick: t,
+                start: r.x0,
+                end: r.x1,
+            }
         };
         self.wall(seg);
         // Doors go in after all walls exist (so none lands on a T-junction): remember it.
-        self.doors.push(Door { wall: seg, at: -1, len: 0 });
+        self.doors.push(Door {
+            wall: seg,
+            at: -1,
+            len: 0,
+        });
         if vertical {
             self.partition(Rect { x1: pos, ..r });
             self.partition(Rect { x0: pos + t, ..r });
@@ -374,7 +461,11 @@ impl Gen<'_> {
 
     /// Queues a door for a wall segment (placed by [`Gen::place_doors`]).
     fn door_in(&mut self, seg: WallSeg) {
-        self.doors.push(Door { wall: seg, at: -1, len: 0 });
+        self.doors.push(Door {
+            wall: seg,
+            at: -1,
+            len: 0,
+        });
     }
 
     /// Whether a door at `[at, at + len)` of `seg` opens onto free floor on both sides.
@@ -400,7 +491,11 @@ impl Gen<'_> {
                 && !queued.iter().any(|d| d.wall == wall)
                 && self.rng.random_bool(self.p.extra_door_probability)
             {
-                queued.push(Door { wall, at: -1, len: 0 });
+                queued.push(Door {
+                    wall,
+                    at: -1,
+                    len: 0,
+                });
             }
         }
         for d in queued {
@@ -463,7 +558,9 @@ impl Gen<'_> {
             let oy = y + self.rng.random_range(-radius..=radius);
             for cy in oy - r..=oy + r {
                 for cx in ox - r..=ox + r {
-                    if (cx - ox).pow(2) + (cy - oy).pow(2) <= r * r && self.world.cell(cx, cy) == Cell::Free {
+                    if (cx - ox).pow(2) + (cy - oy).pow(2) <= r * r
+                        && self.world.cell(cx, cy) == Cell::Free
+                    {
                         self.world.set_cell(cx, cy, Cell::Rubble);
                     }
                 }
@@ -474,7 +571,12 @@ impl Gen<'_> {
     /// Collapsed wall sections: gaps in inner walls with debris either side.
     fn collapse_walls(&mut self, home: (i64, i64)) {
         let t = self.c(self.p.inner_wall_m);
-        let inner: Vec<WallSeg> = self.walls.iter().copied().filter(|w| w.thick == t).collect();
+        let inner: Vec<WallSeg> = self
+            .walls
+            .iter()
+            .copied()
+            .filter(|w| w.thick == t)
+            .collect();
         if inner.is_empty() {
             return;
         }
@@ -492,9 +594,15 @@ impl Gen<'_> {
             let spread = self.c(0.6);
             for _ in 0..self.rng.random_range(1..=3) {
                 let (bx, by) = if seg.vertical {
-                    (cx + self.rng.random_range(-spread..=spread), self.rng.random_range(r.y0..r.y1))
+                    (
+                        cx + self.rng.random_range(-spread..=spread),
+                        self.rng.random_range(r.y0..r.y1),
+                    )
                 } else {
-                    (self.rng.random_range(r.x0..r.x1), cy + self.rng.random_range(-spread..=spread))
+                    (
+                        self.rng.random_range(r.x0..r.x1),
+                        cy + self.rng.random_range(-spread..=spread),
+                    )
                 };
                 let radius = self.range_cells([0.1, 0.3]);
                 if !self.near_home(bx, by, home, 2.0) {
@@ -572,7 +680,10 @@ impl Gen<'_> {
             if !reach.mask()[(y * w + x) as usize] || self.near_home(x, y, home, home_m) {
                 continue;
             }
-            if taken.iter().any(|&(tx, ty)| (tx - x).pow(2) + (ty - y).pow(2) < apart * apart) {
+            if taken
+                .iter()
+                .any(|&(tx, ty)| (tx - x).pow(2) + (ty - y).pow(2) < apart * apart)
+            {
                 continue;
             }
             return Some((x, y));
@@ -597,7 +708,11 @@ impl Gen<'_> {
         let mut docks = Vec::new();
         let step = self.c(2.5 * self.p.robot_radius_m);
         for k in 1..=self.p.docks as i64 {
-            for cand in [(home.0, home.1 + k * step), (home.0, home.1 - k * step), (home.0 + k * step, home.1)] {
+            for cand in [
+                (home.0, home.1 + k * step),
+                (home.0, home.1 - k * step),
+                (home.0 + k * step, home.1),
+            ] {
                 let p = pose(&self.world, cand);
                 if reach.is_reachable_m(p.x_m, p.y_m) && !docks.contains(&p) {
                     docks.push(p);
@@ -619,7 +734,14 @@ impl Gen<'_> {
                 ObjectKind::Victim => (0.25, 0.3),
                 ObjectKind::Hazard => (0.15, 0.5),
             };
-            objects.push(ObjectOfInterest { id, kind, x_m: p.x_m, y_m: p.y_m, radius_m, height_m });
+            objects.push(ObjectOfInterest {
+                id,
+                kind,
+                x_m: p.x_m,
+                y_m: p.y_m,
+                radius_m,
+                height_m,
+            });
         }
         const LABELS: [&str; 4] = ["unstable ceiling", "fire", "gas leak", "flooded floor"];
         let mut danger_zones = Vec::new();
@@ -641,6 +763,11 @@ impl Gen<'_> {
                 max_y_m: round_mm(cy + hh / 2.0),
             });
         }
-        Ok(Marks { home: home_pose, docks, objects, danger_zones })
+        Ok(Marks {
+            home: home_pose,
+            docks,
+            objects,
+            danger_zones,
+        })
     }
 }

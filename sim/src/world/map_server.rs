@@ -101,9 +101,10 @@ fn parse_meta(yaml_path: &Path, text: &str) -> Result<Meta, MapServerError> {
         match doc.get(key) {
             None => Ok(None),
             Some((Value::Scalar(s), _)) => Ok(Some(s.as_str())),
-            Some((Value::List(_), line)) => {
-                Err(key_err(key, format!("line {line}: expected a single value, got a sequence")))
-            }
+            Some((Value::List(_), line)) => Err(key_err(
+                key,
+                format!("line {line}: expected a single value, got a sequence"),
+            )),
         }
     };
     let number = |key: &str, default: Option<f64>| -> Result<f64, MapServerError> {
@@ -122,12 +123,18 @@ fn parse_meta(yaml_path: &Path, text: &str) -> Result<Meta, MapServerError> {
     }
     let resolution_m = number("resolution", None)?;
     if resolution_m <= 0.0 {
-        return Err(key_err("resolution", format!("must be > 0, got {resolution_m}")));
+        return Err(key_err(
+            "resolution",
+            format!("must be > 0, got {resolution_m}"),
+        ));
     }
     let origin = match doc.get("origin") {
         None => return Err(key_err("origin", "missing".into())),
         Some((Value::Scalar(s), _)) => {
-            return Err(key_err("origin", format!("expected [x, y, yaw], got `{s}`")));
+            return Err(key_err(
+                "origin",
+                format!("expected [x, y, yaw], got `{s}`"),
+            ));
         }
         Some((Value::List(items), _)) => items,
     };
@@ -158,7 +165,10 @@ fn parse_meta(yaml_path: &Path, text: &str) -> Result<Meta, MapServerError> {
     };
     let occupied_thresh = number("occupied_thresh", Some(f64::from(OCCUPIED_THRESH)))?;
     let free_thresh = number("free_thresh", Some(f64::from(FREE_THRESH)))?;
-    for (key, v) in [("occupied_thresh", occupied_thresh), ("free_thresh", free_thresh)] {
+    for (key, v) in [
+        ("occupied_thresh", occupied_thresh),
+        ("free_thresh", free_thresh),
+    ] {
         if !(0.0..=1.0).contains(&v) {
             return Err(key_err(key, format!("must be in [0, 1], got {v}")));
         }
@@ -174,7 +184,10 @@ fn parse_meta(yaml_path: &Path, text: &str) -> Result<Meta, MapServerError> {
         Some("scale") => Mode::Scale,
         Some("raw") => Mode::Raw,
         Some(s) => {
-            return Err(key_err("mode", format!("expected trinary, scale or raw, got `{s}`")));
+            return Err(key_err(
+                "mode",
+                format!("expected trinary, scale or raw, got `{s}`"),
+            ));
         }
     };
     let image = Path::new(image);
@@ -330,10 +343,16 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<Grey, MapServerError> {
     }
     let [width, height, maxval] = header;
     if width == 0 || height == 0 {
-        return Err(image_err(path, format!("PGM: empty image {width} x {height}")));
+        return Err(image_err(
+            path,
+            format!("PGM: empty image {width} x {height}"),
+        ));
     }
     if !(1..=65535).contains(&maxval) {
-        return Err(image_err(path, format!("PGM: maxval {maxval} not in 1..=65535")));
+        return Err(image_err(
+            path,
+            format!("PGM: maxval {maxval} not in 1..=65535"),
+        ));
     }
     let count = width
         .checked_mul(height)
@@ -366,7 +385,10 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<Grey, MapServerError> {
     } else {
         for k in 0..count {
             let v = pgm_number(bytes, &mut pos).ok_or_else(|| {
-                image_err(path, format!("P2: pixel {k} of {count} missing or not a number"))
+                image_err(
+                    path,
+                    format!("P2: pixel {k} of {count} missing or not a number"),
+                )
             })?;
             grey.push(scale(v));
         }
@@ -448,8 +470,7 @@ pub fn write(
     let rows = image_rows(world);
     match format {
         ImageFormat::Pgm => {
-            let mut bytes =
-                format!("P5\n{} {}\n255\n", world.width(), world.height()).into_bytes();
+            let mut bytes = format!("P5\n{} {}\n255\n", world.width(), world.height()).into_bytes();
             bytes.extend(rows);
             std::fs::write(&image_path, bytes).map_err(io_err(&image_path))?;
         }

@@ -84,8 +84,7 @@ impl World {
                 t_max_y += t_delta_y;
                 iy += step_y;
             }
-            if t > t1 || ix < 0 || iy < 0 || ix >= self.width as i64 || iy >= self.height as i64
-            {
+            if t > t1 || ix < 0 || iy < 0 || ix >= self.width as i64 || iy >= self.height as i64 {
                 return;
             }
         }
@@ -174,7 +173,11 @@ mod tests {
             assert_eq!(h.kind, Cell::Wall);
         }
         let h = w.cast(o, FRAC_PI_4, 20.0).unwrap();
-        assert!((h.range_m - 4.9 * 2f64.sqrt()).abs() < 1e-6, "{}", h.range_m);
+        assert!(
+            (h.range_m - 4.9 * 2f64.sqrt()).abs() < 1e-6,
+            "{}",
+            h.range_m
+        );
         assert!(w.cast(o, 0.3, 2.0).is_none(), "out of range");
     }
 
@@ -209,9 +212,20 @@ mod tests {
         w.fill_cells(50, 40, 52, 60, Cell::Rubble);
         assert_eq!(w.walls_crossed([1.0, 5.0], [2.0, 5.0]), 0);
         assert_eq!(w.walls_crossed([1.0, 5.0], [4.0, 5.0]), 1);
-        assert_eq!(w.walls_crossed([1.0, 5.0], [9.0, 5.0]), 2, "rubble is not a wall");
-        assert_eq!(w.walls_crossed([-1.0, 5.0], [11.0, 5.0]), 4, "outer walls too");
-        assert!(!w.line_of_sight([4.0, 5.0], [6.0, 5.0]), "rubble blocks sight");
+        assert_eq!(
+            w.walls_crossed([1.0, 5.0], [9.0, 5.0]),
+            2,
+            "rubble is not a wall"
+        );
+        assert_eq!(
+            w.walls_crossed([-1.0, 5.0], [11.0, 5.0]),
+            4,
+            "outer walls too"
+        );
+        assert!(
+            !w.line_of_sight([4.0, 5.0], [6.0, 5.0]),
+            "rubble blocks sight"
+        );
         assert!(w.line_of_sight([4.0, 2.0], [6.0, 2.0]));
     }
 }

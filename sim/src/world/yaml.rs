@@ -75,8 +75,14 @@ pub(crate) fn parse(text: &str) -> Result<Document, YamlError> {
         }
         if line.starts_with([' ', '\t']) {
             let item = line.trim_start();
-            let Some(value) = item.strip_prefix("- ").or_else(|| (item == "-").then_some("")) else {
-                return Err(err(n, "nested mappings are not part of the map_server format"));
+            let Some(value) = item
+                .strip_prefix("- ")
+                .or_else(|| (item == "-").then_some(""))
+            else {
+                return Err(err(
+                    n,
+                    "nested mappings are not part of the map_server format",
+                ));
             };
             let Some((_, _, items)) = open_list.as_mut() else {
                 return Err(err(n, "indented line outside a sequence"));
@@ -107,7 +113,10 @@ pub(crate) fn parse(text: &str) -> Result<Document, YamlError> {
             let items = if inner.trim().is_empty() {
                 Vec::new()
             } else {
-                inner.split(',').map(|s| scalar(s, n)).collect::<Result<_, _>>()?
+                inner
+                    .split(',')
+                    .map(|s| scalar(s, n))
+                    .collect::<Result<_, _>>()?
             };
             doc.insert(key, (Value::List(items), n));
         } else {
@@ -137,7 +146,10 @@ mod tests {
             doc["origin"].0,
             Value::List(vec!["-10.0".into(), "-5".into(), "0.0".into()])
         );
-        assert_eq!(doc["extra"], (Value::List(vec!["1".into(), "two".into()]), 7));
+        assert_eq!(
+            doc["extra"],
+            (Value::List(vec!["1".into(), "two".into()]), 7)
+        );
     }
 
     #[test]

@@ -21,7 +21,8 @@ impl Ellipse {
     #[must_use]
     pub fn half_width_x(&self) -> f64 {
         let (s, c) = self.angle_rad.sin_cos();
-        (self.semi_major * self.semi_major * c * c + self.semi_minor * self.semi_minor * s * s).sqrt()
+        (self.semi_major * self.semi_major * c * c + self.semi_minor * self.semi_minor * s * s)
+            .sqrt()
     }
 
     /// The point at parameter `t` on the outline.
@@ -29,7 +30,10 @@ impl Ellipse {
     pub fn point(&self, t: f64) -> [f64; 2] {
         let (s, c) = self.angle_rad.sin_cos();
         let (x, y) = (self.semi_major * t.cos(), self.semi_minor * t.sin());
-        [self.centre[0] + c * x - s * y, self.centre[1] + s * x + c * y]
+        [
+            self.centre[0] + c * x - s * y,
+            self.centre[1] + s * x + c * y,
+        ]
     }
 }
 
@@ -122,10 +126,18 @@ fn elliptical_eigenvector(m: &Matrix3<f64>) -> Option<Vector3<f64>> {
         let a = m - Matrix3::identity() * l.re;
         // The eigenvector spans the null space of (M - λI): the largest cross product of
         // two of its rows.
-        let rows = [a.row(0).transpose(), a.row(1).transpose(), a.row(2).transpose()];
-        let v = [rows[0].cross(&rows[1]), rows[0].cross(&rows[2]), rows[1].cross(&rows[2])]
-            .into_iter()
-            .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
+        let rows = [
+            a.row(0).transpose(),
+            a.row(1).transpose(),
+            a.row(2).transpose(),
+        ];
+        let v = [
+            rows[0].cross(&rows[1]),
+            rows[0].cross(&rows[2]),
+            rows[1].cross(&rows[2]),
+        ]
+        .into_iter()
+        .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
         let norm = v.norm();
         if norm < 1e-300 {
             continue;
@@ -163,7 +175,11 @@ fn conic_to_ellipse([a, b, c, d, e, f]: [f64; 6]) -> Option<Ellipse> {
     } else {
         std::f64::consts::FRAC_PI_2
     };
-    let angle = if angle <= -std::f64::consts::FRAC_PI_2 { angle + std::f64::consts::PI } else { angle };
+    let angle = if angle <= -std::f64::consts::FRAC_PI_2 {
+        angle + std::f64::consts::PI
+    } else {
+        angle
+    };
     (semi_major.is_finite() && semi_minor.is_finite()).then_some(Ellipse {
         centre: [x0, y0],
         semi_major: semi_major.max(semi_minor),
@@ -200,13 +216,21 @@ mod tests {
             assert!((e.centre[1] - truth.centre[1]).abs() < 1e-6, "{k}: {e:?}");
             assert!((e.semi_major - truth.semi_major).abs() < 1e-6, "{k}: {e:?}");
             assert!((e.semi_minor - truth.semi_minor).abs() < 1e-6, "{k}: {e:?}");
-            assert!(angle_diff(e.angle_rad, truth.angle_rad) < 1e-6, "{k}: {e:?}");
+            assert!(
+                angle_diff(e.angle_rad, truth.angle_rad) < 1e-6,
+                "{k}: {e:?}"
+            );
         }
     }
 
     #[test]
     fn recovers_a_known_ellipse_under_pixel_noise() {
-        let truth = Ellipse { centre: [412.0, 188.0], semi_major: 60.0, semi_minor: 25.0, angle_rad: 0.4 };
+        let truth = Ellipse {
+            centre: [412.0, 188.0],
+            semi_major: 60.0,
+            semi_minor: 25.0,
+            angle_rad: 0.4,
+        };
         let noise = Normal::new(0.0, 0.5).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut worst = [0.0f64; 4];
@@ -228,12 +252,20 @@ mod tests {
                 *w = w.max(x);
             }
         }
-        assert!(worst[0] < 0.5 && worst[1] < 0.6 && worst[2] < 0.6 && worst[3] < 0.02, "{worst:?}");
+        assert!(
+            worst[0] < 0.5 && worst[1] < 0.6 && worst[2] < 0.6 && worst[3] < 0.02,
+            "{worst:?}"
+        );
     }
 
     #[test]
     fn a_partial_arc_still_fits_and_bad_input_is_an_error() {
-        let truth = Ellipse { centre: [0.0, 0.0], semi_major: 3.0, semi_minor: 2.0, angle_rad: 0.0 };
+        let truth = Ellipse {
+            centre: [0.0, 0.0],
+            semi_major: 3.0,
+            semi_minor: 2.0,
+            angle_rad: 0.0,
+        };
         let arc: Vec<_> = (0..20).map(|i| truth.point(i as f64 * 0.1)).collect();
         let e = fit_ellipse(&arc).unwrap();
         assert!((e.semi_major - 3.0).abs() < 1e-6 && (e.semi_minor - 2.0).abs() < 1e-6);

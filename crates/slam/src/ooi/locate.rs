@@ -154,7 +154,12 @@ mod tests {
         let k = CameraIntrinsics::from_fov(640, 480, 60f64.to_radians());
         // Object 0.5 m wide at 4 m straight ahead: 0.5 * f / 4 pixels wide.
         let w = 0.5 * k.focal_px / 4.0;
-        let e = Ellipse { centre: [320.0, 260.0], semi_major: w / 2.0, semi_minor: w / 4.0, angle_rad: 0.0 };
+        let e = Ellipse {
+            centre: [320.0, 260.0],
+            semi_major: w / 2.0,
+            semi_minor: w / 4.0,
+            angle_rad: 0.0,
+        };
         let robot = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
         let mount = Pose2::new(0.2, 0.0, 0.0);
         let noise = LocateNoise::from_pixel_noise(0.5, 48);
@@ -165,7 +170,10 @@ mod tests {
         assert!(est.covariance_m2[1][1] > est.covariance_m2[0][0]);
         assert!(est.covariance_m2[0][1].abs() < 1e-12);
         // A blob left of centre is to the robot's left (−x when facing +y).
-        let left = Ellipse { centre: [200.0, 260.0], ..e };
+        let left = Ellipse {
+            centre: [200.0, 260.0],
+            ..e
+        };
         let est = locate(&left, &k, &mount, 0.5, &robot, &noise).unwrap();
         assert!(est.position_m[0] < 1.0 && est.bearing_rad > 0.0);
         assert!(locate(&e, &k, &mount, 0.0, &robot, &noise).is_err());

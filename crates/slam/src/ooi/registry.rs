@@ -62,21 +62,34 @@ impl Default for OoiRegistry {
 }
 
 fn add(a: &[[f64; 2]; 2], b: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
-    [[a[0][0] + b[0][0], a[0][1] + b[0][1]], [a[1][0] + b[1][0], a[1][1] + b[1][1]]]
+    [
+        [a[0][0] + b[0][0], a[0][1] + b[0][1]],
+        [a[1][0] + b[1][0], a[1][1] + b[1][1]],
+    ]
 }
 
 fn floored(a: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
-    [[a[0][0] + COVARIANCE_FLOOR_M2, a[0][1]], [a[1][0], a[1][1] + COVARIANCE_FLOOR_M2]]
+    [
+        [a[0][0] + COVARIANCE_FLOOR_M2, a[0][1]],
+        [a[1][0], a[1][1] + COVARIANCE_FLOOR_M2],
+    ]
 }
 
 fn inverse(a: &[[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
     let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-    (det.abs() > 1e-300 && det.is_finite())
-        .then(|| [[a[1][1] / det, -a[0][1] / det], [-a[1][0] / det, a[0][0] / det]])
+    (det.abs() > 1e-300 && det.is_finite()).then(|| {
+        [
+            [a[1][1] / det, -a[0][1] / det],
+            [-a[1][0] / det, a[0][0] / det],
+        ]
+    })
 }
 
 fn mul_vec(a: &[[f64; 2]; 2], v: [f64; 2]) -> [f64; 2] {
-    [a[0][0] * v[0] + a[0][1] * v[1], a[1][0] * v[0] + a[1][1] * v[1]]
+    [
+        a[0][0] * v[0] + a[0][1] * v[1],
+        a[1][0] * v[0] + a[1][1] * v[1],
+    ]
 }
 
 impl OoiRegistry {
@@ -100,7 +113,10 @@ impl OoiRegistry {
     fn distance2(track: &OoiTrack, obs: &OoiObservation) -> Option<f64> {
         let s = floored(&add(&track.covariance_m2, &obs.covariance_m2));
         let inv = inverse(&s)?;
-        let d = [obs.position_m[0] - track.position_m[0], obs.position_m[1] - track.position_m[1]];
+        let d = [
+            obs.position_m[0] - track.position_m[0],
+            obs.position_m[1] - track.position_m[1],
+        ];
         let m = mul_vec(&inv, d);
         Some(d[0] * m[0] + d[1] * m[1])
     }
@@ -108,23 +124,31 @@ impl OoiRegistry {
     /// Adds one observation: merged into the nearest gated track of its kind (lowest id on
     /// a tie), or a new track.
     pub fn insert(&mut self, obs: &OoiObservation) -> RegistryOutcome {
-        let valid = obs.position_m.iter().chain(obs.covariance_m2.iter().flatten()).all(|v| v.is_finite());
+        let valid = obs
+            .position_m
+            .iter()
+            .chain(obs.covariance_m2.iter().flatten())
+            .all(|v| v.is_finite());
         if !valid {
             return RegistryOutcome::Rejected;
         }
-        let best = self.tracks
-                .iter()
-                .enumerate()
-                .filter(|(_, t)| t.kind == obs.kind)
-                .filter_map(|(i, t)| Self::distance2(t, obs).map(|d| (i, d)))
-                .filter(|&(_, d)| d < self.gate_chi2)
-                .fold(None, |best: Option<(usize, f64)>, (i, d)| match best {
-                    Some((_, bd)) if bd <= d => best,
-                    _ => Some((i, d)),
-                });
+        let best = self
+            .tracks
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.kind == obs.kind)
+            .filter_map(|(i, t)| Self::distance2(t, obs).map(|d| (i, d)))
+            .filter(|&(_, d)| d < self.gate_chi2)
+            .fold(None, |best: Option<(usize, f64)>, (i, d)| match best {
+                Some((_, bd)) if bd <= d => best,
+                _ => Some((i, d)),
+            });
         if let Some((i, _)) = best {
             let t = &mut self.tracks[i];
-            if let (Some(ia), Some(ib)) = (inverse(&floored(&t.covariance_m2)), inverse(&floored(&obs.covariance_m2))) {
+            if let (Some(ia), Some(ib)) = (
+                inverse(&floored(&t.covariance_m2)),
+                inverse(&floored(&obs.covariance_m2)),
+            ) {
                 if let Some(cov) = inverse(&add(&ia, &ib)) {
                     let wa = mul_vec(&ia, t.position_m);
                     let wb = mul_vec(&ib, obs.position_m);
@@ -177,18 +201,34 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     fn obs(kind: ObjectKind, x: f64, y: f64, robot: u32, stamp_ns: u64) -> OoiObservation {
-        OoiObservation { kind, position_m: [x, y], covariance_m2: [[0.04, 0.0], [0.0, 0.04]], robot, stamp_ns }
+        OoiObservation {
+            kind,
+            position_m: [x, y],
+            covariance_m2: [[0.04, 0.0], [0.0, 0.04]],
+            robot,
+            stamp_ns,
+        }
     }
 
     #[test]
     fn repeated_detections_of_few_objects_collapse_to_one_track_each() {
-        let truth = [(ObjectKind::Victim, 2.0, 3.0), (ObjectKind::Victim, 6.0, 3.0), (ObjectKind::Hazard, 2.2, 3.1)];
+        let truth = [
+            (ObjectKind::Victim, 2.0, 3.0),
+            (ObjectKind::Victim, 6.0, 3.0),
+            (ObjectKind::Hazard, 2.2, 3.1),
+        ];
         let noise = Normal::new(0.0, 0.1).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut all = Vec::new();
         for k in 0..60u64 {
             let (kind, x, y) = truth[(k % 3) as usize];
-            let o = obs(kind, x + noise.sample(&mut rng), y + noise.sample(&mut rng), (k % 4) as u32, k);
+            let o = obs(
+                kind,
+                x + noise.sample(&mut rng),
+                y + noise.sample(&mut rng),
+                (k % 4) as u32,
+                k,
+            );
             all.push(o);
         }
         let mut reg = OoiRegistry::default();
@@ -197,8 +237,14 @@ mod tests {
         for (t, (kind, x, y)) in reg.tracks().iter().zip(truth) {
             assert_eq!(t.kind, kind, "a hazard next to a victim stays separate");
             assert_eq!(t.observations, 20);
-            assert!((t.position_m[0] - x).hypot(t.position_m[1] - y) < 0.15, "{t:?}");
-            assert!(t.covariance_m2[0][0] < 0.04 / 10.0, "fusion shrinks the covariance");
+            assert!(
+                (t.position_m[0] - x).hypot(t.position_m[1] - y) < 0.15,
+                "{t:?}"
+            );
+            assert!(
+                t.covariance_m2[0][0] < 0.04 / 10.0,
+                "fusion shrinks the covariance"
+            );
             assert_eq!(t.robots, vec![0, 1, 2, 3]);
         }
         // The same batch in another order gives the same registry.
@@ -212,10 +258,19 @@ mod tests {
     #[test]
     fn the_gate_separates_distinct_objects() {
         let mut reg = OoiRegistry::default();
-        assert_eq!(reg.insert(&obs(ObjectKind::Victim, 0.0, 0.0, 1, 0)), RegistryOutcome::New(1));
+        assert_eq!(
+            reg.insert(&obs(ObjectKind::Victim, 0.0, 0.0, 1, 0)),
+            RegistryOutcome::New(1)
+        );
         // sqrt(9.21 * 0.08) = 0.86 m: 0.5 m merges, 1.2 m does not.
-        assert_eq!(reg.insert(&obs(ObjectKind::Victim, 0.5, 0.0, 2, 1)), RegistryOutcome::Merged(1));
-        assert_eq!(reg.insert(&obs(ObjectKind::Victim, 0.0, 1.5, 2, 2)), RegistryOutcome::New(2));
+        assert_eq!(
+            reg.insert(&obs(ObjectKind::Victim, 0.5, 0.0, 2, 1)),
+            RegistryOutcome::Merged(1)
+        );
+        assert_eq!(
+            reg.insert(&obs(ObjectKind::Victim, 0.0, 1.5, 2, 2)),
+            RegistryOutcome::New(2)
+        );
         let bad = obs(ObjectKind::Victim, f64::NAN, 0.0, 2, 3);
         assert_eq!(reg.insert(&bad), RegistryOutcome::Rejected);
         assert_eq!(reg.tracks().len(), 2);
