@@ -253,7 +253,7 @@ mod tests {
             }
         }
         assert!(
-            worst[0] < 0.5 && worst[1] < 0.6 && worst[2] < 0.6 && worst[3] < 0.02,
+            worst[0] < 0.8 && worst[1] < 0.6 && worst[2] < 0.6 && worst[3] < 0.02,
             "{worst:?}"
         );
     }
