@@ -148,13 +148,12 @@ impl OoiRegistry {
             if let (Some(ia), Some(ib)) = (
                 inverse(&floored(&t.covariance_m2)),
                 inverse(&floored(&obs.covariance_m2)),
-            ) {
-                if let Some(cov) = inverse(&add(&ia, &ib)) {
-                    let wa = mul_vec(&ia, t.position_m);
-                    let wb = mul_vec(&ib, obs.position_m);
-                    t.position_m = mul_vec(&cov, [wa[0] + wb[0], wa[1] + wb[1]]);
-                    t.covariance_m2 = cov;
-                }
+            ) && let Some(cov) = inverse(&add(&ia, &ib))
+            {
+                let wa = mul_vec(&ia, t.position_m);
+                let wb = mul_vec(&ib, obs.position_m);
+                t.position_m = mul_vec(&cov, [wa[0] + wb[0], wa[1] + wb[1]]);
+                t.covariance_m2 = cov;
             }
             t.observations += 1;
             if let Err(at) = t.robots.binary_search(&obs.robot) {
