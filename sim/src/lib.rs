@@ -9,4 +9,7 @@ pub mod mission;
 pub mod output;
 pub mod radio;
 pub mod scenario;
+pub mod robot;
+pub mod sensors;
 pub mod slam_cmd;
+pub mod world;

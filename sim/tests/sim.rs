@@ -10,3 +10,7 @@ mod landmark;
 mod merge;
 mod mission;
 mod relations_metric;
+mod robot;
+mod sensors;
+mod world_files;
+mod world_generator;

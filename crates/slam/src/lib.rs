@@ -13,6 +13,7 @@ pub mod loop_closure;
 pub mod matching;
 pub mod merge;
 pub mod motion;
+pub mod ooi;
 pub mod options;
 pub mod particle_filter;
 pub mod pose;

@@ -70,3 +70,33 @@ fn segments_intersect(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) ->
         || (d3 == 0.0 && on_segment(p1, p2, q1))
         || (d4 == 0.0 && on_segment(p1, p2, q2))
 }
+
+/// The simulated site: walls are counted along the ray by the world's one ray traversal.
+impl RadioEnvironment for crate::world::World {
+    fn walls_crossed(&self, a_m: [f64; 2], b_m: [f64; 2]) -> u32 {
+        crate::world::World::walls_crossed(self, a_m, b_m)
+    }
+}
+
+#[cfg(test)]
+mod world_tests {
+    #![allow(clippy::unwrap_used)]
+    use super::RadioEnvironment;
+    use crate::world::{Cell, World};
+
+    #[test]
+    fn the_world_counts_each_wall_once_for_the_radio() {
+        // 10 m x 4 m at 0.1 m, two walls (one 3 cells thick) across the x axis.
+        let mut world = World::new(0.1, 0.0, 0.0, 100, 40, Cell::Free).unwrap();
+        for iy in 0..40 {
+            world.set_cell(30, iy, Cell::Wall);
+            for ix in 60..63 {
+                world.set_cell(ix, iy, Cell::Wall);
+            }
+        }
+        let env: &dyn RadioEnvironment = &world;
+        assert_eq!(env.walls_crossed([0.5, 2.0], [2.5, 2.0]), 0);
+        assert_eq!(env.walls_crossed([0.5, 2.0], [5.0, 2.0]), 1);
+        assert_eq!(env.walls_crossed([0.5, 2.0], [9.5, 2.0]), 2);
+    }
+}
