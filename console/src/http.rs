@@ -344,8 +344,14 @@ struct Sent {
     command: String,
 }
 
-async fn send(app: &App, robot: RobotId, command: Command, operator: &str) -> Response {
-    match app.commands.send(robot, command).await {
+async fn send(
+    app: &App,
+    robot: RobotId,
+    command: Command,
+    stamp_ns: u64,
+    operator: &str,
+) -> Response {
+    match app.commands.send(robot, command, stamp_ns).await {
         Ok(()) => {
             tracing::debug!(robot = robot.0, ?command, operator, "command sent");
             Json(Sent {
@@ -385,7 +391,7 @@ async fn teleop(
         omega_radps: body.omega_radps.clamp(-t.max_turn_radps, t.max_turn_radps) as f32,
         expires_at_ns: now + t.ttl_ms * 1_000_000,
     };
-    send(&app, robot, command, &operator).await
+    send(&app, robot, command, now, &operator).await
 }
 
 #[derive(Debug, Deserialize)]
@@ -439,7 +445,14 @@ async fn mission(
         Err(r) => return r,
     };
     info!(robot = robot.0, ?command, %operator, "mission command");
-    send(&app, robot, Command::Mission(command), &operator).await
+    send(
+        &app,
+        robot,
+        Command::Mission(command),
+        now_ns(&app),
+        &operator,
+    )
+    .await
 }
 
 #[derive(Debug, Serialize)]
@@ -462,7 +475,11 @@ async fn estop_all(State(app): State<Arc<App>>, headers: HeaderMap) -> Response 
     for &id in &robots {
         if let Err(err) = app
             .commands
-            .send(RobotId(id), Command::Mission(MissionCommand::EStop))
+            .send(
+                RobotId(id),
+                Command::Mission(MissionCommand::EStop),
+                now_ns(&app),
+            )
             .await
         {
             warn!(robot = id, %err, "e-stop not sent");

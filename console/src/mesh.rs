@@ -249,8 +249,14 @@ impl CommandSender {
     /// Sends `command` to `robot`. E-stops go reliably at the highest priority (blocking
     /// briefly under congestion); teleop twists are dropped under congestion (a stale twist
     /// is worse than none: the deadman stops the robot).
-    pub async fn send(&self, robot: RobotId, command: Command) -> Result<(), String> {
-        let stamp_ns = self.clock.now_ns();
+    /// `stamp_ns` is the envelope's stamp: a teleop command's expiry is counted from it
+    /// (`Command::ttl_ns`), so the caller that computed the expiry passes the same instant.
+    pub async fn send(
+        &self,
+        robot: RobotId,
+        command: Command,
+        stamp_ns: u64,
+    ) -> Result<(), String> {
         let envelope = Envelope::new(
             self.me,
             self.seq.fetch_add(1, Ordering::Relaxed),
