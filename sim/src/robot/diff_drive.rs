@@ -167,12 +167,13 @@ impl DiffDrive {
         }
         if out.collided {
             self.collisions += 1;
-            // Speed along the heading that the obstacle left it (zero when stopped).
-            v_actual = if out.moved_m > 0.0 {
-                v_actual.signum() * out.moved_m / dt_s
-            } else {
-                0.0
-            };
+            // Stop: the robot halts. Slide: the wheels keep turning at the commanded speed
+            // (the obstacle only removes the blocked part of the motion, as wheel slip
+            // does), so a robot pushing along a wall keeps sliding instead of decaying to a
+            // crawl step after step.
+            if p.collision == CollisionResponse::Stop || out.moved_m == 0.0 {
+                v_actual = 0.0;
+            }
         }
         self.v_mps = v_actual;
         self.omega_radps = w;

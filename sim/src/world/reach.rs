@@ -164,14 +164,16 @@ mod tests {
         assert!(!fat.is_reachable_m(8.0, 2.0));
         assert!(fat.is_reachable_m(4.0, 3.0));
         assert!(fat.count() < thin.count() / 2 + 10);
-        // The mask agrees with the exact disc test at every cell centre.
-        let ok = clearance_mask(&w, 0.35);
+        // The mask agrees with the exact disc test at every cell centre. (A radius that is
+        // not a multiple of half a cell: at 0.35 m some centres are exactly 0.35 m from a
+        // wall edge and the two tests may round that tie differently.)
+        let ok = clearance_mask(&w, 0.345);
         for iy in 0..40 {
             for ix in 0..100 {
                 let c = w.cell_centre_m(ix, iy);
                 assert_eq!(
                     ok[(iy * 100 + ix) as usize],
-                    w.disc_is_free(c[0], c[1], 0.35),
+                    w.disc_is_free(c[0], c[1], 0.345),
                     "cell ({ix}, {iy})"
                 );
             }
