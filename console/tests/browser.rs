@@ -96,7 +96,7 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
     // The robots keep reporting in the background, as real ones do.
     let publisher = {
         let mission = rig.mission.clone();
-        let sessions: Vec<zenoh::Session> = robots.iter().cloned().collect();
+        let sessions: Vec<zenoh::Session> = robots.to_vec();
         tokio::spawn(async move {
             let mut seq = 0;
             let mut tick = tokio::time::interval(Duration::from_millis(100));
