@@ -171,6 +171,25 @@ pub trait Impairment: Send + Sync + std::fmt::Debug {
     fn clear(&self, target: &Target) -> Result<(), ImpairError>;
 }
 
+/// The interface of a per-node kernel backend's target: a known node, never a link (the
+/// kernel backends impair a node's interface; a link is impaired through both its ends).
+fn node_interface<'a>(
+    nodes: &'a std::collections::BTreeMap<String, NodeInterface>,
+    backend: BackendKind,
+    target: &Target,
+) -> Result<&'a NodeInterface, ImpairError> {
+    match target {
+        Target::Node(n) => nodes.get(n).ok_or_else(|| ImpairError::UnknownTarget {
+            backend,
+            target: target.clone(),
+        }),
+        Target::Link { .. } => Err(ImpairError::Unsupported {
+            backend,
+            what: "per-link targets (impair each end's interface)",
+        }),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]

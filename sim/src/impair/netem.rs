@@ -20,16 +20,7 @@ impl NetemBackend {
     }
 
     fn interface(&self, target: &Target) -> Result<&NodeInterface, ImpairError> {
-        match target {
-            Target::Node(n) => self.nodes.get(n).ok_or_else(|| ImpairError::UnknownTarget {
-                backend: BackendKind::Netem,
-                target: target.clone(),
-            }),
-            Target::Link { .. } => Err(ImpairError::Unsupported {
-                backend: BackendKind::Netem,
-                what: "per-link targets (impair each end's interface)",
-            }),
-        }
+        super::node_interface(&self.nodes, BackendKind::Netem, target)
     }
 }
 

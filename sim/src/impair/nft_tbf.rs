@@ -22,16 +22,7 @@ impl NftTbfBackend {
     }
 
     fn interface(&self, target: &Target) -> Result<&NodeInterface, ImpairError> {
-        match target {
-            Target::Node(n) => self.nodes.get(n).ok_or_else(|| ImpairError::UnknownTarget {
-                backend: BackendKind::NftTbf,
-                target: target.clone(),
-            }),
-            Target::Link { .. } => Err(ImpairError::Unsupported {
-                backend: BackendKind::NftTbf,
-                what: "per-link targets (impair each end's interface)",
-            }),
-        }
+        super::node_interface(&self.nodes, BackendKind::NftTbf, target)
     }
 }
 
