@@ -2,8 +2,11 @@
 
 use crate::envelope::{Header, Message, MessageKind, decode, peek_header};
 use crate::error::WireError;
+use crate::msg::bus::{MotionRequest, SensorFrame};
 use crate::msg::command::Command;
 use crate::msg::link::LinkQuality;
+use crate::msg::map::{GlobalMapSummary, GlobalMapTile};
+use crate::msg::mark::MapMark;
 use crate::msg::ooi::ObjectOfInterest;
 use crate::msg::pose::PoseEstimate;
 use crate::msg::relay::RelayTelemetry;
@@ -25,6 +28,11 @@ pub enum AnyMessage {
     LinkQuality(LinkQuality),
     ObjectOfInterest(ObjectOfInterest),
     RelayTelemetry(RelayTelemetry),
+    GlobalMapSummary(GlobalMapSummary),
+    GlobalMapTile(GlobalMapTile),
+    MapMark(MapMark),
+    SensorFrame(SensorFrame),
+    MotionRequest(MotionRequest),
 }
 
 impl AnyMessage {
@@ -41,6 +49,11 @@ impl AnyMessage {
             AnyMessage::LinkQuality(_) => LinkQuality::KIND,
             AnyMessage::ObjectOfInterest(_) => ObjectOfInterest::KIND,
             AnyMessage::RelayTelemetry(_) => RelayTelemetry::KIND,
+            AnyMessage::GlobalMapSummary(_) => GlobalMapSummary::KIND,
+            AnyMessage::GlobalMapTile(_) => GlobalMapTile::KIND,
+            AnyMessage::MapMark(_) => MapMark::KIND,
+            AnyMessage::SensorFrame(_) => SensorFrame::KIND,
+            AnyMessage::MotionRequest(_) => MotionRequest::KIND,
         }
     }
 }
@@ -66,5 +79,10 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::LinkQuality => get(bytes, AnyMessage::LinkQuality),
         MessageKind::ObjectOfInterest => get(bytes, AnyMessage::ObjectOfInterest),
         MessageKind::RelayTelemetry => get(bytes, AnyMessage::RelayTelemetry),
+        MessageKind::GlobalMapSummary => get(bytes, AnyMessage::GlobalMapSummary),
+        MessageKind::GlobalMapTile => get(bytes, AnyMessage::GlobalMapTile),
+        MessageKind::MapMark => get(bytes, AnyMessage::MapMark),
+        MessageKind::SensorFrame => get(bytes, AnyMessage::SensorFrame),
+        MessageKind::MotionRequest => get(bytes, AnyMessage::MotionRequest),
     }
 }

@@ -37,10 +37,15 @@ pub enum MessageKind {
     LinkQuality = 9,
     ObjectOfInterest = 10,
     RelayTelemetry = 11,
+    GlobalMapSummary = 12,
+    GlobalMapTile = 13,
+    MapMark = 14,
+    SensorFrame = 15,
+    MotionRequest = 16,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 11] = [
+    pub const ALL: [MessageKind; 16] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,
@@ -52,6 +57,11 @@ impl MessageKind {
         MessageKind::LinkQuality,
         MessageKind::ObjectOfInterest,
         MessageKind::RelayTelemetry,
+        MessageKind::GlobalMapSummary,
+        MessageKind::GlobalMapTile,
+        MessageKind::MapMark,
+        MessageKind::SensorFrame,
+        MessageKind::MotionRequest,
     ];
 
     pub const fn as_u8(self) -> u8 {

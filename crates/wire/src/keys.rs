@@ -10,7 +10,11 @@
 //! | `meshslam/<mission>/robot/<id>/status` | [`Status`](crate::Status) |
 //! | `meshslam/<mission>/robot/<id>/cmd` | [`Command`](crate::Command) |
 //! | `meshslam/<mission>/robot/<id>/submap/<seq>` | [`SubmapChunk`](crate::SubmapChunk) |
-//! | `meshslam/<mission>/map/global` | global map (format: global-map issue) |
+//! | `meshslam/<mission>/map/global` | [`GlobalMapSummary`](crate::GlobalMapSummary) |
+//! | `meshslam/<mission>/map/global/tile/<tx>/<ty>` | [`GlobalMapTile`](crate::GlobalMapTile) (signed tile indices) |
+//! | `meshslam/<mission>/mark/<id>` | [`MapMark`](crate::MapMark) (console only) |
+//! | `meshslam/<mission>/bus/robot/<id>/sensors` | [`SensorFrame`](crate::SensorFrame) (sensor bus, never impaired) |
+//! | `meshslam/<mission>/bus/robot/<id>/motion` | [`MotionRequest`](crate::MotionRequest) (sensor bus) |
 //! | `meshslam/<mission>/link/<a>/<b>` | [`LinkQuality`](crate::LinkQuality), `a`/`b` as `robot-3`, `relay-1`, ... |
 //! | `meshslam/<mission>/relay/<id>/telemetry` | [`RelayTelemetry`](crate::RelayTelemetry) |
 //! | `meshslam/<mission>/ooi/<robot>/<id>` | [`ObjectOfInterest`](crate::ObjectOfInterest) |
@@ -133,6 +137,46 @@ pub fn global_map(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/map/global")
 }
 
+/// `meshslam/<mission>/map/global/tile/<tx>/<ty>`
+pub fn global_map_tile(mission: &MissionId, tx: i32, ty: i32) -> String {
+    format!("{ROOT}/{mission}/map/global/tile/{tx}/{ty}")
+}
+
+/// `meshslam/<mission>/map/global/tile/*/*`: every tile of the global map.
+pub fn global_map_tiles(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/global/tile/*/*")
+}
+
+/// `meshslam/<mission>/map/global/**`: the summary and every tile.
+pub fn global_map_all(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/global/**")
+}
+
+/// `meshslam/<mission>/mark/<id>`
+pub fn mark(mission: &MissionId, id: u32) -> String {
+    format!("{ROOT}/{mission}/mark/{id}")
+}
+
+/// `meshslam/<mission>/mark/*`
+pub fn all_marks(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/mark/*")
+}
+
+/// `meshslam/<mission>/bus/robot/<id>/sensors`: the simulator's readings for one robot.
+pub fn bus_sensors(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/bus/robot/{robot}/sensors")
+}
+
+/// `meshslam/<mission>/bus/robot/<id>/motion`: one robot's wheel command to the simulator.
+pub fn bus_motion(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/bus/robot/{robot}/motion")
+}
+
+/// `meshslam/<mission>/bus/robot/*/motion`: every robot's wheel command.
+pub fn bus_all_motion(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/bus/robot/*/motion")
+}
+
 /// `meshslam/<mission>/link/<a>/<b>`
 pub fn link(mission: &MissionId, a: NodeId, b: NodeId) -> String {
     format!("{ROOT}/{mission}/link/{a}/{b}")
@@ -199,6 +243,23 @@ pub enum ParsedKey {
     GlobalMap {
         mission: MissionId,
     },
+    GlobalMapTile {
+        mission: MissionId,
+        tx: i32,
+        ty: i32,
+    },
+    Mark {
+        mission: MissionId,
+        id: u32,
+    },
+    BusSensors {
+        mission: MissionId,
+        robot: RobotId,
+    },
+    BusMotion {
+        mission: MissionId,
+        robot: RobotId,
+    },
     Link {
         mission: MissionId,
         a: NodeId,
@@ -225,6 +286,10 @@ impl ParsedKey {
             ParsedKey::Robot { mission, .. }
             | ParsedKey::Submap { mission, .. }
             | ParsedKey::GlobalMap { mission }
+            | ParsedKey::GlobalMapTile { mission, .. }
+            | ParsedKey::Mark { mission, .. }
+            | ParsedKey::BusSensors { mission, .. }
+            | ParsedKey::BusMotion { mission, .. }
             | ParsedKey::Link { mission, .. }
             | ParsedKey::RelayTelemetry { mission, .. }
             | ParsedKey::Ooi { mission, .. }
@@ -232,9 +297,8 @@ impl ParsedKey {
         }
     }
 
-    /// The message kind that travels on this key (`None` for the global map, whose
-    /// format comes with the global-map issue, and for liveliness tokens, which carry
-    /// none). Receivers check it against the envelope's header.
+    /// The message kind that travels on this key (`None` for liveliness tokens, which
+    /// carry none). Receivers check it against the envelope's header.
     pub fn kind(&self) -> Option<MessageKind> {
         match self {
             ParsedKey::Robot { topic, .. } => Some(topic.kind()),
@@ -242,7 +306,12 @@ impl ParsedKey {
             ParsedKey::Link { .. } => Some(MessageKind::LinkQuality),
             ParsedKey::RelayTelemetry { .. } => Some(MessageKind::RelayTelemetry),
             ParsedKey::Ooi { .. } => Some(MessageKind::ObjectOfInterest),
-            ParsedKey::GlobalMap { .. } | ParsedKey::Alive { .. } => None,
+            ParsedKey::GlobalMap { .. } => Some(MessageKind::GlobalMapSummary),
+            ParsedKey::GlobalMapTile { .. } => Some(MessageKind::GlobalMapTile),
+            ParsedKey::Mark { .. } => Some(MessageKind::MapMark),
+            ParsedKey::BusSensors { .. } => Some(MessageKind::SensorFrame),
+            ParsedKey::BusMotion { .. } => Some(MessageKind::MotionRequest),
+            ParsedKey::Alive { .. } => None,
         }
     }
 
@@ -260,6 +329,10 @@ impl ParsedKey {
                 seq,
             } => submap(mission, *robot, *seq),
             ParsedKey::GlobalMap { mission } => global_map(mission),
+            ParsedKey::GlobalMapTile { mission, tx, ty } => global_map_tile(mission, *tx, *ty),
+            ParsedKey::Mark { mission, id } => mark(mission, *id),
+            ParsedKey::BusSensors { mission, robot } => bus_sensors(mission, *robot),
+            ParsedKey::BusMotion { mission, robot } => bus_motion(mission, *robot),
             ParsedKey::Link { mission, a, b } => link(mission, *a, *b),
             ParsedKey::RelayTelemetry { mission, relay } => relay_telemetry(mission, *relay),
             ParsedKey::Ooi { mission, robot, id } => ooi(mission, *robot, *id),
@@ -306,6 +379,23 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
             topic: topic.parse().map_err(in_key)?,
         },
         ["map", "global"] => ParsedKey::GlobalMap { mission },
+        ["map", "global", "tile", tx, ty] => ParsedKey::GlobalMapTile {
+            mission,
+            tx: parse_signed(tx, "tile column").map_err(in_key)?,
+            ty: parse_signed(ty, "tile row").map_err(in_key)?,
+        },
+        ["mark", id] => ParsedKey::Mark {
+            mission,
+            id: parse_index(id, "mark id").map_err(in_key)?,
+        },
+        ["bus", "robot", id, "sensors"] => ParsedKey::BusSensors {
+            mission,
+            robot: id.parse().map_err(in_key)?,
+        },
+        ["bus", "robot", id, "motion"] => ParsedKey::BusMotion {
+            mission,
+            robot: id.parse().map_err(in_key)?,
+        },
         ["link", a, b] => {
             let a: NodeId = a.parse().map_err(in_key)?;
             let b: NodeId = b.parse().map_err(in_key)?;
@@ -331,6 +421,27 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
         _ => return Err(bad("not a meshslam key shape")),
     };
     Ok(parsed)
+}
+
+/// A canonical signed decimal (`-3`, `0`, `12`; not `-0`, `+1` or `007`).
+fn parse_signed(s: &str, what: &'static str) -> Result<i32, WireError> {
+    let (negative, digits) = match s.strip_prefix('-') {
+        Some(rest) => (true, rest),
+        None => (false, s),
+    };
+    let magnitude: u32 = parse_index(digits, what)?;
+    let bad = || WireError::InvalidKey {
+        key: s.to_owned(),
+        reason: format!("{what} must be a canonical signed decimal number"),
+    };
+    if negative {
+        if magnitude == 0 {
+            return Err(bad());
+        }
+        0i32.checked_sub_unsigned(magnitude).ok_or_else(bad)
+    } else {
+        i32::try_from(magnitude).map_err(|_| bad())
+    }
 }
 
 /// Parses a liveliness key into its mission and node.
@@ -364,6 +475,17 @@ mod tests {
         assert_eq!(submaps_of(&m, r), "meshslam/site-7/robot/3/submap/*");
         assert_eq!(all_submaps(&m), "meshslam/site-7/robot/*/submap/*");
         assert_eq!(global_map(&m), "meshslam/site-7/map/global");
+        assert_eq!(
+            global_map_tile(&m, -3, 12),
+            "meshslam/site-7/map/global/tile/-3/12"
+        );
+        assert_eq!(global_map_tiles(&m), "meshslam/site-7/map/global/tile/*/*");
+        assert_eq!(global_map_all(&m), "meshslam/site-7/map/global/**");
+        assert_eq!(mark(&m, 4), "meshslam/site-7/mark/4");
+        assert_eq!(all_marks(&m), "meshslam/site-7/mark/*");
+        assert_eq!(bus_sensors(&m, r), "meshslam/site-7/bus/robot/3/sensors");
+        assert_eq!(bus_motion(&m, r), "meshslam/site-7/bus/robot/3/motion");
+        assert_eq!(bus_all_motion(&m), "meshslam/site-7/bus/robot/*/motion");
         assert_eq!(
             link(&m, NodeId::Robot(r), NodeId::Relay(1)),
             "meshslam/site-7/link/robot-3/relay-1"
@@ -401,6 +523,28 @@ mod tests {
                 seq: u32::MAX,
             },
             ParsedKey::GlobalMap { mission: m.clone() },
+            ParsedKey::GlobalMapTile {
+                mission: m.clone(),
+                tx: i32::MIN,
+                ty: i32::MAX,
+            },
+            ParsedKey::GlobalMapTile {
+                mission: m.clone(),
+                tx: 0,
+                ty: -1,
+            },
+            ParsedKey::Mark {
+                mission: m.clone(),
+                id: 7,
+            },
+            ParsedKey::BusSensors {
+                mission: m.clone(),
+                robot: RobotId(1),
+            },
+            ParsedKey::BusMotion {
+                mission: m.clone(),
+                robot: RobotId(1),
+            },
             ParsedKey::Link {
                 mission: m.clone(),
                 a: NodeId::Simulator,
@@ -464,6 +608,13 @@ mod tests {
             "meshslam/site-7/robot/3/submap/-1",
             "meshslam/site-7/robot/3/submap",
             "meshslam/site-7/map/local",
+            "meshslam/site-7/map/global/tile/-0/1",
+            "meshslam/site-7/map/global/tile/+1/1",
+            "meshslam/site-7/map/global/tile/01/1",
+            "meshslam/site-7/map/global/tile/2147483648/1",
+            "meshslam/site-7/map/global/tile/1",
+            "meshslam/site-7/mark/x",
+            "meshslam/site-7/bus/robot/1/lidar",
             "meshslam/site-7/link/robot-3",
             "meshslam/site-7/link/robot-3/bogus-1",
             "meshslam/site-7/alive/simulator/1",

@@ -5,8 +5,13 @@ use std::f32::consts::PI;
 
 use crate::chunking::{Submap, quantise_log_odds};
 use crate::ids::{NodeId, RobotId};
+use crate::msg::bus::{CameraBlob, MotionRequest, SensorFrame};
 use crate::msg::command::{Command, MissionCommand};
 use crate::msg::link::LinkQuality;
+use crate::msg::map::{
+    GlobalMapSummary, GlobalMapTile, RobotPlacement, TILE_CELLS, TileRef, UNKNOWN_CELL,
+};
+use crate::msg::mark::{MapMark, MarkKind};
 use crate::msg::ooi::{ObjectOfInterest, OoiKind, OoiStatus};
 use crate::msg::pose::{Frame, PoseEstimate};
 use crate::msg::relay::{Neighbour, RelayTelemetry, WhatAmI};
@@ -258,5 +263,92 @@ pub fn relay_telemetry() -> RelayTelemetry {
                 last_seen_ns: 1_765_650_000_000_000_000 + u64::from(n) * 1_000_000,
             })
             .collect(),
+    }
+}
+
+/// A tile with a wall along one edge and free space beside it, the rest unknown.
+#[allow(clippy::expect_used)] // the cell count is right by construction
+pub fn global_map_tile() -> GlobalMapTile {
+    let n = usize::from(TILE_CELLS);
+    let cells: Vec<u8> = (0..n * n)
+        .map(|i| match i % n {
+            0 => 100,
+            1..=20 => 0,
+            _ => UNKNOWN_CELL,
+        })
+        .collect();
+    GlobalMapTile::new(7, -2, 3, 0.05, &cells).expect("a full tile")
+}
+
+/// A 3-robot map of 120 tiles.
+pub fn global_map_summary() -> GlobalMapSummary {
+    GlobalMapSummary {
+        version: MapVersion {
+            version: 7,
+            digest: [0x5a; 32],
+        },
+        master: RobotId(1),
+        resolution_m: 0.05,
+        submap_count: 42,
+        constraint_count: 9,
+        tiles: (0..120)
+            .map(|i| TileRef {
+                tx: i % 12 - 6,
+                ty: i / 12 - 5,
+                hash: [i as u8; 8],
+            })
+            .collect(),
+        robots: (1..=3)
+            .map(|r| RobotPlacement {
+                robot: RobotId(r),
+                x_m: f32::from(r) * 3.0,
+                y_m: -1.5,
+                theta_rad: 0.2 * f32::from(r),
+            })
+            .collect(),
+    }
+}
+
+pub fn map_mark() -> MapMark {
+    MapMark {
+        id: 3,
+        kind: MarkKind::DangerZone,
+        x_m: 12.5,
+        y_m: -4.0,
+        radius_m: 2.0,
+        frame: Frame::Global,
+        for_robot: None,
+        label: "unstable ceiling".to_owned(),
+        removed: false,
+    }
+}
+
+/// One simulator tick for one robot: odometry, gyro, the 181-beam scan, one blob.
+pub fn sensor_frame() -> SensorFrame {
+    SensorFrame {
+        tick: 1234,
+        odometry: Some(odometry()),
+        gyro: Some(gyro()),
+        scan: Some(laser_scan_181()),
+        sonar: None,
+        blobs: vec![CameraBlob {
+            kind: OoiKind::Victim,
+            edge_points_px: (0..24)
+                .map(|i| {
+                    let a = i as f32 * PI / 12.0;
+                    [320.0 + 40.0 * a.cos(), 240.0 + 25.0 * a.sin()]
+                })
+                .collect(),
+            object_width_m: 0.5,
+        }],
+        battery_pct: 87.5,
+    }
+}
+
+pub fn motion_request() -> MotionRequest {
+    MotionRequest {
+        tick: 1234,
+        v_mps: 0.4,
+        omega_radps: -0.3,
     }
 }

@@ -437,6 +437,10 @@ proptest! {
             keys::ooi(&m, r, seq),
             keys::relay_telemetry(&m, robot),
             keys::global_map(&m),
+            keys::global_map_tile(&m, i32::from(robot) - 30_000, -i32::from(robot)),
+            keys::mark(&m, seq),
+            keys::bus_sensors(&m, r),
+            keys::bus_motion(&m, r),
         ] {
             let parsed = keys::parse(&key).unwrap();
             prop_assert_eq!(parsed.to_key(), key);
@@ -477,6 +481,21 @@ fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
             t,
             samples::relay_telemetry(),
         )),
+        encode(&Envelope::new(s, 12, t, samples::global_map_summary())),
+        encode(&Envelope::new(s, 13, t, samples::global_map_tile())),
+        encode(&Envelope::new(
+            NodeId::Console(1),
+            14,
+            t,
+            samples::map_mark(),
+        )),
+        encode(&Envelope::new(
+            NodeId::Simulator,
+            15,
+            t,
+            samples::sensor_frame(),
+        )),
+        encode(&Envelope::new(s, 16, t, samples::motion_request())),
     ];
     let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
     MessageKind::ALL.into_iter().zip(out).collect()
@@ -496,6 +515,11 @@ fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
         MessageKind::LinkQuality => decode::<LinkQuality>(bytes).map(drop),
         MessageKind::ObjectOfInterest => decode::<ObjectOfInterest>(bytes).map(drop),
         MessageKind::RelayTelemetry => decode::<RelayTelemetry>(bytes).map(drop),
+        MessageKind::GlobalMapSummary => decode::<GlobalMapSummary>(bytes).map(drop),
+        MessageKind::GlobalMapTile => decode::<GlobalMapTile>(bytes).map(drop),
+        MessageKind::MapMark => decode::<MapMark>(bytes).map(drop),
+        MessageKind::SensorFrame => decode::<SensorFrame>(bytes).map(drop),
+        MessageKind::MotionRequest => decode::<MotionRequest>(bytes).map(drop),
     }
 }
 
@@ -600,6 +624,11 @@ fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
         AnyMessage::LinkQuality(p) => enc(h, p),
         AnyMessage::ObjectOfInterest(p) => enc(h, p),
         AnyMessage::RelayTelemetry(p) => enc(h, p),
+        AnyMessage::GlobalMapSummary(p) => enc(h, p),
+        AnyMessage::GlobalMapTile(p) => enc(h, p),
+        AnyMessage::MapMark(p) => enc(h, p),
+        AnyMessage::SensorFrame(p) => enc(h, p),
+        AnyMessage::MotionRequest(p) => enc(h, p),
     }
 }
 
@@ -822,4 +851,27 @@ fn real_scans_survive_the_wire() {
     assert_eq!(scans.len(), 13_631);
     let mean = check_real_scans("intel", &scans, -PI / 2.0, 1f32.to_radians());
     assert!(mean <= 180.0 * 1.3 + 40.0, "{mean}");
+}
+
+#[test]
+fn global_map_tile_round_trips_and_rejects_tampering() {
+    let tile = samples::global_map_tile();
+    let cells = tile.decode_cells().unwrap();
+    assert_eq!(cells.len(), 64 * 64);
+    assert!(
+        tile.cells.len() < 200,
+        "a simple tile compresses well: {}",
+        tile.cells.len()
+    );
+    let mut wrong_hash = tile.clone();
+    wrong_hash.hash[0] ^= 1;
+    assert!(wrong_hash.decode_cells().is_err());
+    let mut bad_stream = tile.clone();
+    bad_stream.cells.truncate(3);
+    assert!(bad_stream.decode_cells().is_err());
+    assert!(GlobalMapTile::new(1, 0, 0, 0.05, &[0u8; 10]).is_err());
+    let mut out_of_range = cells.clone();
+    out_of_range[5] = 101;
+    let bad = GlobalMapTile::new(1, 0, 0, 0.05, &out_of_range).unwrap();
+    assert!(bad.decode_cells().is_err());
 }

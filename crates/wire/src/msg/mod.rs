@@ -1,7 +1,10 @@
 //! The payload DTOs. Wire types are versioned data, not the algorithms' structs.
 
+pub mod bus;
 pub mod command;
 pub mod link;
+pub mod map;
+pub mod mark;
 pub mod ooi;
 pub mod pose;
 pub mod relay;
