@@ -1,0 +1,439 @@
+//! The robot's logic without I/O (sans-IO core): sensor inputs, mesh messages and
+//! liveliness changes go in; messages for the mesh and the wheel command come out. It
+//! reads no clock (every call takes `now_ns`) and no unseeded randomness, so the Zenoh
+//! runner and the simulator's lockstep mission drive the very same code, and a lockstep
+//! run is reproducible byte for byte.
+//!
+//! - [`mapping`]: local SLAM on the robot's own sensors (pose in the local frame,
+//!   finished sub-maps).
+//! - [`outbox`]: per-key sequence numbers and the one `encode` of everything sent.
+//! - [`autonomy`]: what the robot does when nobody teleoperates it (exploration).
+//!
+//! Replication, master election and the global map plug in here too (see
+//! ARCHITECTURE.md).
+
+pub mod autonomy;
+pub mod mapping;
+pub mod outbox;
+
+use std::collections::BTreeMap;
+
+use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
+use meshslam_slam::{Pose2, SlamOptions};
+use meshslam_wire::keys::{self, ParsedKey, Topic};
+use meshslam_wire::{
+    AnyMessage, CameraBlob, Command, Frame, Gyro, MapVersion, MissionId, Mode, NodeId, Odometry,
+    PoseEstimate, RobotId, RobotRole, Status, WireError, decode_any,
+};
+
+use crate::command::{CommandState, Rejected, TeleopLimits};
+use crate::config::Rates;
+use crate::drive::{Motion, OdometrySample};
+use autonomy::Autonomy;
+use mapping::Mapping;
+use outbox::{Outbox, Schedule};
+
+/// How urgent an outbound message is. The runner maps classes to Zenoh priorities and the
+/// bandwidth budget drops from the bottom: control > pose > sub-maps > raw sensor data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum TrafficClass {
+    /// Commands, alerts, status, map version: small and never dropped by the budget.
+    Control,
+    /// Pose estimates.
+    Pose,
+    /// Sub-maps, replication and global-map traffic: must arrive eventually.
+    Submap,
+    /// Raw scans, odometry, gyro: superseded by the next sample, first to go.
+    Sensor,
+}
+
+/// One message for the mesh: a key made by `meshslam_wire::keys` and an encoded envelope.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Outbound {
+    pub key: String,
+    pub bytes: Vec<u8>,
+    pub class: TrafficClass,
+}
+
+/// What one robot is and how it behaves.
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    pub robot: RobotId,
+    pub mission: MissionId,
+    pub may_be_master: bool,
+    pub carries_relay: bool,
+    pub explore_at_start: bool,
+    /// Whether the robot obeys motion (false for a log replay).
+    pub steerable: bool,
+    pub teleop: TeleopLimits,
+    pub rates: Rates,
+    pub slam: SlamOptions,
+    /// Seed of everything random in the node (the particle filter).
+    pub seed: u64,
+}
+
+/// Everything the robot's sensors produced since the last call (one simulator tick, one
+/// driver step). Stamps are on the robot's clock.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorInput {
+    pub odometry: Option<OdometrySample>,
+    pub gyro: Option<GyroInput>,
+    pub scan: Option<LaserScanInput>,
+    pub sonar: Option<SonarInput>,
+    /// Camera blobs of objects of interest.
+    pub blobs: Vec<CameraBlob>,
+    /// Battery charge from the robot, 0..=100 %, when it has a battery sensor.
+    pub battery_pct: Option<f32>,
+}
+
+/// Why a mesh message was not taken.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("{key}: {source}")]
+    Wire {
+        key: String,
+        #[source]
+        source: WireError,
+    },
+    #[error("{key}: carries {got:?}, the key says {want:?}")]
+    KindMismatch {
+        key: String,
+        got: meshslam_wire::MessageKind,
+        want: Option<meshslam_wire::MessageKind>,
+    },
+    #[error("{key}: from another mission")]
+    OtherMission { key: String },
+    #[error("{key}: our own message came back")]
+    Own { key: String },
+}
+
+/// What the node knows of another node.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PeerInfo {
+    pub alive: bool,
+    pub last_heard_ns: Option<u64>,
+    pub last_pose: Option<PoseEstimate>,
+    pub last_status: Option<Status>,
+}
+
+/// Counters a caller may report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeCounters {
+    pub scans_in: u64,
+    pub messages_in: u64,
+    pub messages_rejected: u64,
+    pub commands_applied: u64,
+    pub commands_rejected: u64,
+    pub messages_out: u64,
+    pub bytes_out: u64,
+}
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct RobotNode {
+    options: NodeOptions,
+    me: NodeId,
+    commands: CommandState,
+    mapping: Mapping,
+    autonomy: Autonomy,
+    outbox: Outbox,
+    schedule: Schedule,
+    peers: BTreeMap<NodeId, PeerInfo>,
+    latest_odometry: Option<OdometrySample>,
+    latest_gyro: Option<GyroInput>,
+    pending_scan: Option<LaserScanInput>,
+    battery_pct: f32,
+    counters: NodeCounters,
+}
+
+impl RobotNode {
+    pub fn new(options: NodeOptions) -> Self {
+        let commands =
+            CommandState::new(options.teleop, options.steerable, options.explore_at_start);
+        let me = NodeId::Robot(options.robot);
+        Self {
+            mapping: Mapping::new(options.slam.clone(), options.seed),
+            autonomy: Autonomy::default(),
+            outbox: Outbox::new(me),
+            schedule: Schedule::new(&options.rates),
+            commands,
+            me,
+            peers: BTreeMap::new(),
+            latest_odometry: None,
+            latest_gyro: None,
+            pending_scan: None,
+            battery_pct: 100.0,
+            counters: NodeCounters::default(),
+            options,
+        }
+    }
+
+    pub fn options(&self) -> &NodeOptions {
+        &self.options
+    }
+
+    pub fn robot(&self) -> RobotId {
+        self.options.robot
+    }
+
+    pub fn me(&self) -> NodeId {
+        self.me
+    }
+
+    pub fn mapping(&self) -> &Mapping {
+        &self.mapping
+    }
+
+    pub fn peers(&self) -> &BTreeMap<NodeId, PeerInfo> {
+        &self.peers
+    }
+
+    pub fn counters(&self) -> NodeCounters {
+        self.counters
+    }
+
+    /// The key expressions the runner subscribes to on the mesh for this node.
+    pub fn subscriptions(&self) -> Vec<String> {
+        let m = &self.options.mission;
+        let mut subs = vec![
+            keys::robot(m, self.options.robot, Topic::Cmd),
+            keys::all_robots(m, Topic::Pose),
+            keys::all_robots(m, Topic::Status),
+        ];
+        if self.options.may_be_master {
+            subs.extend([
+                keys::all_robots(m, Topic::Scan),
+                keys::all_robots(m, Topic::Odom),
+            ]);
+        }
+        subs
+    }
+
+    /// Feeds what the sensors produced. Scans go through local SLAM.
+    pub fn on_sensors(&mut self, input: &SensorInput) {
+        if let Some(odom) = input.odometry {
+            self.mapping.add_odometry(&odom.odometry);
+            self.latest_odometry = Some(odom);
+        }
+        if let Some(gyro) = input.gyro {
+            self.mapping.add_gyro(&gyro);
+            self.latest_gyro = Some(gyro);
+        }
+        if let Some(sonar) = &input.sonar {
+            self.mapping.add_sonar(sonar);
+        }
+        if let Some(scan) = &input.scan {
+            self.counters.scans_in += 1;
+            self.mapping.add_scan(scan);
+            self.pending_scan = Some(scan.clone());
+        }
+        if let Some(b) = input.battery_pct {
+            self.battery_pct = b.clamp(0.0, 100.0);
+        }
+    }
+
+    /// Liveliness of another node appeared (`alive`) or vanished.
+    pub fn on_liveliness(&mut self, now_ns: u64, node: NodeId, alive: bool) {
+        if node == self.me {
+            return;
+        }
+        let peer = self.peers.entry(node).or_default();
+        peer.alive = alive;
+        if alive {
+            peer.last_heard_ns = Some(now_ns);
+        }
+    }
+
+    /// Takes one message that arrived on `key` at `now_ns`: decodes it with every check of
+    /// the wire crate and dispatches it. A bad message is rejected whole, nothing else
+    /// changes.
+    pub fn on_message(&mut self, now_ns: u64, key: &str, bytes: &[u8]) -> Result<(), InputError> {
+        self.counters.messages_in += 1;
+        let result = self.dispatch(now_ns, key, bytes);
+        if result.is_err() {
+            self.counters.messages_rejected += 1;
+        }
+        result
+    }
+
+    fn dispatch(&mut self, now_ns: u64, key: &str, bytes: &[u8]) -> Result<(), InputError> {
+        let wire = |source| InputError::Wire {
+            key: key.to_owned(),
+            source,
+        };
+        let parsed = keys::parse(key).map_err(wire)?;
+        if parsed.mission() != &self.options.mission {
+            return Err(InputError::OtherMission {
+                key: key.to_owned(),
+            });
+        }
+        let (header, message) = decode_any(bytes).map_err(wire)?;
+        if parsed.kind() != Some(header.kind) {
+            return Err(InputError::KindMismatch {
+                key: key.to_owned(),
+                got: header.kind,
+                want: parsed.kind(),
+            });
+        }
+        if header.sender == self.me {
+            return Err(InputError::Own {
+                key: key.to_owned(),
+            });
+        }
+        let peer = self.peers.entry(header.sender).or_default();
+        peer.last_heard_ns = Some(now_ns);
+        match (parsed, message) {
+            (ParsedKey::Robot { robot, .. }, AnyMessage::Command(cmd))
+                if robot == self.options.robot =>
+            {
+                self.apply_command(&cmd, header.stamp_ns, now_ns);
+            }
+            (_, AnyMessage::PoseEstimate(p)) => peer.last_pose = Some(p),
+            (_, AnyMessage::Status(s)) => peer.last_status = Some(s),
+            // Scans and odometry of others: the centralised mode's input (not yet used).
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn apply_command(&mut self, cmd: &Command, stamp_ns: u64, now_ns: u64) {
+        match self.commands.apply(cmd, stamp_ns, now_ns) {
+            Ok(()) => {
+                self.counters.commands_applied += 1;
+                self.autonomy.on_command(cmd);
+                tracing::debug!(command = ?cmd, "command applied");
+            }
+            Err(why) => {
+                self.counters.commands_rejected += 1;
+                // Expired teleop is normal with a stale console: not worth a WARN.
+                if why != Rejected::Expired {
+                    tracing::debug!(command = ?cmd, ?why, "command rejected");
+                }
+            }
+        }
+    }
+
+    /// The mode reported in status at `now_ns`.
+    pub fn mode(&self, now_ns: u64) -> Mode {
+        self.commands.mode(now_ns)
+    }
+
+    /// This node's role (master election plugs in here).
+    pub fn role(&self) -> RobotRole {
+        RobotRole::Follower
+    }
+
+    /// Where this robot's local frame sits in the global map frame, once a master has
+    /// merged it (replication and the global map plug in here).
+    pub fn global_from_local(&self) -> Option<Pose2> {
+        None
+    }
+
+    /// The global map version this node holds, if any.
+    pub fn map_version(&self) -> Option<MapVersion> {
+        None
+    }
+
+    /// The robot's pose in its local map frame (local SLAM's estimate).
+    pub fn local_from_robot(&self) -> Pose2 {
+        self.mapping.local_from_robot()
+    }
+
+    /// The wheel command at `now_ns`: e-stop and deadman first, then teleop, then the
+    /// autonomy's own plan when the mission mode lets it drive.
+    pub fn motion(&mut self, now_ns: u64) -> Motion {
+        match self.commands.motion(now_ns) {
+            Motion::Autonomous => self.autonomy.motion(now_ns, &self.mapping),
+            other => other,
+        }
+    }
+
+    /// Everything due for the mesh at `now_ns`.
+    pub fn poll(&mut self, now_ns: u64) -> Vec<Outbound> {
+        let m = self.options.mission.clone();
+        let robot = self.options.robot;
+        let mut out = Vec::new();
+        if let Some(sample) = self.latest_odometry
+            && self.schedule.odom.due(now_ns)
+        {
+            let p = sample.odometry.odom_from_robot;
+            #[allow(clippy::cast_possible_truncation)]
+            let payload = Odometry {
+                x_m: p.x_m as f32,
+                y_m: p.y_m as f32,
+                theta_rad: p.theta_rad as f32,
+                v_mps: sample.v_mps as f32,
+                omega_radps: sample.omega_radps as f32,
+            };
+            self.outbox.push(
+                &mut out,
+                keys::robot(&m, robot, Topic::Odom),
+                sample.odometry.stamp_ns,
+                payload,
+                TrafficClass::Sensor,
+            );
+        }
+        if let Some(g) = self.latest_gyro
+            && self.schedule.gyro.due(now_ns)
+        {
+            #[allow(clippy::cast_possible_truncation)]
+            let payload = Gyro {
+                yaw_rate_radps: g.yaw_rate_radps as f32,
+            };
+            self.outbox.push(
+                &mut out,
+                keys::robot(&m, robot, Topic::Gyro),
+                g.stamp_ns,
+                payload,
+                TrafficClass::Sensor,
+            );
+        }
+        if self.schedule.scan.due(now_ns)
+            && let Some(scan) = self.pending_scan.take()
+        {
+            match outbox::wire_scan(&scan) {
+                Ok(payload) => self.outbox.push(
+                    &mut out,
+                    keys::robot(&m, robot, Topic::Scan),
+                    scan.stamp_ns,
+                    payload,
+                    TrafficClass::Sensor,
+                ),
+                Err(err) => tracing::trace!(%err, "scan cannot be sent; dropped"),
+            }
+        }
+        if self.schedule.pose.due(now_ns)
+            && let Some(estimate) = self.mapping.pose_estimate(Frame::Local)
+        {
+            self.outbox.push(
+                &mut out,
+                keys::robot(&m, robot, Topic::Pose),
+                now_ns,
+                estimate,
+                TrafficClass::Pose,
+            );
+        }
+        if self.schedule.status.due(now_ns) {
+            let payload = Status {
+                battery_pct: self.battery_pct,
+                mode: self.commands.mode(now_ns),
+                role: self.role(),
+                carries_relay: self.options.carries_relay,
+                map: self.map_version(),
+                link_summary: Vec::new(),
+            };
+            self.outbox.push(
+                &mut out,
+                keys::robot(&m, robot, Topic::Status),
+                now_ns,
+                payload,
+                TrafficClass::Control,
+            );
+        }
+        for o in &out {
+            self.counters.messages_out += 1;
+            self.counters.bytes_out += o.bytes.len() as u64;
+        }
+        out
+    }
+}
