@@ -18,8 +18,9 @@ pub mod outbox;
 
 use std::collections::BTreeMap;
 
+use meshslam_slam::Pose2;
+use meshslam_slam::options::SlamOptions;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
-use meshslam_slam::{Pose2, SlamOptions};
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
     AnyMessage, CameraBlob, Command, Frame, Gyro, MapVersion, MissionId, Mode, NodeId, Odometry,
@@ -70,6 +71,31 @@ pub struct NodeOptions {
     pub slam: SlamOptions,
     /// Seed of everything random in the node (the particle filter).
     pub seed: u64,
+}
+
+impl NodeOptions {
+    /// The node an agent configuration describes, with the shipped SLAM defaults.
+    pub fn from_config(
+        config: &crate::config::AgentConfig,
+        steerable: bool,
+    ) -> Result<Self, meshslam_relay::error::ConfigError> {
+        Ok(Self {
+            robot: RobotId(config.robot_id),
+            mission: meshslam_relay::config::check_mission(&config.mission)?,
+            may_be_master: config.may_be_master,
+            carries_relay: config.carries_relay,
+            explore_at_start: config.explore_at_start,
+            steerable,
+            teleop: TeleopLimits {
+                max_speed_mps: config.teleop.max_speed_mps,
+                max_turn_radps: config.teleop.max_turn_radps,
+                max_horizon_ns: config.teleop.max_horizon_ms.saturating_mul(1_000_000),
+            },
+            rates: config.rates,
+            slam: SlamOptions::default(),
+            seed: config.drive.seed ^ u64::from(config.robot_id).rotate_left(32),
+        })
+    }
 }
 
 /// Everything the robot's sensors produced since the last call (one simulator tick, one
@@ -437,3 +463,6 @@ impl RobotNode {
         out
     }
 }
+
+#[cfg(test)]
+mod tests;
