@@ -137,14 +137,15 @@ impl Default for GlobalSlamOptions {
                 max_iterations: 10,
                 initial_lambda: 1e-4,
                 relative_cost_tolerance: 1e-5,
-                outlier_squared_error: 400.0,
+                // Off: see config/default.toml (the check keeps the incumbent map).
+                outlier_squared_error: 0.0,
                 max_rejection_rounds: 2,
             },
             final_solver: SolverOptions {
                 max_iterations: 50,
                 initial_lambda: 1e-4,
                 relative_cost_tolerance: 1e-8,
-                outlier_squared_error: 400.0,
+                outlier_squared_error: 0.0,
                 max_rejection_rounds: 3,
             },
             loop_closure: LoopClosureOptions::default(),

@@ -281,6 +281,7 @@ impl Slam {
             .scan
             .thinned_hits(self.options.global.loop_closure.voxel_size_m);
         Some(NewNode {
+            stamp_ns: node.stamp_ns,
             vertex,
             points,
             own_submaps: node.submaps.clone(),
@@ -428,7 +429,19 @@ impl Slam {
                     &window,
                     min_score,
                     lc,
-                )?;
+                );
+                tracing::debug!(
+                    stamp_ns = new_nodes[k].stamp_ns,
+                    submap = id.0,
+                    x_m = initial.x_m,
+                    y_m = initial.y_m,
+                    theta_rad = initial.theta_rad,
+                    score = m.map(|m| m.score),
+                    dx_m = m.map(|m| m.submap_from_robot.x_m - initial.x_m),
+                    dy_m = m.map(|m| m.submap_from_robot.y_m - initial.y_m),
+                    "loop-closure candidate"
+                );
+                let m = m?;
                 Some((k, id, m.submap_from_robot))
             })
             .collect();
@@ -491,6 +504,7 @@ impl Slam {
 /// An inserted node waiting for loop-closure search.
 #[derive(Debug)]
 struct NewNode {
+    stamp_ns: u64,
     vertex: VertexId,
     points: Vec<[f32; 2]>,
     own_submaps: Vec<SubmapIndex>,

@@ -90,6 +90,13 @@ pub fn optimize(
                 &c.information,
             );
             if s > options.outlier_squared_error {
+                tracing::debug!(
+                    from = c.from.0,
+                    to = c.to.0,
+                    squared_error = s,
+                    iterations,
+                    "loop closure rejected by the consistency check"
+                );
                 rejected_now.push(ConstraintId(u32::try_from(i).unwrap_or(u32::MAX)));
             }
         }
