@@ -25,6 +25,13 @@ pub struct ConsoleConfig {
     pub ui: UiConfig,
     /// Capacity of the bounded queue between Zenoh's callbacks and the state task.
     pub ingest_queue: usize,
+    /// Foxglove WebSocket server address, e.g. `127.0.0.1:8765` (port 0: any free port).
+    /// Empty (the default): no Foxglove server. It has no login: keep it on a trusted
+    /// network.
+    pub foxglove_listen: String,
+    /// Record the mesh traffic the console receives into this MCAP file (created or
+    /// truncated at start, finished at a clean stop). Empty: no recording.
+    pub record: String,
     pub mesh: MeshConfig,
 }
 
@@ -123,6 +130,8 @@ impl Default for ConsoleConfig {
             teleop: ConsoleTeleopConfig::default(),
             ui: UiConfig::default(),
             ingest_queue: 1024,
+            foxglove_listen: String::new(),
+            record: String::new(),
             mesh: MeshConfig {
                 connect: vec!["tcp/127.0.0.1:7447".to_owned()],
                 ..MeshConfig::default()
@@ -158,10 +167,24 @@ impl ConsoleConfig {
         })
     }
 
+    /// The Foxglove server address, parsed (`None`: off).
+    pub fn foxglove_addr(&self) -> Result<Option<SocketAddr>, ConfigError> {
+        if self.foxglove_listen.is_empty() {
+            return Ok(None);
+        }
+        self.foxglove_listen.parse().map(Some).map_err(|err| {
+            ConfigError::invalid(
+                "foxglove_listen",
+                format!("{:?} is not an address:port ({err})", self.foxglove_listen),
+            )
+        })
+    }
+
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_mission(&self.mission)?;
         self.http_addr()?;
+        self.foxglove_addr()?;
         let a = &self.auth;
         if a.operator.is_empty() || a.operator.len() > 64 {
             return Err(ConfigError::invalid(
@@ -232,6 +255,12 @@ pub struct ConsoleArgs {
     /// auth.read_only_view.
     #[arg(long, value_name = "BOOL")]
     pub read_only_view: Option<bool>,
+    /// foxglove_listen (address:port of the Foxglove WebSocket server; off by default).
+    #[arg(long = "foxglove", value_name = "ADDR:PORT")]
+    pub foxglove_listen: Option<String>,
+    /// record (record the mesh traffic into this MCAP file).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<String>,
     #[command(flatten)]
     pub mesh: MeshArgs,
 }
@@ -242,6 +271,17 @@ pub enum ConsoleCommand {
     /// Read a password from standard input and print its Argon2 hash for
     /// `auth.password_hash`.
     HashPassword,
+    /// Replay a recording made with `--record` into the console: the web UI (and the
+    /// Foxglove server, if configured) show the recorded mission. Not on the mesh: no
+    /// robot can be commanded.
+    Replay {
+        /// The MCAP file.
+        #[arg(value_name = "FILE.mcap")]
+        file: PathBuf,
+        /// Playback speed (1 = as recorded; 0 = everything at once).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+    },
 }
 
 impl ConsoleArgs {
@@ -256,6 +296,12 @@ impl ConsoleArgs {
         }
         if let Some(v) = self.read_only_view {
             c.auth.read_only_view = v;
+        }
+        if let Some(v) = &self.foxglove_listen {
+            c.foxglove_listen = v.clone();
+        }
+        if let Some(v) = &self.record {
+            c.record = v.clone();
         }
         self.mesh.apply(&mut c.mesh);
         c.validate()?;
@@ -289,6 +335,7 @@ mod tests {
             ),
             ("teleop.ttl_ms", "[teleop]\nttl_ms = 60000\n"),
             ("mission", "mission = \"a b\"\n"),
+            ("foxglove_listen", "foxglove_listen = \"8765\"\n"),
         ];
         for (key, text) in cases {
             let c: ConsoleConfig = layers::parse_str(text, Path::new("console.toml")).unwrap();

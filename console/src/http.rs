@@ -12,6 +12,9 @@
 //! | POST `/api/robots/{id}/teleop` `{v_mps, omega_radps}` | operator + CSRF | twist with expiry |
 //! | POST `/api/robots/{id}/mission` `{command, x_m?, y_m?}` | operator + CSRF | explore, pause, return_home, go_to, estop, clear_estop |
 //! | POST `/api/estop_all` | operator + CSRF | e-stop every robot seen |
+//! | GET `/api/export/objects.csv` | view | objects of interest, CSV (map-frame metres) |
+//! | GET `/api/export/objects.geojson` | view | objects of interest, GeoJSON (map-frame metres) |
+//! | GET `/api/export/report.json` | view | the mission report |
 //!
 //! "view" is a session, or nothing when `auth.read_only_view` is set.
 
@@ -32,8 +35,11 @@ use meshslam_wire::{Command, MissionCommand, RobotId};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
+use meshslam_agent::clock::Clock;
+
 use crate::auth::{AccessError, Auth, CSRF_HEADER, LoginError, SESSION_COOKIE};
 use crate::config::ConsoleTeleopConfig;
+use crate::export;
 use crate::mesh::CommandSender;
 use crate::state::{Cursor, MissionState};
 use crate::web;
@@ -47,8 +53,13 @@ pub struct App {
     pub auth: Mutex<Auth>,
     pub state: Arc<Mutex<MissionState>>,
     pub commands: Arc<CommandSender>,
+    /// The clock the state's times are in (the recorded time when replaying).
+    pub state_clock: Arc<dyn Clock>,
     pub teleop: ConsoleTeleopConfig,
     pub update_period: Duration,
+    /// The recording being replayed (`None`: live on the mesh).
+    pub replay_of: Option<String>,
+    pub mission: String,
 }
 
 /// The console's router.
@@ -65,6 +76,9 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/robots/{id}/teleop", post(teleop))
         .route("/api/robots/{id}/mission", post(mission))
         .route("/api/estop_all", post(estop_all))
+        .route("/api/export/objects.csv", get(export_oois_csv))
+        .route("/api/export/objects.geojson", get(export_oois_geojson))
+        .route("/api/export/report.json", get(export_report))
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .with_state(app)
 }
@@ -173,6 +187,8 @@ struct SessionInfo {
     operator: Option<String>,
     csrf_token: Option<String>,
     read_only_view: bool,
+    /// The recording being replayed (commands are refused), or null when live.
+    replay_of: Option<String>,
 }
 
 async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
@@ -187,12 +203,14 @@ async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Respon
             operator: Some(s.operator.clone()),
             csrf_token: Some(s.csrf_token.clone()),
             read_only_view,
+            replay_of: app.replay_of.clone(),
         },
         Err(_) => SessionInfo {
             logged_in: false,
             operator: None,
             csrf_token: None,
             read_only_view,
+            replay_of: app.replay_of.clone(),
         },
     };
     Json(info).into_response()
@@ -274,7 +292,7 @@ async fn snapshot(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
     if let Err(response) = may_view(&app, &headers) {
         return response;
     }
-    let now = now_ns(&app);
+    let now = app.state_clock.now_ns();
     let Ok(state) = app.state.lock() else {
         return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned");
     };
@@ -299,7 +317,7 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
         |(app, mut cursor, mut interval)| async move {
             loop {
                 interval.tick().await;
-                let now = now_ns(&app);
+                let now = app.state_clock.now_ns();
                 let json = {
                     let Ok(state) = app.state.lock() else {
                         return None;
@@ -360,6 +378,7 @@ async fn send(
             })
             .into_response()
         }
+        Err(err) if app.replay_of.is_some() => error(StatusCode::CONFLICT, err),
         Err(err) => error(StatusCode::BAD_GATEWAY, err),
     }
 }
@@ -492,4 +511,80 @@ async fn estop_all(State(app): State<Arc<App>>, headers: HeaderMap) -> Response 
         StatusCode::BAD_GATEWAY
     };
     (status, Json(EStopAll { robots, failed })).into_response()
+}
+
+/// A download: `body` with its content type and a `Content-Disposition` file name.
+fn download(body: String, content_type: &'static str, file_name: &str) -> Response {
+    let disposition = format!("attachment; filename=\"{file_name}\"");
+    let mut response = (
+        [
+            (header::CONTENT_TYPE, content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response();
+    if let Ok(value) = HeaderValue::from_str(&disposition) {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_DISPOSITION, value);
+    }
+    response
+}
+
+/// Runs `f` on the state for a viewer.
+fn with_state<T>(
+    app: &App,
+    headers: &HeaderMap,
+    f: impl FnOnce(&MissionState) -> T,
+) -> Result<T, Response> {
+    may_view(app, headers)?;
+    let state = app
+        .state
+        .lock()
+        .map_err(|_| error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"))?;
+    Ok(f(&state))
+}
+
+async fn export_oois_csv(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match with_state(&app, &headers, export::oois_csv) {
+        Ok(csv) => download(
+            csv,
+            "text/csv; charset=utf-8",
+            &format!("{}-objects.csv", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_oois_geojson(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match with_state(&app, &headers, export::oois_geojson) {
+        Ok(json) => download(
+            json.to_string(),
+            "application/geo+json",
+            &format!("{}-objects.geojson", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_report(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    let now = app.state_clock.now_ns();
+    let report = with_state(&app, &headers, |s| {
+        serde_json::to_string_pretty(&export::mission_report(
+            s,
+            &app.mission,
+            now,
+            app.replay_of.clone(),
+        ))
+    });
+    match report {
+        Ok(Ok(json)) => download(
+            json,
+            "application/json",
+            &format!("{}-report.json", app.mission),
+        ),
+        Ok(Err(err)) => error(StatusCode::INTERNAL_SERVER_ERROR, err.to_string()),
+        Err(r) => r,
+    }
 }

@@ -5,14 +5,22 @@
 //! streams ([`mesh`]), and serves the operator's web UI and its JSON/SSE API ([`http`]).
 //! Anything that moves a robot needs an operator login ([`auth`]); commands carry a short
 //! expiry so a robot stops when commands stop (deadman), and are rate limited.
+//! `--record` writes what arrives from the mesh into MCAP ([`record`]); `replay` feeds such
+//! a file back into the console. A Foxglove WebSocket server ([`foxglove_bridge`]) and
+//! exports ([`export`]: objects as CSV/GeoJSON, the mission report) serve other tools.
 
 pub mod auth;
 pub mod config;
+pub mod error;
+pub mod export;
+pub mod foxglove_bridge;
 pub mod http;
 pub mod mesh;
+pub mod record;
 mod runner;
 pub mod state;
 mod web;
 
 pub use config::{ConsoleArgs, ConsoleConfig};
-pub use runner::{RunOptions, Running, run, start};
+pub use error::ConsoleError;
+pub use runner::{RunOptions, Running, replay, run, start, start_replay};

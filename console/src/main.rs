@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use meshslam_console::config::ConsoleCommand;
-use meshslam_console::{ConsoleArgs, RunOptions, run};
+use meshslam_console::{ConsoleArgs, RunOptions, replay, run};
 use meshslam_relay::{app, signals};
 
 /// `hash-password`: one line from standard input, its Argon2id hash on standard output.
@@ -36,8 +36,26 @@ fn hash_password() -> ExitCode {
 
 fn main() -> ExitCode {
     let args = ConsoleArgs::parse();
-    if let Some(ConsoleCommand::HashPassword) = args.command {
-        return hash_password();
+    match &args.command {
+        Some(ConsoleCommand::HashPassword) => return hash_password(),
+        Some(ConsoleCommand::Replay { file, speed }) => {
+            let (file, speed) = (file.clone(), *speed);
+            return app::main(
+                "meshslam-console",
+                args.load(),
+                args.print_config,
+                |config| {
+                    replay(
+                        config,
+                        RunOptions::default(),
+                        file,
+                        speed,
+                        signals::shutdown_signal(),
+                    )
+                },
+            );
+        }
+        None => {}
     }
     app::main(
         "meshslam-console",

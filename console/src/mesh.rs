@@ -23,9 +23,9 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::state::MissionState;
 
-/// One raw inbound sample.
-#[derive(Debug)]
-pub(crate) enum Inbound {
+/// One raw inbound sample: a data sample's key and bytes, or a liveliness change.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Inbound {
     Data { key: String, bytes: Vec<u8> },
     Alive { key: String, alive: bool },
 }
@@ -122,103 +122,214 @@ fn robot_sender<P: Message>(env: &Envelope<P>, robot: RobotId) -> Result<(), Str
     }
 }
 
-/// Decodes one sample and applies it to `state`. Errors are the reason it was rejected.
-pub(crate) fn apply(
-    state: &mut MissionState,
-    inbound: &Inbound,
-    now_ns: u64,
-) -> Result<(), String> {
+/// One inbound sample, decoded and checked (sender matches the key).
+#[derive(Debug, Clone)]
+pub(crate) enum Decoded {
+    Alive { node: NodeId, alive: bool },
+    Status { robot: u16, status: Status },
+    Pose { robot: u16, stamp_ns: u64, pose: PoseEstimate },
+    Scan { robot: u16, stamp_ns: u64, scan: LaserScan },
+    Link(LinkQuality),
+    Relay { relay: u16, telemetry: RelayTelemetry },
+    Ooi(ObjectOfInterest),
+}
+
+/// Decodes one sample with the wire crate's strict decoder. Errors are the reason it was
+/// rejected.
+pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
     match inbound {
         Inbound::Alive { key, alive } => {
             let (_, node) = keys::parse_alive(key).map_err(|e| e.to_string())?;
-            state.on_alive(node, *alive, now_ns);
-            Ok(())
+            Ok(Decoded::Alive {
+                node,
+                alive: *alive,
+            })
         }
-        Inbound::Data { key, bytes } => {
-            match keys::parse(key).map_err(|e| e.to_string())? {
-                ParsedKey::Robot { robot, topic, .. } => match topic {
-                    Topic::Status => {
-                        let env = decode::<Status>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_status(robot.0, &env.payload, now_ns);
+        Inbound::Data { key, bytes } => Ok(match keys::parse(key).map_err(|e| e.to_string())? {
+            ParsedKey::Robot { robot, topic, .. } => match topic {
+                Topic::Status => {
+                    let env = decode::<Status>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Status {
+                        robot: robot.0,
+                        status: env.payload,
                     }
-                    Topic::Pose => {
-                        let env = decode::<PoseEstimate>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_pose(robot.0, &env.payload, now_ns);
-                    }
-                    Topic::Scan => {
-                        let env = decode::<LaserScan>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_scan(robot.0, &env.payload, now_ns);
-                    }
-                    other => return Err(format!("topic {other} is not subscribed")),
-                },
-                ParsedKey::Link { .. } => {
-                    let env = decode::<LinkQuality>(bytes).map_err(|e| e.to_string())?;
-                    state.on_link(&env.payload, now_ns);
                 }
-                ParsedKey::RelayTelemetry { relay, .. } => {
-                    let env = decode::<RelayTelemetry>(bytes).map_err(|e| e.to_string())?;
-                    if env.sender != NodeId::Relay(relay) {
-                        return Err(format!("sender {} is not relay {relay}", env.sender));
+                Topic::Pose => {
+                    let env = decode::<PoseEstimate>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Pose {
+                        robot: robot.0,
+                        stamp_ns: env.stamp_ns,
+                        pose: env.payload,
                     }
-                    state.on_relay(relay, &env.payload, now_ns);
                 }
-                ParsedKey::Ooi { robot, .. } => {
-                    let env = decode::<ObjectOfInterest>(bytes).map_err(|e| e.to_string())?;
-                    if env.payload.robot != robot {
-                        return Err("the object's robot is not the key's robot".to_owned());
+                Topic::Scan => {
+                    let env = decode::<LaserScan>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Scan {
+                        robot: robot.0,
+                        stamp_ns: env.stamp_ns,
+                        scan: env.payload,
                     }
-                    state.on_ooi(&env.payload, now_ns);
                 }
-                _ => return Err("not a key the console subscribes to".to_owned()),
+                other => return Err(format!("topic {other} is not subscribed")),
+            },
+            ParsedKey::Link { .. } => {
+                let env = decode::<LinkQuality>(bytes).map_err(|e| e.to_string())?;
+                Decoded::Link(env.payload)
             }
-            Ok(())
-        }
+            ParsedKey::RelayTelemetry { relay, .. } => {
+                let env = decode::<RelayTelemetry>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Relay(relay) {
+                    return Err(format!("sender {} is not relay {relay}", env.sender));
+                }
+                Decoded::Relay {
+                    relay,
+                    telemetry: env.payload,
+                }
+            }
+            ParsedKey::Ooi { robot, .. } => {
+                let env = decode::<ObjectOfInterest>(bytes).map_err(|e| e.to_string())?;
+                if env.payload.robot != robot {
+                    return Err("the object's robot is not the key's robot".to_owned());
+                }
+                Decoded::Ooi(env.payload)
+            }
+            _ => return Err("not a key the console subscribes to".to_owned()),
+        }),
     }
 }
 
-/// Drains the inbound queue into the state until the queue closes.
-pub(crate) async fn ingest_task(
-    mut rx: mpsc::Receiver<Inbound>,
+/// Applies one decoded sample to `state`.
+pub(crate) fn apply_decoded(state: &mut MissionState, decoded: &Decoded, now_ns: u64) {
+    match decoded {
+        Decoded::Alive { node, alive } => state.on_alive(*node, *alive, now_ns),
+        Decoded::Status { robot, status } => state.on_status(*robot, status, now_ns),
+        Decoded::Pose { robot, pose, .. } => state.on_pose(*robot, pose, now_ns),
+        Decoded::Scan { robot, scan, .. } => state.on_scan(*robot, scan, now_ns),
+        Decoded::Link(link) => state.on_link(link, now_ns),
+        Decoded::Relay { relay, telemetry } => state.on_relay(*relay, telemetry, now_ns),
+        Decoded::Ooi(ooi) => state.on_ooi(ooi, now_ns),
+    }
+}
+
+/// Where the ingest task sends what it receives besides the state.
+#[derive(Debug, Default)]
+pub(crate) struct IngestSinks {
+    /// `--record`: every raw sample, before decoding (malformed ones too).
+    pub recorder: Option<crate::record::Recorder>,
+    /// The Foxglove WebSocket bridge: every sample that decoded.
+    pub foxglove: Option<Arc<crate::foxglove_bridge::Bridge>>,
+}
+
+/// The ingest path after the queue: record, decode, apply, forward.
+#[derive(Debug)]
+pub(crate) struct Ingest {
     state: Arc<Mutex<MissionState>>,
-    clock: Arc<dyn Clock>,
     counters: Arc<IngestCounters>,
-) {
-    let mut last_warn_ns = 0u64;
-    while let Some(inbound) = rx.recv().await {
-        let now_ns = clock.now_ns();
-        let result = match state.lock() {
-            Ok(mut s) => {
-                let r = apply(&mut s, &inbound, now_ns);
-                if r.is_err() {
-                    s.malformed += 1;
-                }
-                r
-            }
-            Err(_) => return,
-        };
+    sinks: IngestSinks,
+    last_warn_ns: u64,
+}
+
+impl Ingest {
+    pub(crate) fn new(
+        state: Arc<Mutex<MissionState>>,
+        counters: Arc<IngestCounters>,
+        sinks: IngestSinks,
+    ) -> Self {
+        Self {
+            state,
+            counters,
+            sinks,
+            last_warn_ns: 0,
+        }
+    }
+
+    /// Handles one sample received at `now_ns`; `false` when the state is gone (poisoned).
+    pub(crate) fn handle(&mut self, inbound: &Inbound, now_ns: u64) -> bool {
+        if let Some(recorder) = &mut self.sinks.recorder {
+            recorder.record(inbound, now_ns);
+        }
+        let result = decode_inbound(inbound);
+        match self.state.lock() {
+            Ok(mut s) => match &result {
+                Ok(decoded) => apply_decoded(&mut s, decoded, now_ns),
+                Err(_) => s.malformed += 1,
+            },
+            Err(_) => return false,
+        }
         match result {
-            Ok(()) => trace!("applied a mesh sample"),
+            Ok(decoded) => {
+                if let Some(bridge) = &self.sinks.foxglove {
+                    bridge.publish(&decoded, now_ns);
+                }
+                trace!("applied a mesh sample");
+            }
             Err(reason) => {
-                let total = counters.malformed.fetch_add(1, Ordering::Relaxed) + 1;
-                if now_ns.saturating_sub(last_warn_ns) >= 1_000_000_000 {
-                    last_warn_ns = now_ns;
-                    let key = match &inbound {
+                let total = self.counters.malformed.fetch_add(1, Ordering::Relaxed) + 1;
+                if now_ns.saturating_sub(self.last_warn_ns) >= 1_000_000_000 {
+                    self.last_warn_ns = now_ns;
+                    let key = match inbound {
                         Inbound::Data { key, .. } | Inbound::Alive { key, .. } => key.as_str(),
                     };
                     warn!(key, %reason, malformed_total = total, "discarded a malformed message");
                 }
             }
         }
+        true
     }
+
+    /// Finishes the recording, if any.
+    pub(crate) async fn finish(mut self) -> Result<(), crate::error::ConsoleError> {
+        match self.sinks.recorder.take() {
+            Some(recorder) => recorder.finish().await,
+            None => Ok(()),
+        }
+    }
+}
+
+/// Drains the inbound queue into the state until `stop` fires (then what is queued is
+/// still applied) or the queue closes; then finishes the recording (if any).
+pub(crate) async fn ingest_task(
+    mut rx: mpsc::Receiver<Inbound>,
+    state: Arc<Mutex<MissionState>>,
+    clock: Arc<dyn Clock>,
+    counters: Arc<IngestCounters>,
+    sinks: IngestSinks,
+    mut stop: tokio::sync::oneshot::Receiver<()>,
+) -> Result<(), crate::error::ConsoleError> {
+    let mut ingest = Ingest::new(state, counters, sinks);
+    let mut stopping = false;
+    loop {
+        let inbound = if stopping {
+            rx.recv().await
+        } else {
+            tokio::select! {
+                biased;
+                _ = &mut stop => {
+                    stopping = true;
+                    rx.close();
+                    continue;
+                }
+                inbound = rx.recv() => inbound,
+            }
+        };
+        let Some(inbound) = inbound else {
+            break;
+        };
+        if !ingest.handle(&inbound, clock.now_ns()) {
+            break;
+        }
+    }
+    ingest.finish().await
 }
 
 /// Publishes commands to robots, as this console.
 #[derive(Debug)]
 pub struct CommandSender {
-    session: Session,
+    /// `None` when replaying a recording: there is no mesh to command.
+    session: Option<Session>,
     mission: MissionId,
     me: NodeId,
     seq: AtomicU64,
@@ -227,7 +338,7 @@ pub struct CommandSender {
 
 impl CommandSender {
     pub(crate) fn new(
-        session: Session,
+        session: Option<Session>,
         mission: MissionId,
         me: NodeId,
         clock: Arc<dyn Clock>,
@@ -271,7 +382,12 @@ impl CommandSender {
             }
             Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
         };
-        self.session
+        let Some(session) = &self.session else {
+            return Err(
+                "this console is replaying a recording and is not on the mesh".to_owned(),
+            );
+        };
+        session
             .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)
             .congestion_control(congestion)
             .priority(priority)

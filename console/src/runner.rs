@@ -1,9 +1,13 @@
-//! Starting and stopping the console: mesh session, ingest task, HTTP server.
+//! Starting and stopping the console: mesh session (or a recording to replay), ingest task,
+//! HTTP server, Foxglove bridge.
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use meshslam_agent::clock::{Clock, SystemClock};
 use meshslam_relay::error::{ConfigError, RunError};
@@ -15,8 +19,11 @@ use tracing::{info, warn};
 
 use crate::auth::Auth;
 use crate::config::ConsoleConfig;
+use crate::error::ConsoleError;
+use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
-use crate::mesh::{self, CommandSender, IngestCounters};
+use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
+use crate::record::{Recorder, Recording};
 use crate::state::MissionState;
 
 /// What the caller injects.
@@ -38,30 +45,99 @@ impl Default for RunOptions {
 pub struct Running {
     /// Where the web UI is served (the bound port when the config said 0).
     pub http_addr: SocketAddr,
+    /// Where the Foxglove WebSocket server listens, when enabled.
+    pub foxglove_addr: Option<SocketAddr>,
     pub state: Arc<Mutex<MissionState>>,
     pub counters: Arc<IngestCounters>,
+    /// Replay only: resolves when every recorded sample has been applied.
+    pub replay_done: Option<oneshot::Receiver<()>>,
     stop: Option<oneshot::Sender<()>>,
-    server: JoinHandle<Result<(), RunError>>,
+    server: JoinHandle<Result<(), ConsoleError>>,
 }
 
 impl Running {
-    /// Stops the console and waits for it.
-    pub async fn stop(mut self) -> Result<(), RunError> {
+    /// Stops the console and waits for it (the recording, if any, is finished).
+    pub async fn stop(mut self) -> Result<(), ConsoleError> {
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(());
         }
         match self.server.await {
             Ok(r) => r,
-            Err(err) => Err(RunError::Zenoh {
-                context: "console task",
+            Err(err) => Err(ConsoleError::Task {
+                what: "server",
                 reason: err.to_string(),
             }),
         }
     }
 }
 
+/// The state's clock while replaying: the log time of the last applied sample, so
+/// "last seen" and "lost" are judged in recorded time and the end of the recording is a
+/// frozen picture rather than every robot going lost.
+#[derive(Debug, Default)]
+struct ReplayClock {
+    now_ns: AtomicU64,
+}
+
+impl Clock for ReplayClock {
+    fn now_ns(&self) -> u64 {
+        self.now_ns.load(Ordering::SeqCst)
+    }
+}
+
+/// Where the console's picture comes from.
+enum Source {
+    Mesh,
+    Replay { recording: Recording, speed: f64 },
+}
+
 /// Joins the mesh, binds the web UI and runs in the background until [`Running::stop`].
-pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running, RunError> {
+pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running, ConsoleError> {
+    start_with(config, options, Source::Mesh).await
+}
+
+/// Replays the MCAP recording `path` (made with `--record`) into a console that is not on
+/// the mesh: the web UI and the Foxglove server show the recorded mission. `speed` 1 plays
+/// at the recorded pace, 0 applies everything at once.
+pub async fn start_replay(
+    config: ConsoleConfig,
+    options: RunOptions,
+    path: &Path,
+    speed: f64,
+) -> Result<Running, ConsoleError> {
+    if !(speed.is_finite() && speed >= 0.0) {
+        return Err(ConfigError::invalid("--speed", format!("{speed} is not >= 0")).into());
+    }
+    if !config.record.is_empty() {
+        return Err(ConfigError::invalid(
+            "record",
+            "cannot record while replaying (copy the recording instead)",
+        )
+        .into());
+    }
+    let owned = path.to_owned();
+    let recording = tokio::task::spawn_blocking(move || Recording::read(&owned))
+        .await
+        .map_err(|e| ConsoleError::Task {
+            what: "replay reader",
+            reason: e.to_string(),
+        })??;
+    let (first, last) = recording.time_range_ns();
+    info!(
+        path = %path.display(),
+        samples = recording.samples.len(),
+        seconds = (last - first) as f64 * 1e-9,
+        skipped = recording.skipped_foreign,
+        "replaying a recording"
+    );
+    start_with(config, options, Source::Replay { recording, speed }).await
+}
+
+async fn start_with(
+    config: ConsoleConfig,
+    options: RunOptions,
+    source: Source,
+) -> Result<Running, ConsoleError> {
     config.validate()?;
     let mission = MissionId::new(&config.mission)
         .map_err(|e| ConfigError::invalid("mission", e.to_string()))?;
@@ -74,28 +150,89 @@ pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running
     let http_addr = listener
         .local_addr()
         .map_err(|e| ConfigError::invalid("http_listen", e.to_string()))?;
-    let region = format!("console-{}", config.console_id);
-    let session = open_session(&config.mesh, MeshMode::Client, &region).await?;
-    let me = NodeId::Console(config.console_id);
-    let token = session
-        .liveliness()
-        .declare_token(keys::alive(&mission, me))
-        .await
-        .map_err(|e| RunError::zenoh("declare liveliness token", e))?;
-
+    let foxglove = match config.foxglove_addr()? {
+        Some(addr) => Some(Bridge::start(addr).await?),
+        None => None,
+    };
     let state = Arc::new(Mutex::new(MissionState::new(config.ui)));
     let counters = Arc::new(IngestCounters::default());
-    let (tx, rx) = mpsc::channel(config.ingest_queue);
-    let subscriptions = mesh::subscribe(&session, &mission, &tx, &counters).await?;
-    drop(tx);
-    let ingest = tokio::spawn(mesh::ingest_task(
-        rx,
-        state.clone(),
-        options.clock.clone(),
-        counters.clone(),
-    ));
+    let me = NodeId::Console(config.console_id);
+
+    // The mesh (live) or the recording (replay) feeds the state.
+    let mut replay_done = None;
+    let mut ingest_stop: Option<oneshot::Sender<()>> = None;
+    let replay_of: Option<String>;
+    let (session, token, subscriptions, ingest, state_clock): (
+        Option<zenoh::Session>,
+        Option<zenoh::liveliness::LivelinessToken>,
+        Option<mesh::Subscriptions>,
+        JoinHandle<Result<(), ConsoleError>>,
+        Arc<dyn Clock>,
+    ) = match source {
+        Source::Mesh => {
+            replay_of = None;
+            let recorder = if config.record.is_empty() {
+                None
+            } else {
+                let mut metadata = BTreeMap::new();
+                metadata.insert("mission".to_owned(), config.mission.clone());
+                metadata.insert("console_id".to_owned(), config.console_id.to_string());
+                Some(Recorder::create(Path::new(&config.record), metadata)?)
+            };
+            let region = format!("console-{}", config.console_id);
+            let session = open_session(&config.mesh, MeshMode::Client, &region).await?;
+            let token = session
+                .liveliness()
+                .declare_token(keys::alive(&mission, me))
+                .await
+                .map_err(|e| RunError::zenoh("declare liveliness token", e))?;
+            let (tx, rx) = mpsc::channel(config.ingest_queue);
+            let subscriptions = mesh::subscribe(&session, &mission, &tx, &counters).await?;
+            drop(tx);
+            let (stop_tx, stop_rx) = oneshot::channel();
+            ingest_stop = Some(stop_tx);
+            let ingest = tokio::spawn(mesh::ingest_task(
+                rx,
+                state.clone(),
+                options.clock.clone(),
+                counters.clone(),
+                IngestSinks {
+                    recorder,
+                    foxglove: foxglove.clone(),
+                },
+                stop_rx,
+            ));
+            (
+                Some(session),
+                Some(token),
+                Some(subscriptions),
+                ingest,
+                options.clock.clone(),
+            )
+        }
+        Source::Replay { recording, speed } => {
+            replay_of = Some(recording.path.display().to_string());
+            let clock = Arc::new(ReplayClock::default());
+            let (done_tx, done_rx) = oneshot::channel();
+            replay_done = Some(done_rx);
+            let ingest = tokio::spawn(replay_task(
+                recording,
+                speed,
+                state.clone(),
+                clock.clone(),
+                counters.clone(),
+                IngestSinks {
+                    recorder: None,
+                    foxglove: foxglove.clone(),
+                },
+                done_tx,
+            ));
+            (None, None, None, ingest, clock)
+        }
+    };
+
     let ticker_state = state.clone();
-    let ticker_clock = options.clock.clone();
+    let ticker_clock = state_clock.clone();
     let ticker = tokio::spawn(async move {
         let mut interval = tokio::time::interval(Duration::from_millis(500));
         loop {
@@ -119,8 +256,11 @@ pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running
             me,
             options.clock.clone(),
         )),
+        state_clock,
         teleop: config.teleop,
         update_period: Duration::from_millis(config.ui.update_period_ms),
+        replay_of,
+        mission: config.mission.clone(),
     });
     if config.auth.password_hash.is_empty() {
         warn!(
@@ -128,6 +268,7 @@ pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running
         );
     }
     info!(%http_addr, %mission, "console up: open http://{http_addr}/");
+    let foxglove_addr = foxglove.as_ref().map(|b| b.addr);
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let service = router(app).into_make_service_with_connect_info::<SocketAddr>();
     let server = tokio::spawn(async move {
@@ -138,34 +279,81 @@ pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running
             .await;
         ticker.abort();
         drop(subscriptions);
-        ingest.abort();
-        if let Err(err) = token.undeclare().await {
+        // The ingest task applies what is queued, finishes the recording and returns.
+        let ingested = if let Some(stop) = ingest_stop {
+            let _ = stop.send(());
+            match tokio::time::timeout(Duration::from_secs(10), ingest).await {
+                Ok(Ok(r)) => r,
+                Ok(Err(e)) => Err(ConsoleError::Task {
+                    what: "ingest",
+                    reason: e.to_string(),
+                }),
+                Err(_) => Err(ConsoleError::Task {
+                    what: "ingest",
+                    reason: "did not finish within 10 s of the stop".to_owned(),
+                }),
+            }
+        } else {
+            ingest.abort();
+            Ok(())
+        };
+        if let Some(token) = token
+            && let Err(err) = token.undeclare().await
+        {
             warn!(%err, "undeclaring the liveliness token failed");
         }
-        if let Err(err) = session.close().await {
+        if let Some(session) = session
+            && let Err(err) = session.close().await
+        {
             warn!(%err, "closing the Zenoh session failed");
         }
-        served.map_err(|e| RunError::Zenoh {
-            context: "http server",
+        if let Some(bridge) = foxglove {
+            bridge.stop().await;
+        }
+        served.map_err(|e| ConsoleError::Http {
+            addr: http_addr.to_string(),
             reason: e.to_string(),
-        })
+        })?;
+        ingested
     });
     Ok(Running {
         http_addr,
+        foxglove_addr,
         state,
         counters,
+        replay_done,
         stop: Some(stop_tx),
         server,
     })
 }
 
-/// Runs the console until `shutdown` resolves.
-pub async fn run(
-    config: ConsoleConfig,
-    options: RunOptions,
-    shutdown: impl Future<Output = ()> + Send,
-) -> Result<(), RunError> {
-    let running = start(config, options).await?;
-    shutdown.await;
-    running.stop().await
+/// Feeds a recording into the state at `speed` times the recorded pace.
+async fn replay_task(
+    recording: Recording,
+    speed: f64,
+    state: Arc<Mutex<MissionState>>,
+    clock: Arc<ReplayClock>,
+    counters: Arc<IngestCounters>,
+    sinks: IngestSinks,
+    done: oneshot::Sender<()>,
+) -> Result<(), ConsoleError> {
+    let (first_ns, _) = recording.time_range_ns();
+    let started = Instant::now();
+    let mut ingest = mesh::Ingest::new(state, counters, sinks);
+    let path: PathBuf = recording.path.clone();
+    let total = recording.samples.len();
+    for (log_ns, inbound) in recording.samples {
+        if speed > 0.0 {
+            let offset_s = (log_ns - first_ns) as f64 * 1e-9 / speed;
+            let due = started + Duration::from_secs_f64(offset_s);
+            tokio::time::sleep_until(due.into()).await;
+        }
+        clock.now_ns.store(log_ns, Ordering::SeqCst);
+        if !ingest.handle(&inbound, log_ns) {
+            break;
+        }
+    }
+    info!(path = %path.display(), samples = total, "replay finished: showing the recording's last state");
+    let _ = done.send(());
+    Ok(())
 }

@@ -108,6 +108,12 @@ pub struct OoiView {
     /// Position covariance `[xx, xy, yy]` (m²), for the uncertainty ellipse.
     pub covariance: [f32; 3],
     pub confidence: f32,
+    /// `map` (the global map frame) or `robotN/local` (the finder's local SLAM frame).
+    pub frame: String,
+    /// When it was first seen (the finder's clock), ns.
+    pub first_seen_ns: u64,
+    /// The operator's note.
+    pub note: String,
     #[serde(skip)]
     changed_rev: u64,
 }
@@ -223,6 +229,31 @@ impl MissionState {
 
     pub fn master(&self) -> Option<u16> {
         self.master
+    }
+
+    /// Every robot, by id.
+    pub fn robots(&self) -> impl Iterator<Item = &RobotView> {
+        self.robots.values()
+    }
+
+    /// Every object of interest, by (finder, id).
+    pub fn oois(&self) -> impl Iterator<Item = &OoiView> {
+        self.oois.values()
+    }
+
+    /// Every link, by its ends.
+    pub fn links(&self) -> impl Iterator<Item = &LinkView> {
+        self.links.values()
+    }
+
+    /// The alerts kept (oldest first).
+    pub fn alerts(&self) -> impl Iterator<Item = &Alert> {
+        self.alerts.iter()
+    }
+
+    /// The master's current map version, as last reported.
+    pub fn map_version(&self) -> Option<MapView> {
+        self.map.as_ref().map(digest_hex)
     }
 
     fn bump(&mut self) -> u64 {
@@ -434,6 +465,9 @@ impl MissionState {
                 y_m: ooi.y_m,
                 covariance: ooi.covariance,
                 confidence: ooi.confidence,
+                frame: crate::foxglove_bridge::pose_frame(ooi.robot.0, ooi.frame),
+                first_seen_ns: ooi.first_seen_ns,
+                note: ooi.note.clone(),
                 changed_rev: rev,
             },
         );

@@ -5,6 +5,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod browser;
+mod foxglove;
+mod record;
 
 use std::future::Future;
 use std::time::Duration;
@@ -60,6 +62,11 @@ struct Rig {
 
 impl Rig {
     async fn new(name: &str) -> Rig {
+        Rig::with(name, |_| {}).await
+    }
+
+    /// A rig whose console config is adjusted by `tweak` before the console starts.
+    async fn with(name: &str, tweak: impl FnOnce(&mut ConsoleConfig)) -> Rig {
         let mission = MissionId::new(name).unwrap();
         let relay_port = free_port();
         let relay_config = RelayConfig {
@@ -89,6 +96,7 @@ impl Rig {
         config.ui.update_period_ms = 50;
         // The relay may still be binding: the console retries within its connect timeout.
         config.mesh.connect_timeout_ms = 5_000;
+        tweak(&mut config);
         let console = within("console start", start(config, RunOptions::default()))
             .await
             .unwrap();
@@ -119,9 +127,27 @@ impl Rig {
 
     /// Logs in; returns (cookie header value, CSRF token).
     async fn login(&self) -> (String, String) {
-        let r = self
-            .http
-            .post(format!("{}/api/login", self.base))
+        login_at(&self.http, &self.base).await
+    }
+
+    fn console(&self) -> &Running {
+        self.console.as_ref().unwrap()
+    }
+
+    async fn stop(mut self) {
+        within("console stop", self.console.take().unwrap().stop())
+            .await
+            .unwrap();
+        let _ = self.relay_stop.take().unwrap().send(());
+        within("relay stop", &mut self.relay).await.unwrap();
+    }
+}
+
+/// Logs in to the console at `base`; returns (cookie header value, CSRF token).
+async fn login_at(http: &reqwest::Client, base: &str) -> (String, String) {
+    {
+        let r = http
+            .post(format!("{base}/api/login"))
             .json(&serde_json::json!({"operator": "operator", "password": PASSWORD}))
             .send()
             .await
@@ -135,14 +161,6 @@ impl Rig {
         let cookie = cookie.split(';').next().unwrap().to_owned();
         let body: serde_json::Value = r.json().await.unwrap();
         (cookie, body["csrf_token"].as_str().unwrap().to_owned())
-    }
-
-    async fn stop(mut self) {
-        within("console stop", self.console.take().unwrap().stop())
-            .await
-            .unwrap();
-        let _ = self.relay_stop.take().unwrap().send(());
-        within("relay stop", &mut self.relay).await.unwrap();
     }
 }
 

@@ -37,7 +37,9 @@ async function refreshSession() {
   if (r.ok) S.session = r.data;
   $("login-panel").hidden = S.session.logged_in;
   $("who").textContent = S.session.logged_in ? `operator: ${S.session.operator}` : "not logged in";
-  const canCommand = S.session.logged_in;
+  $("replay-banner").hidden = !S.session.replay_of;
+  $("replay-file").textContent = S.session.replay_of || "";
+  const canCommand = S.session.logged_in && !S.session.replay_of;
   document.querySelectorAll("#control button, #estop-all").forEach((b) => { b.disabled = !canCommand; });
   if (S.session.logged_in || S.session.read_only_view) connectEvents();
 }
