@@ -1,6 +1,6 @@
 //! Console → browser traffic and latency, measured over real sockets:
-//! `cargo bench -p meshslam-console --bench ui_stream` (add `-- 3 10 20` for robot counts
-//! and seconds: robots... then the duration is fixed at 10 s).
+//! `cargo bench --workspace --bench ui_stream` (add `-- 3 10 20` for other robot counts;
+//! each count is measured for 10 s).
 //!
 //! A relay and the console run in-process on 127.0.0.1; N robot sessions publish what a
 //! real agent does (scan 10 Hz with 181 beams, pose 10 Hz, status 1 Hz); one SSE client
@@ -51,10 +51,13 @@ async fn measure(robots: u16, seconds: u64) -> (f64, Vec<f64>) {
         connect: vec![format!("tcp/127.0.0.1:{relay_port}")],
         ..MeshConfig::default()
     };
+    let mut console_mesh = mesh.clone();
+    // The relay may still be binding: the console retries within its connect timeout.
+    console_mesh.connect_timeout_ms = 5_000;
     let config = ConsoleConfig {
         mission: name.clone(),
         http_listen: "127.0.0.1:0".to_owned(),
-        mesh: mesh.clone(),
+        mesh: console_mesh,
         auth: meshslam_console::config::AuthConfig {
             read_only_view: true,
             ..Default::default()
@@ -159,6 +162,7 @@ async fn measure(robots: u16, seconds: u64) -> (f64, Vec<f64>) {
         }
     }
     let rate = bytes as f64 / started.elapsed().as_secs_f64();
+    drop(response);
     for p in publishers {
         p.abort();
     }

@@ -60,6 +60,9 @@ pub struct App {
     /// The recording being replayed (`None`: live on the mesh).
     pub replay_of: Option<String>,
     pub mission: String,
+    /// Becomes `true` when the console stops: open event streams end, so the server's
+    /// graceful shutdown does not wait for browsers to go away.
+    pub shutdown: tokio::sync::watch::Receiver<bool>,
 }
 
 /// The console's router.
@@ -312,11 +315,19 @@ async fn events(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
 fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> {
     let mut interval = tokio::time::interval(app.update_period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let shutdown = app.shutdown.clone();
     futures_util::stream::unfold(
-        (app, Cursor::default(), interval),
-        |(app, mut cursor, mut interval)| async move {
+        (app, Cursor::default(), interval, shutdown),
+        |(app, mut cursor, mut interval, mut shutdown)| async move {
             loop {
-                interval.tick().await;
+                if *shutdown.borrow() {
+                    return None;
+                }
+                tokio::select! {
+                    _ = interval.tick() => {}
+                    // A closed sender also means the console is going away.
+                    _ = shutdown.changed() => return None,
+                }
                 let now = app.state_clock.now_ns();
                 let json = {
                     let Ok(state) = app.state.lock() else {
@@ -331,7 +342,7 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
                     Ok(data) => {
                         return Some((
                             Ok(Event::default().event("delta").data(data)),
-                            (app, cursor, interval),
+                            (app, cursor, interval, shutdown),
                         ));
                     }
                     Err(err) => {

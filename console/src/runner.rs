@@ -244,6 +244,7 @@ async fn start_with(
         }
     });
 
+    let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
     let app = Arc::new(App {
         auth: Mutex::new(Auth::new(
             config.auth.clone(),
@@ -261,6 +262,7 @@ async fn start_with(
         update_period: Duration::from_millis(config.ui.update_period_ms),
         replay_of,
         mission: config.mission.clone(),
+        shutdown: shutdown_rx,
     });
     if config.auth.password_hash.is_empty() {
         warn!(
@@ -273,8 +275,10 @@ async fn start_with(
     let service = router(app).into_make_service_with_connect_info::<SocketAddr>();
     let server = tokio::spawn(async move {
         let served = axum::serve(listener, service)
-            .with_graceful_shutdown(async {
+            .with_graceful_shutdown(async move {
                 let _ = stop_rx.await;
+                // End the browsers' event streams, or the graceful shutdown waits forever.
+                let _ = shutdown_tx.send(true);
             })
             .await;
         ticker.abort();
