@@ -37,6 +37,14 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     fi
 fi
 
+# The console's MCAP test (console/tests/record.rs) reads its recording back with a standard
+# reader, the Python `mcap` package; installed quietly when python3 has pip and lacks it
+# (without it the test says SKIPPED for that check, and fails under CI=true).
+if command -v python3 >/dev/null 2>&1 && ! python3 -c "import mcap" >/dev/null 2>&1; then
+    python3 -m pip install --quiet mcap >/dev/null 2>&1 \
+        || echo "note: could not pip install mcap; the console's MCAP test will say so."
+fi
+
 # The end-to-end tests (tests/e2e) spawn the real agent and relay binaries, which they look
 # for next to their own executable. `cargo test --workspace` builds them in the same run
 # (agent/ and relay/ each have an integration test, and Cargo builds a package's binaries
