@@ -15,6 +15,7 @@ pub mod error;
 pub mod export;
 pub mod foxglove_bridge;
 pub mod http;
+pub mod map;
 pub mod mesh;
 pub mod record;
 mod runner;
