@@ -8,8 +8,10 @@
 //!   robot reports global poses, `robotN/local` (its own local SLAM frame) before;
 //! - `/tf` (`foxglove.FrameTransforms`): `map` or `robotN/local` → `robotN/base_link` for
 //!   every pose;
-//! - `/map` (`foxglove.Grid`) once the global map is on the mesh (not yet: see
-//!   docs/console.md).
+//! - `/map` (`foxglove.Grid`, frame `map`, one UINT8 field `occupancy` holding the
+//!   map_server pixel: 0 occupied, 254 free, 205 unknown) when a global map summary or
+//!   tile arrives, at most every [`MAP_PERIOD_NS`] (the master's periodic summary brings
+//!   late changes).
 //!
 //! The SDK (0.30) negotiates the `foxglove.sdk.v1` WebSocket subprotocol (the renamed
 //! `foxglove.websocket.v1`; same JSON control messages and binary message frames) and keeps
@@ -21,8 +23,10 @@ use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 
+use foxglove::schemas::packed_element_field::NumericType;
 use foxglove::schemas::{
-    FrameTransform, FrameTransforms, LaserScan, Pose, PoseInFrame, Quaternion, Timestamp, Vector3,
+    FrameTransform, FrameTransforms, Grid, LaserScan, PackedElementField, Pose, PoseInFrame,
+    Quaternion, Timestamp, Vector2, Vector3,
 };
 use foxglove::{Channel, Context, WebSocketServer, WebSocketServerHandle};
 use meshslam_wire::{Frame, PoseEstimate};
@@ -35,6 +39,8 @@ use crate::mesh::Decoded;
 const MAX_ROBOTS: usize = 256;
 /// Messages queued per Foxglove client before the oldest are dropped.
 const CLIENT_BACKLOG: usize = 1024;
+/// The `/map` grid is re-rendered at most this often.
+pub const MAP_PERIOD_NS: u64 = 2_000_000_000;
 
 struct RobotChannels {
     scan: Channel<LaserScan>,
@@ -49,6 +55,8 @@ pub struct Bridge {
     pub addr: SocketAddr,
     robots: Mutex<BTreeMap<u16, RobotChannels>>,
     tf: Channel<FrameTransforms>,
+    map: Channel<Grid>,
+    map_sent_ns: Mutex<Option<u64>>,
 }
 
 impl std::fmt::Debug for Bridge {
@@ -117,6 +125,7 @@ impl Bridge {
             })?;
         let bound = SocketAddr::new(addr.ip(), handle.port());
         let tf = context.channel_builder("/tf").build::<FrameTransforms>();
+        let map = context.channel_builder("/map").build::<Grid>();
         info!(addr = %bound, "Foxglove WebSocket server up: connect Foxglove to ws://{bound}");
         Ok(Arc::new(Self {
             context,
@@ -124,6 +133,8 @@ impl Bridge {
             addr: bound,
             robots: Mutex::new(BTreeMap::new()),
             tf,
+            map,
+            map_sent_ns: Mutex::new(None),
         }))
     }
 
@@ -208,6 +219,61 @@ impl Bridge {
             }
             _ => {}
         }
+    }
+
+    /// Publishes the global map as a `foxglove.Grid` unless one went out within
+    /// [`MAP_PERIOD_NS`] of `now_ns`.
+    pub(crate) fn publish_map(&self, map: &crate::map::GlobalMap, now_ns: u64) {
+        let Ok(mut sent) = self.map_sent_ns.lock() else {
+            return;
+        };
+        if sent.is_some_and(|t| now_ns.saturating_sub(t) < MAP_PERIOD_NS) {
+            return;
+        }
+        let raster = match map.raster() {
+            Ok(Some(r)) => r,
+            Ok(None) => return,
+            Err(why) => {
+                warn!(%why, "the global map is not sent to Foxglove");
+                return;
+            }
+        };
+        *sent = Some(now_ns);
+        // Grid rows start at the origin and go along +y: the raster's rows reversed.
+        let mut data = Vec::with_capacity(raster.pixels.len());
+        for row in raster.pixels.chunks(raster.width.max(1)).rev() {
+            data.extend_from_slice(row);
+        }
+        let (Ok(columns), Ok(stride)) = (u32::try_from(raster.width), u32::try_from(raster.width))
+        else {
+            return;
+        };
+        let grid = Grid {
+            timestamp: Some(timestamp(now_ns)),
+            frame_id: "map".to_owned(),
+            pose: Some(Pose {
+                position: Some(Vector3 {
+                    x: raster.origin_x_m,
+                    y: raster.origin_y_m,
+                    z: 0.0,
+                }),
+                orientation: Some(yaw(0.0)),
+            }),
+            column_count: columns,
+            cell_size: Some(Vector2 {
+                x: raster.resolution_m,
+                y: raster.resolution_m,
+            }),
+            row_stride: stride,
+            cell_stride: 1,
+            fields: vec![PackedElementField {
+                name: "occupancy".to_owned(),
+                offset: 0,
+                r#type: NumericType::Uint8 as i32,
+            }],
+            data: data.into(),
+        };
+        self.map.log_with_time(&grid, now_ns);
     }
 
     /// Stops the server (clients are disconnected).

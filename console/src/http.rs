@@ -15,6 +15,9 @@
 //! | GET `/api/export/objects.csv` | view | objects of interest, CSV (map-frame metres) |
 //! | GET `/api/export/objects.geojson` | view | objects of interest, GeoJSON (map-frame metres) |
 //! | GET `/api/export/report.json` | view | the mission report |
+//! | GET `/api/export/map.pgm`, `map.yaml`, `map.png` | view | the global map (ROS map_server, PNG) |
+//! | POST `/api/marks` `{kind, x_m, y_m, radius_m?, label?, for_robot?}` | operator + CSRF | place a map mark |
+//! | POST `/api/marks/{id}/remove` | operator + CSRF | take a mark off the map |
 //!
 //! "view" is a session, or nothing when `auth.read_only_view` is set.
 
@@ -31,7 +34,7 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use futures_util::Stream;
-use meshslam_wire::{Command, MissionCommand, RobotId};
+use meshslam_wire::{Command, Frame, MapMark, MarkKind, MissionCommand, NodeId, RobotId};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
@@ -63,6 +66,8 @@ pub struct App {
     /// Becomes `true` when the console stops: open event streams end, so the server's
     /// graceful shutdown does not wait for browsers to go away.
     pub shutdown: tokio::sync::watch::Receiver<bool>,
+    /// Numbers this console's marks: `console_id << 20 | n`.
+    pub mark_seq: std::sync::atomic::AtomicU32,
 }
 
 /// The console's router.
@@ -82,6 +87,11 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/export/objects.csv", get(export_oois_csv))
         .route("/api/export/objects.geojson", get(export_oois_geojson))
         .route("/api/export/report.json", get(export_report))
+        .route("/api/export/map.pgm", get(export_map_pgm))
+        .route("/api/export/map.yaml", get(export_map_yaml))
+        .route("/api/export/map.png", get(export_map_png))
+        .route("/api/marks", post(add_mark))
+        .route("/api/marks/{id}/remove", post(remove_mark))
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .with_state(app)
 }
@@ -598,4 +608,212 @@ async fn export_report(State(app): State<Arc<App>>, headers: HeaderMap) -> Respo
         Ok(Err(err)) => error(StatusCode::INTERNAL_SERVER_ERROR, err.to_string()),
         Err(r) => r,
     }
+}
+
+/// The global map rendered for export, or the response explaining why not.
+fn map_raster(app: &App, headers: &HeaderMap) -> Result<crate::map::Raster, Response> {
+    match with_state(app, headers, |s| s.global_map().raster())? {
+        Ok(Some(raster)) => Ok(raster),
+        Ok(None) => Err(error(
+            StatusCode::NOT_FOUND,
+            "no global map yet (the master has not published one)",
+        )),
+        Err(why) => Err(error(StatusCode::INTERNAL_SERVER_ERROR, why)),
+    }
+}
+
+fn download_bytes(body: Vec<u8>, content_type: &'static str, file_name: &str) -> Response {
+    let disposition = format!("attachment; filename=\"{file_name}\"");
+    let mut response = (
+        [
+            (header::CONTENT_TYPE, content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response();
+    if let Ok(value) = HeaderValue::from_str(&disposition) {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_DISPOSITION, value);
+    }
+    response
+}
+
+async fn export_map_pgm(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers) {
+        Ok(r) => download_bytes(
+            r.pgm(),
+            "image/x-portable-graymap",
+            &format!("{}-map.pgm", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_map_yaml(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers) {
+        Ok(r) => download(
+            r.yaml(&format!("{}-map.pgm", app.mission)),
+            "application/yaml",
+            &format!("{}-map.yaml", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_map_png(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers).map(|r| r.png()) {
+        Ok(Ok(png)) => download_bytes(png, "image/png", &format!("{}-map.png", app.mission)),
+        Ok(Err(why)) => error(StatusCode::INTERNAL_SERVER_ERROR, why),
+        Err(r) => r,
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MarkBody {
+    kind: String,
+    x_m: f64,
+    y_m: f64,
+    #[serde(default)]
+    radius_m: Option<f64>,
+    #[serde(default)]
+    label: Option<String>,
+    #[serde(default)]
+    for_robot: Option<u16>,
+}
+
+fn mark_kind(name: &str) -> Result<MarkKind, String> {
+    Ok(match name {
+        "goal" => MarkKind::Goal,
+        "dock" => MarkKind::Dock,
+        "home" => MarkKind::Home,
+        "danger_zone" => MarkKind::DangerZone,
+        other => {
+            return Err(format!(
+                "unknown mark kind {other:?} (goal, dock, home, danger_zone)"
+            ));
+        }
+    })
+}
+
+/// Publishes `mark` and applies it to the state (the mesh echo applies it again, harmlessly).
+async fn publish_mark(app: &App, mark: MapMark, operator: &str) -> Response {
+    match app.commands.send_mark(&mark).await {
+        Ok(()) => {
+            info!(id = mark.id, kind = ?mark.kind, removed = mark.removed, %operator, "map mark");
+            let now = app.state_clock.now_ns();
+            let view = match app.state.lock() {
+                Ok(mut s) => {
+                    s.on_mark(app.commands.me(), &mark, now);
+                    s.mark(mark.id).cloned()
+                }
+                Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+            };
+            Json(view).into_response()
+        }
+        Err(err) if app.replay_of.is_some() => error(StatusCode::CONFLICT, err),
+        Err(err) => error(StatusCode::BAD_GATEWAY, err),
+    }
+}
+
+async fn add_mark(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(body): Json<MarkBody>,
+) -> Response {
+    let operator = match may_command(&app, &headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let kind = match mark_kind(&body.kind) {
+        Ok(k) => k,
+        Err(e) => return error(StatusCode::BAD_REQUEST, e),
+    };
+    let radius_m = body.radius_m.unwrap_or(if kind == MarkKind::DangerZone { 1.0 } else { 0.0 });
+    if !(body.x_m.is_finite() && body.y_m.is_finite()) {
+        return error(StatusCode::BAD_REQUEST, "x_m and y_m must be finite");
+    }
+    if !(0.0..=1000.0).contains(&radius_m) {
+        return error(StatusCode::BAD_REQUEST, "radius_m must be in 0..=1000");
+    }
+    let label = body.label.unwrap_or_default();
+    if label.len() > meshslam_wire::msg::mark::MAX_MARK_LABEL_BYTES {
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!(
+                "label is longer than {} bytes",
+                meshslam_wire::msg::mark::MAX_MARK_LABEL_BYTES
+            ),
+        );
+    }
+    let (frame, console) = match (app.state.lock(), app.commands.me()) {
+        (Ok(s), NodeId::Console(id)) => (
+            if s.global_map().header().is_some() {
+                Frame::Global
+            } else {
+                Frame::Local
+            },
+            u32::from(id),
+        ),
+        _ => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+    };
+    let n = app
+        .mark_seq
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        & 0xF_FFFF;
+    let mark = MapMark {
+        id: (console << 20) | n,
+        kind,
+        x_m: body.x_m as f32,
+        y_m: body.y_m as f32,
+        radius_m: radius_m as f32,
+        frame,
+        for_robot: body.for_robot.map(RobotId),
+        label,
+        removed: false,
+    };
+    publish_mark(&app, mark, &operator).await
+}
+
+async fn remove_mark(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Response {
+    let operator = match may_command(&app, &headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let Ok(id) = id.parse::<u32>() else {
+        return error(StatusCode::BAD_REQUEST, format!("mark id {id:?} is not a number"));
+    };
+    let existing = match app.state.lock() {
+        Ok(s) => s.mark(id).cloned(),
+        Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+    };
+    let Some(view) = existing else {
+        return error(StatusCode::NOT_FOUND, format!("no mark {id}"));
+    };
+    let kind = match mark_kind(view.kind) {
+        Ok(k) => k,
+        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, e),
+    };
+    let mark = MapMark {
+        id,
+        kind,
+        x_m: view.x_m,
+        y_m: view.y_m,
+        radius_m: view.radius_m,
+        frame: if view.frame == "map" {
+            Frame::Global
+        } else {
+            Frame::Local
+        },
+        for_robot: view.for_robot.map(RobotId),
+        label: view.label,
+        removed: true,
+    };
+    publish_mark(&app, mark, &operator).await
 }

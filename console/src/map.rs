@@ -43,6 +43,7 @@ pub fn pixel(cell: u8) -> u8 {
 struct Tile {
     /// `side * side` cells, row-major, row 0 at the smallest y.
     cells: Vec<u8>,
+    resolution_m: f64,
     changed_rev: u64,
 }
 
@@ -57,6 +58,10 @@ pub struct MapHeader {
     pub origin_y_m: f64,
     /// Cells per tile side.
     pub tile_side: usize,
+    pub submap_count: u32,
+    pub constraint_count: u32,
+    /// The tiles (`[tx, ty]`) this version is made of; the browser drops any other.
+    pub tiles: Vec<[i32; 2]>,
 }
 
 /// One tile for the browser: map_server pixels (top row first), base64.
@@ -68,8 +73,9 @@ pub struct TileView {
 }
 
 /// The tiled global map.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct GlobalMap {
+    side: usize,
     header: Option<MapHeader>,
     header_rev: u64,
     tiles: BTreeMap<(i32, i32), Tile>,
@@ -111,6 +117,16 @@ pub fn base64(bytes: &[u8]) -> String {
 }
 
 impl GlobalMap {
+    /// An empty map of `side` x `side`-cell tiles.
+    pub fn new(side: usize) -> Self {
+        Self {
+            side,
+            header: None,
+            header_rev: 0,
+            tiles: BTreeMap::new(),
+        }
+    }
+
     pub fn header(&self) -> Option<&MapHeader> {
         self.header.as_ref()
     }
@@ -119,35 +135,41 @@ impl GlobalMap {
         self.tiles.len()
     }
 
-    /// A new version (or geometry) of the map. A change of geometry drops every tile.
+    /// A new version of the map: tiles at another resolution, and tiles the new version
+    /// does not list, are dropped. Tiles that came before the first summary are marked
+    /// changed so browsers get them now.
     pub fn set_header(&mut self, header: MapHeader, rev: u64) {
-        if self.header.as_ref() == Some(&header) {
-            return;
+        let resolution_m = header.resolution_m;
+        let keep: std::collections::BTreeSet<(i32, i32)> =
+            header.tiles.iter().map(|t| (t[0], t[1])).collect();
+        self.tiles
+            .retain(|k, t| t.resolution_m == resolution_m && keep.contains(k));
+        if self.header.is_none() {
+            for t in self.tiles.values_mut() {
+                t.changed_rev = rev;
+            }
         }
-        let geometry_changed = self.header.as_ref().is_some_and(|h| {
-            h.resolution_m != header.resolution_m
-                || h.origin_x_m != header.origin_x_m
-                || h.origin_y_m != header.origin_y_m
-                || h.tile_side != header.tile_side
-        });
-        if geometry_changed {
-            self.tiles.clear();
+        if self.header.as_ref() != Some(&header) {
+            self.header = Some(header);
+            self.header_rev = rev;
         }
-        self.header = Some(header);
-        self.header_rev = rev;
     }
 
-    /// Replaces tile (`tx`, `ty`) with `cells` (`tile_side²` values, row 0 at the smallest
-    /// y). Errors say why a tile was refused.
-    pub fn set_tile(&mut self, tx: i32, ty: i32, cells: Vec<u8>, rev: u64) -> Result<(), String> {
-        let Some(h) = &self.header else {
-            return Err("a tile before the map's summary".to_owned());
-        };
-        if cells.len() != h.tile_side * h.tile_side {
+    /// Replaces tile (`tx`, `ty`) with `cells` (`side²` values, row 0 at the smallest y).
+    /// A tile may come before its version's summary. Errors say why a tile was refused.
+    pub fn set_tile(
+        &mut self,
+        tx: i32,
+        ty: i32,
+        resolution_m: f64,
+        cells: Vec<u8>,
+        rev: u64,
+    ) -> Result<(), String> {
+        if cells.len() != self.side * self.side {
             return Err(format!(
                 "tile ({tx}, {ty}) has {} cells, not {}",
                 cells.len(),
-                h.tile_side * h.tile_side
+                self.side * self.side
             ));
         }
         if !self.tiles.contains_key(&(tx, ty)) && self.tiles.len() >= MAX_TILES {
@@ -157,6 +179,7 @@ impl GlobalMap {
             (tx, ty),
             Tile {
                 cells,
+                resolution_m,
                 changed_rev: rev,
             },
         );
@@ -178,10 +201,10 @@ impl GlobalMap {
         let Some(h) = &self.header else {
             return Vec::new();
         };
-        let side = h.tile_side;
+        let side = self.side;
         self.tiles
             .iter()
-            .filter(|(_, t)| t.changed_rev > rev)
+            .filter(|(_, t)| t.changed_rev > rev && t.resolution_m == h.resolution_m)
             .map(|(&(tx, ty), t)| {
                 let mut pixels = Vec::with_capacity(side * side);
                 for row in (0..side).rev() {
@@ -202,17 +225,22 @@ impl GlobalMap {
         let Some(h) = &self.header else {
             return Ok(None);
         };
-        let (Some(first), Some(_)) = (self.tiles.keys().next(), self.tiles.keys().last()) else {
+        let tiles: Vec<(&(i32, i32), &Tile)> = self
+            .tiles
+            .iter()
+            .filter(|(_, t)| t.resolution_m == h.resolution_m)
+            .collect();
+        let Some((first, _)) = tiles.first() else {
             return Ok(None);
         };
         let (mut tx0, mut ty0, mut tx1, mut ty1) = (first.0, first.1, first.0, first.1);
-        for &(tx, ty) in self.tiles.keys() {
+        for &(&(tx, ty), _) in &tiles {
             tx0 = tx0.min(tx);
             ty0 = ty0.min(ty);
             tx1 = tx1.max(tx);
             ty1 = ty1.max(ty);
         }
-        let side = h.tile_side;
+        let side = self.side;
         let tiles_x = usize::try_from(i64::from(tx1) - i64::from(tx0) + 1).map_err(|e| e.to_string())?;
         let tiles_y = usize::try_from(i64::from(ty1) - i64::from(ty0) + 1).map_err(|e| e.to_string())?;
         let (width, height) = (tiles_x * side, tiles_y * side);
@@ -222,7 +250,7 @@ impl GlobalMap {
             ));
         }
         let mut pixels = vec![PIXEL_UNKNOWN; width * height];
-        for (&(tx, ty), tile) in &self.tiles {
+        for &(&(tx, ty), tile) in &tiles {
             let col0 = (tx - tx0) as usize * side;
             let row0 = (ty - ty0) as usize * side; // from the bottom
             for r in 0..side {
@@ -297,6 +325,9 @@ mod tests {
             origin_x_m: -1.0,
             origin_y_m: -2.0,
             tile_side: 2,
+            submap_count: 4,
+            constraint_count: 1,
+            tiles: vec![[0, 0], [1, 1], [5, 5]],
         }
     }
 
@@ -317,14 +348,14 @@ mod tests {
 
     #[test]
     fn tiles_make_one_map_server_image_with_rows_flipped() {
-        let mut m = GlobalMap::default();
-        assert!(m.set_tile(0, 0, vec![0; 4], 1).is_err(), "no header yet");
-        m.set_header(header(), 1);
-        // Tile (0,0): bottom row occupied, free; top row unknown, 50 %.
-        m.set_tile(0, 0, vec![90, 10, CELL_UNKNOWN, 50], 2).unwrap();
+        let mut m = GlobalMap::new(2);
+        // Tile (0,0): bottom row occupied, free; top row unknown, 50 %. Before the summary.
+        m.set_tile(0, 0, 0.5, vec![90, 10, CELL_UNKNOWN, 50], 1).unwrap();
+        assert_eq!(m.raster().unwrap(), None, "no summary yet");
+        m.set_header(header(), 2);
         // Tile (1,1): all free.
-        m.set_tile(1, 1, vec![0; 4], 3).unwrap();
-        assert!(m.set_tile(2, 2, vec![0; 3], 4).is_err(), "wrong cell count");
+        m.set_tile(1, 1, 0.5, vec![0; 4], 3).unwrap();
+        assert!(m.set_tile(2, 2, 0.5, vec![0; 3], 4).is_err(), "wrong cell count");
         let r = m.raster().unwrap().unwrap();
         assert_eq!((r.width, r.height), (4, 4));
         assert_eq!((r.origin_x_m, r.origin_y_m), (-1.0, -2.0));
@@ -346,13 +377,24 @@ mod tests {
         let changed = m.tiles_since(2);
         assert_eq!(changed.len(), 1);
         assert_eq!((changed[0].tx, changed[0].ty), (1, 1));
-        // A new geometry drops the tiles.
+        let early = m.tiles_since(1);
+        assert_eq!(early.len(), 2, "the tile from before the summary is sent with it");
+        // A version that no longer lists (1, 1) drops it; a new resolution drops the rest.
+        m.set_header(
+            MapHeader {
+                version: 4,
+                tiles: vec![[0, 0]],
+                ..header()
+            },
+            5,
+        );
+        assert_eq!(m.tile_count(), 1);
         m.set_header(
             MapHeader {
                 resolution_m: 0.25,
                 ..header()
             },
-            5,
+            6,
         );
         assert_eq!(m.tile_count(), 0);
     }

@@ -12,8 +12,9 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, Envelope, LaserScan, LinkQuality, MAX_MESSAGE_BYTES, Message, MissionId, NodeId,
-    ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId, Status, decode, encode,
+    Command, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality,
+    MAX_MESSAGE_BYTES, MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate,
+    RelayTelemetry, RobotId, Status, decode, encode,
 };
 use tokio::sync::mpsc;
 use tracing::{trace, warn};
@@ -52,6 +53,9 @@ pub(crate) async fn subscribe(
     exprs.push(keys::all_links(mission));
     exprs.push(keys::all_relay_telemetry(mission));
     exprs.push(keys::all_ooi(mission));
+    // The global map: its summary on map/global, its tiles on map/global/tile/<tx>/<ty>.
+    exprs.push(keys::global_map_all(mission));
+    exprs.push(keys::all_marks(mission));
     let mut data = Vec::with_capacity(exprs.len());
     for expr in exprs {
         let tx = tx.clone();
@@ -132,6 +136,10 @@ pub(crate) enum Decoded {
     Link(LinkQuality),
     Relay { relay: u16, telemetry: RelayTelemetry },
     Ooi(ObjectOfInterest),
+    MapSummary(GlobalMapSummary),
+    /// A tile with its cells inflated and checked against its hash.
+    MapTile { tile: GlobalMapTile, cells: Vec<u8> },
+    Mark { sender: NodeId, mark: MapMark },
 }
 
 /// Decodes one sample with the wire crate's strict decoder. Errors are the reason it was
@@ -196,6 +204,43 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
                 }
                 Decoded::Ooi(env.payload)
             }
+            ParsedKey::GlobalMap { .. } => {
+                let env = decode::<GlobalMapSummary>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Robot(env.payload.master) {
+                    return Err(format!(
+                        "sender {} is not the summary's master robot {}",
+                        env.sender, env.payload.master.0
+                    ));
+                }
+                Decoded::MapSummary(env.payload)
+            }
+            ParsedKey::GlobalMapTile { tx, ty, .. } => {
+                let env = decode::<GlobalMapTile>(bytes).map_err(|e| e.to_string())?;
+                if !matches!(env.sender, NodeId::Robot(_)) {
+                    return Err(format!("sender {} of a map tile is not a robot", env.sender));
+                }
+                if (env.payload.tx, env.payload.ty) != (tx, ty) {
+                    return Err("the tile's place is not the key's".to_owned());
+                }
+                let cells = env.payload.decode_cells().map_err(|e| e.to_string())?;
+                Decoded::MapTile {
+                    tile: env.payload,
+                    cells,
+                }
+            }
+            ParsedKey::Mark { id, .. } => {
+                let env = decode::<MapMark>(bytes).map_err(|e| e.to_string())?;
+                if env.payload.id != id {
+                    return Err("the mark's id is not the key's".to_owned());
+                }
+                if !matches!(env.sender, NodeId::Console(_)) {
+                    return Err(format!("marks come from consoles, not {}", env.sender));
+                }
+                Decoded::Mark {
+                    sender: env.sender,
+                    mark: env.payload,
+                }
+            }
             _ => return Err("not a key the console subscribes to".to_owned()),
         }),
     }
@@ -211,6 +256,9 @@ pub(crate) fn apply_decoded(state: &mut MissionState, decoded: &Decoded, now_ns:
         Decoded::Link(link) => state.on_link(link, now_ns),
         Decoded::Relay { relay, telemetry } => state.on_relay(*relay, telemetry, now_ns),
         Decoded::Ooi(ooi) => state.on_ooi(ooi, now_ns),
+        Decoded::MapSummary(summary) => state.on_map_summary(summary, now_ns),
+        Decoded::MapTile { tile, cells } => state.on_map_tile(tile, cells.clone(), now_ns),
+        Decoded::Mark { sender, mark } => state.on_mark(*sender, mark, now_ns),
     }
 }
 
@@ -254,7 +302,14 @@ impl Ingest {
         let result = decode_inbound(inbound);
         match self.state.lock() {
             Ok(mut s) => match &result {
-                Ok(decoded) => apply_decoded(&mut s, decoded, now_ns),
+                Ok(decoded) => {
+                    apply_decoded(&mut s, decoded, now_ns);
+                    if let (Some(bridge), Decoded::MapSummary(_) | Decoded::MapTile { .. }) =
+                        (&self.sinks.foxglove, decoded)
+                    {
+                        bridge.publish_map(s.global_map(), now_ns);
+                    }
+                }
                 Err(_) => s.malformed += 1,
             },
             Err(_) => return false,
@@ -350,6 +405,33 @@ impl CommandSender {
             seq: AtomicU64::new(0),
             clock,
         }
+    }
+
+    /// This console's node id.
+    pub fn me(&self) -> NodeId {
+        self.me
+    }
+
+    /// Publishes a map mark (reliably: robots must get it).
+    pub async fn send_mark(&self, mark: &MapMark) -> Result<(), String> {
+        let Some(session) = &self.session else {
+            return Err(
+                "this console is replaying a recording and is not on the mesh".to_owned(),
+            );
+        };
+        let envelope = Envelope::new(
+            self.me,
+            self.seq.fetch_add(1, Ordering::Relaxed),
+            self.clock.now_ns(),
+            mark.clone(),
+        );
+        let bytes = encode(&envelope).map_err(|e| e.to_string())?;
+        session
+            .put(keys::mark(&self.mission, mark.id), bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .await
+            .map_err(|e| format!("publishing the mark failed: {e}"))
     }
 
     /// The console's clock (also used for teleop expiries).

@@ -263,6 +263,7 @@ async fn start_with(
         replay_of,
         mission: config.mission.clone(),
         shutdown: shutdown_rx,
+        mark_seq: std::sync::atomic::AtomicU32::new(0),
     });
     if config.auth.password_hash.is_empty() {
         warn!(

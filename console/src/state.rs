@@ -8,13 +8,16 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+use meshslam_wire::msg::map::TILE_CELLS;
 use meshslam_wire::{
-    Frame, LaserScan, LinkQuality, MapVersion, Mode, NodeId, ObjectOfInterest, OoiStatus,
-    PoseEstimate, RelayTelemetry, RobotRole, Status,
+    Frame, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MapMark, MapVersion,
+    MarkKind, Mode, NodeId, ObjectOfInterest, OoiStatus, PoseEstimate, RelayTelemetry,
+    RobotRole, Status,
 };
 use serde::Serialize;
 
 use crate::config::UiConfig;
+use crate::map::{GlobalMap, MapHeader, TileView};
 
 /// Alerts kept for the UI.
 const MAX_ALERTS: usize = 200;
@@ -23,6 +26,7 @@ const MAX_LINKS: usize = 4096;
 const MAX_RELAYS: usize = 256;
 const MAX_ROBOTS: usize = 256;
 const MAX_OOIS: usize = 10_000;
+const MAX_MARKS: usize = 10_000;
 
 /// A robot as the UI shows it.
 #[derive(Debug, Clone, Serialize)]
@@ -118,6 +122,36 @@ pub struct OoiView {
     changed_rev: u64,
 }
 
+/// A map mark (goal, dock, home, danger zone).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MarkView {
+    pub id: u32,
+    /// `goal`, `dock`, `home`, `danger_zone`.
+    pub kind: &'static str,
+    pub x_m: f32,
+    pub y_m: f32,
+    pub radius_m: f32,
+    /// `map` or `local`.
+    pub frame: &'static str,
+    pub for_robot: Option<u16>,
+    pub label: String,
+    /// Taken off the map (kept so browsers learn of the removal).
+    pub removed: bool,
+    /// The console that placed it.
+    pub by: String,
+    #[serde(skip)]
+    changed_rev: u64,
+}
+
+pub fn mark_kind_name(kind: MarkKind) -> &'static str {
+    match kind {
+        MarkKind::Goal => "goal",
+        MarkKind::Dock => "dock",
+        MarkKind::Home => "home",
+        MarkKind::DangerZone => "danger_zone",
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Alert {
     pub rev: u64,
@@ -142,6 +176,12 @@ pub struct Delta {
     pub relays: Vec<RelayView>,
     pub oois: Vec<OoiView>,
     pub alerts: Vec<Alert>,
+    /// The global map's geometry and identity, when it changed (or in a snapshot).
+    pub map_image: Option<MapHeader>,
+    /// Global map tiles that changed.
+    pub tiles: Vec<TileView>,
+    /// Map marks that changed (removed ones with `removed: true`).
+    pub marks: Vec<MarkView>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -179,6 +219,8 @@ pub struct MissionState {
     map: Option<MapVersion>,
     map_rev: u64,
     master_rev: u64,
+    global: GlobalMap,
+    marks: BTreeMap<u32, MarkView>,
     /// Messages rejected at decode (shown in the UI's footer).
     pub malformed: u64,
 }
@@ -210,6 +252,8 @@ impl MissionState {
             map: None,
             map_rev: 0,
             master_rev: 0,
+            global: GlobalMap::new(usize::from(TILE_CELLS)),
+            marks: BTreeMap::new(),
             malformed: 0,
         }
     }
@@ -249,6 +293,20 @@ impl MissionState {
     /// The alerts kept (oldest first).
     pub fn alerts(&self) -> impl Iterator<Item = &Alert> {
         self.alerts.iter()
+    }
+
+    /// The global map (tiles) as received.
+    pub fn global_map(&self) -> &GlobalMap {
+        &self.global
+    }
+
+    /// Every map mark, removed ones included, by id.
+    pub fn marks(&self) -> impl Iterator<Item = &MarkView> {
+        self.marks.values()
+    }
+
+    pub fn mark(&self, id: u32) -> Option<&MarkView> {
+        self.marks.get(&id)
     }
 
     /// The master's current map version, as last reported.
@@ -483,6 +541,71 @@ impl MissionState {
         }
     }
 
+    /// A global map summary: the version, its geometry and which tiles make it up.
+    pub fn on_map_summary(&mut self, summary: &GlobalMapSummary, _now_ns: u64) {
+        let rev = self.bump();
+        self.global.set_header(
+            MapHeader {
+                version: summary.version.version,
+                digest_hex: summary.version.digest.iter().map(|b| format!("{b:02x}")).collect(),
+                resolution_m: f64::from(summary.resolution_m),
+                origin_x_m: 0.0,
+                origin_y_m: 0.0,
+                tile_side: usize::from(TILE_CELLS),
+                submap_count: summary.submap_count,
+                constraint_count: summary.constraint_count,
+                tiles: summary.tiles.iter().map(|t| [t.tx, t.ty]).collect(),
+            },
+            rev,
+        );
+        if self
+            .map
+            .is_none_or(|m| m.version < summary.version.version || m.digest != summary.version.digest)
+        {
+            self.map = Some(summary.version);
+            self.map_rev = rev;
+        }
+    }
+
+    /// One global map tile (cells inflated and hash-checked by the decoder).
+    pub fn on_map_tile(&mut self, tile: &GlobalMapTile, cells: Vec<u8>, _now_ns: u64) {
+        let rev = self.bump();
+        if let Err(why) =
+            self.global
+                .set_tile(tile.tx, tile.ty, f64::from(tile.resolution_m), cells, rev)
+        {
+            self.malformed += 1;
+            tracing::debug!(why, "map tile refused");
+        }
+    }
+
+    /// A map mark from a console (this one's own, echoed by the mesh, included).
+    pub fn on_mark(&mut self, sender: NodeId, mark: &MapMark, _now_ns: u64) {
+        if !self.marks.contains_key(&mark.id) && self.marks.len() >= MAX_MARKS {
+            return;
+        }
+        let rev = self.bump();
+        self.marks.insert(
+            mark.id,
+            MarkView {
+                id: mark.id,
+                kind: mark_kind_name(mark.kind),
+                x_m: mark.x_m,
+                y_m: mark.y_m,
+                radius_m: mark.radius_m,
+                frame: match mark.frame {
+                    Frame::Global => "map",
+                    Frame::Local => "local",
+                },
+                for_robot: mark.for_robot.map(|r| r.0),
+                label: mark.label.clone(),
+                removed: mark.removed,
+                by: sender.to_string(),
+                changed_rev: rev,
+            },
+        );
+    }
+
     /// A liveliness token appeared (`true`) or went away.
     pub fn on_alive(&mut self, node: NodeId, alive: bool, now_ns: u64) {
         match node {
@@ -601,6 +724,18 @@ impl MissionState {
                 .alerts
                 .iter()
                 .filter(|a| a.rev > since)
+                .cloned()
+                .collect(),
+            map_image: if full || self.global.header_changed_since(since) {
+                self.global.header().cloned()
+            } else {
+                None
+            },
+            tiles: self.global.tiles_since(since),
+            marks: self
+                .marks
+                .values()
+                .filter(|m| m.changed_rev > since && !(full && m.removed))
                 .cloned()
                 .collect(),
         };

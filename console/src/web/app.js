@@ -8,6 +8,9 @@ const S = {
   links: new Map(),       // "a|b" -> link view
   relays: new Map(),
   oois: new Map(),
+  marks: new Map(),       // id -> mark view
+  mapImage: null,         // global map geometry (resolution, tile list)
+  tiles: new Map(),       // "tx,ty" -> offscreen canvas of map_server pixels
   alerts: [],
   master: null,
   map: null,
@@ -64,7 +67,16 @@ function connectEvents() {
 function apply(d) {
   if (d.full) {
     S.robots.clear(); S.traj.clear(); S.links.clear(); S.relays.clear(); S.oois.clear(); S.alerts = [];
+    S.marks.clear(); S.tiles.clear(); S.mapImage = null;
   }
+  if (d.map_image) {
+    if (S.mapImage && S.mapImage.resolution_m !== d.map_image.resolution_m) S.tiles.clear();
+    S.mapImage = d.map_image;
+    const keep = new Set(d.map_image.tiles.map(([tx, ty]) => `${tx},${ty}`));
+    for (const k of [...S.tiles.keys()]) if (!keep.has(k)) S.tiles.delete(k);
+  }
+  for (const t of d.tiles) S.tiles.set(`${t.tx},${t.ty}`, tileCanvas(t.pixels_b64));
+  for (const m of d.marks) { if (m.removed) S.marks.delete(m.id); else S.marks.set(m.id, m); }
   S.nowNs = d.now_ns;
   S.master = d.master;
   if (d.map) S.map = d.map;
@@ -80,6 +92,20 @@ function apply(d) {
   if (S.selected === null && S.robots.size > 0) S.selected = Math.min(...S.robots.keys());
   renderTables();
   draw();
+}
+
+// One tile's map_server pixels (top row first) as a greyscale canvas.
+function tileCanvas(b64) {
+  const px = atob(b64), side = Math.round(Math.sqrt(px.length));
+  const c = document.createElement("canvas"); c.width = side; c.height = side;
+  const cx = c.getContext("2d"), img = cx.createImageData(side, side);
+  for (let i = 0; i < px.length; i++) {
+    const v = px.charCodeAt(i);
+    img.data[4 * i] = v === 254 ? 40 : v === 0 ? 230 : 0; img.data[4 * i + 1] = img.data[4 * i]; img.data[4 * i + 2] = img.data[4 * i];
+    img.data[4 * i + 3] = v === 205 ? 0 : 255;
+  }
+  cx.putImageData(img, 0, 0);
+  return c;
 }
 
 function ago(ns) { return ns ? `${Math.max(0, (S.nowNs - ns) / 1e9).toFixed(1)} s` : "–"; }
@@ -101,6 +127,10 @@ function renderTables() {
   $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
   $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
     `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");
+  $("marks").tBodies[0].innerHTML = [...S.marks.values()].map((m) =>
+    `<tr><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
+    `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join("");
+  $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${S.tiles.size}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
   $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
 }
 
@@ -121,6 +151,16 @@ function draw() {
   // 1 m grid
   ctx.strokeStyle = "#1a1a1a"; ctx.lineWidth = 1;
   const [x0, y1] = toMap(0, 0), [x1, y0] = toMap(canvas.width, canvas.height);
+  // the global map: tiles of 64 x 64 cells, tile (tx, ty) covering [tx, tx+1) * side * res in x
+  if (S.mapImage) {
+    const res = S.mapImage.resolution_m, side = S.mapImage.tile_side, span = side * res;
+    ctx.imageSmoothingEnabled = false;
+    for (const [k, c] of S.tiles) {
+      const [tx, ty] = k.split(",").map(Number);
+      const [px, py] = toPx(tx * span, (ty + 1) * span);
+      ctx.drawImage(c, px, py, span * S.view.scale, span * S.view.scale);
+    }
+  }
   if (S.view.scale > 4) {
     for (let x = Math.floor(x0); x <= x1; x++) { const [px] = toPx(x, 0); ctx.beginPath(); ctx.moveTo(px, 0); ctx.lineTo(px, canvas.height); ctx.stroke(); }
     for (let y = Math.floor(y0); y <= y1; y++) { const [, py] = toPx(0, y); ctx.beginPath(); ctx.moveTo(0, py); ctx.lineTo(canvas.width, py); ctx.stroke(); }
@@ -146,6 +186,14 @@ function draw() {
     ctx.restore();
     ctx.fillStyle = "#fff"; ctx.fillText(`${id}${r.role === "master" ? " ★" : ""}`, px + 10, py - 10);
   }
+  for (const m of S.marks.values()) {
+    const [px, py] = toPx(m.x_m, m.y_m);
+    const color = { goal: "#4f4", dock: "#4cf", home: "#ff4", danger_zone: "#f44" }[m.kind] || "#fff";
+    ctx.strokeStyle = color; ctx.fillStyle = color; ctx.lineWidth = 2;
+    if (m.radius_m > 0) { ctx.globalAlpha = 0.25; ctx.beginPath(); ctx.arc(px, py, m.radius_m * S.view.scale, 0, 2 * Math.PI); ctx.fill(); ctx.globalAlpha = 1; }
+    ctx.beginPath(); ctx.moveTo(px - 6, py - 6); ctx.lineTo(px + 6, py + 6); ctx.moveTo(px + 6, py - 6); ctx.lineTo(px - 6, py + 6); ctx.stroke();
+    ctx.fillText(`${m.kind}${m.label ? " " + m.label : ""}`, px + 8, py - 8);
+  }
   for (const o of S.oois.values()) {
     const [px, py] = toPx(o.x_m, o.y_m);
     // 2-sigma ellipse radius from the larger covariance eigenvalue (approximation for display)
@@ -168,6 +216,16 @@ canvas.addEventListener("mousemove", (e) => {
 });
 canvas.addEventListener("mouseup", async (e) => {
   const wasClick = drag && !drag.moved; drag = null;
+  if (wasClick && e.ctrlKey) {
+    const k = canvas.width / canvas.clientWidth;
+    const [x, y] = toMap(e.offsetX * k, e.offsetY * k);
+    const kind = $("mark-kind").value;
+    const body = { kind, x_m: x, y_m: y, radius_m: kind === "danger_zone" ? Number($("mark-radius").value) : 0, label: $("mark-label").value };
+    const r = await api("/api/marks", body);
+    $("command-status").textContent = r.ok ? `${kind} mark placed` : `mark: ${(r.data && r.data.error) || r.status}`;
+    if (r.ok && r.data) { S.marks.set(r.data.id, r.data); renderTables(); draw(); }
+    return;
+  }
   if (wasClick && e.shiftKey && S.selected !== null) {
     const k = canvas.width / canvas.clientWidth;
     const [x, y] = toMap(e.offsetX * k, e.offsetY * k);
@@ -182,6 +240,14 @@ async function mission(id, command, extra) {
   $("command-status").textContent = r.ok ? `robot ${id}: ${command} sent` : `robot ${id}: ${(r.data && r.data.error) || r.status}`;
 }
 document.querySelectorAll("[data-mission]").forEach((b) => b.addEventListener("click", () => { if (S.selected !== null) mission(S.selected, b.dataset.mission); }));
+$("marks").addEventListener("click", async (e) => {
+  const b = e.target.closest("button[data-remove-mark]");
+  if (!b) return;
+  const id = Number(b.dataset.removeMark);
+  const r = await api(`/api/marks/${id}/remove`, {});
+  $("command-status").textContent = r.ok ? `mark ${id} removed` : `remove mark: ${(r.data && r.data.error) || r.status}`;
+  if (r.ok) { S.marks.delete(id); renderTables(); draw(); }
+});
 $("estop-all").addEventListener("click", async () => {
   const r = await api("/api/estop_all", {});
   $("command-status").textContent = r.ok ? `E-STOP sent to ${r.data.robots.length} robots` : `E-STOP ALL: ${(r.data && r.data.error) || r.status}`;
