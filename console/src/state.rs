@@ -225,6 +225,12 @@ pub struct MissionState {
     pub malformed: u64,
 }
 
+/// An `f32` as the `f64` of its shortest decimal form (0.1f32 is 0.1, not
+/// 0.10000000149011612), so exported YAML reads as the sender meant it.
+fn decimal(v: f32) -> f64 {
+    v.to_string().parse().unwrap_or(f64::from(v))
+}
+
 fn mode_name(m: Mode) -> &'static str {
     match m {
         Mode::Idle => "idle",
@@ -548,7 +554,7 @@ impl MissionState {
             MapHeader {
                 version: summary.version.version,
                 digest_hex: summary.version.digest.iter().map(|b| format!("{b:02x}")).collect(),
-                resolution_m: f64::from(summary.resolution_m),
+                resolution_m: decimal(summary.resolution_m),
                 origin_x_m: 0.0,
                 origin_y_m: 0.0,
                 tile_side: usize::from(TILE_CELLS),
@@ -572,7 +578,7 @@ impl MissionState {
         let rev = self.bump();
         if let Err(why) =
             self.global
-                .set_tile(tile.tx, tile.ty, f64::from(tile.resolution_m), cells, rev)
+                .set_tile(tile.tx, tile.ty, decimal(tile.resolution_m), cells, rev)
         {
             self.malformed += 1;
             tracing::debug!(why, "map tile refused");

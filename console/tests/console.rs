@@ -6,6 +6,7 @@
 
 mod browser;
 mod foxglove;
+mod map;
 mod record;
 
 use std::future::Future;
