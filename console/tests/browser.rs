@@ -205,6 +205,44 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         assert!(ttl <= 500_000_000, "ttl {ttl} ns");
     }
 
+    // A global map appears on the canvas, and the export links download it with the
+    // browser's session: a binary PGM and the map_server YAML naming it.
+    within("the map on the page", async {
+        loop {
+            crate::map::publish_map(&robots[0], &rig.mission, 1).await;
+            let stats = client
+                .find(Locator::Css("#map-stats"))
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap();
+            if stats.contains("2/2 tiles") {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    })
+    .await;
+    let fetched = client
+        .execute_async(
+            r#"const done = arguments[arguments.length - 1];
+            const pgm = document.getElementById("export-map-pgm").getAttribute("href");
+            const yaml = document.getElementById("export-map-yaml").getAttribute("href");
+            Promise.all([fetch(pgm).then(r => r.arrayBuffer()), fetch(yaml).then(r => r.text())])
+              .then(([p, y]) => done([Array.from(new Uint8Array(p).slice(0, 3)), new Uint8Array(p).length, y]))
+              .catch(e => done(String(e)));"#,
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_eq!(fetched[0], serde_json::json!([b'P', b'5', b'\n']), "{fetched}");
+    assert!(fetched[1].as_u64().unwrap() > 4 * 64 * 64, "{fetched}");
+    assert!(
+        fetched[2].as_str().unwrap().contains("image: console-browser-map.pgm"),
+        "{fetched}"
+    );
+
     let png = client.screenshot().await.unwrap();
     assert!(png.starts_with(b"\x89PNG"), "a PNG screenshot");
     let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("console-browser.png");

@@ -34,7 +34,7 @@ fn tile_cells() -> Vec<u8> {
     cells
 }
 
-async fn publish_map(session: &zenoh::Session, mission: &meshslam_wire::MissionId, seq: u64) {
+pub(crate) async fn publish_map(session: &zenoh::Session, mission: &meshslam_wire::MissionId, seq: u64) {
     let me = NodeId::Robot(RobotId(1));
     let cells = tile_cells();
     let tiles = [(0, 0), (-1, 1)]
