@@ -102,7 +102,7 @@ pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running
 pub async fn start_replay(
     config: ConsoleConfig,
     options: RunOptions,
-    path: &Path,
+    path: PathBuf,
     speed: f64,
 ) -> Result<Running, ConsoleError> {
     if !(speed.is_finite() && speed >= 0.0) {
@@ -115,8 +115,7 @@ pub async fn start_replay(
         )
         .into());
     }
-    let owned = path.to_owned();
-    let recording = tokio::task::spawn_blocking(move || Recording::read(&owned))
+    let recording = tokio::task::spawn_blocking(move || Recording::read(&path))
         .await
         .map_err(|e| ConsoleError::Task {
             what: "replay reader",
@@ -124,7 +123,7 @@ pub async fn start_replay(
         })??;
     let (first, last) = recording.time_range_ns();
     info!(
-        path = %path.display(),
+        path = %recording.path.display(),
         samples = recording.samples.len(),
         seconds = (last - first) as f64 * 1e-9,
         skipped = recording.skipped_foreign,
@@ -227,7 +226,8 @@ async fn start_with(
                 },
                 done_tx,
             ));
-            (None, None, None, ingest, clock)
+            let state_clock: Arc<dyn Clock> = clock;
+            (None, None, None, ingest, state_clock)
         }
     };
 

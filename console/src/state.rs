@@ -581,7 +581,7 @@ impl MissionState {
                 .set_tile(tile.tx, tile.ty, decimal(tile.resolution_m), cells, rev)
         {
             self.malformed += 1;
-            tracing::debug!(why, "map tile refused");
+            tracing::debug!(%why, "map tile refused");
         }
     }
 

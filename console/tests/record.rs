@@ -214,7 +214,7 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
     config.auth.password_hash = meshslam_console::auth::hash_password(PASSWORD).unwrap();
     let mut replay = within(
         "replay start",
-        start_replay(config.clone(), RunOptions::default(), &path, 0.0),
+        start_replay(config.clone(), RunOptions::default(), path.clone(), 0.0),
     )
     .await
     .unwrap();
@@ -324,7 +324,7 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
     for bad in [&garbage, &truncated, &missing] {
         let err = within(
             "replay of a bad file",
-            start_replay(config.clone(), RunOptions::default(), bad, 0.0),
+            start_replay(config.clone(), RunOptions::default(), bad.clone(), 0.0),
         )
         .await
         .unwrap_err()
