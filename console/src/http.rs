@@ -793,27 +793,9 @@ async fn remove_mark(
         Ok(s) => s.mark(id).cloned(),
         Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
     };
-    let Some(view) = existing else {
+    let Some(mut mark) = existing.and_then(|view| view.to_wire()) else {
         return error(StatusCode::NOT_FOUND, format!("no mark {id}"));
     };
-    let kind = match mark_kind(view.kind) {
-        Ok(k) => k,
-        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, e),
-    };
-    let mark = MapMark {
-        id,
-        kind,
-        x_m: view.x_m,
-        y_m: view.y_m,
-        radius_m: view.radius_m,
-        frame: if view.frame == "map" {
-            Frame::Global
-        } else {
-            Frame::Local
-        },
-        for_robot: view.for_robot.map(RobotId),
-        label: view.label,
-        removed: true,
-    };
+    mark.removed = true;
     publish_mark(&app, mark, &operator).await
 }

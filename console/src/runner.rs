@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use meshslam_agent::clock::{Clock, SystemClock};
 use meshslam_relay::error::{ConfigError, RunError};
 use meshslam_relay::mesh::{MeshMode, open_session};
-use meshslam_wire::{MissionId, NodeId, keys};
+use meshslam_wire::{MapMark, MissionId, NodeId, keys};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use tracing::{info, warn};
@@ -25,6 +25,9 @@ use crate::http::{App, router};
 use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
 use crate::state::MissionState;
+
+/// How often this console's live map marks are published again.
+const MARK_REPUBLISH: Duration = Duration::from_secs(5);
 
 /// What the caller injects.
 #[derive(Debug, Clone)]
@@ -244,6 +247,39 @@ async fn start_with(
         }
     });
 
+    let commands = Arc::new(CommandSender::new(
+        session.clone(),
+        mission.clone(),
+        me,
+        options.clock.clone(),
+    ));
+    // This console's live marks go out again every few seconds, so robots that join (or
+    // come back) later get them too.
+    let republisher = session.as_ref().map(|_| {
+        let state = state.clone();
+        let commands = commands.clone();
+        let me = me.to_string();
+        tokio::spawn(async move {
+            let mut interval = tokio::time::interval(MARK_REPUBLISH);
+            interval.tick().await;
+            loop {
+                interval.tick().await;
+                let marks: Vec<MapMark> = match state.lock() {
+                    Ok(s) => s
+                        .marks()
+                        .filter(|m| m.by == me && !m.removed)
+                        .filter_map(|m| m.to_wire())
+                        .collect(),
+                    Err(_) => return,
+                };
+                for mark in marks {
+                    if let Err(err) = commands.send_mark(&mark).await {
+                        warn!(id = mark.id, %err, "republishing a map mark failed");
+                    }
+                }
+            }
+        })
+    });
     let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
     let app = Arc::new(App {
         auth: Mutex::new(Auth::new(
@@ -251,12 +287,7 @@ async fn start_with(
             config.teleop.max_commands_per_s,
         )),
         state: state.clone(),
-        commands: Arc::new(CommandSender::new(
-            session.clone(),
-            mission.clone(),
-            me,
-            options.clock.clone(),
-        )),
+        commands,
         state_clock,
         teleop: config.teleop,
         update_period: Duration::from_millis(config.ui.update_period_ms),
@@ -283,6 +314,9 @@ async fn start_with(
             })
             .await;
         ticker.abort();
+        if let Some(task) = republisher {
+            task.abort();
+        }
         drop(subscriptions);
         // The ingest task applies what is queued, finishes the recording and returns.
         let ingested = if let Some(stop) = ingest_stop {

@@ -143,6 +143,34 @@ pub struct MarkView {
     changed_rev: u64,
 }
 
+impl MarkView {
+    /// The wire message for this mark (`None` for a kind this build does not know).
+    pub fn to_wire(&self) -> Option<MapMark> {
+        let kind = match self.kind {
+            "goal" => MarkKind::Goal,
+            "dock" => MarkKind::Dock,
+            "home" => MarkKind::Home,
+            "danger_zone" => MarkKind::DangerZone,
+            _ => return None,
+        };
+        Some(MapMark {
+            id: self.id,
+            kind,
+            x_m: self.x_m,
+            y_m: self.y_m,
+            radius_m: self.radius_m,
+            frame: if self.frame == "map" {
+                Frame::Global
+            } else {
+                Frame::Local
+            },
+            for_robot: self.for_robot.map(meshslam_wire::RobotId),
+            label: self.label.clone(),
+            removed: self.removed,
+        })
+    }
+}
+
 pub fn mark_kind_name(kind: MarkKind) -> &'static str {
     match kind {
         MarkKind::Goal => "goal",
