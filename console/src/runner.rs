@@ -396,3 +396,27 @@ async fn replay_task(
     let _ = done.send(());
     Ok(())
 }
+
+/// Runs the console until `shutdown` resolves.
+pub async fn run(
+    config: ConsoleConfig,
+    options: RunOptions,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ConsoleError> {
+    let running = start(config, options).await?;
+    shutdown.await;
+    running.stop().await
+}
+
+/// Replays `path` until `shutdown` resolves (the UI keeps showing the final state).
+pub async fn replay(
+    config: ConsoleConfig,
+    options: RunOptions,
+    path: PathBuf,
+    speed: f64,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ConsoleError> {
+    let running = start_replay(config, options, path, speed).await?;
+    shutdown.await;
+    running.stop().await
+}

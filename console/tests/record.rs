@@ -152,6 +152,7 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
     for s in robots {
         s.close().await.unwrap();
     }
+    let mission = rig.mission.clone();
     rig.stop().await;
 
     // 1. The mcap crate reads it: one channel per key, postcard envelopes that decode.
@@ -168,7 +169,7 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
             .entry(ch.topic.clone())
             .or_insert((0, ch.message_encoding.clone(), schema));
         entry.0 += 1;
-        if ch.topic == keys::robot(&rig.mission, RobotId(1), Topic::Pose) {
+        if ch.topic == keys::robot(&mission, RobotId(1), Topic::Pose) {
             let env = decode::<PoseEstimate>(&message.data).unwrap();
             assert_eq!(env.sender, NodeId::Robot(RobotId(1)));
             poses_decoded += 1;
@@ -184,7 +185,7 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
             (Topic::Status, "meshslam.wire.Status"),
             (Topic::Pose, "meshslam.wire.PoseEstimate"),
         ] {
-            let key = keys::robot(&rig.mission, RobotId(id), topic);
+            let key = keys::robot(&mission, RobotId(id), topic);
             let (n, encoding, name) = per_topic.get(&key).unwrap_or_else(|| panic!("{key}"));
             assert!(*n >= 1, "{key}");
             assert_eq!(encoding, MESSAGE_ENCODING);
