@@ -40,10 +40,10 @@ impl ConsoleError {
     pub fn exit_code(&self) -> u8 {
         match self {
             ConsoleError::Run(err) => err.exit_code(),
-            ConsoleError::Replay { .. } | ConsoleError::Foxglove { .. } | ConsoleError::Record { .. } => 2,
-            ConsoleError::Http { .. } | ConsoleError::Task { .. } => {
-                1
-            }
+            ConsoleError::Replay { .. }
+            | ConsoleError::Foxglove { .. }
+            | ConsoleError::Record { .. } => 2,
+            ConsoleError::Http { .. } | ConsoleError::Task { .. } => 1,
         }
     }
 }

@@ -13,8 +13,7 @@ use serde_json::{Value, json};
 use crate::state::{Alert, LinkView, MapView, MissionState, OoiView};
 
 /// The CSV header of [`oois_csv`].
-pub const OOI_CSV_HEADER: &str =
-    "robot,id,kind,status,x_m,y_m,cov_xx_m2,cov_xy_m2,cov_yy_m2,confidence,frame,first_seen_ns,note";
+pub const OOI_CSV_HEADER: &str = "robot,id,kind,status,x_m,y_m,cov_xx_m2,cov_xy_m2,cov_yy_m2,confidence,frame,first_seen_ns,note";
 
 /// One CSV field, quoted when it holds a comma, quote, or line break (RFC 4180).
 fn csv_field(text: &str) -> String {

@@ -178,8 +178,8 @@ impl Bridge {
                     .map(|(_, r)| r.map_or(f64::INFINITY, f64::from))
                     .collect();
                 let start = f64::from(scan.angle_min_rad);
-                let end = start
-                    + f64::from(scan.angle_increment_rad) * (ranges.len().max(1) - 1) as f64;
+                let end =
+                    start + f64::from(scan.angle_increment_rad) * (ranges.len().max(1) - 1) as f64;
                 let msg = LaserScan {
                     timestamp: Some(timestamp(*stamp_ns)),
                     frame_id: base_frame(*robot),

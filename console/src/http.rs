@@ -731,7 +731,11 @@ async fn add_mark(
         Ok(k) => k,
         Err(e) => return error(StatusCode::BAD_REQUEST, e),
     };
-    let radius_m = body.radius_m.unwrap_or(if kind == MarkKind::DangerZone { 1.0 } else { 0.0 });
+    let radius_m = body.radius_m.unwrap_or(if kind == MarkKind::DangerZone {
+        1.0
+    } else {
+        0.0
+    });
     if !(body.x_m.is_finite() && body.y_m.is_finite()) {
         return error(StatusCode::BAD_REQUEST, "x_m and y_m must be finite");
     }
@@ -787,7 +791,10 @@ async fn remove_mark(
         Err(r) => return r,
     };
     let Ok(id) = id.parse::<u32>() else {
-        return error(StatusCode::BAD_REQUEST, format!("mark id {id:?} is not a number"));
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!("mark id {id:?} is not a number"),
+        );
     };
     let existing = match app.state.lock() {
         Ok(s) => s.mark(id).cloned(),

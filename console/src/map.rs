@@ -208,7 +208,11 @@ impl GlobalMap {
             .map(|(&(tx, ty), t)| {
                 let mut pixels = Vec::with_capacity(side * side);
                 for row in (0..side).rev() {
-                    pixels.extend(t.cells[row * side..(row + 1) * side].iter().map(|&c| pixel(c)));
+                    pixels.extend(
+                        t.cells[row * side..(row + 1) * side]
+                            .iter()
+                            .map(|&c| pixel(c)),
+                    );
                 }
                 TileView {
                     tx,
@@ -241,8 +245,10 @@ impl GlobalMap {
             ty1 = ty1.max(ty);
         }
         let side = self.side;
-        let tiles_x = usize::try_from(i64::from(tx1) - i64::from(tx0) + 1).map_err(|e| e.to_string())?;
-        let tiles_y = usize::try_from(i64::from(ty1) - i64::from(ty0) + 1).map_err(|e| e.to_string())?;
+        let tiles_x =
+            usize::try_from(i64::from(tx1) - i64::from(tx0) + 1).map_err(|e| e.to_string())?;
+        let tiles_y =
+            usize::try_from(i64::from(ty1) - i64::from(ty0) + 1).map_err(|e| e.to_string())?;
         let (width, height) = (tiles_x * side, tiles_y * side);
         if width.saturating_mul(height) > MAX_EXPORT_CELLS {
             return Err(format!(
@@ -350,12 +356,16 @@ mod tests {
     fn tiles_make_one_map_server_image_with_rows_flipped() {
         let mut m = GlobalMap::new(2);
         // Tile (0,0): bottom row occupied, free; top row unknown, 50 %. Before the summary.
-        m.set_tile(0, 0, 0.5, vec![90, 10, CELL_UNKNOWN, 50], 1).unwrap();
+        m.set_tile(0, 0, 0.5, vec![90, 10, CELL_UNKNOWN, 50], 1)
+            .unwrap();
         assert_eq!(m.raster().unwrap(), None, "no summary yet");
         m.set_header(header(), 2);
         // Tile (1,1): all free.
         m.set_tile(1, 1, 0.5, vec![0; 4], 3).unwrap();
-        assert!(m.set_tile(2, 2, 0.5, vec![0; 3], 4).is_err(), "wrong cell count");
+        assert!(
+            m.set_tile(2, 2, 0.5, vec![0; 3], 4).is_err(),
+            "wrong cell count"
+        );
         let r = m.raster().unwrap().unwrap();
         assert_eq!((r.width, r.height), (4, 4));
         assert_eq!((r.origin_x_m, r.origin_y_m), (-1.0, -2.0));
@@ -378,7 +388,11 @@ mod tests {
         assert_eq!(changed.len(), 1);
         assert_eq!((changed[0].tx, changed[0].ty), (1, 1));
         let early = m.tiles_since(1);
-        assert_eq!(early.len(), 2, "the tile from before the summary is sent with it");
+        assert_eq!(
+            early.len(),
+            2,
+            "the tile from before the summary is sent with it"
+        );
         // A version that no longer lists (1, 1) drops it; a new resolution drops the rest.
         m.set_header(
             MapHeader {

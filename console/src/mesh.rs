@@ -12,9 +12,9 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality,
-    MAX_MESSAGE_BYTES, MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate,
-    RelayTelemetry, RobotId, Status, decode, encode,
+    Command, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES,
+    MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId,
+    Status, decode, encode,
 };
 use tokio::sync::mpsc;
 use tracing::{trace, warn};
@@ -129,17 +129,40 @@ fn robot_sender<P: Message>(env: &Envelope<P>, robot: RobotId) -> Result<(), Str
 /// One inbound sample, decoded and checked (sender matches the key).
 #[derive(Debug, Clone)]
 pub(crate) enum Decoded {
-    Alive { node: NodeId, alive: bool },
-    Status { robot: u16, status: Status },
-    Pose { robot: u16, stamp_ns: u64, pose: PoseEstimate },
-    Scan { robot: u16, stamp_ns: u64, scan: LaserScan },
+    Alive {
+        node: NodeId,
+        alive: bool,
+    },
+    Status {
+        robot: u16,
+        status: Status,
+    },
+    Pose {
+        robot: u16,
+        stamp_ns: u64,
+        pose: PoseEstimate,
+    },
+    Scan {
+        robot: u16,
+        stamp_ns: u64,
+        scan: LaserScan,
+    },
     Link(LinkQuality),
-    Relay { relay: u16, telemetry: RelayTelemetry },
+    Relay {
+        relay: u16,
+        telemetry: RelayTelemetry,
+    },
     Ooi(ObjectOfInterest),
     MapSummary(GlobalMapSummary),
     /// A tile with its cells inflated and checked against its hash.
-    MapTile { tile: GlobalMapTile, cells: Vec<u8> },
-    Mark { sender: NodeId, mark: MapMark },
+    MapTile {
+        tile: GlobalMapTile,
+        cells: Vec<u8>,
+    },
+    Mark {
+        sender: NodeId,
+        mark: MapMark,
+    },
 }
 
 /// Decodes one sample with the wire crate's strict decoder. Errors are the reason it was
@@ -217,7 +240,10 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
             ParsedKey::GlobalMapTile { tx, ty, .. } => {
                 let env = decode::<GlobalMapTile>(bytes).map_err(|e| e.to_string())?;
                 if !matches!(env.sender, NodeId::Robot(_)) {
-                    return Err(format!("sender {} of a map tile is not a robot", env.sender));
+                    return Err(format!(
+                        "sender {} of a map tile is not a robot",
+                        env.sender
+                    ));
                 }
                 if (env.payload.tx, env.payload.ty) != (tx, ty) {
                     return Err("the tile's place is not the key's".to_owned());
@@ -415,9 +441,7 @@ impl CommandSender {
     /// Publishes a map mark (reliably: robots must get it).
     pub async fn send_mark(&self, mark: &MapMark) -> Result<(), String> {
         let Some(session) = &self.session else {
-            return Err(
-                "this console is replaying a recording and is not on the mesh".to_owned(),
-            );
+            return Err("this console is replaying a recording and is not on the mesh".to_owned());
         };
         let envelope = Envelope::new(
             self.me,
@@ -465,9 +489,7 @@ impl CommandSender {
             Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
         };
         let Some(session) = &self.session else {
-            return Err(
-                "this console is replaying a recording and is not on the mesh".to_owned(),
-            );
+            return Err("this console is replaying a recording and is not on the mesh".to_owned());
         };
         session
             .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)

@@ -46,7 +46,8 @@ const QUEUE: usize = 4096;
 /// Target uncompressed chunk size: small, so a crash loses little.
 const CHUNK_BYTES: u64 = 256 * 1024;
 
-const ALIVE_SCHEMA: &str = r#"{"type":"object","properties":{"alive":{"type":"boolean"}},"required":["alive"]}"#;
+const ALIVE_SCHEMA: &str =
+    r#"{"type":"object","properties":{"alive":{"type":"boolean"}},"required":["alive"]}"#;
 
 #[derive(Debug, Serialize, Deserialize)]
 struct AliveJson {
@@ -273,7 +274,9 @@ impl Recording {
                 },
                 "json" if keys::parse_alive(&key).is_ok() => {
                     let alive: AliveJson = serde_json::from_slice(&message.data).map_err(|e| {
-                        replay_error(format!("liveliness message on {key} is not {{\"alive\": bool}}: {e}"))
+                        replay_error(format!(
+                            "liveliness message on {key} is not {{\"alive\": bool}}: {e}"
+                        ))
                     })?;
                     Inbound::Alive {
                         key,

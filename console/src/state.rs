@@ -10,9 +10,8 @@ use std::collections::{BTreeMap, VecDeque};
 
 use meshslam_wire::msg::map::TILE_CELLS;
 use meshslam_wire::{
-    Frame, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MapMark, MapVersion,
-    MarkKind, Mode, NodeId, ObjectOfInterest, OoiStatus, PoseEstimate, RelayTelemetry,
-    RobotRole, Status,
+    Frame, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MapMark, MapVersion, MarkKind,
+    Mode, NodeId, ObjectOfInterest, OoiStatus, PoseEstimate, RelayTelemetry, RobotRole, Status,
 };
 use serde::Serialize;
 
@@ -581,7 +580,12 @@ impl MissionState {
         self.global.set_header(
             MapHeader {
                 version: summary.version.version,
-                digest_hex: summary.version.digest.iter().map(|b| format!("{b:02x}")).collect(),
+                digest_hex: summary
+                    .version
+                    .digest
+                    .iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect(),
                 resolution_m: decimal(summary.resolution_m),
                 origin_x_m: 0.0,
                 origin_y_m: 0.0,
@@ -592,10 +596,9 @@ impl MissionState {
             },
             rev,
         );
-        if self
-            .map
-            .is_none_or(|m| m.version < summary.version.version || m.digest != summary.version.digest)
-        {
+        if self.map.is_none_or(|m| {
+            m.version < summary.version.version || m.digest != summary.version.digest
+        }) {
             self.map = Some(summary.version);
             self.map_rev = rev;
         }

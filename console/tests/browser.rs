@@ -236,10 +236,17 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         )
         .await
         .unwrap();
-    assert_eq!(fetched[0], serde_json::json!([b'P', b'5', b'\n']), "{fetched}");
+    assert_eq!(
+        fetched[0],
+        serde_json::json!([b'P', b'5', b'\n']),
+        "{fetched}"
+    );
     assert!(fetched[1].as_u64().unwrap() > 4 * 64 * 64, "{fetched}");
     assert!(
-        fetched[2].as_str().unwrap().contains("image: console-browser-map.pgm"),
+        fetched[2]
+            .as_str()
+            .unwrap()
+            .contains("image: console-browser-map.pgm"),
         "{fetched}"
     );
 

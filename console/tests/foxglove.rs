@@ -22,7 +22,10 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
         c.foxglove_listen = "127.0.0.1:0".to_owned();
     })
     .await;
-    let addr = rig.console().foxglove_addr.expect("the foxglove server is on");
+    let addr = rig
+        .console()
+        .foxglove_addr
+        .expect("the foxglove server is on");
     let robot = rig.robot_session(4).await;
     let ranges: Vec<f32> = (0..181).map(|i| 1.0 + i as f32 * 0.01).collect();
     let scan = LaserScan::from_ranges_m(
@@ -42,7 +45,8 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
             for seq in 1u64.. {
                 tick.tick().await;
                 publish_robot(&robot, &mission, 4, seq).await;
-                let env = Envelope::new(NodeId::Robot(RobotId(4)), seq, 1_500_000_000, scan.clone());
+                let env =
+                    Envelope::new(NodeId::Robot(RobotId(4)), seq, 1_500_000_000, scan.clone());
                 robot
                     .put(
                         keys::robot(&mission, RobotId(4), Topic::Scan),
@@ -59,9 +63,12 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
         "sec-websocket-protocol",
         HeaderValue::from_static("foxglove.sdk.v1"),
     );
-    let (mut ws, response) = within("websocket connect", tokio_tungstenite::connect_async(request))
-        .await
-        .unwrap();
+    let (mut ws, response) = within(
+        "websocket connect",
+        tokio_tungstenite::connect_async(request),
+    )
+    .await
+    .unwrap();
     assert_eq!(
         response.headers()["sec-websocket-protocol"],
         "foxglove.sdk.v1"
@@ -73,7 +80,9 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
         let mut scan = None;
         loop {
             if let Some(scan) = &scan
-                && ["/tf", "/robot4/pose"].iter().all(|w| topics.iter().any(|t| t == w))
+                && ["/tf", "/robot4/pose"]
+                    .iter()
+                    .all(|w| topics.iter().any(|t| t == w))
             {
                 return (Clone::clone(scan), topics);
             }
@@ -93,7 +102,9 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
                                         "op": "subscribe",
                                         "subscriptions": [{"id": 1, "channelId": ch["id"]}],
                                     });
-                                    ws.send(Message::Text(sub.to_string().into())).await.unwrap();
+                                    ws.send(Message::Text(sub.to_string().into()))
+                                        .await
+                                        .unwrap();
                                     subscribed = true;
                                 }
                                 topics.push(topic);
@@ -127,7 +138,10 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
     let stamp = received.timestamp.unwrap();
     assert_eq!((stamp.sec(), stamp.nsec()), (1, 500_000_000));
     for want in ["/tf", "/robot4/pose"] {
-        assert!(topics.iter().any(|t| t == want), "{want} advertised: {topics:?}");
+        assert!(
+            topics.iter().any(|t| t == want),
+            "{want} advertised: {topics:?}"
+        );
     }
     ws.close(None).await.unwrap();
     publisher.abort();

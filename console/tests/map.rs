@@ -34,7 +34,11 @@ fn tile_cells() -> Vec<u8> {
     cells
 }
 
-pub(crate) async fn publish_map(session: &zenoh::Session, mission: &meshslam_wire::MissionId, seq: u64) {
+pub(crate) async fn publish_map(
+    session: &zenoh::Session,
+    mission: &meshslam_wire::MissionId,
+    seq: u64,
+) {
     let me = NodeId::Robot(RobotId(1));
     let cells = tile_cells();
     let tiles = [(0, 0), (-1, 1)]
@@ -90,7 +94,13 @@ async fn the_global_map_is_shown_and_exported_and_marks_reach_the_robots() {
         loop {
             seq += 1;
             publish_map(&robot, &rig.mission, seq).await;
-            let tiles = rig.console().state.lock().unwrap().global_map().tile_count();
+            let tiles = rig
+                .console()
+                .state
+                .lock()
+                .unwrap()
+                .global_map()
+                .tile_count();
             if tiles == 2 {
                 return;
             }
@@ -107,10 +117,19 @@ async fn the_global_map_is_shown_and_exported_and_marks_reach_the_robots() {
 
     // PGM + YAML: tiles (-1, 1) and (0, 0) make a 128 x 128 image whose origin is the
     // lower-left corner of tile (-1, 0) (which is all unknown).
-    let pgm = get("/api/export/map.pgm").await.unwrap().bytes().await.unwrap();
+    let pgm = get("/api/export/map.pgm")
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
     assert!(pgm.starts_with(b"P5\n"), "binary PGM");
     let text = String::from_utf8_lossy(&pgm[..64]).to_string();
-    let dims: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).take(3).collect();
+    let dims: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .take(3)
+        .collect();
     assert_eq!(dims[1], format!("{} {}", 2 * SIDE, 2 * SIDE), "{text}");
     assert_eq!(dims[2], "255");
     let pixels = &pgm[pgm.len() - 4 * SIDE * SIDE..];
@@ -121,12 +140,22 @@ async fn the_global_map_is_shown_and_exported_and_marks_reach_the_robots() {
     assert_eq!(px(SIDE, 2 * SIDE - 2), 254, "free above the wall");
     assert_eq!(px(0, 2 * SIDE - 1), 205, "tile (-1, 0) is not in the map");
     assert_eq!(px(0, SIDE - 1), 0, "tile (-1, 1)'s wall row");
-    let yaml = get("/api/export/map.yaml").await.unwrap().text().await.unwrap();
+    let yaml = get("/api/export/map.yaml")
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(yaml.contains("image: console-map-map.pgm\n"), "{yaml}");
     assert!(yaml.contains("resolution: 0.1\n"), "{yaml}");
     assert!(yaml.contains("origin: [-6.4, 0, 0.0]"), "{yaml}");
     assert!(yaml.contains("occupied_thresh: 0.65") && yaml.contains("free_thresh: 0.196"));
-    let png = get("/api/export/map.png").await.unwrap().bytes().await.unwrap();
+    let png = get("/api/export/map.png")
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
     assert!(png.starts_with(&[0x89, b'P', b'N', b'G']));
 
     // Marks: login + CSRF, published on mark/<id>, received by a robot.
@@ -166,9 +195,12 @@ async fn the_global_map_is_shown_and_exported_and_marks_reach_the_robots() {
             .json(&body)
             .send()
     };
-    let r = post("/api/marks".to_owned(), serde_json::json!({"kind": "lava", "x_m": 0, "y_m": 0}))
-        .await
-        .unwrap();
+    let r = post(
+        "/api/marks".to_owned(),
+        serde_json::json!({"kind": "lava", "x_m": 0, "y_m": 0}),
+    )
+    .await
+    .unwrap();
     assert_eq!(r.status(), StatusCode::BAD_REQUEST);
     assert!(r.text().await.unwrap().contains("lava"));
     // The robot's subscription may take a moment to reach the relay: place until it hears.
@@ -192,7 +224,10 @@ async fn the_global_map_is_shown_and_exported_and_marks_reach_the_robots() {
     );
     assert_eq!(m.label, "gas");
     assert_eq!(placed["kind"], "danger_zone");
-    assert_eq!(placed["frame"], "map", "a global map exists, so marks are in its frame");
+    assert_eq!(
+        placed["frame"], "map",
+        "a global map exists, so marks are in its frame"
+    );
     while rx.try_recv().is_ok() {}
     let id = m.id;
     let r = post(format!("/api/marks/{id}/remove"), serde_json::json!({}))

@@ -113,7 +113,10 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
             let bytes = encode(&Envelope::new(NodeId::Robot(RobotId(2)), seq, 5, ooi())).unwrap();
             robots[1].put(&ooi_key, bytes).await.unwrap();
             // Garbage on a pose key: rejected by the decoder, but recorded as received.
-            robots[2].put(&bad_key, vec![0xff, 0x00, 0x13]).await.unwrap();
+            robots[2]
+                .put(&bad_key, vec![0xff, 0x00, 0x13])
+                .await
+                .unwrap();
             let done = {
                 let state = rig.console().state.lock().unwrap();
                 let ids = state.robot_ids();
@@ -157,17 +160,24 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
 
     // 1. The mcap crate reads it: one channel per key, postcard envelopes that decode.
     let bytes = std::fs::read(&path).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
     let stats = summary.stats.as_ref().expect("statistics");
     let mut per_topic: BTreeMap<String, (u64, String, String)> = BTreeMap::new();
     let mut poses_decoded = 0;
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let message = message.unwrap();
         let ch = &message.channel;
-        let schema = ch.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-        let entry = per_topic
-            .entry(ch.topic.clone())
-            .or_insert((0, ch.message_encoding.clone(), schema));
+        let schema = ch
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        let entry =
+            per_topic
+                .entry(ch.topic.clone())
+                .or_insert((0, ch.message_encoding.clone(), schema));
         entry.0 += 1;
         if ch.topic == keys::robot(&mission, RobotId(1), Topic::Pose) {
             let env = decode::<PoseEstimate>(&message.data).unwrap();
@@ -179,7 +189,10 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
         per_topic.values().map(|v| v.0).sum::<u64>(),
         stats.message_count
     );
-    assert!(poses_decoded >= last_seq as usize - 1, "{poses_decoded} poses");
+    assert!(
+        poses_decoded >= last_seq as usize - 1,
+        "{poses_decoded} poses"
+    );
     for id in 1..=3u16 {
         for (topic, schema) in [
             (Topic::Status, "meshslam.wire.Status"),
@@ -198,12 +211,23 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
         .values()
         .map(|s| s.encoding.as_str())
         .collect();
-    assert!(schemas.iter().all(|e| *e == SCHEMA_ENCODING || *e == "jsonschema"));
+    assert!(
+        schemas
+            .iter()
+            .all(|e| *e == SCHEMA_ENCODING || *e == "jsonschema")
+    );
 
     // 2. A standard reader (the Python `mcap` package) reads the same channels and counts.
     if let Some(py) = python_read(&path) {
-        assert_eq!(py, per_topic, "the Python reader and the mcap crate disagree");
-        eprintln!("python mcap reader: {} channels, {} messages", py.len(), stats.message_count);
+        assert_eq!(
+            py, per_topic,
+            "the Python reader and the mcap crate disagree"
+        );
+        eprintln!(
+            "python mcap reader: {} channels, {} messages",
+            py.len(),
+            stats.message_count
+        );
     }
 
     // 3. Replay it into a console that is not on the mesh, as fast as possible.
@@ -231,8 +255,14 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
             .collect();
         assert_eq!(ys, live_final, "the replay ends where the live mission did");
         assert_eq!(state.master(), Some(1));
-        assert!(state.malformed > 0, "the garbage sample is replayed and rejected too");
-        assert!(state.robots().all(|r| !r.lost), "the end of a replay is not 'all lost'");
+        assert!(
+            state.malformed > 0,
+            "the garbage sample is replayed and rejected too"
+        );
+        assert!(
+            state.robots().all(|r| !r.lost),
+            "the end of a replay is not 'all lost'"
+        );
     }
     let http = reqwest::Client::new();
     let base = format!("http://{}", replay.http_addr);
@@ -247,7 +277,10 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
         .await
         .unwrap();
     assert!(
-        session["replay_of"].as_str().unwrap().ends_with("mission.mcap"),
+        session["replay_of"]
+            .as_str()
+            .unwrap()
+            .ends_with("mission.mcap"),
         "{session}"
     );
     // Commands are refused: a replay is not on the mesh.
@@ -272,14 +305,25 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
         .send()
         .await
         .unwrap();
-    assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "exports need a viewer");
+    assert_eq!(
+        r.status(),
+        StatusCode::UNAUTHORIZED,
+        "exports need a viewer"
+    );
     let r = get("/api/export/objects.csv").await.unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/csv"));
-    assert!(r.headers()["content-disposition"]
-        .to_str()
-        .unwrap()
-        .contains("console-rec-objects.csv"));
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/csv")
+    );
+    assert!(
+        r.headers()["content-disposition"]
+            .to_str()
+            .unwrap()
+            .contains("console-rec-objects.csv")
+    );
     let csv = r.text().await.unwrap();
     let lines: Vec<&str> = csv.split("\r\n").filter(|l| !l.is_empty()).collect();
     assert_eq!(lines[0], meshslam_console::export::OOI_CSV_HEADER);
@@ -297,7 +341,10 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
     assert_eq!(geo["type"], "FeatureCollection");
     let f = &geo["features"][0];
     assert_eq!(f["geometry"]["type"], "Point");
-    assert_eq!(f["geometry"]["coordinates"], serde_json::json!([3.5, -1.25]));
+    assert_eq!(
+        f["geometry"]["coordinates"],
+        serde_json::json!([3.5, -1.25])
+    );
     assert_eq!(f["properties"]["frame"], "map");
     assert_eq!(f["properties"]["status"], "confirmed");
     let report: serde_json::Value = get("/api/export/report.json")
@@ -310,7 +357,12 @@ async fn a_recording_is_standard_mcap_and_replays_into_the_console() {
     assert_eq!(report["robots"].as_array().unwrap().len(), 3);
     assert_eq!(report["objects"]["confirmed"], 1);
     assert_eq!(report["master"], 1);
-    assert!(report["replay_of"].as_str().unwrap().ends_with("mission.mcap"));
+    assert!(
+        report["replay_of"]
+            .as_str()
+            .unwrap()
+            .ends_with("mission.mcap")
+    );
     // Robot 1 drove along y at 0.2 m per round: the report's distance says so.
     let d = report["robots"][0]["distance_m"].as_f64().unwrap();
     assert!(d > 0.0 && d <= last_seq as f64 * 0.2 + 1e-3, "{d}");
