@@ -81,7 +81,10 @@ fn record_error(path: &Path, err: impl std::fmt::Display) -> ConsoleError {
 impl Recorder {
     /// Creates `path` (truncating it) and starts the writer thread. `metadata` goes into
     /// the file's `meshslam` metadata record (mission, console id, ...).
-    pub fn create(path: &Path, metadata: BTreeMap<String, String>) -> Result<Self, ConsoleError> {
+    pub fn create(
+        path: &Path,
+        mut metadata: BTreeMap<String, String>,
+    ) -> Result<Self, ConsoleError> {
         let file = File::create(path).map_err(|e| record_error(path, e))?;
         let options = mcap::WriteOptions::new()
             .compression(None)
@@ -90,7 +93,6 @@ impl Recorder {
         let mut writer = options
             .create(BufWriter::new(file))
             .map_err(|e| record_error(path, e))?;
-        let mut metadata = metadata;
         metadata.insert("wire_protocol".to_owned(), PROTOCOL_VERSION.to_string());
         writer
             .write_metadata(&mcap::records::Metadata {

@@ -94,6 +94,16 @@ enum Source {
     Replay { recording: Recording, speed: f64 },
 }
 
+/// What feeds the state: the mesh session and its ingest task, or a replay task.
+struct Feed {
+    session: Option<zenoh::Session>,
+    token: Option<zenoh::liveliness::LivelinessToken>,
+    subscriptions: Option<mesh::Subscriptions>,
+    ingest: JoinHandle<Result<(), ConsoleError>>,
+    /// The clock the state's times are in.
+    state_clock: Arc<dyn Clock>,
+}
+
 /// Joins the mesh, binds the web UI and runs in the background until [`Running::stop`].
 pub async fn start(config: ConsoleConfig, options: RunOptions) -> Result<Running, ConsoleError> {
     start_with(config, options, Source::Mesh).await
@@ -164,13 +174,13 @@ async fn start_with(
     let mut replay_done = None;
     let mut ingest_stop: Option<oneshot::Sender<()>> = None;
     let replay_of: Option<String>;
-    let (session, token, subscriptions, ingest, state_clock): (
-        Option<zenoh::Session>,
-        Option<zenoh::liveliness::LivelinessToken>,
-        Option<mesh::Subscriptions>,
-        JoinHandle<Result<(), ConsoleError>>,
-        Arc<dyn Clock>,
-    ) = match source {
+    let Feed {
+        session,
+        token,
+        subscriptions,
+        ingest,
+        state_clock,
+    } = match source {
         Source::Mesh => {
             replay_of = None;
             let recorder = if config.record.is_empty() {
@@ -204,13 +214,13 @@ async fn start_with(
                 },
                 stop_rx,
             ));
-            (
-                Some(session),
-                Some(token),
-                Some(subscriptions),
+            Feed {
+                session: Some(session),
+                token: Some(token),
+                subscriptions: Some(subscriptions),
                 ingest,
-                options.clock.clone(),
-            )
+                state_clock: options.clock.clone(),
+            }
         }
         Source::Replay { recording, speed } => {
             replay_of = Some(recording.path.display().to_string());
@@ -229,8 +239,13 @@ async fn start_with(
                 },
                 done_tx,
             ));
-            let state_clock: Arc<dyn Clock> = clock;
-            (None, None, None, ingest, state_clock)
+            Feed {
+                session: None,
+                token: None,
+                subscriptions: None,
+                ingest,
+                state_clock: clock,
+            }
         }
     };
 
