@@ -12,6 +12,12 @@
 //! | POST `/api/robots/{id}/teleop` `{v_mps, omega_radps}` | operator + CSRF | twist with expiry |
 //! | POST `/api/robots/{id}/mission` `{command, x_m?, y_m?}` | operator + CSRF | explore, pause, return_home, go_to, estop, clear_estop |
 //! | POST `/api/estop_all` | operator + CSRF | e-stop every robot seen |
+//! | GET `/api/export/objects.csv` | view | objects of interest, CSV (map-frame metres) |
+//! | GET `/api/export/objects.geojson` | view | objects of interest, GeoJSON (map-frame metres) |
+//! | GET `/api/export/report.json` | view | the mission report |
+//! | GET `/api/export/map.pgm`, `map.yaml`, `map.png` | view | the global map (ROS map_server, PNG) |
+//! | POST `/api/marks` `{kind, x_m, y_m, radius_m?, label?, for_robot?}` | operator + CSRF | place a map mark |
+//! | POST `/api/marks/{id}/remove` | operator + CSRF | take a mark off the map |
 //!
 //! "view" is a session, or nothing when `auth.read_only_view` is set.
 
@@ -28,12 +34,15 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use futures_util::Stream;
-use meshslam_wire::{Command, MissionCommand, RobotId};
+use meshslam_wire::{Command, Frame, MapMark, MarkKind, MissionCommand, NodeId, RobotId};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
+use meshslam_agent::clock::Clock;
+
 use crate::auth::{AccessError, Auth, CSRF_HEADER, LoginError, SESSION_COOKIE};
 use crate::config::ConsoleTeleopConfig;
+use crate::export;
 use crate::mesh::CommandSender;
 use crate::state::{Cursor, MissionState};
 use crate::web;
@@ -47,8 +56,18 @@ pub struct App {
     pub auth: Mutex<Auth>,
     pub state: Arc<Mutex<MissionState>>,
     pub commands: Arc<CommandSender>,
+    /// The clock the state's times are in (the recorded time when replaying).
+    pub state_clock: Arc<dyn Clock>,
     pub teleop: ConsoleTeleopConfig,
     pub update_period: Duration,
+    /// The recording being replayed (`None`: live on the mesh).
+    pub replay_of: Option<String>,
+    pub mission: String,
+    /// Becomes `true` when the console stops: open event streams end, so the server's
+    /// graceful shutdown does not wait for browsers to go away.
+    pub shutdown: tokio::sync::watch::Receiver<bool>,
+    /// Numbers this console's marks: `console_id << 20 | n`.
+    pub mark_seq: std::sync::atomic::AtomicU32,
 }
 
 /// The console's router.
@@ -65,6 +84,14 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/robots/{id}/teleop", post(teleop))
         .route("/api/robots/{id}/mission", post(mission))
         .route("/api/estop_all", post(estop_all))
+        .route("/api/export/objects.csv", get(export_oois_csv))
+        .route("/api/export/objects.geojson", get(export_oois_geojson))
+        .route("/api/export/report.json", get(export_report))
+        .route("/api/export/map.pgm", get(export_map_pgm))
+        .route("/api/export/map.yaml", get(export_map_yaml))
+        .route("/api/export/map.png", get(export_map_png))
+        .route("/api/marks", post(add_mark))
+        .route("/api/marks/{id}/remove", post(remove_mark))
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .with_state(app)
 }
@@ -173,6 +200,8 @@ struct SessionInfo {
     operator: Option<String>,
     csrf_token: Option<String>,
     read_only_view: bool,
+    /// The recording being replayed (commands are refused), or null when live.
+    replay_of: Option<String>,
 }
 
 async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
@@ -187,12 +216,14 @@ async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Respon
             operator: Some(s.operator.clone()),
             csrf_token: Some(s.csrf_token.clone()),
             read_only_view,
+            replay_of: app.replay_of.clone(),
         },
         Err(_) => SessionInfo {
             logged_in: false,
             operator: None,
             csrf_token: None,
             read_only_view,
+            replay_of: app.replay_of.clone(),
         },
     };
     Json(info).into_response()
@@ -274,7 +305,7 @@ async fn snapshot(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
     if let Err(response) = may_view(&app, &headers) {
         return response;
     }
-    let now = now_ns(&app);
+    let now = app.state_clock.now_ns();
     let Ok(state) = app.state.lock() else {
         return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned");
     };
@@ -294,12 +325,20 @@ async fn events(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
 fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> {
     let mut interval = tokio::time::interval(app.update_period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let shutdown = app.shutdown.clone();
     futures_util::stream::unfold(
-        (app, Cursor::default(), interval),
-        |(app, mut cursor, mut interval)| async move {
+        (app, Cursor::default(), interval, shutdown),
+        |(app, mut cursor, mut interval, mut shutdown)| async move {
             loop {
-                interval.tick().await;
-                let now = now_ns(&app);
+                if *shutdown.borrow() {
+                    return None;
+                }
+                tokio::select! {
+                    _ = interval.tick() => {}
+                    // A closed sender also means the console is going away.
+                    _ = shutdown.changed() => return None,
+                }
+                let now = app.state_clock.now_ns();
                 let json = {
                     let Ok(state) = app.state.lock() else {
                         return None;
@@ -313,7 +352,7 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
                     Ok(data) => {
                         return Some((
                             Ok(Event::default().event("delta").data(data)),
-                            (app, cursor, interval),
+                            (app, cursor, interval, shutdown),
                         ));
                     }
                     Err(err) => {
@@ -360,6 +399,7 @@ async fn send(
             })
             .into_response()
         }
+        Err(err) if app.replay_of.is_some() => error(StatusCode::CONFLICT, err),
         Err(err) => error(StatusCode::BAD_GATEWAY, err),
     }
 }
@@ -492,4 +532,277 @@ async fn estop_all(State(app): State<Arc<App>>, headers: HeaderMap) -> Response 
         StatusCode::BAD_GATEWAY
     };
     (status, Json(EStopAll { robots, failed })).into_response()
+}
+
+/// A download: `body` with its content type and a `Content-Disposition` file name.
+fn download(body: String, content_type: &'static str, file_name: &str) -> Response {
+    let disposition = format!("attachment; filename=\"{file_name}\"");
+    let mut response = (
+        [
+            (header::CONTENT_TYPE, content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response();
+    if let Ok(value) = HeaderValue::from_str(&disposition) {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_DISPOSITION, value);
+    }
+    response
+}
+
+/// Runs `f` on the state for a viewer.
+fn with_state<T>(
+    app: &App,
+    headers: &HeaderMap,
+    f: impl FnOnce(&MissionState) -> T,
+) -> Result<T, Response> {
+    may_view(app, headers)?;
+    let state = app
+        .state
+        .lock()
+        .map_err(|_| error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"))?;
+    Ok(f(&state))
+}
+
+async fn export_oois_csv(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match with_state(&app, &headers, export::oois_csv) {
+        Ok(csv) => download(
+            csv,
+            "text/csv; charset=utf-8",
+            &format!("{}-objects.csv", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_oois_geojson(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match with_state(&app, &headers, export::oois_geojson) {
+        Ok(json) => download(
+            json.to_string(),
+            "application/geo+json",
+            &format!("{}-objects.geojson", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_report(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    let now = app.state_clock.now_ns();
+    let report = with_state(&app, &headers, |s| {
+        serde_json::to_string_pretty(&export::mission_report(
+            s,
+            &app.mission,
+            now,
+            app.replay_of.clone(),
+        ))
+    });
+    match report {
+        Ok(Ok(json)) => download(
+            json,
+            "application/json",
+            &format!("{}-report.json", app.mission),
+        ),
+        Ok(Err(err)) => error(StatusCode::INTERNAL_SERVER_ERROR, err.to_string()),
+        Err(r) => r,
+    }
+}
+
+/// The global map rendered for export, or the response explaining why not.
+fn map_raster(app: &App, headers: &HeaderMap) -> Result<crate::map::Raster, Response> {
+    match with_state(app, headers, |s| s.global_map().raster())? {
+        Ok(Some(raster)) => Ok(raster),
+        Ok(None) => Err(error(
+            StatusCode::NOT_FOUND,
+            "no global map yet (the master has not published one)",
+        )),
+        Err(why) => Err(error(StatusCode::INTERNAL_SERVER_ERROR, why)),
+    }
+}
+
+fn download_bytes(body: Vec<u8>, content_type: &'static str, file_name: &str) -> Response {
+    let disposition = format!("attachment; filename=\"{file_name}\"");
+    let mut response = (
+        [
+            (header::CONTENT_TYPE, content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response();
+    if let Ok(value) = HeaderValue::from_str(&disposition) {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_DISPOSITION, value);
+    }
+    response
+}
+
+async fn export_map_pgm(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers) {
+        Ok(r) => download_bytes(
+            r.pgm(),
+            "image/x-portable-graymap",
+            &format!("{}-map.pgm", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_map_yaml(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers) {
+        Ok(r) => download(
+            r.yaml(&format!("{}-map.pgm", app.mission)),
+            "application/yaml",
+            &format!("{}-map.yaml", app.mission),
+        ),
+        Err(r) => r,
+    }
+}
+
+async fn export_map_png(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match map_raster(&app, &headers).map(|r| r.png()) {
+        Ok(Ok(png)) => download_bytes(png, "image/png", &format!("{}-map.png", app.mission)),
+        Ok(Err(why)) => error(StatusCode::INTERNAL_SERVER_ERROR, why),
+        Err(r) => r,
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MarkBody {
+    kind: String,
+    x_m: f64,
+    y_m: f64,
+    #[serde(default)]
+    radius_m: Option<f64>,
+    #[serde(default)]
+    label: Option<String>,
+    #[serde(default)]
+    for_robot: Option<u16>,
+}
+
+fn mark_kind(name: &str) -> Result<MarkKind, String> {
+    Ok(match name {
+        "goal" => MarkKind::Goal,
+        "dock" => MarkKind::Dock,
+        "home" => MarkKind::Home,
+        "danger_zone" => MarkKind::DangerZone,
+        other => {
+            return Err(format!(
+                "unknown mark kind {other:?} (goal, dock, home, danger_zone)"
+            ));
+        }
+    })
+}
+
+/// Publishes `mark` and applies it to the state (the mesh echo applies it again, harmlessly).
+async fn publish_mark(app: &App, mark: MapMark, operator: &str) -> Response {
+    match app.commands.send_mark(&mark).await {
+        Ok(()) => {
+            info!(id = mark.id, kind = ?mark.kind, removed = mark.removed, %operator, "map mark");
+            let now = app.state_clock.now_ns();
+            let view = match app.state.lock() {
+                Ok(mut s) => {
+                    s.on_mark(app.commands.me(), &mark, now);
+                    s.mark(mark.id).cloned()
+                }
+                Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+            };
+            Json(view).into_response()
+        }
+        Err(err) if app.replay_of.is_some() => error(StatusCode::CONFLICT, err),
+        Err(err) => error(StatusCode::BAD_GATEWAY, err),
+    }
+}
+
+async fn add_mark(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    Json(body): Json<MarkBody>,
+) -> Response {
+    let operator = match may_command(&app, &headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let kind = match mark_kind(&body.kind) {
+        Ok(k) => k,
+        Err(e) => return error(StatusCode::BAD_REQUEST, e),
+    };
+    let radius_m = body.radius_m.unwrap_or(if kind == MarkKind::DangerZone {
+        1.0
+    } else {
+        0.0
+    });
+    if !(body.x_m.is_finite() && body.y_m.is_finite()) {
+        return error(StatusCode::BAD_REQUEST, "x_m and y_m must be finite");
+    }
+    if !(0.0..=1000.0).contains(&radius_m) {
+        return error(StatusCode::BAD_REQUEST, "radius_m must be in 0..=1000");
+    }
+    let label = body.label.unwrap_or_default();
+    if label.len() > meshslam_wire::msg::mark::MAX_MARK_LABEL_BYTES {
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!(
+                "label is longer than {} bytes",
+                meshslam_wire::msg::mark::MAX_MARK_LABEL_BYTES
+            ),
+        );
+    }
+    let (frame, console) = match (app.state.lock(), app.commands.me()) {
+        (Ok(s), NodeId::Console(id)) => (
+            if s.global_map().header().is_some() {
+                Frame::Global
+            } else {
+                Frame::Local
+            },
+            u32::from(id),
+        ),
+        _ => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+    };
+    let n = app
+        .mark_seq
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        & 0xF_FFFF;
+    let mark = MapMark {
+        id: (console << 20) | n,
+        kind,
+        x_m: body.x_m as f32,
+        y_m: body.y_m as f32,
+        radius_m: radius_m as f32,
+        frame,
+        for_robot: body.for_robot.map(RobotId),
+        label,
+        removed: false,
+    };
+    publish_mark(&app, mark, &operator).await
+}
+
+async fn remove_mark(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Response {
+    let operator = match may_command(&app, &headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let Ok(id) = id.parse::<u32>() else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!("mark id {id:?} is not a number"),
+        );
+    };
+    let existing = match app.state.lock() {
+        Ok(s) => s.mark(id).cloned(),
+        Err(_) => return error(StatusCode::INTERNAL_SERVER_ERROR, "state poisoned"),
+    };
+    let Some(mut mark) = existing.and_then(|view| view.to_wire()) else {
+        return error(StatusCode::NOT_FOUND, format!("no mark {id}"));
+    };
+    mark.removed = true;
+    publish_mark(&app, mark, &operator).await
 }

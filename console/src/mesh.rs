@@ -12,8 +12,9 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, Envelope, LaserScan, LinkQuality, MAX_MESSAGE_BYTES, Message, MissionId, NodeId,
-    ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId, Status, decode, encode,
+    Command, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES,
+    MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId,
+    Status, decode, encode,
 };
 use tokio::sync::mpsc;
 use tracing::{trace, warn};
@@ -23,9 +24,9 @@ use zenoh::sample::{Sample, SampleKind};
 
 use crate::state::MissionState;
 
-/// One raw inbound sample.
-#[derive(Debug)]
-pub(crate) enum Inbound {
+/// One raw inbound sample: a data sample's key and bytes, or a liveliness change.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Inbound {
     Data { key: String, bytes: Vec<u8> },
     Alive { key: String, alive: bool },
 }
@@ -52,6 +53,9 @@ pub(crate) async fn subscribe(
     exprs.push(keys::all_links(mission));
     exprs.push(keys::all_relay_telemetry(mission));
     exprs.push(keys::all_ooi(mission));
+    // The global map: its summary on map/global, its tiles on map/global/tile/<tx>/<ty>.
+    exprs.push(keys::global_map_all(mission));
+    exprs.push(keys::all_marks(mission));
     let mut data = Vec::with_capacity(exprs.len());
     for expr in exprs {
         let tx = tx.clone();
@@ -122,103 +126,291 @@ fn robot_sender<P: Message>(env: &Envelope<P>, robot: RobotId) -> Result<(), Str
     }
 }
 
-/// Decodes one sample and applies it to `state`. Errors are the reason it was rejected.
-pub(crate) fn apply(
-    state: &mut MissionState,
-    inbound: &Inbound,
-    now_ns: u64,
-) -> Result<(), String> {
+/// One inbound sample, decoded and checked (sender matches the key).
+#[derive(Debug, Clone)]
+pub(crate) enum Decoded {
+    Alive {
+        node: NodeId,
+        alive: bool,
+    },
+    Status {
+        robot: u16,
+        status: Status,
+    },
+    Pose {
+        robot: u16,
+        stamp_ns: u64,
+        pose: PoseEstimate,
+    },
+    Scan {
+        robot: u16,
+        stamp_ns: u64,
+        scan: LaserScan,
+    },
+    Link(LinkQuality),
+    Relay {
+        relay: u16,
+        telemetry: RelayTelemetry,
+    },
+    Ooi(ObjectOfInterest),
+    MapSummary(GlobalMapSummary),
+    /// A tile with its cells inflated and checked against its hash.
+    MapTile {
+        tile: GlobalMapTile,
+        cells: Vec<u8>,
+    },
+    Mark {
+        sender: NodeId,
+        mark: MapMark,
+    },
+}
+
+/// Decodes one sample with the wire crate's strict decoder. Errors are the reason it was
+/// rejected.
+pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
     match inbound {
         Inbound::Alive { key, alive } => {
             let (_, node) = keys::parse_alive(key).map_err(|e| e.to_string())?;
-            state.on_alive(node, *alive, now_ns);
-            Ok(())
+            Ok(Decoded::Alive {
+                node,
+                alive: *alive,
+            })
         }
-        Inbound::Data { key, bytes } => {
-            match keys::parse(key).map_err(|e| e.to_string())? {
-                ParsedKey::Robot { robot, topic, .. } => match topic {
-                    Topic::Status => {
-                        let env = decode::<Status>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_status(robot.0, &env.payload, now_ns);
+        Inbound::Data { key, bytes } => Ok(match keys::parse(key).map_err(|e| e.to_string())? {
+            ParsedKey::Robot { robot, topic, .. } => match topic {
+                Topic::Status => {
+                    let env = decode::<Status>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Status {
+                        robot: robot.0,
+                        status: env.payload,
                     }
-                    Topic::Pose => {
-                        let env = decode::<PoseEstimate>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_pose(robot.0, &env.payload, now_ns);
-                    }
-                    Topic::Scan => {
-                        let env = decode::<LaserScan>(bytes).map_err(|e| e.to_string())?;
-                        robot_sender(&env, robot)?;
-                        state.on_scan(robot.0, &env.payload, now_ns);
-                    }
-                    other => return Err(format!("topic {other} is not subscribed")),
-                },
-                ParsedKey::Link { .. } => {
-                    let env = decode::<LinkQuality>(bytes).map_err(|e| e.to_string())?;
-                    state.on_link(&env.payload, now_ns);
                 }
-                ParsedKey::RelayTelemetry { relay, .. } => {
-                    let env = decode::<RelayTelemetry>(bytes).map_err(|e| e.to_string())?;
-                    if env.sender != NodeId::Relay(relay) {
-                        return Err(format!("sender {} is not relay {relay}", env.sender));
+                Topic::Pose => {
+                    let env = decode::<PoseEstimate>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Pose {
+                        robot: robot.0,
+                        stamp_ns: env.stamp_ns,
+                        pose: env.payload,
                     }
-                    state.on_relay(relay, &env.payload, now_ns);
                 }
-                ParsedKey::Ooi { robot, .. } => {
-                    let env = decode::<ObjectOfInterest>(bytes).map_err(|e| e.to_string())?;
-                    if env.payload.robot != robot {
-                        return Err("the object's robot is not the key's robot".to_owned());
+                Topic::Scan => {
+                    let env = decode::<LaserScan>(bytes).map_err(|e| e.to_string())?;
+                    robot_sender(&env, robot)?;
+                    Decoded::Scan {
+                        robot: robot.0,
+                        stamp_ns: env.stamp_ns,
+                        scan: env.payload,
                     }
-                    state.on_ooi(&env.payload, now_ns);
                 }
-                _ => return Err("not a key the console subscribes to".to_owned()),
+                other => return Err(format!("topic {other} is not subscribed")),
+            },
+            ParsedKey::Link { .. } => {
+                let env = decode::<LinkQuality>(bytes).map_err(|e| e.to_string())?;
+                Decoded::Link(env.payload)
             }
-            Ok(())
-        }
+            ParsedKey::RelayTelemetry { relay, .. } => {
+                let env = decode::<RelayTelemetry>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Relay(relay) {
+                    return Err(format!("sender {} is not relay {relay}", env.sender));
+                }
+                Decoded::Relay {
+                    relay,
+                    telemetry: env.payload,
+                }
+            }
+            ParsedKey::Ooi { robot, .. } => {
+                let env = decode::<ObjectOfInterest>(bytes).map_err(|e| e.to_string())?;
+                if env.payload.robot != robot {
+                    return Err("the object's robot is not the key's robot".to_owned());
+                }
+                Decoded::Ooi(env.payload)
+            }
+            ParsedKey::GlobalMap { .. } => {
+                let env = decode::<GlobalMapSummary>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Robot(env.payload.master) {
+                    return Err(format!(
+                        "sender {} is not the summary's master robot {}",
+                        env.sender, env.payload.master.0
+                    ));
+                }
+                Decoded::MapSummary(env.payload)
+            }
+            ParsedKey::GlobalMapTile { tx, ty, .. } => {
+                let env = decode::<GlobalMapTile>(bytes).map_err(|e| e.to_string())?;
+                if !matches!(env.sender, NodeId::Robot(_)) {
+                    return Err(format!(
+                        "sender {} of a map tile is not a robot",
+                        env.sender
+                    ));
+                }
+                if (env.payload.tx, env.payload.ty) != (tx, ty) {
+                    return Err("the tile's place is not the key's".to_owned());
+                }
+                let cells = env.payload.decode_cells().map_err(|e| e.to_string())?;
+                Decoded::MapTile {
+                    tile: env.payload,
+                    cells,
+                }
+            }
+            ParsedKey::Mark { id, .. } => {
+                let env = decode::<MapMark>(bytes).map_err(|e| e.to_string())?;
+                if env.payload.id != id {
+                    return Err("the mark's id is not the key's".to_owned());
+                }
+                if !matches!(env.sender, NodeId::Console(_)) {
+                    return Err(format!("marks come from consoles, not {}", env.sender));
+                }
+                Decoded::Mark {
+                    sender: env.sender,
+                    mark: env.payload,
+                }
+            }
+            _ => return Err("not a key the console subscribes to".to_owned()),
+        }),
     }
 }
 
-/// Drains the inbound queue into the state until the queue closes.
-pub(crate) async fn ingest_task(
-    mut rx: mpsc::Receiver<Inbound>,
+/// Applies one decoded sample to `state`.
+pub(crate) fn apply_decoded(state: &mut MissionState, decoded: &Decoded, now_ns: u64) {
+    match decoded {
+        Decoded::Alive { node, alive } => state.on_alive(*node, *alive, now_ns),
+        Decoded::Status { robot, status } => state.on_status(*robot, status, now_ns),
+        Decoded::Pose { robot, pose, .. } => state.on_pose(*robot, pose, now_ns),
+        Decoded::Scan { robot, scan, .. } => state.on_scan(*robot, scan, now_ns),
+        Decoded::Link(link) => state.on_link(link, now_ns),
+        Decoded::Relay { relay, telemetry } => state.on_relay(*relay, telemetry, now_ns),
+        Decoded::Ooi(ooi) => state.on_ooi(ooi, now_ns),
+        Decoded::MapSummary(summary) => state.on_map_summary(summary, now_ns),
+        Decoded::MapTile { tile, cells } => state.on_map_tile(tile, cells.clone(), now_ns),
+        Decoded::Mark { sender, mark } => state.on_mark(*sender, mark, now_ns),
+    }
+}
+
+/// Where the ingest task sends what it receives besides the state.
+#[derive(Debug, Default)]
+pub(crate) struct IngestSinks {
+    /// `--record`: every raw sample, before decoding (malformed ones too).
+    pub recorder: Option<crate::record::Recorder>,
+    /// The Foxglove WebSocket bridge: every sample that decoded.
+    pub foxglove: Option<Arc<crate::foxglove_bridge::Bridge>>,
+}
+
+/// The ingest path after the queue: record, decode, apply, forward.
+#[derive(Debug)]
+pub(crate) struct Ingest {
     state: Arc<Mutex<MissionState>>,
-    clock: Arc<dyn Clock>,
     counters: Arc<IngestCounters>,
-) {
-    let mut last_warn_ns = 0u64;
-    while let Some(inbound) = rx.recv().await {
-        let now_ns = clock.now_ns();
-        let result = match state.lock() {
-            Ok(mut s) => {
-                let r = apply(&mut s, &inbound, now_ns);
-                if r.is_err() {
-                    s.malformed += 1;
+    sinks: IngestSinks,
+    last_warn_ns: u64,
+}
+
+impl Ingest {
+    pub(crate) fn new(
+        state: Arc<Mutex<MissionState>>,
+        counters: Arc<IngestCounters>,
+        sinks: IngestSinks,
+    ) -> Self {
+        Self {
+            state,
+            counters,
+            sinks,
+            last_warn_ns: 0,
+        }
+    }
+
+    /// Handles one sample received at `now_ns`; `false` when the state is gone (poisoned).
+    pub(crate) fn handle(&mut self, inbound: &Inbound, now_ns: u64) -> bool {
+        if let Some(recorder) = &mut self.sinks.recorder {
+            recorder.record(inbound, now_ns);
+        }
+        let result = decode_inbound(inbound);
+        match self.state.lock() {
+            Ok(mut s) => match &result {
+                Ok(decoded) => {
+                    apply_decoded(&mut s, decoded, now_ns);
+                    if let (Some(bridge), Decoded::MapSummary(_) | Decoded::MapTile { .. }) =
+                        (&self.sinks.foxglove, decoded)
+                    {
+                        bridge.publish_map(s.global_map(), now_ns);
+                    }
                 }
-                r
-            }
-            Err(_) => return,
-        };
+                Err(_) => s.malformed += 1,
+            },
+            Err(_) => return false,
+        }
         match result {
-            Ok(()) => trace!("applied a mesh sample"),
+            Ok(decoded) => {
+                if let Some(bridge) = &self.sinks.foxglove {
+                    bridge.publish(&decoded, now_ns);
+                }
+                trace!("applied a mesh sample");
+            }
             Err(reason) => {
-                let total = counters.malformed.fetch_add(1, Ordering::Relaxed) + 1;
-                if now_ns.saturating_sub(last_warn_ns) >= 1_000_000_000 {
-                    last_warn_ns = now_ns;
-                    let key = match &inbound {
+                let total = self.counters.malformed.fetch_add(1, Ordering::Relaxed) + 1;
+                if now_ns.saturating_sub(self.last_warn_ns) >= 1_000_000_000 {
+                    self.last_warn_ns = now_ns;
+                    let key = match inbound {
                         Inbound::Data { key, .. } | Inbound::Alive { key, .. } => key.as_str(),
                     };
                     warn!(key, %reason, malformed_total = total, "discarded a malformed message");
                 }
             }
         }
+        true
     }
+
+    /// Finishes the recording, if any.
+    pub(crate) async fn finish(mut self) -> Result<(), crate::error::ConsoleError> {
+        match self.sinks.recorder.take() {
+            Some(recorder) => recorder.finish().await,
+            None => Ok(()),
+        }
+    }
+}
+
+/// Drains the inbound queue into the state until `stop` fires (then what is queued is
+/// still applied) or the queue closes; then finishes the recording (if any).
+pub(crate) async fn ingest_task(
+    mut rx: mpsc::Receiver<Inbound>,
+    state: Arc<Mutex<MissionState>>,
+    clock: Arc<dyn Clock>,
+    counters: Arc<IngestCounters>,
+    sinks: IngestSinks,
+    mut stop: tokio::sync::oneshot::Receiver<()>,
+) -> Result<(), crate::error::ConsoleError> {
+    let mut ingest = Ingest::new(state, counters, sinks);
+    let mut stopping = false;
+    loop {
+        let inbound = if stopping {
+            rx.recv().await
+        } else {
+            tokio::select! {
+                biased;
+                _ = &mut stop => {
+                    stopping = true;
+                    rx.close();
+                    continue;
+                }
+                inbound = rx.recv() => inbound,
+            }
+        };
+        let Some(inbound) = inbound else {
+            break;
+        };
+        if !ingest.handle(&inbound, clock.now_ns()) {
+            break;
+        }
+    }
+    ingest.finish().await
 }
 
 /// Publishes commands to robots, as this console.
 #[derive(Debug)]
 pub struct CommandSender {
-    session: Session,
+    /// `None` when replaying a recording: there is no mesh to command.
+    session: Option<Session>,
     mission: MissionId,
     me: NodeId,
     seq: AtomicU64,
@@ -227,7 +419,7 @@ pub struct CommandSender {
 
 impl CommandSender {
     pub(crate) fn new(
-        session: Session,
+        session: Option<Session>,
         mission: MissionId,
         me: NodeId,
         clock: Arc<dyn Clock>,
@@ -239,6 +431,31 @@ impl CommandSender {
             seq: AtomicU64::new(0),
             clock,
         }
+    }
+
+    /// This console's node id.
+    pub fn me(&self) -> NodeId {
+        self.me
+    }
+
+    /// Publishes a map mark (reliably: robots must get it).
+    pub async fn send_mark(&self, mark: &MapMark) -> Result<(), String> {
+        let Some(session) = &self.session else {
+            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+        };
+        let envelope = Envelope::new(
+            self.me,
+            self.seq.fetch_add(1, Ordering::Relaxed),
+            self.clock.now_ns(),
+            mark.clone(),
+        );
+        let bytes = encode(&envelope).map_err(|e| e.to_string())?;
+        session
+            .put(keys::mark(&self.mission, mark.id), bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .await
+            .map_err(|e| format!("publishing the mark failed: {e}"))
     }
 
     /// The console's clock (also used for teleop expiries).
@@ -271,7 +488,10 @@ impl CommandSender {
             }
             Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
         };
-        self.session
+        let Some(session) = &self.session else {
+            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+        };
+        session
             .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)
             .congestion_control(congestion)
             .priority(priority)
