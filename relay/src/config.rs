@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::ConfigError;
 use crate::layers;
-use crate::mesh::MeshConfig;
+use crate::mesh::{MeshConfig, TlsConfig};
+use crate::pki::cli::PkiCommand;
 
 /// Effective relay configuration (defaults < file < flags).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,6 +86,17 @@ pub struct RelayArgs {
     pub telemetry_period_ms: Option<u64>,
     #[command(flatten)]
     pub mesh: MeshArgs,
+    #[command(subcommand)]
+    pub command: Option<RelayCommand>,
+}
+
+/// Subcommands of `meshslam-relay` (without one, it runs the relay).
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum RelayCommand {
+    /// The mission PKI for secure mode: `pki init` (the CA), `pki issue` (a node's
+    /// certificate). See docs/security.md.
+    #[command(subcommand)]
+    Pki(PkiCommand),
 }
 
 impl RelayArgs {
@@ -137,6 +149,18 @@ pub struct MeshArgs {
     /// repeat, replaces the list.
     #[arg(long = "south-region", value_name = "NAME")]
     pub south_regions: Vec<String>,
+    /// Secure mode: the mission CA certificate (mesh.tls.ca).
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+    /// Secure mode: this node's certificate (mesh.tls.cert).
+    #[arg(long, value_name = "FILE")]
+    pub tls_cert: Option<PathBuf>,
+    /// Secure mode: this node's private key (mesh.tls.key).
+    #[arg(long, value_name = "FILE")]
+    pub tls_key: Option<PathBuf>,
+    /// mesh.tls.verify_name_on_connect.
+    #[arg(long, value_name = "BOOL")]
+    pub tls_verify_name_on_connect: Option<bool>,
 }
 
 impl MeshArgs {
@@ -168,6 +192,27 @@ impl MeshArgs {
         }
         if !self.south_regions.is_empty() {
             mesh.south_regions.clone_from(&self.south_regions);
+        }
+        let any_tls = self.tls_ca.is_some()
+            || self.tls_cert.is_some()
+            || self.tls_key.is_some()
+            || self.tls_verify_name_on_connect.is_some();
+        if any_tls {
+            // A flag without the others (and no [mesh.tls] in the file) leaves the rest
+            // empty, which validation names.
+            let tls = mesh.tls.get_or_insert_with(TlsConfig::default);
+            if let Some(v) = &self.tls_ca {
+                tls.ca.clone_from(v);
+            }
+            if let Some(v) = &self.tls_cert {
+                tls.cert.clone_from(v);
+            }
+            if let Some(v) = &self.tls_key {
+                tls.key.clone_from(v);
+            }
+            if let Some(v) = self.tls_verify_name_on_connect {
+                tls.verify_name_on_connect = v;
+            }
         }
     }
 }
@@ -227,6 +272,39 @@ mod tests {
     }
 
     #[test]
+    fn tls_flags_turn_on_secure_mode_and_a_partial_set_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let args = RelayArgs {
+            mesh: MeshArgs {
+                listen: vec!["tls/127.0.0.1:7000".into()],
+                tls_ca: Some(dir.path().join("ca.crt")),
+                ..MeshArgs::default()
+            },
+            ..RelayArgs::default()
+        };
+        let err = args.load().unwrap_err().to_string();
+        assert!(err.contains("mesh.tls.cert") && err.contains("missing"), "{err}");
+        let mut mesh = MeshConfig::default();
+        MeshArgs {
+            tls_ca: Some("a".into()),
+            tls_cert: Some("b".into()),
+            tls_key: Some("c".into()),
+            tls_verify_name_on_connect: Some(true),
+            ..MeshArgs::default()
+        }
+        .apply(&mut mesh);
+        assert_eq!(
+            mesh.tls,
+            Some(TlsConfig {
+                ca: "a".into(),
+                cert: "b".into(),
+                key: "c".into(),
+                verify_name_on_connect: true,
+            })
+        );
+    }
+
+    #[test]
     fn out_of_range_period_names_the_key() {
         let args = RelayArgs {
             telemetry_period_ms: Some(5),
@@ -234,6 +312,18 @@ mod tests {
         };
         let err = args.load().unwrap_err().to_string();
         assert!(err.contains("telemetry_period_ms"), "{err}");
+    }
+
+    #[test]
+    fn secure_example_configs_in_deploy_parse_and_name_their_files() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/examples");
+        let c: RelayConfig = layers::load_file(Some(&root.join("relay-secure.toml"))).unwrap();
+        let tls = c.mesh.tls.clone().unwrap();
+        assert!(tls.key.ends_with("relay-1.key"));
+        assert_eq!(c.mesh.access.robots, 4);
+        // The example's files do not exist here: validation names the first one.
+        let err = c.validate().unwrap_err().to_string();
+        assert!(err.contains("mesh.tls.ca") && err.contains("ca.crt"), "{err}");
     }
 
     #[test]

@@ -10,10 +10,11 @@ pub mod config;
 pub mod error;
 pub mod layers;
 pub mod mesh;
+pub mod pki;
 mod runner;
 pub mod signals;
 pub mod telemetry;
 
-pub use config::{RelayArgs, RelayConfig};
+pub use config::{RelayArgs, RelayCommand, RelayConfig};
 pub use error::{ConfigError, RunError};
 pub use runner::run;

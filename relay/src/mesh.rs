@@ -13,6 +13,12 @@
 //! - Multicast scouting is off by default: a SAR mesh is set up with explicit endpoints, and
 //!   multicast over a lossy multi-hop radio mesh floods every link and (in containers and
 //!   CI) leaks between unrelated runs on the same host.
+//! - Secure mode (`[mesh.tls]`, see [`tls`] and [`acl`]): TLS with mutual authentication on
+//!   every link, nothing but `tls/` endpoints, and access-control rules by certificate
+//!   common name. See docs/security.md.
+
+pub mod acl;
+pub mod tls;
 
 use std::str::FromStr;
 
@@ -20,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use zenoh::config::{EndPoint, WhatAmI};
 
 use crate::error::{ConfigError, RunError};
+pub use tls::{AccessConfig, TlsConfig};
 
 /// Default number of robot regions a router relays between (`robot-1` ..= `robot-32`).
 pub const DEFAULT_ROBOT_REGIONS: u16 = 32;
@@ -63,6 +70,12 @@ pub struct MeshConfig {
     /// Peers of any other region, and clients, share one catch-all subregion.
     /// Default: `robot-1` ..= `robot-32`.
     pub south_regions: Vec<String>,
+    /// Secure mode: this node's certificate and the mission CA. Absent: plain TCP (a lab
+    /// or a closed network only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tls: Option<TlsConfig>,
+    /// Secure mode: the mission's nodes, for the access-control rules.
+    pub access: AccessConfig,
 }
 
 impl Default for MeshConfig {
@@ -76,6 +89,8 @@ impl Default for MeshConfig {
             gossip_scouting: true,
             region_name: None,
             south_regions: default_south_regions(),
+            tls: None,
+            access: AccessConfig::default(),
         }
     }
 }
@@ -141,7 +156,38 @@ impl MeshConfig {
                 )
             })?;
         }
+        if let Some(tls) = &self.tls {
+            self.validate_secure(prefix, tls)?;
+        }
         Ok(())
+    }
+
+    /// Secure mode: `tls/` endpoints only, no multicast scouting, usable files and rules.
+    fn validate_secure(&self, prefix: &str, tls: &TlsConfig) -> Result<(), ConfigError> {
+        for (field, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for (i, endpoint) in list.iter().enumerate() {
+                if !endpoint.starts_with("tls/") {
+                    return Err(ConfigError::invalid(
+                        format!("{prefix}.{field}[{i}]"),
+                        format!(
+                            "{endpoint:?}: secure mode ({prefix}.tls) allows only tls/ endpoints \
+                             (e.g. tls/10.0.0.1:7447)"
+                        ),
+                    ));
+                }
+            }
+        }
+        if self.multicast_scouting {
+            return Err(ConfigError::invalid(
+                format!("{prefix}.multicast_scouting"),
+                format!(
+                    "must be false in secure mode ({prefix}.tls): multicast scouting is neither \
+                     encrypted nor authenticated"
+                ),
+            ));
+        }
+        self.access.validate(&format!("{prefix}.access"))?;
+        tls.validate(&format!("{prefix}.tls"))
     }
 
     /// The Zenoh configuration of a node in `mode`, whose region is `region_name` unless the
@@ -188,6 +234,13 @@ impl MeshConfig {
             // exit-on-failure is what spawns a background connector that keeps dialling.
             entries.push(("connect/timeout_ms", serde_json::json!(-1)));
             entries.push(("connect/exit_on_failure", serde_json::json!(false)));
+        }
+        if let Some(tls) = &self.tls {
+            entries.push(("transport/link/tls", tls.zenoh_tls()));
+            // Zenoh itself refuses every other link protocol, whatever gossip suggests.
+            entries.push(("transport/link/protocols", serde_json::json!(["tls"])));
+            entries.push(("scouting/multicast/enabled", serde_json::json!(false)));
+            entries.push(("access_control", acl::access_control(&self.access)));
         }
         if mode == MeshMode::Router {
             let mut south: Vec<serde_json::Value> = self
@@ -308,6 +361,130 @@ mod tests {
         };
         let err = mesh.validate("mesh").unwrap_err().to_string();
         assert!(err.contains("mesh.connect[1]"), "{err}");
+    }
+
+    /// A CA and a robot-3 certificate in a temp dir; `[mesh.tls]` for them.
+    fn secure(dir: &std::path::Path) -> TlsConfig {
+        use crate::pki::{CaOptions, Identity, IssueOptions, init_ca, issue};
+        let now = std::time::SystemTime::now();
+        let ca = init_ca(dir, &CaOptions::default(), now).unwrap();
+        let w = issue(dir, dir, &Identity::Robot(3), &IssueOptions::default(), now).unwrap();
+        TlsConfig {
+            ca: ca.cert,
+            cert: w.cert,
+            key: w.key,
+            verify_name_on_connect: false,
+        }
+    }
+
+    #[test]
+    fn secure_mode_translates_to_mtls_tls_only_and_acl() {
+        let dir = tempfile::tempdir().unwrap();
+        let mesh = MeshConfig {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            connect: vec!["tls/10.0.0.1:7447".into()],
+            tls: Some(secure(dir.path())),
+            ..MeshConfig::default()
+        };
+        mesh.validate("mesh").unwrap();
+        let config = mesh.zenoh_config(MeshMode::Peer, "robot-3").unwrap();
+        let tls: serde_json::Value =
+            serde_json::from_str(&config.get_json("transport/link/tls").unwrap()).unwrap();
+        assert_eq!(tls["enable_mtls"], true);
+        assert!(tls["listen_certificate"].as_str().unwrap().ends_with("robot-3.crt"));
+        assert!(tls["connect_private_key"].as_str().unwrap().ends_with("robot-3.key"));
+        assert_eq!(
+            config.get_json("transport/link/protocols").unwrap(),
+            "[\"tls\"]"
+        );
+        let acl: serde_json::Value =
+            serde_json::from_str(&config.get_json("access_control").unwrap()).unwrap();
+        assert_eq!(acl["enabled"], true);
+        assert_eq!(acl["default_permission"], "deny");
+        let subjects = acl["subjects"].as_array().unwrap();
+        assert!(subjects.iter().any(|s| s["id"] == "robot-3"));
+        let rules = acl["rules"].as_array().unwrap();
+        let own = rules.iter().find(|r| r["id"] == "robot-3-publish").unwrap();
+        assert_eq!(own["key_exprs"][0], "meshslam/*/robot/3/**");
+        let deny = rules.iter().find(|r| r["id"] == "robots-never-command").unwrap();
+        assert_eq!(deny["permission"], "deny");
+        assert_eq!(deny["key_exprs"][0], "meshslam/*/robot/*/cmd");
+        // Without [mesh.tls] there are no rules and TCP stays allowed.
+        let plain = MeshConfig::default()
+            .zenoh_config(MeshMode::Peer, "robot-3")
+            .unwrap();
+        assert!(!plain.get_json("access_control/enabled").unwrap().contains("true"));
+    }
+
+    #[test]
+    fn secure_mode_refuses_tcp_multicast_and_bad_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let tls = secure(dir.path());
+        let base = MeshConfig {
+            connect: vec!["tls/10.0.0.1:7447".into()],
+            tls: Some(tls.clone()),
+            ..MeshConfig::default()
+        };
+        let err_of = |m: &MeshConfig| m.validate("mesh").unwrap_err().to_string();
+        let tcp = MeshConfig {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..base.clone()
+        };
+        assert!(err_of(&tcp).contains("mesh.listen[0]") && err_of(&tcp).contains("tls/"));
+        let multicast = MeshConfig {
+            multicast_scouting: true,
+            ..base.clone()
+        };
+        assert!(err_of(&multicast).contains("mesh.multicast_scouting"));
+        let missing = MeshConfig {
+            tls: Some(TlsConfig {
+                key: dir.path().join("nope.key"),
+                ..tls.clone()
+            }),
+            ..base.clone()
+        };
+        assert!(err_of(&missing).contains("mesh.tls.key"), "{}", err_of(&missing));
+        let empty = MeshConfig {
+            tls: Some(TlsConfig {
+                ca: std::path::PathBuf::new(),
+                ..tls.clone()
+            }),
+            ..base.clone()
+        };
+        assert!(err_of(&empty).contains("mesh.tls.ca"), "{}", err_of(&empty));
+        // The CA given as the node certificate's CA must be the one that signed it.
+        let other = tempfile::tempdir().unwrap();
+        let foreign = secure(other.path());
+        let wrong_ca = MeshConfig {
+            tls: Some(TlsConfig {
+                ca: foreign.ca,
+                ..tls.clone()
+            }),
+            ..base.clone()
+        };
+        assert!(err_of(&wrong_ca).contains("not issued by"), "{}", err_of(&wrong_ca));
+        let swapped = MeshConfig {
+            tls: Some(TlsConfig {
+                cert: tls.key.clone(),
+                ..tls.clone()
+            }),
+            ..base.clone()
+        };
+        assert!(err_of(&swapped).contains("mesh.tls.cert"), "{}", err_of(&swapped));
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt as _;
+            std::fs::set_permissions(&tls.key, std::fs::Permissions::from_mode(0o644)).unwrap();
+            assert!(err_of(&base).contains("chmod 600"), "{}", err_of(&base));
+        }
+        let bad_access = MeshConfig {
+            access: AccessConfig {
+                router_robots: vec![99],
+                ..AccessConfig::default()
+            },
+            ..base.clone()
+        };
+        assert!(err_of(&bad_access).contains("mesh.access.router_robots[0]"));
     }
 
     #[test]

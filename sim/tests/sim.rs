@@ -8,6 +8,7 @@ mod end_to_end;
 mod impair;
 mod landmark;
 mod merge;
+mod hostile;
 mod mission;
 mod relations_metric;
 mod robot;

@@ -12,5 +12,6 @@ mod config_errors;
 mod liveliness;
 mod relay_restart;
 mod rogue;
+mod security;
 mod support;
 mod topology;

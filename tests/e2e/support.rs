@@ -243,3 +243,135 @@ pub async fn wait_subscribed(session: &zenoh::Session, key: &str, within: Durati
     )
     .await
 }
+
+// ---------------------------------------------------------------- secure mode
+
+/// `tls/127.0.0.1:<port>` (TLS runs over TCP, so [`free_port`] picks its ports too).
+pub fn tls_endpoint(port: u16) -> String {
+    format!("tls/127.0.0.1:{port}")
+}
+
+/// A mission PKI in a temp dir, made with the real `meshslam-relay pki` command.
+#[derive(Debug)]
+pub struct TestPki {
+    pub dir: Arc<tempfile::TempDir>,
+}
+
+impl TestPki {
+    /// `meshslam-relay pki init --out <dir>/<name>`.
+    pub fn new(dir: &Arc<tempfile::TempDir>, name: &str) -> Self {
+        let pki = Self { dir: dir.clone() };
+        pki.run(&["init", "--out", &pki.ca_dir(name).to_string_lossy()]);
+        pki
+    }
+
+    fn ca_dir(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    fn run(&self, args: &[&str]) {
+        let out = std::process::Command::new(binary("meshslam-relay"))
+            .arg("pki")
+            .args(args)
+            .output()
+            .expect("run meshslam-relay pki");
+        assert!(
+            out.status.success(),
+            "meshslam-relay pki {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
+    /// `pki issue --<kind> <who>` with the CA `name`; returns the node's `[mesh.tls]`.
+    pub fn issue(&self, name: &str, kind: &str, who: &str) -> meshslam_relay::mesh::TlsConfig {
+        let ca = self.ca_dir(name);
+        let out = ca.join("nodes");
+        let cn = if kind == "console" {
+            format!("console-{who}")
+        } else {
+            format!("{kind}-{who}")
+        };
+        if !out.join(format!("{cn}.crt")).exists() {
+            self.run(&[
+                "issue",
+                &format!("--{kind}"),
+                who,
+                "--ca",
+                &ca.to_string_lossy(),
+                "--out",
+                &out.to_string_lossy(),
+            ]);
+        }
+        meshslam_relay::mesh::TlsConfig {
+            ca: ca.join("ca.crt"),
+            cert: out.join(format!("{cn}.crt")),
+            key: out.join(format!("{cn}.key")),
+            verify_name_on_connect: false,
+        }
+    }
+}
+
+/// Mesh settings of a secure node: `tls`, given endpoints, short lease.
+pub fn secure_mesh(
+    tls: meshslam_relay::mesh::TlsConfig,
+    listen: Vec<String>,
+    connect: Vec<String>,
+) -> MeshConfig {
+    MeshConfig {
+        listen,
+        connect,
+        connect_timeout_ms: 5_000,
+        lease_ms: 1_000,
+        tls: Some(tls),
+        ..MeshConfig::default()
+    }
+}
+
+/// The `--tls-*` flags of a binary for `tls`.
+pub fn tls_args(tls: &meshslam_relay::mesh::TlsConfig) -> Vec<String> {
+    vec![
+        "--tls-ca".to_owned(),
+        tls.ca.to_string_lossy().into_owned(),
+        "--tls-cert".to_owned(),
+        tls.cert.to_string_lossy().into_owned(),
+        "--tls-key".to_owned(),
+        tls.key.to_string_lossy().into_owned(),
+    ]
+}
+
+/// Starts a secure relay process listening on `tls/127.0.0.1:<port>`.
+pub fn spawn_secure_relay(
+    id: u16,
+    port: u16,
+    dir: &Arc<tempfile::TempDir>,
+    tls: &meshslam_relay::mesh::TlsConfig,
+) -> Proc {
+    let mut args = vec![
+        "--id".to_owned(),
+        id.to_string(),
+        "--mission".to_owned(),
+        MISSION.to_owned(),
+        "--listen".to_owned(),
+        tls_endpoint(port),
+        "--lease-ms".to_owned(),
+        "1000".to_owned(),
+    ];
+    args.extend(tls_args(tls));
+    Proc::spawn(
+        "meshslam-relay",
+        &args,
+        dir,
+        &format!("relay-{id}-{port}.log"),
+    )
+}
+
+/// A secure Zenoh session in `mode` dialling `tls/127.0.0.1:<port>` with `tls`.
+pub async fn secure_session(
+    tls: meshslam_relay::mesh::TlsConfig,
+    port: u16,
+    mode: MeshMode,
+    region: &str,
+) -> Result<zenoh::Session, meshslam_relay::RunError> {
+    let mesh = secure_mesh(tls, vec![], vec![tls_endpoint(port)]);
+    open_session(&mesh, mode, region).await
+}

@@ -183,6 +183,59 @@ pub fn mission_all(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/**")
 }
 
+/// Key patterns of the secure mesh's access-control rules (`relay/src/mesh/acl.rs`). The
+/// mission chunk is `*`: a certificate belongs to one mission's CA, and a node's mesh
+/// settings do not know the mission.
+pub mod acl {
+    use super::{NodeId, ROOT, RobotId, Role};
+
+    /// `meshslam/**`: everything of every mission.
+    pub fn everything() -> String {
+        format!("{ROOT}/**")
+    }
+
+    /// `meshslam/*/robot/<id>/**`: one robot's streams (including its command key).
+    pub fn robot_streams(robot: RobotId) -> String {
+        format!("{ROOT}/*/robot/{robot}/**")
+    }
+
+    /// `meshslam/*/robot/*/cmd`: every command key.
+    pub fn commands() -> String {
+        format!("{ROOT}/*/robot/*/cmd")
+    }
+
+    /// `meshslam/*/ooi/<robot>/*`: the objects of interest one robot reports.
+    pub fn objects_of(robot: RobotId) -> String {
+        format!("{ROOT}/*/ooi/{robot}/*")
+    }
+
+    /// `meshslam/*/link/<node>/*`: the links one node reports.
+    pub fn links_from(node: NodeId) -> String {
+        format!("{ROOT}/*/link/{node}/*")
+    }
+
+    /// `meshslam/*/alive/<role>/<id>`: one node's liveliness token.
+    pub fn alive(node: NodeId) -> String {
+        format!("{ROOT}/*/alive/{}/{}", node.role(), node.index())
+    }
+
+    /// `meshslam/*/alive/<role>/*`: the liveliness tokens of one role.
+    pub fn alive_role(role: Role) -> String {
+        format!("{ROOT}/*/alive/{role}/*")
+    }
+
+    /// `meshslam/*/map/global`: the master's global map (any robot may be master).
+    pub fn global_map() -> String {
+        format!("{ROOT}/*/map/global")
+    }
+
+    /// `meshslam/*/map/mark/**`: reserved for the operator's map marks (no publisher yet;
+    /// only consoles may put there).
+    pub fn map_marks() -> String {
+        format!("{ROOT}/*/map/mark/**")
+    }
+}
+
 /// A concrete (wildcard-free) meshslam key, parsed.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum ParsedKey {
@@ -381,6 +434,20 @@ mod tests {
         assert_eq!(alive_all(&m), "meshslam/site-7/alive/**");
         assert_eq!(alive_role(&m, Role::Relay), "meshslam/site-7/alive/relay/*");
         assert_eq!(mission_all(&m), "meshslam/site-7/**");
+    }
+
+    #[test]
+    fn acl_patterns() {
+        let r = RobotId(3);
+        assert_eq!(acl::everything(), "meshslam/**");
+        assert_eq!(acl::robot_streams(r), "meshslam/*/robot/3/**");
+        assert_eq!(acl::commands(), "meshslam/*/robot/*/cmd");
+        assert_eq!(acl::objects_of(r), "meshslam/*/ooi/3/*");
+        assert_eq!(acl::links_from(NodeId::Robot(r)), "meshslam/*/link/robot-3/*");
+        assert_eq!(acl::alive(NodeId::Relay(2)), "meshslam/*/alive/relay/2");
+        assert_eq!(acl::alive_role(Role::Console), "meshslam/*/alive/console/*");
+        assert_eq!(acl::global_map(), "meshslam/*/map/global");
+        assert_eq!(acl::map_marks(), "meshslam/*/map/mark/**");
     }
 
     #[test]

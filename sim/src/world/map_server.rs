@@ -358,18 +358,20 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<Grey, MapServerError> {
         .checked_mul(height)
         .ok_or_else(|| image_err(path, "PGM: image too large"))?;
     let scale = |v: usize| -> u8 { ((v.min(maxval) * 255 + maxval / 2) / maxval) as u8 };
-    let mut grey = Vec::with_capacity(count);
+    // Never allocate by the header's word: every pixel takes at least one byte of the file
+    // (P2: a digit and a separator), so the file's length bounds the pixel count.
+    let mut grey = Vec::with_capacity(count.min(bytes.len()));
     if bytes.starts_with(b"P5") {
         // Exactly one whitespace byte separates maxval from the pixels.
         pos += 1;
         let bpp = if maxval > 255 { 2 } else { 1 };
         let data = bytes.get(pos..).unwrap_or_default();
-        if data.len() < count * bpp {
+        if count.checked_mul(bpp).is_none_or(|need| data.len() < need) {
             return Err(image_err(
                 path,
                 format!(
                     "PGM: truncated: {width} x {height} needs {} bytes of pixels, found {}",
-                    count * bpp,
+                    count.saturating_mul(bpp),
                     data.len()
                 ),
             ));

@@ -1,0 +1,185 @@
+//! The Zenoh access-control rules of the secure mesh (`access_control` in zenoh 1.x),
+//! generated from `[mesh.access]`. Every node gets the same rules; each node applies them
+//! to its neighbours, identified by the common name of the certificate they presented
+//! (`cert_common_names`). Key patterns come from `meshslam_wire::keys::acl`.
+//!
+//! Default: deny. A neighbour whose name is not listed gets nothing and can send nothing.
+//!
+//! | subject | may send us (ingress) | we send it (egress) |
+//! |---------|------------------------|---------------------|
+//! | every listed node (`members`) | subscriptions, queries, queryables, replies, liveliness subscriptions and queries, on `meshslam/**` | everything on `meshslam/**` |
+//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global`; its own liveliness token; **never** on `robot/*/cmd` | |
+//! | `console-<name>` | puts/deletes on `robot/*/cmd` and `map/mark/**`; console liveliness tokens | |
+//! | routers (`relay-<i>`, and robots listed in `router_robots`) | everything on `meshslam/**` (they forward others' traffic) | |
+//!
+//! Zenoh's semantics: within one subject a deny rule beats an allow rule; across the
+//! subjects one neighbour matches, any allow wins. So the command deny sits in each robot's
+//! own subject, and a robot that carries a relay is also a router and may forward commands.
+//! What this cannot stop: a router (a relay, or a relay-carrying robot) can forge anything
+//! it forwards; routers are trusted infrastructure (docs/security.md).
+
+use meshslam_wire::keys::acl;
+use meshslam_wire::{NodeId, RobotId, Role};
+use serde_json::{Value, json};
+
+use super::tls::AccessConfig;
+use crate::pki::console_common_name;
+
+const ALL_MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+/// What any member may send: interest in data, never data itself (puts and liveliness
+/// tokens are granted per identity).
+const READ_MESSAGES: [&str; 6] = [
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+fn rule(id: &str, flow: &str, permission: &str, messages: &[&str], keys: Vec<String>) -> Value {
+    json!({
+        "id": id,
+        "permission": permission,
+        "flows": [flow],
+        "messages": messages,
+        "key_exprs": keys,
+    })
+}
+
+fn put_rule(id: &str, permission: &str, keys: Vec<String>) -> Value {
+    rule(id, "ingress", permission, &["put", "delete"], keys)
+}
+
+/// The common names of the routers: every relay, plus the relay-carrying robots.
+pub fn router_names(access: &AccessConfig) -> Vec<String> {
+    let mut names: Vec<String> = (1..=access.relays)
+        .map(|i| NodeId::Relay(i).to_string())
+        .collect();
+    names.extend(
+        access
+            .router_robots
+            .iter()
+            .map(|&r| NodeId::Robot(RobotId(r)).to_string()),
+    );
+    names
+}
+
+/// The `access_control` object for a node's Zenoh configuration.
+pub fn access_control(access: &AccessConfig) -> Value {
+    let robots: Vec<u16> = (1..=access.robots).collect();
+    let consoles: Vec<String> = access
+        .consoles
+        .iter()
+        .map(|n| console_common_name(n))
+        .collect();
+    let routers = router_names(access);
+
+    let mut members: Vec<String> = robots
+        .iter()
+        .map(|&r| NodeId::Robot(RobotId(r)).to_string())
+        .collect();
+    members.extend(routers.iter().cloned());
+    members.extend(consoles.iter().cloned());
+    members.sort();
+    members.dedup();
+
+    let mut rules = vec![
+        rule(
+            "members-receive",
+            "egress",
+            "allow",
+            &ALL_MESSAGES,
+            vec![acl::everything()],
+        ),
+        rule(
+            "members-read",
+            "ingress",
+            "allow",
+            &READ_MESSAGES,
+            vec![acl::everything()],
+        ),
+        put_rule("robots-never-command", "deny", vec![acl::commands()]),
+        rule(
+            "routers-forward",
+            "ingress",
+            "allow",
+            &ALL_MESSAGES,
+            vec![acl::everything()],
+        ),
+    ];
+    let mut subjects = vec![
+        json!({"id": "members", "cert_common_names": members}),
+        json!({"id": "routers", "cert_common_names": routers}),
+    ];
+    let mut policies = vec![
+        json!({"id": "members", "rules": ["members-receive", "members-read"], "subjects": ["members"]}),
+        json!({"id": "routers", "rules": ["routers-forward"], "subjects": ["routers"]}),
+    ];
+    for &r in &robots {
+        let id = RobotId(r);
+        let node = NodeId::Robot(id);
+        let name = node.to_string();
+        rules.push(put_rule(
+            &format!("{name}-publish"),
+            "allow",
+            vec![
+                acl::robot_streams(id),
+                acl::objects_of(id),
+                acl::links_from(node),
+                acl::global_map(),
+            ],
+        ));
+        rules.push(rule(
+            &format!("{name}-alive"),
+            "ingress",
+            "allow",
+            &["liveliness_token"],
+            vec![acl::alive(node)],
+        ));
+        subjects.push(json!({"id": name, "cert_common_names": [name]}));
+        policies.push(json!({
+            "id": name,
+            "rules": [format!("{name}-publish"), format!("{name}-alive"), "robots-never-command"],
+            "subjects": [name],
+        }));
+    }
+    if !consoles.is_empty() {
+        rules.push(put_rule(
+            "consoles-command",
+            "allow",
+            vec![acl::commands(), acl::map_marks()],
+        ));
+        rules.push(rule(
+            "consoles-alive",
+            "ingress",
+            "allow",
+            &["liveliness_token"],
+            vec![acl::alive_role(Role::Console)],
+        ));
+        subjects.push(json!({"id": "consoles", "cert_common_names": consoles}));
+        policies.push(json!({
+            "id": "consoles",
+            "rules": ["consoles-command", "consoles-alive"],
+            "subjects": ["consoles"],
+        }));
+    }
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
