@@ -235,12 +235,30 @@ impl MeshConfig {
             entries.push(("connect/timeout_ms", serde_json::json!(-1)));
             entries.push(("connect/exit_on_failure", serde_json::json!(false)));
         }
+        // Secure mode: one entry per leaf key (Zenoh inserts leaves more reliably than
+        // whole objects, see the gateway note below).
+        let mut secure: Vec<(String, serde_json::Value)> = Vec::new();
         if let Some(tls) = &self.tls {
-            entries.push(("transport/link/tls", tls.zenoh_tls()));
+            let objects = [
+                ("transport/link/tls", tls.zenoh_tls()),
+                ("access_control", acl::access_control(&self.access)),
+            ];
+            for (prefix, object) in objects {
+                if let serde_json::Value::Object(map) = object {
+                    for (k, v) in map {
+                        secure.push((format!("{prefix}/{k}"), v));
+                    }
+                }
+            }
             // Zenoh itself refuses every other link protocol, whatever gossip suggests.
-            entries.push(("transport/link/protocols", serde_json::json!(["tls"])));
-            entries.push(("scouting/multicast/enabled", serde_json::json!(false)));
-            entries.push(("access_control", acl::access_control(&self.access)));
+            secure.push((
+                "transport/link/protocols".to_owned(),
+                serde_json::json!(["tls"]),
+            ));
+            secure.push((
+                "scouting/multicast/enabled".to_owned(),
+                serde_json::json!(false),
+            ));
         }
         if mode == MeshMode::Router {
             let mut south: Vec<serde_json::Value> = self
@@ -260,9 +278,13 @@ impl MeshConfig {
             entries.push(("gateway", serde_json::json!({ "south": south })));
         }
         let mut config = zenoh::Config::default();
+        let entries = entries
+            .into_iter()
+            .map(|(k, v)| (k.to_owned(), v))
+            .chain(secure);
         for (key, value) in entries {
             config
-                .insert_json5(key, &value.to_string())
+                .insert_json5(&key, &value.to_string())
                 .map_err(|err| {
                     ConfigError::invalid(
                         format!("zenoh:{key}"),

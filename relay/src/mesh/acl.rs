@@ -8,13 +8,14 @@
 //! | subject | may send us (ingress) | we send it (egress) |
 //! |---------|------------------------|---------------------|
 //! | every listed node (`members`) | subscriptions, queries, queryables, replies, liveliness subscriptions and queries, on `meshslam/**` | everything on `meshslam/**` |
-//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global`; its own liveliness token; **never** on `robot/*/cmd` | |
+//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
 //! | `console-<name>` | puts/deletes on `robot/*/cmd` and `map/mark/**`; console liveliness tokens | |
 //! | routers (`relay-<i>`, and robots listed in `router_robots`) | everything on `meshslam/**` (they forward others' traffic) | |
 //!
-//! Zenoh's semantics: within one subject a deny rule beats an allow rule; across the
-//! subjects one neighbour matches, any allow wins. So the command deny sits in each robot's
-//! own subject, and a robot that carries a relay is also a router and may forward commands.
+//! Zenoh's semantics: every configured subject naming the same common name becomes one
+//! subject, and within it a deny rule beats an allow rule. So each robot's subject carries
+//! the command deny, except a robot listed in `router_robots`: it forwards the console's
+//! commands (it is trusted like a relay).
 //! What this cannot stop: a router (a relay, or a relay-carrying robot) can forge anything
 //! it forwards; routers are trusted infrastructure (docs/security.md).
 
@@ -48,7 +49,7 @@ const READ_MESSAGES: [&str; 6] = [
     "liveliness_query",
 ];
 
-fn rule(id: &str, flow: &str, permission: &str, messages: &[&str], keys: Vec<String>) -> Value {
+fn rule(id: &str, flow: &str, permission: &str, messages: &[&str], keys: &[String]) -> Value {
     json!({
         "id": id,
         "permission": permission,
@@ -58,7 +59,7 @@ fn rule(id: &str, flow: &str, permission: &str, messages: &[&str], keys: Vec<Str
     })
 }
 
-fn put_rule(id: &str, permission: &str, keys: Vec<String>) -> Value {
+fn put_rule(id: &str, permission: &str, keys: &[String]) -> Value {
     rule(id, "ingress", permission, &["put", "delete"], keys)
 }
 
@@ -101,22 +102,22 @@ pub fn access_control(access: &AccessConfig) -> Value {
             "egress",
             "allow",
             &ALL_MESSAGES,
-            vec![acl::everything()],
+            &[acl::everything()],
         ),
         rule(
             "members-read",
             "ingress",
             "allow",
             &READ_MESSAGES,
-            vec![acl::everything()],
+            &[acl::everything()],
         ),
-        put_rule("robots-never-command", "deny", vec![acl::commands()]),
+        put_rule("robots-never-command", "deny", &[acl::commands()]),
         rule(
             "routers-forward",
             "ingress",
             "allow",
             &ALL_MESSAGES,
-            vec![acl::everything()],
+            &[acl::everything()],
         ),
     ];
     let mut subjects = vec![
@@ -134,7 +135,7 @@ pub fn access_control(access: &AccessConfig) -> Value {
         rules.push(put_rule(
             &format!("{name}-publish"),
             "allow",
-            vec![
+            &[
                 acl::robot_streams(id),
                 acl::objects_of(id),
                 acl::links_from(node),
@@ -146,27 +147,30 @@ pub fn access_control(access: &AccessConfig) -> Value {
             "ingress",
             "allow",
             &["liveliness_token"],
-            vec![acl::alive(node)],
+            &[acl::alive(node)],
         ));
         subjects.push(json!({"id": name, "cert_common_names": [name]}));
-        policies.push(json!({
-            "id": name,
-            "rules": [format!("{name}-publish"), format!("{name}-alive"), "robots-never-command"],
-            "subjects": [name],
-        }));
+        let mut own_rules = vec![format!("{name}-publish"), format!("{name}-alive")];
+        // A relay-carrying robot forwards the console's commands: no command deny for it
+        // (Zenoh merges every subject naming the same common name into one, where a deny
+        // would beat the routers' allow).
+        if !access.router_robots.contains(&r) {
+            own_rules.push("robots-never-command".to_owned());
+        }
+        policies.push(json!({"id": name, "rules": own_rules, "subjects": [name]}));
     }
     if !consoles.is_empty() {
         rules.push(put_rule(
             "consoles-command",
             "allow",
-            vec![acl::commands(), acl::map_marks()],
+            &[acl::commands(), acl::map_marks()],
         ));
         rules.push(rule(
             "consoles-alive",
             "ingress",
             "allow",
             &["liveliness_token"],
-            vec![acl::alive_role(Role::Console)],
+            &[acl::alive_role(Role::Console)],
         ));
         subjects.push(json!({"id": "consoles", "cert_common_names": consoles}));
         policies.push(json!({
