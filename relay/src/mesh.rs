@@ -239,6 +239,7 @@ impl MeshConfig {
         // whole objects, see the gateway note below).
         let mut secure: Vec<(String, serde_json::Value)> = Vec::new();
         if let Some(tls) = &self.tls {
+            warn_on_identity_mismatch(tls, default_region_name);
             let objects = [
                 ("transport/link/tls", tls.zenoh_tls()),
                 ("access_control", acl::access_control(&self.access)),
@@ -327,6 +328,24 @@ pub async fn open_with_config(
             "no answer within {} ms",
             guard.as_millis()
         ))),
+    }
+}
+
+/// A robot or relay whose certificate names another node is treated as that node by every
+/// neighbour's access rules: say so (the node's default region name is its wire name).
+fn warn_on_identity_mismatch(tls: &TlsConfig, node_name: &str) {
+    if !(node_name.starts_with("robot-") || node_name.starts_with("relay-")) {
+        return;
+    }
+    match crate::pki::cert_common_name(&tls.cert) {
+        Ok(cn) if cn != node_name => tracing::warn!(
+            certificate = %tls.cert.display(),
+            %cn,
+            node = node_name,
+            "this node's certificate names another node: the mesh's access rules treat it as {cn}"
+        ),
+        Ok(_) => {}
+        Err(err) => tracing::warn!(%err, "cannot read this node's certificate name"),
     }
 }
 

@@ -202,7 +202,7 @@ async fn a_robot_certificate_publishes_only_its_own_keys() {
         keys::robot(&m, RobotId(2), Topic::Cmd),
         keys::submap(&m, RobotId(1), 0),
         keys::ooi(&m, RobotId(1), 1),
-        keys::relay_telemetry(&m, 1),
+        keys::relay_telemetry(&m, 9),
     ];
     const ROUNDS: usize = 20;
     for round in 0..ROUNDS {
