@@ -283,7 +283,10 @@ mod tests {
             ..RelayArgs::default()
         };
         let err = args.load().unwrap_err().to_string();
-        assert!(err.contains("mesh.tls.cert") && err.contains("missing"), "{err}");
+        assert!(
+            err.contains("mesh.tls.cert") && err.contains("missing"),
+            "{err}"
+        );
         let mut mesh = MeshConfig::default();
         MeshArgs {
             tls_ca: Some("a".into()),
@@ -323,7 +326,10 @@ mod tests {
         assert_eq!(c.mesh.access.robots, 4);
         // The example's files do not exist here: validation names the first one.
         let err = c.validate().unwrap_err().to_string();
-        assert!(err.contains("mesh.tls.ca") && err.contains("ca.crt"), "{err}");
+        assert!(
+            err.contains("mesh.tls.ca") && err.contains("ca.crt"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -432,8 +432,18 @@ mod tests {
         let tls: serde_json::Value =
             serde_json::from_str(&config.get_json("transport/link/tls").unwrap()).unwrap();
         assert_eq!(tls["enable_mtls"], true);
-        assert!(tls["listen_certificate"].as_str().unwrap().ends_with("robot-3.crt"));
-        assert!(tls["connect_private_key"].as_str().unwrap().ends_with("robot-3.key"));
+        assert!(
+            tls["listen_certificate"]
+                .as_str()
+                .unwrap()
+                .ends_with("robot-3.crt")
+        );
+        assert!(
+            tls["connect_private_key"]
+                .as_str()
+                .unwrap()
+                .ends_with("robot-3.key")
+        );
         assert_eq!(
             config.get_json("transport/link/protocols").unwrap(),
             "[\"tls\"]"
@@ -447,14 +457,22 @@ mod tests {
         let rules = acl["rules"].as_array().unwrap();
         let own = rules.iter().find(|r| r["id"] == "robot-3-publish").unwrap();
         assert_eq!(own["key_exprs"][0], "meshslam/*/robot/3/**");
-        let deny = rules.iter().find(|r| r["id"] == "robots-never-command").unwrap();
+        let deny = rules
+            .iter()
+            .find(|r| r["id"] == "robots-never-command")
+            .unwrap();
         assert_eq!(deny["permission"], "deny");
         assert_eq!(deny["key_exprs"][0], "meshslam/*/robot/*/cmd");
         // Without [mesh.tls] there are no rules and TCP stays allowed.
         let plain = MeshConfig::default()
             .zenoh_config(MeshMode::Peer, "robot-3")
             .unwrap();
-        assert!(!plain.get_json("access_control/enabled").unwrap().contains("true"));
+        assert!(
+            !plain
+                .get_json("access_control/enabled")
+                .unwrap()
+                .contains("true")
+        );
     }
 
     #[test]
@@ -484,7 +502,11 @@ mod tests {
             }),
             ..base.clone()
         };
-        assert!(err_of(&missing).contains("mesh.tls.key"), "{}", err_of(&missing));
+        assert!(
+            err_of(&missing).contains("mesh.tls.key"),
+            "{}",
+            err_of(&missing)
+        );
         let empty = MeshConfig {
             tls: Some(TlsConfig {
                 ca: std::path::PathBuf::new(),
@@ -503,7 +525,11 @@ mod tests {
             }),
             ..base.clone()
         };
-        assert!(err_of(&wrong_ca).contains("not issued by"), "{}", err_of(&wrong_ca));
+        assert!(
+            err_of(&wrong_ca).contains("not issued by"),
+            "{}",
+            err_of(&wrong_ca)
+        );
         let swapped = MeshConfig {
             tls: Some(TlsConfig {
                 cert: tls.key.clone(),
@@ -511,7 +537,11 @@ mod tests {
             }),
             ..base.clone()
         };
-        assert!(err_of(&swapped).contains("mesh.tls.cert"), "{}", err_of(&swapped));
+        assert!(
+            err_of(&swapped).contains("mesh.tls.cert"),
+            "{}",
+            err_of(&swapped)
+        );
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt as _;

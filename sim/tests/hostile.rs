@@ -38,13 +38,23 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     prop_oneof![
         (any::<usize>(), 1..=255u8).prop_map(|(at, x)| Mutation::Flip(at, x)),
         any::<usize>().prop_map(Mutation::Truncate),
-        (any::<usize>(), proptest::collection::vec(any::<u8>(), 1..16))
+        (
+            any::<usize>(),
+            proptest::collection::vec(any::<u8>(), 1..16)
+        )
             .prop_map(|(at, b)| Mutation::Insert(at, b)),
         (any::<usize>(), 1..32usize).prop_map(|(at, n)| Mutation::Remove(at, n)),
         (
             any::<usize>(),
             1..12usize,
-            prop_oneof![Just(0u8), Just(0xff), Just(b'9'), Just(b' '), Just(b'\n'), any::<u8>()]
+            prop_oneof![
+                Just(0u8),
+                Just(0xff),
+                Just(b'9'),
+                Just(b' '),
+                Just(b'\n'),
+                any::<u8>()
+            ]
         )
             .prop_map(|(at, n, b)| Mutation::Fill(at, n, b)),
         (any::<usize>(), 1..64usize, any::<usize>())
@@ -203,11 +213,7 @@ fn ros1_message_decoders_reject_random_and_mutated_bytes() {
         .unwrap();
     // Huge counts in a tiny message: an error, not an allocation of the count.
     for count in [u32::MAX, 1 << 30, 1 << 20] {
-        let scan = Ros1(Vec::new())
-            .header(1)
-            .f32s(&[0.0; 7])
-            .len(count)
-            .0;
+        let scan = Ros1(Vec::new()).header(1).f32s(&[0.0; 7]).len(count).0;
         assert!(ros1::decode_laser_scan(&scan).is_err());
         assert!(ros1::decode_tf_message(&count.to_le_bytes()).is_err());
     }
@@ -262,7 +268,9 @@ fn ros_bag_reader_rejects_random_and_mutated_containers() {
 // ---------------------------------------------------------------- CARMEN
 
 fn carmen_sample() -> String {
-    let ranges: Vec<String> = (0..180).map(|i| format!("{:.2}", 1.0 + i as f32 * 0.01)).collect();
+    let ranges: Vec<String> = (0..180)
+        .map(|i| format!("{:.2}", 1.0 + i as f32 * 0.01))
+        .collect();
     let mut text = String::from("# log\nPARAM robot_frontlaser_offset 0.2 1.0 host 1.0\n");
     for k in 0..3 {
         text += &format!(
@@ -299,8 +307,8 @@ fn carmen_reader_rejects_random_and_mutated_logs() {
     )
     .unwrap();
     let mut bases = vec![sample.into_bytes()];
-    if let Some(real) = datasets_dir()
-        .and_then(|d| std::fs::read(d.join("mit-csail/mit-csail.clf")).ok())
+    if let Some(real) =
+        datasets_dir().and_then(|d| std::fs::read(d.join("mit-csail/mit-csail.clf")).ok())
     {
         bases.push(real[..real.len().min(32 * 1024)].to_vec());
     } else {
@@ -346,8 +354,8 @@ fn map_server_reader_rejects_random_and_mutated_maps() {
     for x in 0..24 {
         world.set_cell(x, 0, Cell::Wall);
     }
-    let yaml_path = map_server::write(dir.path(), "base", &world, map_server::ImageFormat::Pgm)
-        .unwrap();
+    let yaml_path =
+        map_server::write(dir.path(), "base", &world, map_server::ImageFormat::Pgm).unwrap();
     map_server::read(&yaml_path).unwrap();
     let yaml = std::fs::read(&yaml_path).unwrap();
     let pgm = std::fs::read(dir.path().join("base.pgm")).unwrap();
@@ -427,7 +435,10 @@ fn config_parsers_reject_random_and_mutated_files() {
     };
     runner(10_000)
         .run(&(0..bases.len(), mutations()), |(i, edits)| {
-            check(&String::from_utf8_lossy(&apply(bases[i].as_bytes(), &edits)));
+            check(&String::from_utf8_lossy(&apply(
+                bases[i].as_bytes(),
+                &edits,
+            )));
             Ok(())
         })
         .unwrap();

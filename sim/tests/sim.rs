@@ -5,10 +5,10 @@
 mod carmen_reader;
 mod datasets;
 mod end_to_end;
+mod hostile;
 mod impair;
 mod landmark;
 mod merge;
-mod hostile;
 mod mission;
 mod relations_metric;
 mod robot;

@@ -20,8 +20,7 @@ use zenoh::qos::CongestionControl;
 use crate::liveliness::agent_args;
 use crate::support::{
     InProcAgent, MISSION, Proc, TestPki, agent_config, free_port, secure_mesh, secure_session,
-    spawn_secure_relay, tempdir, tls_args, tls_endpoint, wait_for, wait_listening,
-    wait_subscribed,
+    spawn_secure_relay, tempdir, tls_args, tls_endpoint, wait_for, wait_listening, wait_subscribed,
 };
 
 const UP: Duration = Duration::from_secs(15);
@@ -38,7 +37,13 @@ fn pose_from(robot: u16, seq: u64) -> Vec<u8> {
         covariance: [0.1, 0.0, 0.0, 0.1, 0.0, 0.1],
         frame: Frame::Local,
     };
-    encode(&Envelope::new(NodeId::Robot(RobotId(robot)), seq, seq + 1, pose)).unwrap()
+    encode(&Envelope::new(
+        NodeId::Robot(RobotId(robot)),
+        seq,
+        seq + 1,
+        pose,
+    ))
+    .unwrap()
 }
 
 fn pause_from(sender: NodeId, seq: u64) -> Vec<u8> {
@@ -109,9 +114,14 @@ async fn nodes_without_a_valid_certificate_cannot_join() {
     let _relay = spawn_secure_relay(1, port, &dir, &pki.issue("mission", "relay", "1"));
     wait_listening(port, UP).await;
 
-    let ok = secure_session(pki.issue("mission", "console", "ops"), port, MeshMode::Client, "c")
-        .await
-        .expect("a mission certificate joins");
+    let ok = secure_session(
+        pki.issue("mission", "console", "ops"),
+        port,
+        MeshMode::Client,
+        "c",
+    )
+    .await
+    .expect("a mission certificate joins");
     ok.close().await.unwrap();
 
     // A robot certificate from another CA, even one trusting the mission CA.
@@ -184,13 +194,23 @@ async fn a_robot_certificate_publishes_only_its_own_keys() {
     let _relay = spawn_secure_relay(1, port, &dir, &pki.issue("mission", "relay", "1"));
     wait_listening(port, UP).await;
 
-    let observer = secure_session(pki.issue("mission", "console", "ops"), port, MeshMode::Client, "c")
-        .await
-        .unwrap();
+    let observer = secure_session(
+        pki.issue("mission", "console", "ops"),
+        port,
+        MeshMode::Client,
+        "c",
+    )
+    .await
+    .unwrap();
     let (seen, _data, _alive) = watch_everything(&observer).await;
-    let robot2 = secure_session(pki.issue("mission", "robot", "2"), port, MeshMode::Peer, "robot-2")
-        .await
-        .unwrap();
+    let robot2 = secure_session(
+        pki.issue("mission", "robot", "2"),
+        port,
+        MeshMode::Peer,
+        "robot-2",
+    )
+    .await
+    .unwrap();
     let m = mission();
     let own = keys::robot(&m, RobotId(2), Topic::Pose);
     wait_subscribed(&robot2, &own, UP).await;
@@ -258,35 +278,66 @@ async fn only_the_console_certificate_commands_a_robot() {
     wait_listening(port, UP).await;
 
     let mut config = agent_config(1, vec![], vec![]);
-    config.mesh = secure_mesh(pki.issue("mission", "robot", "1"), vec![], vec![tls_endpoint(port)]);
+    config.mesh = secure_mesh(
+        pki.issue("mission", "robot", "1"),
+        vec![],
+        vec![tls_endpoint(port)],
+    );
     let agent = InProcAgent::start(config);
     agent.wait_ready(UP).await;
 
     let m = mission();
     let cmd_key = keys::robot(&m, RobotId(1), Topic::Cmd);
-    let robot2 = secure_session(pki.issue("mission", "robot", "2"), port, MeshMode::Peer, "robot-2")
-        .await
-        .unwrap();
+    let robot2 = secure_session(
+        pki.issue("mission", "robot", "2"),
+        port,
+        MeshMode::Peer,
+        "robot-2",
+    )
+    .await
+    .unwrap();
     wait_subscribed(&robot2, &keys::robot(&m, RobotId(2), Topic::Pose), UP).await;
     const ROUNDS: u64 = 10;
     for seq in 0..ROUNDS {
-        put_blocking(&robot2, cmd_key.clone(), pause_from(NodeId::Console(1), seq)).await;
-        put_blocking(&robot2, keys::robot(&m, RobotId(2), Topic::Pose), pose_from(2, seq)).await;
+        put_blocking(
+            &robot2,
+            cmd_key.clone(),
+            pause_from(NodeId::Console(1), seq),
+        )
+        .await;
+        put_blocking(
+            &robot2,
+            keys::robot(&m, RobotId(2), Topic::Pose),
+            pose_from(2, seq),
+        )
+        .await;
     }
     let stats = agent.stats.clone();
     wait_for("robot 1 hears robot 2's poses", UP, || {
-        let n = stats.peer(RobotId(2), Topic::Pose).map_or(0, |p| p.messages);
+        let n = stats
+            .peer(RobotId(2), Topic::Pose)
+            .map_or(0, |p| p.messages);
         async move { n >= ROUNDS }
     })
     .await;
     let s = agent.stats.snapshot();
     assert_eq!(s.commands_applied + s.commands_rejected, 0, "{s:?}");
 
-    let console = secure_session(pki.issue("mission", "console", "ops"), port, MeshMode::Client, "c")
-        .await
-        .unwrap();
+    let console = secure_session(
+        pki.issue("mission", "console", "ops"),
+        port,
+        MeshMode::Client,
+        "c",
+    )
+    .await
+    .unwrap();
     wait_subscribed(&console, &cmd_key, UP).await;
-    put_blocking(&console, cmd_key.clone(), pause_from(NodeId::Console(1), 100)).await;
+    put_blocking(
+        &console,
+        cmd_key.clone(),
+        pause_from(NodeId::Console(1), 100),
+    )
+    .await;
     wait_for("the console's command is applied", UP, || {
         let n = stats.snapshot().commands_applied;
         async move { n >= 1 }
@@ -309,9 +360,14 @@ async fn relay_and_agents_work_in_secure_mode() {
     let _relay = spawn_secure_relay(1, port, &dir, &pki.issue("mission", "relay", "1"));
     wait_listening(port, UP).await;
 
-    let observer = secure_session(pki.issue("mission", "console", "ops"), port, MeshMode::Client, "c")
-        .await
-        .unwrap();
+    let observer = secure_session(
+        pki.issue("mission", "console", "ops"),
+        port,
+        MeshMode::Client,
+        "c",
+    )
+    .await
+    .unwrap();
     let heard: Arc<Mutex<BTreeSet<u16>>> = Arc::default();
     let heard_cb = heard.clone();
     let _sub = observer

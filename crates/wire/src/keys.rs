@@ -443,7 +443,10 @@ mod tests {
         assert_eq!(acl::robot_streams(r), "meshslam/*/robot/3/**");
         assert_eq!(acl::commands(), "meshslam/*/robot/*/cmd");
         assert_eq!(acl::objects_of(r), "meshslam/*/ooi/3/*");
-        assert_eq!(acl::links_from(NodeId::Robot(r)), "meshslam/*/link/robot-3/*");
+        assert_eq!(
+            acl::links_from(NodeId::Robot(r)),
+            "meshslam/*/link/robot-3/*"
+        );
         assert_eq!(acl::alive(NodeId::Relay(2)), "meshslam/*/alive/relay/2");
         assert_eq!(acl::alive_role(Role::Console), "meshslam/*/alive/console/*");
         assert_eq!(acl::global_map(), "meshslam/*/map/global");

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use x509_parser::extensions::ParsedExtension;
 
 use crate::error::ConfigError;
 use crate::mesh::DEFAULT_ROBOT_REGIONS;
@@ -83,7 +84,10 @@ impl AccessConfig {
             if r == 0 || r > self.robots {
                 return Err(ConfigError::invalid(
                     format!("{prefix}.router_robots[{i}]"),
-                    format!("robot {r} is not in 1 ..= {} ({prefix}.robots)", self.robots),
+                    format!(
+                        "robot {r} is not in 1 ..= {} ({prefix}.robots)",
+                        self.robots
+                    ),
                 ));
             }
         }
@@ -127,7 +131,26 @@ impl TlsConfig {
                         format!("{} is not a CA certificate", self.ca.display()),
                     ));
                 }
-                if cert.issuer().as_raw() != ca.subject().as_raw() {
+                // Same name and, when both carry them, the same key identifier (two CAs
+                // made by `pki init` share the default name).
+                let ski = ca
+                    .extensions()
+                    .iter()
+                    .find_map(|e| match e.parsed_extension() {
+                        ParsedExtension::SubjectKeyIdentifier(k) => Some(k.0.to_vec()),
+                        _ => None,
+                    });
+                let aki = cert
+                    .extensions()
+                    .iter()
+                    .find_map(|e| match e.parsed_extension() {
+                        ParsedExtension::AuthorityKeyIdentifier(a) => {
+                            a.key_identifier.as_ref().map(|k| k.0.to_vec())
+                        }
+                        _ => None,
+                    });
+                let keys_differ = matches!((&ski, &aki), (Some(s), Some(a)) if s != a);
+                if cert.issuer().as_raw() != ca.subject().as_raw() || keys_differ {
                     return Err(ConfigError::invalid(
                         key_of("cert"),
                         format!(

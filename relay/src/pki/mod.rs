@@ -23,8 +23,8 @@ use std::time::{Duration, SystemTime};
 
 use meshslam_wire::{NodeId, RobotId};
 use rcgen::{
-    BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose,
-    IsCa, Issuer, KeyPair, KeyUsagePurpose, PublicKeyData as _,
+    BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa,
+    Issuer, KeyPair, KeyUsagePurpose, PublicKeyData as _,
 };
 
 /// File name of the CA certificate in a CA directory.
@@ -323,11 +323,10 @@ pub fn parse_cert_pem(path: &Path, pem: &[u8]) -> Result<Vec<u8>, PkiError> {
 pub fn cert_common_name(path: &Path) -> Result<String, PkiError> {
     let pem = fs::read(path).map_err(io_at(path))?;
     let der = parse_cert_pem(path, &pem)?;
-    let (_, cert) =
-        x509_parser::parse_x509_certificate(&der).map_err(|e| PkiError::BadFile {
-            path: path.to_owned(),
-            reason: format!("not an X.509 certificate: {e}"),
-        })?;
+    let (_, cert) = x509_parser::parse_x509_certificate(&der).map_err(|e| PkiError::BadFile {
+        path: path.to_owned(),
+        reason: format!("not an X.509 certificate: {e}"),
+    })?;
     cert.subject()
         .iter_common_name()
         .next()
@@ -376,8 +375,8 @@ pub fn issue(
     params.use_authority_key_identifier_extension = true;
     let mut not_after = validity(&mut params, now, options.days)?;
     // Never outlive the CA: the link would fail at the CA's expiry anyway.
-    let ca_end = SystemTime::UNIX_EPOCH
-        + Duration::from_secs(u64::try_from(ca.not_after_unix).unwrap_or(0));
+    let ca_end =
+        SystemTime::UNIX_EPOCH + Duration::from_secs(u64::try_from(ca.not_after_unix).unwrap_or(0));
     if not_after > ca_end {
         params.not_after = time::OffsetDateTime::from(ca_end);
         not_after = ca_end;
@@ -387,12 +386,11 @@ pub fn issue(
 
     // The issued certificate must name the CA exactly as the CA names itself, or no
     // verifier will chain it (a CA made elsewhere with other string types would not).
-    let (_, parsed) = x509_parser::parse_x509_certificate(cert.der()).map_err(|e| {
-        PkiError::Invalid {
+    let (_, parsed) =
+        x509_parser::parse_x509_certificate(cert.der()).map_err(|e| PkiError::Invalid {
             what: "issued certificate",
             reason: e.to_string(),
-        }
-    })?;
+        })?;
     if parsed.issuer().as_raw() != ca.subject_raw.as_slice() {
         return Err(PkiError::BadFile {
             path: ca_dir.join(CA_CERT_FILE),

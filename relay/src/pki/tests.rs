@@ -38,7 +38,10 @@ fn init_then_issue_every_kind_of_node() {
     let ca_dir = dir.path().join("ca");
     let ca = init_ca(&ca_dir, &CaOptions::default(), now()).unwrap();
     let (cn, issuer, is_ca, _) = parse(&ca.cert);
-    assert_eq!((cn.as_str(), issuer.as_str(), is_ca), (DEFAULT_CA_NAME, DEFAULT_CA_NAME, true));
+    assert_eq!(
+        (cn.as_str(), issuer.as_str(), is_ca),
+        (DEFAULT_CA_NAME, DEFAULT_CA_NAME, true)
+    );
     #[cfg(unix)]
     assert_eq!(mode(&ca.key), 0o600);
 
@@ -85,9 +88,22 @@ fn existing_files_are_kept_unless_forced() {
     init_ca(dir.path(), &forced, now()).unwrap();
     assert_ne!(fs::read(dir.path().join(CA_KEY_FILE)).unwrap(), before);
 
-    issue(dir.path(), dir.path(), &Identity::Robot(1), &IssueOptions::default(), now()).unwrap();
-    let err = issue(dir.path(), dir.path(), &Identity::Robot(1), &IssueOptions::default(), now())
-        .unwrap_err();
+    issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Robot(1),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap();
+    let err = issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Robot(1),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap_err();
     assert!(matches!(err, PkiError::Exists { .. }), "{err}");
 }
 
@@ -95,8 +111,14 @@ fn existing_files_are_kept_unless_forced() {
 fn bad_inputs_give_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     // No CA yet.
-    let err = issue(dir.path(), dir.path(), &Identity::Robot(1), &IssueOptions::default(), now())
-        .unwrap_err();
+    let err = issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Robot(1),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("ca.crt"), "{err}");
     assert_eq!(cli::exit_code(&err), 2);
     init_ca(dir.path(), &CaOptions::default(), now()).unwrap();
@@ -107,39 +129,76 @@ fn bad_inputs_give_clear_errors() {
         (Identity::Console("a b".into()), "A-Z"),
         (Identity::Console("x".repeat(33)), "longer"),
     ] {
-        let err = issue(dir.path(), dir.path(), &identity, &IssueOptions::default(), now())
-            .unwrap_err();
+        let err = issue(
+            dir.path(),
+            dir.path(),
+            &identity,
+            &IssueOptions::default(),
+            now(),
+        )
+        .unwrap_err();
         assert!(err.to_string().contains(needle), "{identity:?}: {err}");
     }
     let zero_days = IssueOptions {
         days: 0,
         ..IssueOptions::default()
     };
-    let err = issue(dir.path(), dir.path(), &Identity::Robot(2), &zero_days, now()).unwrap_err();
+    let err = issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Robot(2),
+        &zero_days,
+        now(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("days"), "{err}");
 
     // A CA key that is not the CA certificate's.
     let other = tempfile::tempdir().unwrap();
     init_ca(other.path(), &CaOptions::default(), now()).unwrap();
     fs::copy(other.path().join(CA_KEY_FILE), dir.path().join(CA_KEY_FILE)).unwrap();
-    let err = issue(dir.path(), dir.path(), &Identity::Robot(2), &IssueOptions::default(), now())
-        .unwrap_err();
+    let err = issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Robot(2),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("does not belong"), "{err}");
 
     // A node certificate is not a CA.
     let nodes = tempfile::tempdir().unwrap();
-    let w = issue(other.path(), nodes.path(), &Identity::Robot(2), &IssueOptions::default(), now())
-        .unwrap();
+    let w = issue(
+        other.path(),
+        nodes.path(),
+        &Identity::Robot(2),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap();
     fs::copy(&w.cert, nodes.path().join(CA_CERT_FILE)).unwrap();
     fs::copy(&w.key, nodes.path().join(CA_KEY_FILE)).unwrap();
-    let err = issue(nodes.path(), nodes.path(), &Identity::Robot(3), &IssueOptions::default(), now())
-        .unwrap_err();
+    let err = issue(
+        nodes.path(),
+        nodes.path(),
+        &Identity::Robot(3),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("not a CA"), "{err}");
 
     // Garbage instead of a certificate.
     fs::write(nodes.path().join(CA_CERT_FILE), "hello").unwrap();
-    let err = issue(nodes.path(), nodes.path(), &Identity::Robot(3), &IssueOptions::default(), now())
-        .unwrap_err();
+    let err = issue(
+        nodes.path(),
+        nodes.path(),
+        &Identity::Robot(3),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("PEM"), "{err}");
 }
 
@@ -151,8 +210,14 @@ fn node_certificates_never_outlive_their_ca() {
         ..CaOptions::default()
     };
     let ca = init_ca(dir.path(), &short_ca, now()).unwrap();
-    let w = issue(dir.path(), dir.path(), &Identity::Relay(2), &IssueOptions::default(), now())
-        .unwrap();
+    let w = issue(
+        dir.path(),
+        dir.path(),
+        &Identity::Relay(2),
+        &IssueOptions::default(),
+        now(),
+    )
+    .unwrap();
     let (_, _, _, ca_end) = parse(&ca.cert);
     let (_, _, _, node_end) = parse(&w.cert);
     assert!(node_end <= ca_end, "{node_end} > {ca_end}");
