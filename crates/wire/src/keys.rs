@@ -268,15 +268,15 @@ pub mod acl {
         format!("{ROOT}/*/alive/{role}/*")
     }
 
-    /// `meshslam/*/map/global`: the master's global map (any robot may be master).
+    /// `meshslam/*/map/global/**`: the master's global map summary and tiles (any robot
+    /// may be master).
     pub fn global_map() -> String {
-        format!("{ROOT}/*/map/global")
+        format!("{ROOT}/*/map/global/**")
     }
 
-    /// `meshslam/*/map/mark/**`: reserved for the operator's map marks (no publisher yet;
-    /// only consoles may put there).
+    /// `meshslam/*/mark/*`: the operator's map marks (only consoles may put there).
     pub fn map_marks() -> String {
-        format!("{ROOT}/*/map/mark/**")
+        format!("{ROOT}/*/mark/*")
     }
 }
 
@@ -571,8 +571,8 @@ mod tests {
         );
         assert_eq!(acl::alive(NodeId::Relay(2)), "meshslam/*/alive/relay/2");
         assert_eq!(acl::alive_role(Role::Console), "meshslam/*/alive/console/*");
-        assert_eq!(acl::global_map(), "meshslam/*/map/global");
-        assert_eq!(acl::map_marks(), "meshslam/*/map/mark/**");
+        assert_eq!(acl::global_map(), "meshslam/*/map/global/**");
+        assert_eq!(acl::map_marks(), "meshslam/*/mark/*");
     }
 
     #[test]

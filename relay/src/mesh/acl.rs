@@ -8,8 +8,8 @@
 //! | subject | may send us (ingress) | we send it (egress) |
 //! |---------|------------------------|---------------------|
 //! | every listed node (`members`) | subscriptions, queries, queryables, replies, liveliness subscriptions and queries, on `meshslam/**` | everything on `meshslam/**` |
-//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
-//! | `console-<name>` | puts/deletes on `robot/*/cmd` and `map/mark/**`; console liveliness tokens | |
+//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global/**`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
+//! | `console-<name>` | puts/deletes on `robot/*/cmd` and `mark/*`; console liveliness tokens | |
 //! | routers (`relay-<i>`, and robots listed in `router_robots`) | everything on `meshslam/**` (they forward others' traffic) | |
 //!
 //! Zenoh's semantics: every configured subject naming the same common name becomes one
