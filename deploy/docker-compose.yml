@@ -1,0 +1,136 @@
+# The meshslam mission as containers: 2 standing relays, 3 robot agents (robot 3 carries a
+# relay), the console, and the simulator. See deploy/README.md.
+#
+#   bash deploy/build-images.sh                  # local images, no registry
+#   docker-compose -f deploy/docker-compose.yml up -d
+#   open http://127.0.0.1:8080/                  # the console (MESHSLAM_CONSOLE_PORT)
+#   docker-compose -f deploy/docker-compose.yml down -v
+#
+# Compose file format: the Compose Specification (no `version:` key), read by
+# docker-compose 1.27+ and `docker compose` v2 (`depends_on: condition` needs it).
+#
+# Networks: `mesh` carries every Zenoh link and is the one that gets impaired (from the
+# host, inside each container's network namespace: deploy/impair.sh, tests/e2e/compose.rs);
+# `sensors` is the simulator's sensor bus to the agents and is never impaired. No
+# container needs NET_ADMIN: nothing inside a container changes its own links.
+#
+# Images are built locally (`pull_policy: never`: there is no registry to pull from).
+
+x-node: &node
+  restart: "no"
+  pull_policy: never
+  read_only: true
+  security_opt: ["no-new-privileges:true"]
+  cap_drop: [ALL]
+  tmpfs: [/tmp]
+  environment:
+    RUST_LOG: ${MESHSLAM_LOG:-info,zenoh=warn}
+  stop_grace_period: 5s
+
+services:
+  relay-1:
+    <<: *node
+    image: meshslam-relay:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/relay.toml"]
+    volumes:
+      - ./config/relay-1.toml:/etc/meshslam/relay.toml:ro
+    networks: [mesh]
+    healthcheck: &mesh-health
+      test: ["CMD", "/usr/local/bin/meshslam-health", "tcp", "127.0.0.1:7447"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 1s
+
+  relay-2:
+    <<: *node
+    image: meshslam-relay:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/relay.toml"]
+    volumes:
+      - ./config/relay-2.toml:/etc/meshslam/relay.toml:ro
+    networks: [mesh]
+    healthcheck: *mesh-health
+    depends_on:
+      relay-1: {condition: service_healthy}
+
+  agent-1:
+    <<: *node
+    image: meshslam-agent:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/agent.toml"]
+    volumes:
+      - ./config/agent-1.toml:/etc/meshslam/agent.toml:ro
+      - agent-1-store:/var/lib/meshslam
+    networks: [mesh, sensors]
+    healthcheck: &agent-health
+      test: ["CMD", "/usr/local/bin/meshslam-health", "tcp", "127.0.0.1:7448"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 1s
+    depends_on: &relays-up
+      relay-1: {condition: service_healthy}
+      relay-2: {condition: service_healthy}
+
+  agent-2:
+    <<: *node
+    image: meshslam-agent:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/agent.toml"]
+    volumes:
+      - ./config/agent-2.toml:/etc/meshslam/agent.toml:ro
+      - agent-2-store:/var/lib/meshslam
+    networks: [mesh, sensors]
+    healthcheck: *agent-health
+    depends_on: *relays-up
+
+  agent-3:
+    <<: *node
+    image: meshslam-agent:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/agent.toml"]
+    volumes:
+      - ./config/agent-3.toml:/etc/meshslam/agent.toml:ro
+      - agent-3-store:/var/lib/meshslam
+    networks: [mesh, sensors]
+    # Carries a relay: a router listening on 7447 like the standing relays.
+    healthcheck: *mesh-health
+    depends_on: *relays-up
+
+  console:
+    <<: *node
+    image: meshslam-console:${MESHSLAM_TAG:-dev}
+    command: ["--config", "/etc/meshslam/console.toml"]
+    volumes:
+      - ./config/console.toml:/etc/meshslam/console.toml:ro
+    networks: [mesh]
+    ports:
+      - "${MESHSLAM_CONSOLE_BIND:-127.0.0.1}:${MESHSLAM_CONSOLE_PORT:-8080}:8080"
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/meshslam-health", "http", "127.0.0.1:8080", "/api/session"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 1s
+    depends_on: *relays-up
+
+  # The simulator, on the sensor bus only. Until the assembled sensor-bus mission lands
+  # (issue 5) the agents run their own synthetic drives and `meshslam-sim mission` is its
+  # self-contained loopback mission, so the service is opt-in:
+  #   docker-compose -f deploy/docker-compose.yml --profile sim up
+  sim:
+    <<: *node
+    image: meshslam-sim:${MESHSLAM_TAG:-dev}
+    profiles: [sim]
+    command: ["mission", "--robots", "3", "--duration", "20"]
+    networks: [sensors]
+
+networks:
+  mesh:
+    driver: bridge
+  sensors:
+    driver: bridge
+    # The sensor bus reaches nothing outside the mission.
+    internal: true
+
+volumes:
+  agent-1-store:
+  agent-2-store:
+  agent-3-store:
