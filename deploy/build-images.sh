@@ -64,7 +64,7 @@ build_image() {
     done
     # Every shared library the binaries load, as absolute paths (the loader included).
     local libs
-    libs=$(ldd "${files[@]}" | awk '$2 == "=>" && $3 ~ /^\// { print $3 } $1 ~ /^\// { print $1 }' | sort -u)
+    libs=$(ldd "${files[@]}" | awk '$2 == "=>" && $3 ~ /^\// { print $3 } $1 ~ /^\// && $1 !~ /:$/ { print $1 }' | sort -u)
 
     local inputs
     inputs=$( { echo "$script_sum $uid"; sha256sum "${files[@]}" $libs | cut -d' ' -f1; } | sha256sum | cut -d' ' -f1)

@@ -8,6 +8,7 @@
 //! deadlines on a small machine.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod compose;
 mod config_errors;
 mod liveliness;
 mod relay_restart;
