@@ -29,6 +29,10 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     command -v nft >/dev/null 2>&1 || missing="$missing nftables"
     command -v chromium >/dev/null 2>&1 || missing="$missing chromium"
     command -v chromedriver >/dev/null 2>&1 || missing="$missing chromium-driver"
+    # docker-compose for the container tests (tests/e2e/compose.rs), when Docker is here.
+    if command -v docker >/dev/null 2>&1 && ! command -v docker-compose >/dev/null 2>&1; then
+        missing="$missing docker-compose"
+    fi
     if [ -n "$missing" ]; then
         echo "installing$missing (system packages some tests need)"
         # shellcheck disable=SC2086
@@ -42,5 +46,11 @@ fi
 # (agent/ and relay/ each have an integration test, and Cargo builds a package's binaries
 # for its integration tests), so they share one feature resolution with everything else;
 # a separate `cargo build -p ...` would resolve features differently and compile zenoh twice.
+
+# The container tests (tests/e2e/compose.rs) need the Docker daemon and docker-compose; they
+# build their images themselves from this run's binaries (deploy/build-images.sh --bin-dir).
+if ! docker info >/dev/null 2>&1; then
+    echo "note: Docker is not usable here; the container tests will be skipped (they fail when CI=true)."
+fi
 
 cargo test --workspace --locked "$@"
