@@ -49,7 +49,12 @@ fn compose_file() -> PathBuf {
 }
 
 /// Runs `program args` with a timeout; Ok(stdout) or Err(what went wrong, with stderr).
-async fn run(program: &str, args: &[&str], env: &[(&str, String)], within: Duration) -> Result<String, String> {
+async fn run(
+    program: &str,
+    args: &[&str],
+    env: &[(&str, String)],
+    within: Duration,
+) -> Result<String, String> {
     let mut cmd = Command::new(program);
     cmd.args(args)
         .stdin(Stdio::null())
@@ -60,11 +65,15 @@ async fn run(program: &str, args: &[&str], env: &[(&str, String)], within: Durat
         cmd.env(k, v);
     }
     let line = format!("{program} {}", args.join(" "));
-    let child = cmd.spawn().map_err(|e| format!("`{line}` could not start: {e}"))?;
+    let child = cmd
+        .spawn()
+        .map_err(|e| format!("`{line}` could not start: {e}"))?;
     match tokio::time::timeout(within, child.wait_with_output()).await {
         Err(_) => Err(format!("`{line}` took longer than {within:?}")),
         Ok(Err(e)) => Err(format!("`{line}`: {e}")),
-        Ok(Ok(out)) if out.status.success() => Ok(String::from_utf8_lossy(&out.stdout).into_owned()),
+        Ok(Ok(out)) if out.status.success() => {
+            Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+        }
         Ok(Ok(out)) => Err(format!(
             "`{line}` failed ({}): {}",
             out.status,
@@ -76,7 +85,14 @@ async fn run(program: &str, args: &[&str], env: &[(&str, String)], within: Durat
 /// Whether Docker and docker-compose answer; the reason when they do not.
 async fn docker_missing() -> Option<String> {
     let short = Duration::from_secs(20);
-    if let Err(e) = run("docker", &["info", "--format", "{{.ServerVersion}}"], &[], short).await {
+    if let Err(e) = run(
+        "docker",
+        &["info", "--format", "{{.ServerVersion}}"],
+        &[],
+        short,
+    )
+    .await
+    {
         return Some(format!("Docker is not usable: {e}"));
     }
     if let Err(e) = run("docker-compose", &["version", "--short"], &[], short).await {
@@ -110,7 +126,12 @@ async fn images() -> Duration {
                 .parent()
                 .expect("binary directory")
                 .to_path_buf();
-            for bin in ["meshslam-relay", "meshslam-console", "meshslam-sim", "meshslam-health"] {
+            for bin in [
+                "meshslam-relay",
+                "meshslam-console",
+                "meshslam-sim",
+                "meshslam-health",
+            ] {
                 binary(bin);
             }
             let script = workspace_root().join("deploy/build-images.sh");
@@ -188,13 +209,20 @@ impl Mission {
             netns: Vec::new(),
         };
         let start = Instant::now();
-        mission.compose(&["up", "-d", "--no-color"], Duration::from_secs(180)).await;
+        mission
+            .compose(&["up", "-d", "--no-color"], Duration::from_secs(180))
+            .await;
         let up = start.elapsed();
         let healthy = mission.wait_healthy(Duration::from_secs(60)).await;
         let seen = mission
-            .wait_state("every robot and relay seen by the console", Duration::from_secs(60), |s| {
-                [1, 2, 3].iter().all(|id| robot_fresh(s, *id)) && [1, 2].iter().all(|id| relay_alive(s, *id))
-            })
+            .wait_state(
+                "every robot and relay seen by the console",
+                Duration::from_secs(60),
+                |s| {
+                    [1, 2, 3].iter().all(|id| robot_fresh(s, *id))
+                        && [1, 2].iter().all(|id| relay_alive(s, *id))
+                },
+            )
             .await;
         eprintln!(
             "{test}: images {image_time:.1?} (once per run), `up -d` {up:.1?}, all healthy after \
@@ -206,7 +234,9 @@ impl Mission {
     }
 
     async fn container(&self, service: &str) -> String {
-        let id = self.compose(&["ps", "-q", service], Duration::from_secs(30)).await;
+        let id = self
+            .compose(&["ps", "-q", service], Duration::from_secs(30))
+            .await;
         let id = id.trim().to_owned();
         assert!(!id.is_empty(), "no container for service {service}");
         id
@@ -214,11 +244,16 @@ impl Mission {
 
     async fn inspect(&self, service: &str, format: &str) -> String {
         let id = self.container(service).await;
-        run("docker", &["inspect", "-f", format, &id], &[], Duration::from_secs(30))
-            .await
-            .unwrap_or_else(|e| panic!("{e}"))
-            .trim()
-            .to_owned()
+        run(
+            "docker",
+            &["inspect", "-f", format, &id],
+            &[],
+            Duration::from_secs(30),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"))
+        .trim()
+        .to_owned()
     }
 
     /// Waits until every running container's healthcheck says healthy.
@@ -255,7 +290,12 @@ impl Mission {
 
     /// Polls the console every 100 ms until `check` holds; panics after `within` with
     /// the last snapshot. Returns the time it took.
-    async fn wait_state(&self, what: &str, within: Duration, mut check: impl FnMut(&Value) -> bool) -> Duration {
+    async fn wait_state(
+        &self,
+        what: &str,
+        within: Duration,
+        mut check: impl FnMut(&Value) -> bool,
+    ) -> Duration {
         let start = Instant::now();
         let mut last = None;
         loop {
@@ -303,9 +343,14 @@ impl Mission {
             .unwrap_or_else(|e| panic!("link {service}'s netns: {e}"));
         self.netns.push(link);
         let ip = self.mesh_ip(service).await;
-        let addrs = run("ip", &["-n", &name, "-o", "-4", "addr", "show"], &[], Duration::from_secs(10))
-            .await
-            .unwrap_or_else(|e| panic!("{e}"));
+        let addrs = run(
+            "ip",
+            &["-n", &name, "-o", "-4", "addr", "show"],
+            &[],
+            Duration::from_secs(10),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
         let dev = addrs
             .lines()
             .find(|l| l.contains(&format!("inet {ip}/")))
@@ -321,9 +366,14 @@ impl Mission {
     /// The peer addresses of `service`'s established TCP connections to port 7447.
     async fn router_peers(&self, iface: &NodeInterface) -> Vec<String> {
         let ns = iface.netns.as_deref().expect("a netns");
-        let out = run("ip", &["netns", "exec", ns, "ss", "-Htn", "state", "established"], &[], Duration::from_secs(10))
-            .await
-            .unwrap_or_else(|e| panic!("{e}"));
+        let out = run(
+            "ip",
+            &["netns", "exec", ns, "ss", "-Htn", "state", "established"],
+            &[],
+            Duration::from_secs(10),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
         out.lines()
             .filter_map(|l| l.split_whitespace().last())
             .filter_map(|peer| peer.strip_suffix(":7447").map(str::to_owned))
@@ -345,12 +395,18 @@ impl Drop for Mission {
             cmd
         };
         if std::thread::panicking() {
-            let _ = run_blocking(compose(&["logs", "--no-color", "--tail", "40"]), Duration::from_secs(30));
+            let _ = run_blocking(
+                compose(&["logs", "--no-color", "--tail", "40"]),
+                Duration::from_secs(30),
+            );
         }
         let mut down = compose(&["down", "-v", "--remove-orphans", "-t", "2"]);
         down.stdout(Stdio::null()).stderr(Stdio::null());
         if let Err(e) = run_blocking(down, Duration::from_secs(120)) {
-            eprintln!("compose: `down -v` of {} failed: {e}; remove it by hand", self.project);
+            eprintln!(
+                "compose: `down -v` of {} failed: {e}; remove it by hand",
+                self.project
+            );
         }
     }
 }
@@ -387,7 +443,9 @@ fn now_ns(s: &Value) -> u64 {
 }
 
 fn last_seen_ns(s: &Value, id: u64) -> u64 {
-    robot(s, id).and_then(|r| r["last_seen_ns"].as_u64()).unwrap_or(0)
+    robot(s, id)
+        .and_then(|r| r["last_seen_ns"].as_u64())
+        .unwrap_or(0)
 }
 
 /// Heard within [`FRESH_NS`], alive, with a pose.
@@ -427,16 +485,27 @@ fn summary(s: &Value) -> String {
         .flatten()
         .map(|r| format!("relay {} alive={}", r["id"], r["alive"]))
         .collect();
-    format!("[{}] [{}] master={} map={}", robots.join("; "), relays.join("; "), s["master"], s["map"])
+    format!(
+        "[{}] [{}] master={} map={}",
+        robots.join("; "),
+        relays.join("; "),
+        s["master"],
+        s["map"]
+    )
 }
 
 /// The kernel backend for the containers' mesh interfaces; None (after printing why, or
 /// failing when CI=true) when this host has none.
-fn kernel_backend(test: &str, nodes: BTreeMap<String, NodeInterface>) -> Option<Box<dyn Impairment>> {
+fn kernel_backend(
+    test: &str,
+    nodes: BTreeMap<String, NodeInterface>,
+) -> Option<Box<dyn Impairment>> {
     let host = probe();
     match host.best_kernel_backend() {
         Some(BackendKind::Netem) => {
-            eprintln!("{test}: impairment backend: netem (tc qdisc netem in the container's netns)");
+            eprintln!(
+                "{test}: impairment backend: netem (tc qdisc netem in the container's netns)"
+            );
             Some(Box::new(NetemBackend::new(nodes)))
         }
         Some(BackendKind::NftTbf) => {
@@ -473,9 +542,14 @@ async fn nft_dropped(iface: &NodeInterface) -> Option<u64> {
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
         .collect();
     let table = format!("meshslam_impair_{clean}");
-    let out = run("ip", &["netns", "exec", ns, "nft", "list", "table", "inet", &table], &[], Duration::from_secs(10))
-        .await
-        .ok()?;
+    let out = run(
+        "ip",
+        &["netns", "exec", ns, "nft", "list", "table", "inet", &table],
+        &[],
+        Duration::from_secs(10),
+    )
+    .await
+    .ok()?;
     let mut total = 0;
     for word in out.split("packets ").skip(1) {
         total += word.split_whitespace().next()?.parse::<u64>().ok()?;
@@ -529,7 +603,10 @@ async fn compose_mission_console_sees_every_robot() {
         "robot 3 carries a relay: {}",
         summary(&s)
     );
-    eprintln!("{test}: robot 3 status/pose updates at the console in 3 s: {updates}, longest gap {gap:.2?}; {}", summary(&s));
+    eprintln!(
+        "{test}: robot 3 status/pose updates at the console in 3 s: {updates}, longest gap {gap:.2?}; {}",
+        summary(&s)
+    );
 }
 
 /// Issue test 4: kill the relay the console is attached to; the console moves to the other
@@ -546,29 +623,49 @@ async fn compose_relay_killed_traffic_goes_through_the_other() {
     let relay_1 = m.mesh_ip("relay-1").await;
     let relay_2 = m.mesh_ip("relay-2").await;
     let peers = m.router_peers(&console).await;
-    assert_eq!(peers, vec![relay_1.clone()], "the console is a client of relay 1 first");
+    assert_eq!(
+        peers,
+        vec![relay_1.clone()],
+        "the console is a client of relay 1 first"
+    );
 
     let killed_at = Instant::now();
-    m.compose(&["kill", "relay-1"], Duration::from_secs(30)).await;
+    m.compose(&["kill", "relay-1"], Duration::from_secs(30))
+        .await;
     let kill_stamp = m.state().await.map_or(0, |s| now_ns(&s));
     let relay_gone = m
-        .wait_state("relay 1 gone at the console", Duration::from_secs(20), |s| !relay_alive(s, 1))
+        .wait_state(
+            "relay 1 gone at the console",
+            Duration::from_secs(20),
+            |s| !relay_alive(s, 1),
+        )
         .await;
     let back = m
-        .wait_state("every robot heard after the kill", Duration::from_secs(30), |s| {
-            [1, 2, 3]
-                .iter()
-                .all(|id| last_seen_ns(s, *id) > kill_stamp && robot_fresh(s, *id))
-                && relay_alive(s, 2)
-        })
+        .wait_state(
+            "every robot heard after the kill",
+            Duration::from_secs(30),
+            |s| {
+                [1, 2, 3]
+                    .iter()
+                    .all(|id| last_seen_ns(s, *id) > kill_stamp && robot_fresh(s, *id))
+                    && relay_alive(s, 2)
+            },
+        )
         .await;
     let failover = killed_at.elapsed();
     let peers = m.router_peers(&console).await;
-    assert_eq!(peers, vec![relay_2.clone()], "the console is now a client of relay 2");
+    assert_eq!(
+        peers,
+        vec![relay_2.clone()],
+        "the console is now a client of relay 2"
+    );
     // And it stays so: every robot fresh for 3 s.
     for id in [1, 2, 3] {
         let (updates, gap) = update_stats(&m, id, Duration::from_secs(2)).await;
-        assert!(updates > 0 && gap < Duration::from_secs(1), "robot {id} after failover: {updates} updates, gap {gap:?}");
+        assert!(
+            updates > 0 && gap < Duration::from_secs(1),
+            "robot {id} after failover: {updates} updates, gap {gap:?}"
+        );
     }
     eprintln!(
         "{test}: relay 1 ({relay_1}) killed; console saw it gone {relay_gone:.2?} later; every robot heard \
@@ -586,34 +683,59 @@ async fn compose_agent_restart_with_volume_resumes() {
         return;
     }
     let m = Mission::up(test).await;
-    let mounts = "{{range .Mounts}}{{if eq .Destination \"/var/lib/meshslam\"}}{{.Name}}{{end}}{{end}}";
+    let mounts =
+        "{{range .Mounts}}{{if eq .Destination \"/var/lib/meshslam\"}}{{.Name}}{{end}}{{end}}";
     let volume_before = m.inspect("agent-2", mounts).await;
-    assert!(volume_before.ends_with("agent-2-store"), "agent-2's store volume: {volume_before:?}");
+    assert!(
+        volume_before.ends_with("agent-2-store"),
+        "agent-2's store volume: {volume_before:?}"
+    );
     let container_before = m.container("agent-2").await;
 
     let stopped_at = Instant::now();
-    m.compose(&["stop", "-t", "5", "agent-2"], Duration::from_secs(30)).await;
+    m.compose(&["stop", "-t", "5", "agent-2"], Duration::from_secs(30))
+        .await;
     let stop_took = stopped_at.elapsed();
     let lost = m
-        .wait_state("robot 2 gone at the console", Duration::from_secs(15), |s| {
-            robot(s, 2).is_some_and(|r| r["alive"].as_bool() == Some(false) || r["lost"].as_bool() == Some(true))
-        })
+        .wait_state(
+            "robot 2 gone at the console",
+            Duration::from_secs(15),
+            |s| {
+                robot(s, 2).is_some_and(|r| {
+                    r["alive"].as_bool() == Some(false) || r["lost"].as_bool() == Some(true)
+                })
+            },
+        )
         .await;
     let stamp = m.state().await.map_or(0, |s| now_ns(&s));
     let started_at = Instant::now();
-    m.compose(&["start", "agent-2"], Duration::from_secs(60)).await;
+    m.compose(&["start", "agent-2"], Duration::from_secs(60))
+        .await;
     let back = m
-        .wait_state("robot 2 back at the console", Duration::from_secs(30), |s| {
-            last_seen_ns(s, 2) > stamp && robot_fresh(s, 2)
-        })
+        .wait_state(
+            "robot 2 back at the console",
+            Duration::from_secs(30),
+            |s| last_seen_ns(s, 2) > stamp && robot_fresh(s, 2),
+        )
         .await;
     let resumed = started_at.elapsed();
     let volume_after = m.inspect("agent-2", mounts).await;
-    assert_eq!(volume_after, volume_before, "the restarted agent has the same store volume");
-    assert_eq!(m.container("agent-2").await, container_before, "same container, restarted");
+    assert_eq!(
+        volume_after, volume_before,
+        "the restarted agent has the same store volume"
+    );
+    assert_eq!(
+        m.container("agent-2").await,
+        container_before,
+        "same container, restarted"
+    );
     let s = m.state().await.expect("console answers");
     for id in [1, 3] {
-        assert!(robot_fresh(&s, id), "robot {id} unaffected: {}", summary(&s));
+        assert!(
+            robot_fresh(&s, id),
+            "robot {id} unaffected: {}",
+            summary(&s)
+        );
     }
     eprintln!(
         "{test}: `stop` took {stop_took:.2?}; console saw robot 2 gone {lost:.2?} after it; robot 2 heard again \
@@ -634,44 +756,76 @@ async fn compose_impairment_cuts_and_degrades_one_robot() {
     }
     let mut m = Mission::up(test).await;
     let iface = m.mesh_interface("agent-1").await;
-    let Some(backend) = kernel_backend(test, BTreeMap::from([("robot-1".to_owned(), iface.clone())])) else {
+    let Some(backend) = kernel_backend(
+        test,
+        BTreeMap::from([("robot-1".to_owned(), iface.clone())]),
+    ) else {
         return;
     };
     let (base_updates, base_gap) = update_stats(&m, 1, Duration::from_secs(4)).await;
 
     let cut_at = Instant::now();
-    impair(backend.as_ref(), "robot-1", LinkImpairment { cut: true, ..LinkImpairment::NONE }).await;
+    impair(
+        backend.as_ref(),
+        "robot-1",
+        LinkImpairment {
+            cut: true,
+            ..LinkImpairment::NONE
+        },
+    )
+    .await;
     let silent = m
-        .wait_state("robot 1 silent at the console after the cut", Duration::from_secs(10), |s| {
-            !robot_fresh(s, 1)
-        })
+        .wait_state(
+            "robot 1 silent at the console after the cut",
+            Duration::from_secs(10),
+            |s| !robot_fresh(s, 1),
+        )
         .await;
     let lost = m
-        .wait_state("robot 1 lost at the console", Duration::from_secs(15), |s| {
-            robot(s, 1).is_some_and(|r| r["lost"].as_bool() == Some(true) || r["alive"].as_bool() == Some(false))
-        })
+        .wait_state(
+            "robot 1 lost at the console",
+            Duration::from_secs(15),
+            |s| {
+                robot(s, 1).is_some_and(|r| {
+                    r["lost"].as_bool() == Some(true) || r["alive"].as_bool() == Some(false)
+                })
+            },
+        )
         .await;
     // Stays silent while cut; the others are unaffected.
     let (cut_updates, _) = update_stats(&m, 1, Duration::from_secs(3)).await;
     assert_eq!(cut_updates, 0, "robot 1 heard through a cut link");
     let s = m.state().await.expect("console answers");
     for id in [2, 3] {
-        assert!(robot_fresh(&s, id), "robot {id} is not cut: {}", summary(&s));
+        assert!(
+            robot_fresh(&s, id),
+            "robot {id} is not cut: {}",
+            summary(&s)
+        );
     }
     let cut_dropped = nft_dropped(&iface).await;
     let cut_for = cut_at.elapsed();
 
     let stamp = m.state().await.map_or(0, |s| now_ns(&s));
-    let healed_at = Instant::now();
     impair(backend.as_ref(), "robot-1", LinkImpairment::NONE).await;
     let back = m
-        .wait_state("robot 1 back after the heal", Duration::from_secs(30), |s| {
-            last_seen_ns(s, 1) > stamp && robot_fresh(s, 1)
-        })
+        .wait_state(
+            "robot 1 back after the heal",
+            Duration::from_secs(30),
+            |s| last_seen_ns(s, 1) > stamp && robot_fresh(s, 1),
+        )
         .await;
 
     let loss = 0.3;
-    impair(backend.as_ref(), "robot-1", LinkImpairment { loss, ..LinkImpairment::NONE }).await;
+    impair(
+        backend.as_ref(),
+        "robot-1",
+        LinkImpairment {
+            loss,
+            ..LinkImpairment::NONE
+        },
+    )
+    .await;
     let before = nft_dropped(&iface).await;
     let (loss_updates, loss_gap) = update_stats(&m, 1, Duration::from_secs(6)).await;
     let after = nft_dropped(&iface).await;
@@ -680,10 +834,17 @@ async fn compose_impairment_cuts_and_degrades_one_robot() {
     assert!(loss_updates > 0, "robot 1 still heard under {loss} loss");
     if backend.kind() == BackendKind::NftTbf {
         let (b, a) = (before.expect("nft table"), after.expect("nft table"));
-        assert!(a > b, "the nft drop rule dropped nothing under {loss} loss ({b} -> {a})");
+        assert!(
+            a > b,
+            "the nft drop rule dropped nothing under {loss} loss ({b} -> {a})"
+        );
     }
     let s = m.state().await.expect("console answers");
-    assert!(robot_fresh(&s, 1), "robot 1 after clearing: {}", summary(&s));
+    assert!(
+        robot_fresh(&s, 1),
+        "robot 1 after clearing: {}",
+        summary(&s)
+    );
     eprintln!(
         "{test}: {:?} on agent-1's {} ; baseline {base_updates} updates in 4 s (gap {base_gap:.2?}); \
          cut: silent at the console after {silent:.2?}, lost after {lost:.2?}, 0 updates in 3 s, \
@@ -714,7 +875,12 @@ fn agreed_map(s: &Value) -> Option<(u64, String)> {
 }
 
 /// Waits for one agreed map at a version above `above`; returns it and the time it took.
-async fn wait_agreement(m: &Mission, what: &str, above: u64, within: Duration) -> ((u64, String), Duration) {
+async fn wait_agreement(
+    m: &Mission,
+    what: &str,
+    above: u64,
+    within: Duration,
+) -> ((u64, String), Duration) {
     let mut agreed = None;
     let took = m
         .wait_state(what, within, |s| {
@@ -746,11 +912,22 @@ async fn compose_cut_robot_60s_then_digests_agree() {
     let mut m = Mission::up(test).await;
     let ((v0, _), _) = wait_agreement(&m, "a first agreed map", 0, Duration::from_secs(120)).await;
     let backend = cut_nodes(&mut m, &["agent-3"]).await;
-    impair(backend.as_ref(), "agent-3", LinkImpairment { cut: true, ..LinkImpairment::NONE }).await;
+    impair(
+        backend.as_ref(),
+        "agent-3",
+        LinkImpairment {
+            cut: true,
+            ..LinkImpairment::NONE
+        },
+    )
+    .await;
     tokio::time::sleep(Duration::from_secs(60)).await;
     impair(backend.as_ref(), "agent-3", LinkImpairment::NONE).await;
-    let ((v, digest), took) = wait_agreement(&m, "one digest after the heal", v0, Duration::from_secs(10)).await;
-    eprintln!("{test}: agreement on v{v} ({digest}) {took:.2?} after the heal (v{v0} before the cut)");
+    let ((v, digest), took) =
+        wait_agreement(&m, "one digest after the heal", v0, Duration::from_secs(10)).await;
+    eprintln!(
+        "{test}: agreement on v{v} ({digest}) {took:.2?} after the heal (v{v0} before the cut)"
+    );
 }
 
 /// Issue test 2: kill the master's container; a new master within 5 s; the map goes on.
@@ -764,9 +941,17 @@ async fn compose_master_killed_new_master_within_5s() {
     }
     let m = Mission::up(test).await;
     let ((v0, _), _) = wait_agreement(&m, "a first agreed map", 0, Duration::from_secs(120)).await;
-    let master = m.state().await.and_then(|s| s["master"].as_u64()).expect("a master");
+    let master = m
+        .state()
+        .await
+        .and_then(|s| s["master"].as_u64())
+        .expect("a master");
     let killed = Instant::now();
-    m.compose(&["kill", &format!("agent-{master}")], Duration::from_secs(30)).await;
+    m.compose(
+        &["kill", &format!("agent-{master}")],
+        Duration::from_secs(30),
+    )
+    .await;
     let elected = m
         .wait_state("a new master", Duration::from_secs(5), |s| {
             s["master"].as_u64().is_some_and(|id| id != master)
@@ -797,8 +982,15 @@ async fn compose_agent_restart_loses_no_submap() {
     }
     let m = Mission::up(test).await;
     let ((v0, _), _) = wait_agreement(&m, "a first agreed map", 0, Duration::from_secs(120)).await;
-    m.compose(&["restart", "-t", "5", "agent-2"], Duration::from_secs(60)).await;
-    let ((v, digest), took) = wait_agreement(&m, "agreement after the restart", v0, Duration::from_secs(60)).await;
+    m.compose(&["restart", "-t", "5", "agent-2"], Duration::from_secs(60))
+        .await;
+    let ((v, digest), took) = wait_agreement(
+        &m,
+        "agreement after the restart",
+        v0,
+        Duration::from_secs(60),
+    )
+    .await;
     eprintln!("{test}: v{v0} before, v{v} ({digest}) agreed {took:.2?} after the restart");
 }
 
@@ -814,10 +1006,20 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
     }
     let mut m = Mission::up(test).await;
     let ((v0, _), _) = wait_agreement(&m, "a first agreed map", 0, Duration::from_secs(120)).await;
-    let services = ["relay-1", "relay-2", "agent-1", "agent-2", "agent-3", "console"];
+    let services = [
+        "relay-1", "relay-2", "agent-1", "agent-2", "agent-3", "console",
+    ];
     let backend = cut_nodes(&mut m, &services).await;
     for service in services {
-        impair(backend.as_ref(), service, LinkImpairment { loss: 0.2, ..LinkImpairment::NONE }).await;
+        impair(
+            backend.as_ref(),
+            service,
+            LinkImpairment {
+                loss: 0.2,
+                ..LinkImpairment::NONE
+            },
+        )
+        .await;
     }
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(120) {
@@ -834,7 +1036,13 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
     for service in services {
         impair(backend.as_ref(), service, LinkImpairment::NONE).await;
     }
-    let ((v, digest), took) = wait_agreement(&m, "convergence after the loss", v0, Duration::from_secs(30)).await;
+    let ((v, digest), took) = wait_agreement(
+        &m,
+        "convergence after the loss",
+        v0,
+        Duration::from_secs(30),
+    )
+    .await;
     eprintln!("{test}: v{v0} -> v{v} ({digest}), agreed {took:.2?} after the loss ended");
 }
 
@@ -865,13 +1073,29 @@ async fn compose_random_partitions_10_min_one_digest() {
     while start.elapsed() < Duration::from_secs(600) {
         let service = services[(next() % services.len() as u64) as usize];
         let cut = next() % 2 == 0;
-        impair(backend.as_ref(), service, LinkImpairment { cut, ..LinkImpairment::NONE }).await;
+        impair(
+            backend.as_ref(),
+            service,
+            LinkImpairment {
+                cut,
+                ..LinkImpairment::NONE
+            },
+        )
+        .await;
         events += 1;
         tokio::time::sleep(Duration::from_secs(5 + next() % 26)).await;
     }
     for service in services {
         impair(backend.as_ref(), service, LinkImpairment::NONE).await;
     }
-    let ((v, digest), took) = wait_agreement(&m, "one digest after the schedule", v0, Duration::from_secs(60)).await;
-    eprintln!("{test}: {events} cuts/heals in 10 min; v{v0} -> v{v} ({digest}) agreed {took:.2?} after the last heal");
+    let ((v, digest), took) = wait_agreement(
+        &m,
+        "one digest after the schedule",
+        v0,
+        Duration::from_secs(60),
+    )
+    .await;
+    eprintln!(
+        "{test}: {events} cuts/heals in 10 min; v{v0} -> v{v} ({digest}) agreed {took:.2?} after the last heal"
+    );
 }
