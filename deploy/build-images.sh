@@ -10,8 +10,8 @@
 #
 # Images: meshslam-agent, meshslam-relay, meshslam-console, meshslam-sim, tagged TAG
 # (default `dev` for debug, `release` for --release). An image whose inputs (binaries,
-# libraries, this script) did not change is kept as it is (label meshslam.inputs), so a
-# second run takes a second or two. A replaced image is removed (no dangling images).
+# libraries, this script: size, mtime, path) did not change is kept (label meshslam.inputs), so a
+# second run takes ~3 s. A replaced image is removed (no dangling images).
 #
 # Debug builds reuse the test build: `cargo test --workspace --locked --no-run` resolves
 # features exactly like the test run (a `cargo build -p ...` would not, and would compile
@@ -34,7 +34,7 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$tag" ] || { [ "$profile" = release ] && tag=release || tag=dev; }
 
-for tool in docker ldd strip tar sha256sum; do
+for tool in docker ldd strip tar sha256sum stat; do
     command -v "$tool" >/dev/null 2>&1 || { echo "build-images.sh: $tool not found" >&2; exit 1; }
 done
 docker info >/dev/null 2>&1 || { echo "build-images.sh: the Docker daemon does not answer (docker info)" >&2; exit 1; }
@@ -67,7 +67,9 @@ build_image() {
     libs=$(ldd "${files[@]}" | awk '$2 == "=>" && $3 ~ /^\// { print $3 } $1 ~ /^\// && $1 !~ /:$/ { print $1 }' | sort -u)
 
     local inputs
-    inputs=$( { echo "$script_sum $uid"; sha256sum "${files[@]}" $libs | cut -d' ' -f1; } | sha256sum | cut -d' ' -f1)
+    # Size, mtime and path of every input (hashing ~1.5 GB of debug binaries takes ~25 s on a
+    # loaded 2-core machine; cargo rewrites a binary whenever it relinks it).
+    inputs=$( { echo "$script_sum $uid"; stat -L -c '%s %Y %n' "${files[@]}" $libs; } | sha256sum | cut -d' ' -f1)
     local old
     old=$(docker image inspect -f '{{.Id}}' "$image" 2>/dev/null || true)
     if [ -n "$old" ] && [ "$(docker image inspect -f '{{index .Config.Labels "meshslam.inputs"}}' "$image")" = "$inputs" ]; then
