@@ -34,8 +34,14 @@ load() { # load RULES_OUT RULES_IN
 table inet $table
 delete table inet $table
 table inet $table {
- chain egress { type filter hook postrouting priority 0; policy accept; $1 }
- chain ingress { type filter hook prerouting priority 0; policy accept; $2 }
+ chain egress {
+  type filter hook postrouting priority 0; policy accept;
+  $1
+ }
+ chain ingress {
+  type filter hook prerouting priority 0; policy accept;
+  $2
+ }
 }
 EOF
 }
