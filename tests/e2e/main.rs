@@ -6,6 +6,9 @@
 //! `cargo build --locked -p meshslam-agent -p meshslam-relay`, then `cargo test`). Tests
 //! run one at a time (a shared lock in `support.rs`) because they measure delivery
 //! deadlines on a small machine.
+//!
+//! `compose.rs`: issue 7's tests of the docker-compose mission in real containers (skipped
+//! without Docker, failing instead when CI=true; they need root for the netns impairment).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod compose;
