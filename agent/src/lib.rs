@@ -12,7 +12,7 @@ pub mod config;
 pub mod drive;
 pub mod error;
 mod ingest;
-// LOCAL-ONLY: pub mod node;
+pub mod node;
 pub mod ratelimit;
 mod runner;
 pub mod stats;
