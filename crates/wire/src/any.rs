@@ -10,6 +10,7 @@ use crate::msg::mark::MapMark;
 use crate::msg::ooi::ObjectOfInterest;
 use crate::msg::pose::PoseEstimate;
 use crate::msg::relay::RelayTelemetry;
+use crate::msg::replication::{ConstraintDecision, SubmapIndex, SubmapRequest};
 use crate::msg::sensor::{Gyro, LaserScan, Odometry, Sonar};
 use crate::msg::status::Status;
 use crate::msg::submap::SubmapChunk;
@@ -33,6 +34,9 @@ pub enum AnyMessage {
     MapMark(MapMark),
     SensorFrame(SensorFrame),
     MotionRequest(MotionRequest),
+    SubmapIndex(SubmapIndex),
+    SubmapRequest(SubmapRequest),
+    ConstraintDecision(ConstraintDecision),
 }
 
 impl AnyMessage {
@@ -54,6 +58,9 @@ impl AnyMessage {
             AnyMessage::MapMark(_) => MapMark::KIND,
             AnyMessage::SensorFrame(_) => SensorFrame::KIND,
             AnyMessage::MotionRequest(_) => MotionRequest::KIND,
+            AnyMessage::SubmapIndex(_) => SubmapIndex::KIND,
+            AnyMessage::SubmapRequest(_) => SubmapRequest::KIND,
+            AnyMessage::ConstraintDecision(_) => ConstraintDecision::KIND,
         }
     }
 }
@@ -84,5 +91,8 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::MapMark => get(bytes, AnyMessage::MapMark),
         MessageKind::SensorFrame => get(bytes, AnyMessage::SensorFrame),
         MessageKind::MotionRequest => get(bytes, AnyMessage::MotionRequest),
+        MessageKind::SubmapIndex => get(bytes, AnyMessage::SubmapIndex),
+        MessageKind::SubmapRequest => get(bytes, AnyMessage::SubmapRequest),
+        MessageKind::ConstraintDecision => get(bytes, AnyMessage::ConstraintDecision),
     }
 }

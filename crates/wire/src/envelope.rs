@@ -42,10 +42,13 @@ pub enum MessageKind {
     MapMark = 14,
     SensorFrame = 15,
     MotionRequest = 16,
+    SubmapIndex = 17,
+    SubmapRequest = 18,
+    ConstraintDecision = 19,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 16] = [
+    pub const ALL: [MessageKind; 19] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,
@@ -62,6 +65,9 @@ impl MessageKind {
         MessageKind::MapMark,
         MessageKind::SensorFrame,
         MessageKind::MotionRequest,
+        MessageKind::SubmapIndex,
+        MessageKind::SubmapRequest,
+        MessageKind::ConstraintDecision,
     ];
 
     pub const fn as_u8(self) -> u8 {

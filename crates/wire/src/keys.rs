@@ -12,6 +12,9 @@
 //! | `meshslam/<mission>/robot/<id>/submap/<seq>` | [`SubmapChunk`](crate::SubmapChunk) |
 //! | `meshslam/<mission>/map/global` | [`GlobalMapSummary`](crate::GlobalMapSummary) |
 //! | `meshslam/<mission>/map/global/tile/<tx>/<ty>` | [`GlobalMapTile`](crate::GlobalMapTile) (signed tile indices) |
+//! | `meshslam/<mission>/map/decision` | [`ConstraintDecision`](crate::ConstraintDecision) (console to master) |
+//! | `meshslam/<mission>/repl/<id>/index` | [`SubmapIndex`](crate::SubmapIndex) (what robot `<id>` holds) |
+//! | `meshslam/<mission>/repl/<id>/request` | [`SubmapRequest`](crate::SubmapRequest) (asks robot `<id>`) |
 //! | `meshslam/<mission>/mark/<id>` | [`MapMark`](crate::MapMark) (console only) |
 //! | `meshslam/<mission>/bus/robot/<id>/sensors` | [`SensorFrame`](crate::SensorFrame) (sensor bus, never impaired) |
 //! | `meshslam/<mission>/bus/robot/<id>/motion` | [`MotionRequest`](crate::MotionRequest) (sensor bus) |
@@ -152,6 +155,26 @@ pub fn global_map_all(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/map/global/**")
 }
 
+/// `meshslam/<mission>/map/decision`: the operator's constraint decisions.
+pub fn constraint_decision(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/decision")
+}
+
+/// `meshslam/<mission>/repl/<id>/index`: the sub-map index robot `<id>` gossips.
+pub fn submap_index(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/repl/{robot}/index")
+}
+
+/// `meshslam/<mission>/repl/*/index`: every robot's sub-map index.
+pub fn all_submap_indexes(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/repl/*/index")
+}
+
+/// `meshslam/<mission>/repl/<id>/request`: sub-map requests robot `<id>` serves.
+pub fn submap_request(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/repl/{robot}/request")
+}
+
 /// `meshslam/<mission>/mark/<id>`
 pub fn mark(mission: &MissionId, id: u32) -> String {
     format!("{ROOT}/{mission}/mark/{id}")
@@ -252,6 +275,17 @@ pub enum ParsedKey {
         mission: MissionId,
         id: u32,
     },
+    ConstraintDecision {
+        mission: MissionId,
+    },
+    SubmapIndex {
+        mission: MissionId,
+        robot: RobotId,
+    },
+    SubmapRequest {
+        mission: MissionId,
+        robot: RobotId,
+    },
     BusSensors {
         mission: MissionId,
         robot: RobotId,
@@ -288,6 +322,9 @@ impl ParsedKey {
             | ParsedKey::GlobalMap { mission }
             | ParsedKey::GlobalMapTile { mission, .. }
             | ParsedKey::Mark { mission, .. }
+            | ParsedKey::ConstraintDecision { mission }
+            | ParsedKey::SubmapIndex { mission, .. }
+            | ParsedKey::SubmapRequest { mission, .. }
             | ParsedKey::BusSensors { mission, .. }
             | ParsedKey::BusMotion { mission, .. }
             | ParsedKey::Link { mission, .. }
@@ -309,6 +346,9 @@ impl ParsedKey {
             ParsedKey::GlobalMap { .. } => Some(MessageKind::GlobalMapSummary),
             ParsedKey::GlobalMapTile { .. } => Some(MessageKind::GlobalMapTile),
             ParsedKey::Mark { .. } => Some(MessageKind::MapMark),
+            ParsedKey::ConstraintDecision { .. } => Some(MessageKind::ConstraintDecision),
+            ParsedKey::SubmapIndex { .. } => Some(MessageKind::SubmapIndex),
+            ParsedKey::SubmapRequest { .. } => Some(MessageKind::SubmapRequest),
             ParsedKey::BusSensors { .. } => Some(MessageKind::SensorFrame),
             ParsedKey::BusMotion { .. } => Some(MessageKind::MotionRequest),
             ParsedKey::Alive { .. } => None,
@@ -331,6 +371,9 @@ impl ParsedKey {
             ParsedKey::GlobalMap { mission } => global_map(mission),
             ParsedKey::GlobalMapTile { mission, tx, ty } => global_map_tile(mission, *tx, *ty),
             ParsedKey::Mark { mission, id } => mark(mission, *id),
+            ParsedKey::ConstraintDecision { mission } => constraint_decision(mission),
+            ParsedKey::SubmapIndex { mission, robot } => submap_index(mission, *robot),
+            ParsedKey::SubmapRequest { mission, robot } => submap_request(mission, *robot),
             ParsedKey::BusSensors { mission, robot } => bus_sensors(mission, *robot),
             ParsedKey::BusMotion { mission, robot } => bus_motion(mission, *robot),
             ParsedKey::Link { mission, a, b } => link(mission, *a, *b),
@@ -383,6 +426,15 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
             mission,
             tx: parse_signed(tx, "tile column").map_err(in_key)?,
             ty: parse_signed(ty, "tile row").map_err(in_key)?,
+        },
+        ["map", "decision"] => ParsedKey::ConstraintDecision { mission },
+        ["repl", id, "index"] => ParsedKey::SubmapIndex {
+            mission,
+            robot: id.parse().map_err(in_key)?,
+        },
+        ["repl", id, "request"] => ParsedKey::SubmapRequest {
+            mission,
+            robot: id.parse().map_err(in_key)?,
         },
         ["mark", id] => ParsedKey::Mark {
             mission,
@@ -483,6 +535,10 @@ mod tests {
         assert_eq!(global_map_all(&m), "meshslam/site-7/map/global/**");
         assert_eq!(mark(&m, 4), "meshslam/site-7/mark/4");
         assert_eq!(all_marks(&m), "meshslam/site-7/mark/*");
+        assert_eq!(constraint_decision(&m), "meshslam/site-7/map/decision");
+        assert_eq!(submap_index(&m, r), "meshslam/site-7/repl/3/index");
+        assert_eq!(all_submap_indexes(&m), "meshslam/site-7/repl/*/index");
+        assert_eq!(submap_request(&m, r), "meshslam/site-7/repl/3/request");
         assert_eq!(bus_sensors(&m, r), "meshslam/site-7/bus/robot/3/sensors");
         assert_eq!(bus_motion(&m, r), "meshslam/site-7/bus/robot/3/motion");
         assert_eq!(bus_all_motion(&m), "meshslam/site-7/bus/robot/*/motion");
@@ -537,6 +593,15 @@ mod tests {
                 mission: m.clone(),
                 id: 7,
             },
+            ParsedKey::ConstraintDecision { mission: m.clone() },
+            ParsedKey::SubmapIndex {
+                mission: m.clone(),
+                robot: RobotId(4),
+            },
+            ParsedKey::SubmapRequest {
+                mission: m.clone(),
+                robot: RobotId(65535),
+            },
             ParsedKey::BusSensors {
                 mission: m.clone(),
                 robot: RobotId(1),
@@ -584,6 +649,10 @@ mod tests {
             parse("meshslam/site-7/robot/2/submap/0").unwrap().kind(),
             Some(MessageKind::SubmapChunk)
         );
+        assert_eq!(
+            parse("meshslam/site-7/repl/2/request").unwrap().kind(),
+            Some(MessageKind::SubmapRequest)
+        );
         assert_eq!(parse("meshslam/site-7/alive/robot/2").unwrap().kind(), None);
         assert_eq!(
             parse_alive("meshslam/site-7/alive/relay/5").unwrap(),
@@ -614,6 +683,10 @@ mod tests {
             "meshslam/site-7/map/global/tile/2147483648/1",
             "meshslam/site-7/map/global/tile/1",
             "meshslam/site-7/mark/x",
+            "meshslam/site-7/map/decision/1",
+            "meshslam/site-7/repl/3/offer",
+            "meshslam/site-7/repl/x/index",
+            "meshslam/site-7/repl/3",
             "meshslam/site-7/bus/robot/1/lidar",
             "meshslam/site-7/link/robot-3",
             "meshslam/site-7/link/robot-3/bogus-1",

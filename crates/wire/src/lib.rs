@@ -34,6 +34,9 @@ pub use msg::mark::{MapMark, MarkKind};
 pub use msg::ooi::{ObjectOfInterest, OoiKind, OoiStatus};
 pub use msg::pose::{Frame, PoseEstimate};
 pub use msg::relay::{Neighbour, RelayTelemetry, WhatAmI};
+pub use msg::replication::{
+    ConstraintDecision, HeldRanges, SeqRange, SubmapIndex, SubmapRequest, SubmapWant,
+};
 pub use msg::sensor::{Gyro, LaserScan, Odometry, Sonar, SonarLayout, SonarMount};
 pub use msg::status::{LinkSummary, MapVersion, Mode, RobotRole, Status};
 pub use msg::submap::{SubmapChunk, SubmapGeometry, SubmapId};

@@ -15,6 +15,9 @@ use crate::msg::mark::{MapMark, MarkKind};
 use crate::msg::ooi::{ObjectOfInterest, OoiKind, OoiStatus};
 use crate::msg::pose::{Frame, PoseEstimate};
 use crate::msg::relay::{Neighbour, RelayTelemetry, WhatAmI};
+use crate::msg::replication::{
+    ConstraintDecision, HeldRanges, SeqRange, SubmapIndex, SubmapRequest, SubmapWant,
+};
 use crate::msg::sensor::{Gyro, LaserScan, Odometry, Sonar, SonarLayout};
 use crate::msg::status::{LinkSummary, MapVersion, Mode, RobotRole, Status};
 use crate::msg::submap::{SubmapGeometry, SubmapId};
@@ -350,5 +353,77 @@ pub fn motion_request() -> MotionRequest {
         tick: 1234,
         v_mps: 0.4,
         omega_radps: -0.3,
+    }
+}
+
+/// What robot 2 of three holds after a partition: its own 40 sub-maps, most of robot 1's
+/// and a gap in robot 3's.
+pub fn submap_index() -> SubmapIndex {
+    SubmapIndex {
+        held: vec![
+            HeldRanges {
+                robot: RobotId(1),
+                ranges: vec![SeqRange { first: 0, last: 35 }],
+            },
+            HeldRanges {
+                robot: RobotId(2),
+                ranges: vec![SeqRange { first: 0, last: 39 }],
+            },
+            HeldRanges {
+                robot: RobotId(3),
+                ranges: vec![
+                    SeqRange { first: 0, last: 11 },
+                    SeqRange { first: 14, last: 20 },
+                ],
+            },
+        ],
+        count: 36 + 40 + 12 + 7,
+        set_digest: [0xa7, 0x11, 0x02, 0x9c, 0x5e, 0x00, 0xff, 0x31],
+        may_be_master: true,
+        master: Some(RobotId(1)),
+        candidates: vec![RobotId(1), RobotId(2), RobotId(3)],
+    }
+}
+
+/// Two whole sub-maps and two chunks of a third.
+pub fn submap_request() -> SubmapRequest {
+    SubmapRequest {
+        wants: vec![
+            SubmapWant {
+                submap: SubmapId {
+                    robot: RobotId(3),
+                    seq: 12,
+                },
+                chunks: vec![],
+            },
+            SubmapWant {
+                submap: SubmapId {
+                    robot: RobotId(3),
+                    seq: 13,
+                },
+                chunks: vec![],
+            },
+            SubmapWant {
+                submap: SubmapId {
+                    robot: RobotId(3),
+                    seq: 21,
+                },
+                chunks: vec![1, 3],
+            },
+        ],
+    }
+}
+
+pub fn constraint_decision() -> ConstraintDecision {
+    ConstraintDecision {
+        a: SubmapId {
+            robot: RobotId(1),
+            seq: 4,
+        },
+        b: SubmapId {
+            robot: RobotId(3),
+            seq: 17,
+        },
+        reject: true,
     }
 }

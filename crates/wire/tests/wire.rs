@@ -441,6 +441,9 @@ proptest! {
             keys::mark(&m, seq),
             keys::bus_sensors(&m, r),
             keys::bus_motion(&m, r),
+            keys::constraint_decision(&m),
+            keys::submap_index(&m, r),
+            keys::submap_request(&m, r),
         ] {
             let parsed = keys::parse(&key).unwrap();
             prop_assert_eq!(parsed.to_key(), key);
@@ -496,6 +499,14 @@ fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
             samples::sensor_frame(),
         )),
         encode(&Envelope::new(s, 16, t, samples::motion_request())),
+        encode(&Envelope::new(s, 17, t, samples::submap_index())),
+        encode(&Envelope::new(s, 18, t, samples::submap_request())),
+        encode(&Envelope::new(
+            NodeId::Console(1),
+            19,
+            t,
+            samples::constraint_decision(),
+        )),
     ];
     let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
     MessageKind::ALL.into_iter().zip(out).collect()
@@ -520,6 +531,9 @@ fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
         MessageKind::MapMark => decode::<MapMark>(bytes).map(drop),
         MessageKind::SensorFrame => decode::<SensorFrame>(bytes).map(drop),
         MessageKind::MotionRequest => decode::<MotionRequest>(bytes).map(drop),
+        MessageKind::SubmapIndex => decode::<SubmapIndex>(bytes).map(drop),
+        MessageKind::SubmapRequest => decode::<SubmapRequest>(bytes).map(drop),
+        MessageKind::ConstraintDecision => decode::<ConstraintDecision>(bytes).map(drop),
     }
 }
 
@@ -629,6 +643,9 @@ fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
         AnyMessage::MapMark(p) => enc(h, p),
         AnyMessage::SensorFrame(p) => enc(h, p),
         AnyMessage::MotionRequest(p) => enc(h, p),
+        AnyMessage::SubmapIndex(p) => enc(h, p),
+        AnyMessage::SubmapRequest(p) => enc(h, p),
+        AnyMessage::ConstraintDecision(p) => enc(h, p),
     }
 }
 
@@ -874,4 +891,44 @@ fn global_map_tile_round_trips_and_rejects_tampering() {
     out_of_range[5] = 101;
     let bad = GlobalMapTile::new(1, 0, 0, 0.05, &out_of_range).unwrap();
     assert!(bad.decode_cells().is_err());
+}
+
+// ---------------------------------------------------------------- replication DTOs
+
+#[test]
+fn replication_dtos_reject_unsorted_and_inconsistent_fields() {
+    let s = NodeId::Robot(RobotId(2));
+    let mut idx = samples::submap_index();
+    assert!(idx.lists(SubmapId {
+        robot: RobotId(3),
+        seq: 14
+    }));
+    assert!(!idx.lists(SubmapId {
+        robot: RobotId(3),
+        seq: 12
+    }));
+    // Adjacent ranges must be one range.
+    idx.held[2].ranges[1].first = 12;
+    assert!(encode(&Envelope::new(s, 0, 0, idx.clone())).is_err());
+    idx.held[2].ranges[1].first = 25;
+    idx.held[2].ranges[1].last = 24;
+    assert!(encode(&Envelope::new(s, 0, 0, idx.clone())).is_err());
+    let mut idx = samples::submap_index();
+    idx.held.swap(0, 1);
+    assert!(encode(&Envelope::new(s, 0, 0, idx)).is_err());
+
+    let mut req = samples::submap_request();
+    req.wants.swap(0, 1);
+    assert!(encode(&Envelope::new(s, 0, 0, req)).is_err());
+    let mut req = samples::submap_request();
+    req.wants[2].chunks = vec![3, 3];
+    assert!(encode(&Envelope::new(s, 0, 0, req)).is_err());
+    assert!(encode(&Envelope::new(s, 0, 0, SubmapRequest { wants: vec![] })).is_err());
+
+    let mut d = samples::constraint_decision();
+    std::mem::swap(&mut d.a, &mut d.b);
+    assert!(encode(&Envelope::new(s, 0, 0, d)).is_err());
+    let mut d = samples::constraint_decision();
+    d.b.robot = d.a.robot;
+    assert!(encode(&Envelope::new(s, 0, 0, d)).is_err());
 }

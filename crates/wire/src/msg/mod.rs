@@ -8,6 +8,7 @@ pub mod mark;
 pub mod ooi;
 pub mod pose;
 pub mod relay;
+pub mod replication;
 pub mod sensor;
 pub mod status;
 pub mod submap;

@@ -1,0 +1,309 @@
+//! In-process multi-robot tests of replication, election and the global map: three
+//! [`RobotNode`]s on the agent's synthetic drive (real local SLAM, real merge), joined by
+//! an in-memory mesh that delivers each outbound message to the nodes whose subscriptions
+//! match its key and that are in the sender's connected component, and that raises and
+//! drops liveliness as components change (what Zenoh liveliness does). Time is simulated
+//! (100 ms steps); every wait is bounded in simulated time.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use meshslam_slam::SlamOptions;
+use meshslam_wire::{MissionId, RobotId, RobotRole, SubmapId};
+
+use super::master::MasterOptions;
+use super::replication::ReplicationOptions;
+use super::{NodeOptions, RobotNode, SensorInput};
+use crate::command::TeleopLimits;
+use crate::config::Rates;
+use crate::drive::SensorDriver;
+use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
+
+const STEP_NS: u64 = 100_000_000;
+
+/// Zenoh key expression matching for the shapes meshslam uses (`*` one chunk, `**` any).
+fn matches(pattern: &str, key: &str) -> bool {
+    fn go(p: &[&str], k: &[&str]) -> bool {
+        match (p.first(), k.first()) {
+            (None, None) => true,
+            (Some(&"**"), _) => go(&p[1..], k) || (!k.is_empty() && go(p, &k[1..])),
+            (Some(&"*"), Some(_)) => go(&p[1..], &k[1..]),
+            (Some(a), Some(b)) if a == b => go(&p[1..], &k[1..]),
+            _ => false,
+        }
+    }
+    let p: Vec<&str> = pattern.split('/').collect();
+    let k: Vec<&str> = key.split('/').collect();
+    go(&p, &k)
+}
+
+struct Robot {
+    node: RobotNode,
+    drive: SyntheticDrive,
+    up: bool,
+    /// Feeds sensors (false: the robot stopped mapping).
+    mapping: bool,
+}
+
+struct Mesh {
+    robots: Vec<Robot>,
+    /// Component of each robot (same number = connected).
+    component: Vec<u32>,
+    now_ns: u64,
+    bytes: BTreeMap<super::TrafficClass, u64>,
+}
+
+fn options(robot: u16) -> NodeOptions {
+    let mut slam = SlamOptions::default();
+    slam.local.submaps.num_range_data = 20;
+    NodeOptions {
+        robot: RobotId(robot),
+        mission: MissionId::new("mesh-test").unwrap_or_else(|e| panic!("{e}")),
+        may_be_master: true,
+        carries_relay: false,
+        explore_at_start: true,
+        steerable: true,
+        teleop: TeleopLimits {
+            max_speed_mps: 1.0,
+            max_turn_radps: 1.0,
+            max_horizon_ns: 1_000_000_000,
+        },
+        rates: Rates::default(),
+        slam,
+        seed: u64::from(robot),
+    }
+}
+
+impl Mesh {
+    fn new(n: u16) -> Self {
+        let robots = (1..=n)
+            .map(|r| {
+                let mut node = RobotNode::new(options(r));
+                let mut master = MasterOptions::default();
+                master.max_matches = 16;
+                node.set_global_options(ReplicationOptions::default(), master);
+                Robot {
+                    node,
+                    drive: SyntheticDrive::new(&SyntheticParams {
+                        seed: 7,
+                        robot_id: r,
+                        room_width_m: 12.0,
+                        room_height_m: 9.0,
+                    }),
+                    up: true,
+                    mapping: true,
+                }
+            })
+            .collect();
+        let mut mesh = Self {
+            robots,
+            component: vec![0; usize::from(n)],
+            now_ns: 0,
+            bytes: BTreeMap::new(),
+        };
+        mesh.set_components(&vec![0; usize::from(n)]);
+        mesh
+    }
+
+    fn linked(&self, a: usize, b: usize) -> bool {
+        self.robots[a].up && self.robots[b].up && self.component[a] == self.component[b]
+    }
+
+    /// Changes the partition and tells every node which liveliness tokens it now sees.
+    fn set_components(&mut self, component: &[u32]) {
+        self.component = component.to_vec();
+        for a in 0..self.robots.len() {
+            for b in 0..self.robots.len() {
+                if a == b {
+                    continue;
+                }
+                let alive = self.linked(a, b);
+                let other = self.robots[b].node.me();
+                let now = self.now_ns;
+                self.robots[a].node.on_liveliness(now, other, alive);
+            }
+        }
+    }
+
+    fn kill(&mut self, i: usize) {
+        self.robots[i].up = false;
+        let c = self.component.clone();
+        self.set_components(&c);
+    }
+
+    fn step(&mut self) {
+        self.now_ns += STEP_NS;
+        let now = self.now_ns;
+        let mut sent: Vec<(usize, super::Outbound)> = Vec::new();
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            if !r.up {
+                continue;
+            }
+            if r.mapping {
+                let motion = r.node.motion(now);
+                r.drive
+                    .step(now, motion)
+                    .unwrap_or_else(|e| panic!("drive: {e}"));
+                let input = SensorInput {
+                    odometry: r.drive.odometry(),
+                    gyro: r.drive.gyro(),
+                    scan: r.drive.take_scan().unwrap_or_else(|e| panic!("scan: {e}")),
+                    ..SensorInput::default()
+                };
+                r.node.on_sensors(&input);
+            }
+            for o in r.node.poll(now) {
+                sent.push((i, o));
+            }
+        }
+        for (from, o) in sent {
+            *self.bytes.entry(o.class).or_default() += o.bytes.len() as u64;
+            for to in 0..self.robots.len() {
+                if to == from || !self.linked(from, to) {
+                    continue;
+                }
+                let node = &mut self.robots[to].node;
+                if node.subscriptions().iter().any(|s| matches(s, &o.key)) {
+                    node.on_message(now, &o.key, &o.bytes)
+                        .unwrap_or_else(|e| panic!("robot {} refused {}: {e}", to + 1, o.key));
+                }
+            }
+        }
+    }
+
+    fn run_s(&mut self, seconds: u64) {
+        for _ in 0..seconds * 1_000_000_000 / STEP_NS {
+            self.step();
+        }
+    }
+
+    fn held(&self, i: usize) -> BTreeSet<SubmapId> {
+        self.robots[i]
+            .node
+            .replication()
+            .held()
+            .map(|(id, _)| *id)
+            .collect()
+    }
+}
+
+#[test]
+fn key_matching_follows_zenoh_wildcards() {
+    assert!(matches("a/*/c", "a/b/c"));
+    assert!(!matches("a/*/c", "a/b/d/c"));
+    assert!(matches("a/**", "a/b/d/c"));
+    assert!(matches("a/**/c", "a/c"));
+    assert!(!matches("a/b", "a/b/c"));
+}
+
+#[test]
+fn partition_heal_converges_with_nothing_lost_or_duplicated() {
+    let mut mesh = Mesh::new(3);
+    mesh.run_s(10);
+    assert_eq!(mesh.robots[0].node.role(), RobotRole::Master);
+    // {1, 2} | {3} for 30 s while everyone keeps mapping.
+    mesh.set_components(&[0, 0, 1]);
+    mesh.run_s(30);
+    assert_eq!(mesh.robots[2].node.role(), RobotRole::Master, "robot 3 leads its side");
+    assert_eq!(mesh.robots[1].node.election().master(), Some(RobotId(1)));
+    let own: Vec<u64> = mesh
+        .robots
+        .iter()
+        .map(|r| r.node.replication().counters().own_submaps)
+        .collect();
+    assert!(own.iter().all(|&n| n >= 8), "own sub-maps {own:?}");
+    // Robot 3 lacks what 1 and 2 built during the partition, and the other way round.
+    assert_ne!(mesh.held(0), mesh.held(2));
+    // Heal; mapping stops so the final set is fixed.
+    for r in &mut mesh.robots {
+        r.mapping = false;
+    }
+    let expected: BTreeSet<SubmapId> = (0..3).flat_map(|i| mesh.held(i)).collect();
+    let total_own: u64 = mesh
+        .robots
+        .iter()
+        .map(|r| r.node.replication().counters().own_submaps)
+        .sum();
+    assert_eq!(expected.len() as u64, total_own, "every sub-map built is held somewhere");
+    let bytes_before: u64 = mesh.bytes.values().sum();
+    let healed_ns = mesh.now_ns;
+    mesh.set_components(&[0, 0, 0]);
+    let mut all_held_ns = None;
+    let mut agreed_ns = None;
+    while mesh.now_ns < healed_ns + 120_000_000_000 {
+        mesh.step();
+        if all_held_ns.is_none() && (0..3).all(|i| mesh.held(i) == expected) {
+            all_held_ns = Some(mesh.now_ns);
+        }
+        let versions: Vec<_> = mesh.robots.iter().map(|r| r.node.map_version()).collect();
+        let master = &mesh.robots[0].node;
+        let done = master
+            .global_map()
+            .merger()
+            .is_some_and(|m| m.pending_pairs() == 0 && m.stats().submaps == expected.len());
+        if all_held_ns.is_some() && done && versions[0].is_some() && versions.iter().all(|v| *v == versions[0]) {
+            agreed_ns = Some(mesh.now_ns);
+            break;
+        }
+    }
+    let all_held_ns = all_held_ns.unwrap_or_else(|| panic!("sub-maps not replicated within 120 s of healing"));
+    let agreed_ns = agreed_ns.unwrap_or_else(|| panic!("no agreement within 120 s of healing"));
+    let moved: u64 = mesh.bytes.values().sum::<u64>() - bytes_before;
+    eprintln!(
+        "partition test: {} sub-maps; all held {:.1} s after healing; same final digest on all {:.1} s after that; {} bytes sent since healing; bytes per class {:?}",
+        expected.len(),
+        (all_held_ns - healed_ns) as f64 * 1e-9,
+        (agreed_ns - all_held_ns) as f64 * 1e-9,
+        moved,
+        mesh.bytes
+    );
+    assert!(
+        agreed_ns - all_held_ns <= 10_000_000_000,
+        "agreement {:.1} s after the last sub-map arrived",
+        (agreed_ns - all_held_ns) as f64 * 1e-9
+    );
+    for (i, r) in mesh.robots.iter().enumerate() {
+        let c = r.node.replication().counters();
+        assert_eq!(c.conflicting_submaps, 0, "robot {}", i + 1);
+        assert_eq!(r.node.replication().len(), expected.len());
+        assert_eq!(r.node.role() == RobotRole::Master, i == 0);
+    }
+}
+
+#[test]
+fn master_killed_new_master_within_3_s_and_the_version_goes_on() {
+    let mut mesh = Mesh::new(3);
+    mesh.run_s(20);
+    assert_eq!(mesh.robots[0].node.role(), RobotRole::Master);
+    let before = mesh.robots[1]
+        .node
+        .map_version()
+        .unwrap_or_else(|| panic!("robot 2 adopted no version in 20 s"));
+    let killed_ns = mesh.now_ns;
+    mesh.kill(0);
+    let mut new_master_ns = None;
+    while mesh.now_ns < killed_ns + 10_000_000_000 {
+        mesh.step();
+        let both = mesh.robots[1].node.role() == RobotRole::Master
+            && mesh.robots[2].node.election().master() == Some(RobotId(2));
+        let adopted = mesh.robots[2].node.global_map().summary().is_some_and(|s| s.master == RobotId(2));
+        if both && adopted {
+            new_master_ns = Some(mesh.now_ns);
+            break;
+        }
+    }
+    let new_master_ns = new_master_ns.unwrap_or_else(|| panic!("no new master within 10 s"));
+    let after = mesh.robots[2].node.map_version().unwrap_or_else(|| panic!("no version"));
+    eprintln!(
+        "failover: new master's summary adopted {:.1} s after the kill; version {} -> {}",
+        (new_master_ns - killed_ns) as f64 * 1e-9,
+        before.version,
+        after.version
+    );
+    assert!(new_master_ns - killed_ns <= 3_000_000_000);
+    assert!(after.version > before.version, "{before:?} -> {after:?}");
+    // The map goes on: robots 2 and 3 keep adding sub-maps to the new master's map.
+    let n0 = mesh.robots[1].node.global_map().merger().map_or(0, |m| m.stats().submaps);
+    mesh.run_s(10);
+    let n1 = mesh.robots[1].node.global_map().merger().map_or(0, |m| m.stats().submaps);
+    assert!(n1 > n0, "{n0} -> {n1} sub-maps in the new master's merge");
+}

@@ -1,0 +1,803 @@
+//! Sub-map replication: every node holds the finished sub-maps it produced or received
+//! (the wire form, [`meshslam_wire::Submap`], identified by content hash), announces its
+//! own new ones (all chunks, once), gossips a compact [`SubmapIndex`] and fetches what
+//! peers list and it lacks, a bounded number of sub-maps at a time, from one live holder
+//! per attempt (the next holder on retry). Chunks travel at [`TrafficClass::Submap`] (the
+//! runner sends that class with `Drop` congestion): a lost chunk is fetched again after
+//! [`ReplicationOptions::request_timeout_ns`]. A sub-map is held once: a chunk of a held
+//! sub-map is a duplicate and ignored; a sub-map arriving with another content hash under
+//! a held id is refused (sub-maps are immutable).
+//!
+//! Every node, the producer included, merges the wire form ([`to_slam`]), so the merge
+//! sees bit-identical inputs wherever it runs.
+
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::sync::Arc;
+
+use meshslam_slam::Pose2;
+use meshslam_slam::grid::{CellIndex, OccupancyGrid};
+use meshslam_slam::submap::{Submap as SlamSubmap, SubmapIndex as SlamIndex};
+use meshslam_wire::chunking::{
+    DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, split,
+};
+use meshslam_wire::keys;
+use meshslam_wire::msg::replication::{MAX_INDEX_RANGES, MAX_REQUEST_SUBMAPS};
+use meshslam_wire::{
+    Assembler, ChunkError, HeldRanges, Insert, MissionId, RobotId, SeqRange, Submap, SubmapChunk,
+    SubmapGeometry, SubmapId, SubmapIndex, SubmapRequest, SubmapWant,
+};
+use sha2::{Digest, Sha256};
+
+use super::outbox::Outbox;
+use super::{Outbound, TrafficClass};
+
+/// Most missing sub-maps considered per poll (bounds the work of a huge index).
+const MAX_MISSING_SCAN: usize = 1024;
+
+/// How replication paces itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplicationOptions {
+    /// Period of the index gossip.
+    pub index_period_ns: u64,
+    /// A requested sub-map that made no progress for this long is asked for again (from
+    /// the next holder).
+    pub request_timeout_ns: u64,
+    /// Most sub-maps being fetched at once.
+    pub max_inflight: usize,
+    /// Most chunks sent per `poll` (own announcements and answers to requests): bounds a
+    /// burst; the runner's budget paces the rest.
+    pub max_chunks_per_poll: usize,
+    /// Most chunks waiting to be sent; beyond it requests are dropped (askers retry).
+    pub max_send_queue: usize,
+    /// Most partial sub-maps being assembled; chunks of further ones are dropped.
+    pub max_assemblies: usize,
+    /// A peer's index older than this is not trusted for fetching or election.
+    pub peer_index_max_age_ns: u64,
+    /// Compressed cell bytes per chunk.
+    pub chunk_bytes: usize,
+}
+
+impl Default for ReplicationOptions {
+    fn default() -> Self {
+        Self {
+            index_period_ns: 1_000_000_000,
+            request_timeout_ns: 3_000_000_000,
+            max_inflight: 8,
+            max_chunks_per_poll: 8,
+            max_send_queue: 1024,
+            max_assemblies: 64,
+            peer_index_max_age_ns: 5_000_000_000,
+            chunk_bytes: DEFAULT_CHUNK_BYTES,
+        }
+    }
+}
+
+/// Counters of the replication (for status, benchmarks and tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReplicationCounters {
+    pub own_submaps: u64,
+    pub received_submaps: u64,
+    pub restored_submaps: u64,
+    pub chunks_in: u64,
+    pub duplicate_chunks: u64,
+    pub bad_chunks: u64,
+    pub conflicting_submaps: u64,
+    pub chunks_out: u64,
+    pub chunk_bytes_out: u64,
+    pub requests_out: u64,
+    pub requests_in: u64,
+    pub retries: u64,
+    pub send_queue_drops: u64,
+}
+
+#[derive(Debug)]
+struct Held {
+    submap: Arc<Submap>,
+    hash: [u8; 32],
+    /// Chunks, cut once on first send.
+    chunks: Option<Vec<SubmapChunk>>,
+}
+
+#[derive(Debug)]
+struct Inflight {
+    since_ns: u64,
+    attempts: u32,
+}
+
+#[derive(Debug)]
+struct PeerIndex {
+    heard_ns: u64,
+    index: SubmapIndex,
+}
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct Replication {
+    me: RobotId,
+    options: ReplicationOptions,
+    held: BTreeMap<SubmapId, Held>,
+    assembling: BTreeMap<SubmapId, Assembler>,
+    inflight: BTreeMap<SubmapId, Inflight>,
+    peers: BTreeMap<RobotId, PeerIndex>,
+    send: VecDeque<(SubmapId, u16)>,
+    queued: BTreeSet<(SubmapId, u16)>,
+    /// Sub-maps newly held (own or received, not restored) not yet taken by the caller.
+    fresh: Vec<Arc<Submap>>,
+    next_index_ns: u64,
+    counters: ReplicationCounters,
+}
+
+impl Replication {
+    pub fn new(me: RobotId, options: ReplicationOptions) -> Self {
+        Self {
+            me,
+            options,
+            held: BTreeMap::new(),
+            assembling: BTreeMap::new(),
+            inflight: BTreeMap::new(),
+            peers: BTreeMap::new(),
+            send: VecDeque::new(),
+            queued: BTreeSet::new(),
+            fresh: Vec::new(),
+            next_index_ns: 0,
+            counters: ReplicationCounters::default(),
+        }
+    }
+
+    pub fn counters(&self) -> ReplicationCounters {
+        self.counters
+    }
+
+    /// Every held sub-map, in id order.
+    pub fn held(&self) -> impl Iterator<Item = (&SubmapId, &Arc<Submap>)> {
+        self.held.iter().map(|(id, h)| (id, &h.submap))
+    }
+
+    pub fn holds(&self, id: SubmapId) -> bool {
+        self.held.contains_key(&id)
+    }
+
+    pub fn len(&self) -> usize {
+        self.held.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.held.is_empty()
+    }
+
+    /// The highest seq of `robot`'s sub-maps held, if any.
+    pub fn last_seq_of(&self, robot: RobotId) -> Option<u32> {
+        self.held
+            .range(SubmapId { robot, seq: 0 }..=SubmapId { robot, seq: u32::MAX })
+            .next_back()
+            .map(|(id, _)| id.seq)
+    }
+
+    /// Sub-maps newly held since the last call (own and received, not restored), for the
+    /// store and the master.
+    pub fn take_fresh(&mut self) -> Vec<Arc<Submap>> {
+        std::mem::take(&mut self.fresh)
+    }
+
+    /// The latest index heard from each peer (robot, when, index).
+    pub fn peer_indexes(&self) -> impl Iterator<Item = (RobotId, u64, &SubmapIndex)> {
+        self.peers.iter().map(|(r, p)| (*r, p.heard_ns, &p.index))
+    }
+
+    /// A sub-map this robot finished: held, and all its chunks announced once.
+    pub fn add_own(&mut self, submap: Submap) {
+        let id = submap.id;
+        if self.insert(submap, true) {
+            self.counters.own_submaps += 1;
+            let bytes = self.options.chunk_bytes;
+            let count = self.held.get_mut(&id).map_or(0, |h| chunk_count(h, bytes));
+            for i in 0..count {
+                self.enqueue(id, i);
+            }
+        }
+    }
+
+    /// A sub-map read back from the store at start: held, not announced (peers fetch it
+    /// through the index if they lack it).
+    pub fn restore(&mut self, submap: Submap) {
+        if self.insert(submap, false) {
+            self.counters.restored_submaps += 1;
+        }
+    }
+
+    /// Inserts a complete sub-map; false if it was held already or conflicts.
+    fn insert(&mut self, submap: Submap, fresh: bool) -> bool {
+        let id = submap.id;
+        let hash = submap.content_hash();
+        if let Some(h) = self.held.get(&id) {
+            if h.hash != hash {
+                self.counters.conflicting_submaps += 1;
+                tracing::warn!(
+                    robot = %id.robot,
+                    seq = id.seq,
+                    "a sub-map arrived with another content than the one held; refused"
+                );
+            }
+            return false;
+        }
+        let submap = Arc::new(submap);
+        if fresh {
+            self.fresh.push(Arc::clone(&submap));
+        }
+        self.held.insert(
+            id,
+            Held {
+                submap,
+                hash,
+                chunks: None,
+            },
+        );
+        self.assembling.remove(&id);
+        self.inflight.remove(&id);
+        true
+    }
+
+    /// A chunk from the mesh. Returns the sub-map's id when it completed one.
+    pub fn on_chunk(&mut self, now_ns: u64, chunk: SubmapChunk) -> Option<SubmapId> {
+        self.counters.chunks_in += 1;
+        let id = chunk.submap;
+        if let Some(h) = self.held.get(&id) {
+            if h.hash == chunk.content_hash {
+                self.counters.duplicate_chunks += 1;
+            } else {
+                self.counters.conflicting_submaps += 1;
+                tracing::warn!(robot = %id.robot, seq = id.seq, "chunk of a held sub-map with another content hash; dropped");
+            }
+            return None;
+        }
+        if !self.assembling.contains_key(&id) {
+            if self.assembling.len() >= self.options.max_assemblies {
+                tracing::trace!(robot = %id.robot, seq = id.seq, "too many partial sub-maps; chunk dropped");
+                return None;
+            }
+            match Assembler::new(&chunk) {
+                Ok(a) => {
+                    self.assembling.insert(id, a);
+                }
+                Err(err) => {
+                    self.bad_chunk(id, &err);
+                    return None;
+                }
+            }
+        }
+        let asm = self.assembling.get_mut(&id)?;
+        match asm.insert(chunk) {
+            Ok(Insert::Duplicate) => {
+                self.counters.duplicate_chunks += 1;
+                None
+            }
+            Ok(Insert::Stored) => {
+                if let Some(f) = self.inflight.get_mut(&id) {
+                    f.since_ns = now_ns;
+                }
+                None
+            }
+            Ok(Insert::Complete) => {
+                let asm = self.assembling.remove(&id)?;
+                match asm.finish() {
+                    Ok(submap) => {
+                        if self.insert(submap, true) {
+                            self.counters.received_submaps += 1;
+                            tracing::debug!(robot = %id.robot, seq = id.seq, "sub-map received");
+                            Some(id)
+                        } else {
+                            None
+                        }
+                    }
+                    Err(err) => {
+                        self.bad_chunk(id, &err);
+                        None
+                    }
+                }
+            }
+            Err(err) => {
+                // A chunk that does not fit the others: start over (fetched again).
+                self.assembling.remove(&id);
+                self.bad_chunk(id, &err);
+                None
+            }
+        }
+    }
+
+    fn bad_chunk(&mut self, id: SubmapId, err: &ChunkError) {
+        self.counters.bad_chunks += 1;
+        tracing::warn!(robot = %id.robot, seq = id.seq, %err, "bad sub-map chunk; the sub-map will be fetched again");
+    }
+
+    /// A peer's index.
+    pub fn on_index(&mut self, now_ns: u64, from: RobotId, index: SubmapIndex) {
+        if from == self.me {
+            return;
+        }
+        self.peers.insert(
+            from,
+            PeerIndex {
+                heard_ns: now_ns,
+                index,
+            },
+        );
+    }
+
+    /// A request addressed to this robot: queue the chunks it asks for that we hold.
+    pub fn on_request(&mut self, request: &SubmapRequest) {
+        self.counters.requests_in += 1;
+        for want in &request.wants {
+            let bytes = self.options.chunk_bytes;
+            let Some(count) = self.held.get_mut(&want.submap).map(|h| chunk_count(h, bytes)) else {
+                continue;
+            };
+            if want.chunks.is_empty() {
+                for i in 0..count {
+                    self.enqueue(want.submap, i);
+                }
+            } else {
+                for &i in want.chunks.iter().filter(|&&i| i < count) {
+                    self.enqueue(want.submap, i);
+                }
+            }
+        }
+    }
+
+    fn enqueue(&mut self, id: SubmapId, chunk: u16) {
+        if self.queued.contains(&(id, chunk)) {
+            return;
+        }
+        if self.send.len() >= self.options.max_send_queue {
+            self.counters.send_queue_drops += 1;
+            return;
+        }
+        self.queued.insert((id, chunk));
+        self.send.push_back((id, chunk));
+    }
+
+    /// The index this node gossips (election fields filled in by the caller).
+    pub fn index(&self) -> SubmapIndex {
+        let mut held: Vec<HeldRanges> = Vec::new();
+        let mut h = Sha256::new();
+        h.update(b"meshslam-submap-set-v1\0");
+        for (id, entry) in &self.held {
+            h.update(id.robot.0.to_le_bytes());
+            h.update(id.seq.to_le_bytes());
+            h.update(entry.hash);
+            match held.last_mut() {
+                Some(last) if last.robot == id.robot => {
+                    match last.ranges.last_mut() {
+                        Some(r) if u64::from(r.last) + 1 == u64::from(id.seq) => r.last = id.seq,
+                        _ if last.ranges.len() >= MAX_INDEX_RANGES => {}
+                        _ => last.ranges.push(SeqRange {
+                            first: id.seq,
+                            last: id.seq,
+                        }),
+                    }
+                }
+                _ => held.push(HeldRanges {
+                    robot: id.robot,
+                    ranges: vec![SeqRange {
+                        first: id.seq,
+                        last: id.seq,
+                    }],
+                }),
+            }
+        }
+        let full: [u8; 32] = h.finalize().into();
+        let mut set_digest = [0u8; 8];
+        set_digest.copy_from_slice(&full[..8]);
+        SubmapIndex {
+            held,
+            count: u32::try_from(self.held.len()).unwrap_or(u32::MAX),
+            set_digest,
+            may_be_master: false,
+            master: None,
+            candidates: Vec::new(),
+        }
+    }
+
+    /// Whether a peer's index is fresh enough at `now_ns`.
+    pub fn peer_fresh(&self, now_ns: u64, robot: RobotId) -> Option<&SubmapIndex> {
+        self.peers
+            .get(&robot)
+            .filter(|p| now_ns.saturating_sub(p.heard_ns) <= self.options.peer_index_max_age_ns)
+            .map(|p| &p.index)
+    }
+
+    /// Whether the periodic index is due (the caller then publishes [`Self::index`]).
+    pub fn index_due(&mut self, now_ns: u64) -> bool {
+        if now_ns < self.next_index_ns {
+            return false;
+        }
+        self.next_index_ns = now_ns + self.options.index_period_ns;
+        true
+    }
+
+    /// Requests for what live peers hold and we lack, and the chunks due to be sent.
+    pub fn poll(
+        &mut self,
+        now_ns: u64,
+        mission: &MissionId,
+        alive: &BTreeSet<RobotId>,
+        outbox: &mut Outbox,
+        out: &mut Vec<Outbound>,
+    ) {
+        self.request_missing(now_ns, mission, alive, outbox, out);
+        self.send_chunks(mission, outbox, out);
+    }
+
+    fn request_missing(
+        &mut self,
+        now_ns: u64,
+        mission: &MissionId,
+        alive: &BTreeSet<RobotId>,
+        outbox: &mut Outbox,
+        out: &mut Vec<Outbound>,
+    ) {
+        // Timed-out fetches are retried (the holder choice rotates with the attempt).
+        let timeout = self.options.request_timeout_ns;
+        let mut retry: Vec<SubmapId> = Vec::new();
+        self.inflight.retain(|id, f| {
+            if now_ns.saturating_sub(f.since_ns) > timeout {
+                retry.push(*id);
+            }
+            true
+        });
+        // What live peers with a fresh index hold and we lack, with its holders.
+        let mut missing: BTreeMap<SubmapId, Vec<RobotId>> = BTreeMap::new();
+        for (&peer, p) in &self.peers {
+            if !alive.contains(&peer)
+                || now_ns.saturating_sub(p.heard_ns) > self.options.peer_index_max_age_ns
+            {
+                continue;
+            }
+            for h in &p.index.held {
+                for r in &h.ranges {
+                    for seq in r.first..=r.last {
+                        let id = SubmapId {
+                            robot: h.robot,
+                            seq,
+                        };
+                        if !self.held.contains_key(&id) {
+                            missing.entry(id).or_default().push(peer);
+                        }
+                        if missing.len() >= MAX_MISSING_SCAN {
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        // Fetches whose every holder is gone are dropped (another holder may appear).
+        self.inflight.retain(|id, _| missing.contains_key(id));
+        let mut by_holder: BTreeMap<RobotId, Vec<SubmapWant>> = BTreeMap::new();
+        for (id, holders) in &missing {
+            let attempts = match self.inflight.get_mut(id) {
+                Some(f) if retry.contains(id) => {
+                    f.attempts += 1;
+                    f.since_ns = now_ns;
+                    self.counters.retries += 1;
+                    f.attempts
+                }
+                Some(_) => continue,
+                None => {
+                    if self.inflight.len() >= self.options.max_inflight {
+                        continue;
+                    }
+                    self.inflight.insert(
+                        *id,
+                        Inflight {
+                            since_ns: now_ns,
+                            attempts: 0,
+                        },
+                    );
+                    0
+                }
+            };
+            let holder = holders[attempts as usize % holders.len()];
+            let chunks = self
+                .assembling
+                .get(id)
+                .map(Assembler::missing)
+                .unwrap_or_default();
+            let wants = by_holder.entry(holder).or_default();
+            if wants.len() < MAX_REQUEST_SUBMAPS {
+                wants.push(SubmapWant {
+                    submap: *id,
+                    chunks,
+                });
+            }
+        }
+        for (holder, wants) in by_holder {
+            self.counters.requests_out += 1;
+            outbox.push(
+                out,
+                keys::submap_request(mission, holder),
+                now_ns,
+                SubmapRequest { wants },
+                TrafficClass::Submap,
+            );
+        }
+    }
+
+    fn send_chunks(&mut self, mission: &MissionId, outbox: &mut Outbox, out: &mut Vec<Outbound>) {
+        let chunk_bytes = self.options.chunk_bytes;
+        let mut sent = 0;
+        while sent < self.options.max_chunks_per_poll {
+            let Some((id, index)) = self.send.pop_front() else {
+                break;
+            };
+            self.queued.remove(&(id, index));
+            let Some(h) = self.held.get_mut(&id) else {
+                continue;
+            };
+            let Some(chunk) = chunks_of(h, chunk_bytes).get(usize::from(index)).cloned() else {
+                continue;
+            };
+            self.counters.chunks_out += 1;
+            self.counters.chunk_bytes_out += chunk.cells.len() as u64;
+            // The stamp of a chunk is its place in the sub-map: stable across re-sends.
+            outbox.push(
+                out,
+                keys::submap(mission, id.robot, id.seq),
+                u64::from(index),
+                chunk,
+                TrafficClass::Submap,
+            );
+            sent += 1;
+        }
+    }
+}
+
+fn chunks_of(h: &mut Held, chunk_bytes: usize) -> &[SubmapChunk] {
+    if h.chunks.is_none() {
+        match split(&h.submap, chunk_bytes) {
+            Ok(c) => h.chunks = Some(c),
+            Err(err) => {
+                tracing::error!(%err, "a held sub-map cannot be cut into chunks; not sent");
+                h.chunks = Some(Vec::new());
+            }
+        }
+    }
+    h.chunks.as_deref().unwrap_or(&[])
+}
+
+fn chunk_count(h: &mut Held, chunk_bytes: usize) -> u16 {
+    u16::try_from(chunks_of(h, chunk_bytes).len()).unwrap_or(u16::MAX)
+}
+
+/// Why a sub-map could not be put on the wire.
+#[derive(Debug, thiserror::Error)]
+pub enum ConvertError {
+    #[error("sub-map {0} has no known cell")]
+    Empty(u32),
+    #[error("sub-map {seq}: {source}")]
+    Wire {
+        seq: u32,
+        #[source]
+        source: ChunkError,
+    },
+}
+
+/// A finished local sub-map as the wire carries it: the known cells' bounding box,
+/// quantised log-odds, anchored at `local_from_submap` (frozen: the sub-map is immutable
+/// from here on).
+#[allow(clippy::cast_possible_truncation)]
+pub fn to_wire(
+    robot: RobotId,
+    seq: u32,
+    submap: &SlamSubmap,
+    local_from_submap: &Pose2,
+) -> Result<Submap, ConvertError> {
+    let grid = &submap.grid;
+    let (mut min_x, mut min_y, mut max_x, mut max_y) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+    grid.for_each_known(|c, _| {
+        min_x = min_x.min(c.x);
+        min_y = min_y.min(c.y);
+        max_x = max_x.max(c.x);
+        max_y = max_y.max(c.y);
+    });
+    if min_x > max_x {
+        return Err(ConvertError::Empty(seq));
+    }
+    let width = (max_x - min_x + 1).unsigned_abs();
+    let height = (max_y - min_y + 1).unsigned_abs();
+    let mut cells = Vec::with_capacity(width as usize * height as usize);
+    for y in min_y..=max_y {
+        for x in min_x..=max_x {
+            cells.push(quantise_log_odds(grid.log_odds(CellIndex::new(x, y))));
+        }
+    }
+    let res = grid.resolution_m();
+    let geometry = SubmapGeometry {
+        anchor_x_m: local_from_submap.x_m as f32,
+        anchor_y_m: local_from_submap.y_m as f32,
+        anchor_theta_rad: local_from_submap.theta_rad as f32,
+        origin_x_m: (f64::from(min_x) * res) as f32,
+        origin_y_m: (f64::from(min_y) * res) as f32,
+        resolution_m: res as f32,
+        width,
+        height,
+    };
+    Submap::new(SubmapId { robot, seq }, geometry, cells)
+        .map_err(|source| ConvertError::Wire { seq, source })
+}
+
+/// A wire sub-map as the merge takes it: the grid rebuilt from the quantised cells and
+/// the anchor as `robot_from_submap` (the robot's local frame).
+pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
+    let g = submap.geometry();
+    let res = f64::from(g.resolution_m);
+    #[allow(clippy::cast_possible_truncation)]
+    let x0 = (f64::from(g.origin_x_m) / res).round() as i32;
+    #[allow(clippy::cast_possible_truncation)]
+    let y0 = (f64::from(g.origin_y_m) / res).round() as i32;
+    let w = i32::try_from(g.width).unwrap_or(i32::MAX);
+    let reach = [x0, y0, x0.saturating_add(w), y0.saturating_add(w)]
+        .into_iter()
+        .map(i32::unsigned_abs)
+        .max()
+        .unwrap_or(0)
+        .max(g.height.saturating_add(y0.unsigned_abs()));
+    let mut grid = OccupancyGrid::with_max_extent(res, reach.saturating_mul(2).saturating_add(2));
+    for (i, &q) in submap.log_odds().iter().enumerate() {
+        if q == 0 {
+            continue;
+        }
+        let i = u32::try_from(i).unwrap_or(u32::MAX);
+        let (col, row) = (i % g.width, i / g.width);
+        let cell = CellIndex::new(
+            x0.saturating_add_unsigned(col),
+            y0.saturating_add_unsigned(row),
+        );
+        grid.update_log_odds(cell, dequantise_log_odds(q), f32::MIN, f32::MAX);
+    }
+    let pose = Pose2::new(
+        f64::from(g.anchor_x_m),
+        f64::from(g.anchor_y_m),
+        f64::from(g.anchor_theta_rad),
+    );
+    let slam = SlamSubmap {
+        id: SlamIndex(submap.id.seq),
+        local_from_submap: pose,
+        grid,
+        num_scans: 0,
+        finished: true,
+    };
+    (Arc::new(slam), pose)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use meshslam_wire::{NodeId, decode};
+
+    fn wire_submap(robot: u16, seq: u32, salt: u8) -> Submap {
+        let geometry = SubmapGeometry {
+            anchor_x_m: 1.0,
+            anchor_y_m: -2.0,
+            anchor_theta_rad: 0.3,
+            origin_x_m: -3.0,
+            origin_y_m: -1.0,
+            resolution_m: 0.05,
+            width: 300,
+            height: 200,
+        };
+        // Pseudo-random cells: compress badly, so the sub-map takes several chunks.
+        let mut x = u64::from(seq) * 7919 + u64::from(salt) + u64::from(robot) * 104_729;
+        let cells = (0..300 * 200)
+            .map(|_| {
+                x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                (x >> 56) as i8
+            })
+            .collect();
+        Submap::new(
+            SubmapId {
+                robot: RobotId(robot),
+                seq,
+            },
+            geometry,
+            cells,
+        )
+        .unwrap()
+    }
+
+    fn m() -> MissionId {
+        MissionId::new("t").unwrap()
+    }
+
+    /// Delivers every chunk in `out` to `to` (a perfect link).
+    fn deliver(out: &[Outbound], to: &mut Replication) -> usize {
+        let mut n = 0;
+        for o in out {
+            if let Ok(env) = decode::<SubmapChunk>(&o.bytes) {
+                to.on_chunk(0, env.payload);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    #[test]
+    fn own_submaps_are_announced_once_and_received_once() {
+        let mut a = Replication::new(RobotId(1), ReplicationOptions::default());
+        let mut b = Replication::new(RobotId(2), ReplicationOptions::default());
+        let mut oa = Outbox::new(NodeId::Robot(RobotId(1)));
+        let s = wire_submap(1, 0, 0);
+        a.add_own(s.clone());
+        a.add_own(s.clone());
+        assert_eq!(a.counters().own_submaps, 1);
+        let alive = BTreeSet::new();
+        let mut chunks = 0;
+        for t in 0..20 {
+            let mut out = Vec::new();
+            a.poll(t, &m(), &alive, &mut oa, &mut out);
+            assert!(out.len() <= ReplicationOptions::default().max_chunks_per_poll);
+            chunks += deliver(&out, &mut b);
+            // Everything twice: duplicates are recognised.
+            deliver(&out, &mut b);
+        }
+        assert!(chunks > 1, "{chunks} chunks");
+        assert!(b.holds(s.id));
+        assert_eq!(b.counters().received_submaps, 1);
+        assert_eq!(b.counters().duplicate_chunks, chunks as u64);
+        assert_eq!(b.take_fresh().len(), 1);
+        assert_eq!(a.index().set_digest, b.index().set_digest);
+    }
+
+    #[test]
+    fn missing_submaps_are_fetched_from_a_live_holder_and_retried() {
+        let opts = ReplicationOptions::default();
+        let mut a = Replication::new(RobotId(1), opts);
+        let mut c = Replication::new(RobotId(3), opts);
+        for seq in [0, 1, 2, 5] {
+            a.restore(wire_submap(1, seq, 0));
+        }
+        let idx = a.index();
+        assert_eq!(idx.held[0].ranges.len(), 2);
+        c.on_index(0, RobotId(1), idx);
+        let mut oc = Outbox::new(NodeId::Robot(RobotId(3)));
+        let mut oa = Outbox::new(NodeId::Robot(RobotId(1)));
+        // Robot 1 not live: nothing asked.
+        let mut out = Vec::new();
+        c.poll(1, &m(), &BTreeSet::new(), &mut oc, &mut out);
+        assert!(out.is_empty());
+        let alive: BTreeSet<RobotId> = [RobotId(1)].into();
+        c.poll(2, &m(), &alive, &mut oc, &mut out);
+        assert_eq!(out.len(), 1);
+        // The request is lost: after the timeout it is asked again.
+        let mut again = Vec::new();
+        c.poll(3, &m(), &alive, &mut oc, &mut again);
+        assert!(again.is_empty(), "asked again before the timeout");
+        c.poll(3 + opts.request_timeout_ns + 1, &m(), &alive, &mut oc, &mut again);
+        assert_eq!(again.len(), 1);
+        assert_eq!(c.counters().retries, 4);
+        let req = decode::<SubmapRequest>(&again[0].bytes).unwrap().payload;
+        assert_eq!(req.wants.len(), 4);
+        a.on_request(&req);
+        for t in 0..100 {
+            let mut served = Vec::new();
+            a.poll(t, &m(), &BTreeSet::new(), &mut oa, &mut served);
+            deliver(&served, &mut c);
+        }
+        assert_eq!(c.len(), 4);
+        assert_eq!(c.index(), a.index());
+    }
+
+    #[test]
+    fn wire_form_round_trips_through_the_merge_grid() {
+        let w = wire_submap(2, 7, 1);
+        let (slam, pose) = to_slam(&w);
+        assert!((pose.theta_rad - 0.3).abs() < 1e-6);
+        let back = to_wire(RobotId(2), 7, &slam, &pose).unwrap();
+        // Cropping to known cells may shrink the box; the cells agree where both have them.
+        let (s2, _) = to_slam(&back);
+        let mut n = 0;
+        slam.grid.for_each_known(|c, l| {
+            assert_eq!(quantise_log_odds(s2.grid.log_odds(c)), quantise_log_odds(l));
+            n += 1;
+        });
+        assert!(n > 50_000);
+    }
+}
