@@ -30,6 +30,33 @@ pub struct AgentConfig {
     /// Capacity of the bounded inbound queue between Zenoh's callbacks and the agent.
     pub ingest_queue: usize,
     pub mesh: MeshConfig,
+    /// Outbound bandwidth budget of this robot.
+    pub budget: BudgetConfig,
+    /// Directory of the on-disk sub-map store (own and received sub-maps survive a
+    /// restart); none: sub-maps live in memory only.
+    pub store_dir: Option<PathBuf>,
+}
+
+/// The outbound bandwidth budget: a token bucket over encoded message bytes. Control
+/// traffic (commands, status, the sub-map index) always goes; the other classes are
+/// dropped from the bottom when the bucket runs low: raw sensor data first, then
+/// sub-map traffic (fetched again later), poses last.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BudgetConfig {
+    /// Sustained rate; the default fits a 115.2 kbit/s serial radio (14 400 bytes/s).
+    pub bytes_per_s: u64,
+    /// Bucket size (the largest burst); must hold one sub-map chunk.
+    pub burst_bytes: u64,
+}
+
+impl Default for BudgetConfig {
+    fn default() -> Self {
+        Self {
+            bytes_per_s: 14_400,
+            burst_bytes: 24 * 1024,
+        }
+    }
 }
 
 /// Publish rates in hertz (0 turns a stream off).
@@ -130,6 +157,8 @@ impl Default for AgentConfig {
                 connect: vec!["tcp/127.0.0.1:7447".to_owned()],
                 ..MeshConfig::default()
             },
+            budget: BudgetConfig::default(),
+            store_dir: None,
         }
     }
 }
@@ -168,6 +197,15 @@ impl AgentConfig {
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_mission(&self.mission)?;
+        if self.budget.bytes_per_s == 0 {
+            return Err(ConfigError::invalid("budget.bytes_per_s", "must be positive"));
+        }
+        if self.budget.burst_bytes < 9 * 1024 {
+            return Err(ConfigError::invalid(
+                "budget.burst_bytes",
+                "must hold one sub-map chunk (at least 9216 bytes)",
+            ));
+        }
         let r = &self.rates;
         check_rate("rates.scan_hz", r.scan_hz, 100.0)?;
         check_rate("rates.odom_hz", r.odom_hz, 200.0)?;

@@ -1,6 +1,6 @@
 //! Inbound traffic. Zenoh callbacks only check the size and `try_send` the raw bytes into a
 //! bounded queue (never blocking Zenoh's receive threads); a full queue drops the message
-//! and counts it. A task decodes and validates what was queued: anything that fails to
+//! and counts it. The agent loop decodes and validates what was queued: anything that fails to
 //! decode, or whose envelope sender is not the robot named in the key, is counted as
 //! malformed and logged at WARN (at most once a second, with the running count).
 
@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, Envelope, Gyro, LaserScan, MAX_MESSAGE_BYTES, Message, NodeId, Odometry, PoseEstimate,
+    Envelope, Gyro, LaserScan, MAX_MESSAGE_BYTES, Message, NodeId, Odometry, PoseEstimate,
     RobotId, Status, WireError, decode,
 };
 use tokio::sync::mpsc;
@@ -110,17 +110,22 @@ fn decode_from<P: Message>(bytes: &[u8], robot: RobotId) -> Result<Envelope<P>, 
     Ok(env)
 }
 
-/// Checks one peer message and records it.
-pub(crate) fn handle_peer(shared: &IngestShared, msg: &Inbound) {
+/// Checks one peer message on a robot stream key and records it; true when it is a
+/// valid message of another robot (the caller hands it on).
+pub(crate) fn handle_peer(shared: &IngestShared, msg: &Inbound) -> bool {
     let parsed = match keys::parse(&msg.key) {
         Ok(p) => p,
-        Err(err) => return shared.malformed(&msg.key, &err),
+        Err(err) => {
+            shared.malformed(&msg.key, &err);
+            return false;
+        }
     };
     let ParsedKey::Robot { robot, topic, .. } = parsed else {
-        return shared.malformed(&msg.key, &"not a robot stream key");
+        shared.malformed(&msg.key, &"not a robot stream key");
+        return false;
     };
     if robot == shared.own {
-        return;
+        return false;
     }
     let header = match topic {
         Topic::Pose => decode_from::<PoseEstimate>(&msg.bytes, robot).map(|e| e.header()),
@@ -140,22 +145,12 @@ pub(crate) fn handle_peer(shared: &IngestShared, msg: &Inbound) {
                 .stats
                 .record_peer(robot, topic, h.seq, h.stamp_ns, msg.rx_ns);
             trace!(key = msg.key, seq = h.seq, "peer message");
+            true
         }
-        Err(reason) => shared.malformed(&msg.key, &reason),
+        Err(reason) => {
+            shared.malformed(&msg.key, &reason);
+            false
+        }
     }
 }
 
-/// Decodes a message from this robot's command key. Any sender may command for now
-/// (authentication comes with the console issue).
-pub(crate) fn decode_command(shared: &IngestShared, msg: &Inbound) -> Option<Envelope<Command>> {
-    match decode::<Command>(&msg.bytes) {
-        Ok(env) => {
-            AgentStats::bump(&shared.stats.received);
-            Some(env)
-        }
-        Err(err) => {
-            shared.malformed(&msg.key, &err);
-            None
-        }
-    }
-}

@@ -1,6 +1,11 @@
-//! The agent's main loop: open the session, declare liveliness, publishers and
-//! subscribers, then step the drive and publish each stream at its rate until shutdown.
+//! The agent's main loop around the sans-IO [`RobotNode`]: open the session, declare the
+//! liveliness token, subscribe to `node.subscriptions()` and to every liveliness token of
+//! the mission, restore the sub-map store, then step the drive, feed the node and publish
+//! what `poll()` returns until shutdown. Each outbound key gets one declared publisher
+//! (cached) with the priority and `Drop` congestion of its traffic class; a token bucket
+//! (the robot's bandwidth budget) drops classes from the bottom when the link is short.
 
+use std::collections::HashMap;
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -8,27 +13,27 @@ use std::time::Duration;
 
 use meshslam_relay::error::RunError;
 use meshslam_relay::mesh::{MeshMode, open_session};
-use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{
-    Command, Envelope, Frame, Gyro, LaserScan, Message, MissionId, NodeId, Odometry, PoseEstimate,
-    RobotId, RobotRole, Status, encode,
-};
+use meshslam_wire::keys::{self, ParsedKey, Topic};
+use meshslam_wire::{MissionId, NodeId, RobotId};
 use tokio::sync::mpsc;
 use tracing::{debug, error, info, warn};
 use zenoh::Session;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Sample, SampleKind};
 
 use crate::clock::{Clock, SystemClock};
-use crate::command::{CommandState, TeleopLimits};
-use crate::config::{AgentConfig, DriveKind};
+use crate::command::TeleopLimits;
+use crate::config::{AgentConfig, BudgetConfig, DriveKind};
+use crate::drive::SensorDriver;
 use crate::drive::replay::ReplayDrive;
 use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
-use crate::drive::{Motion, SensorDriver};
 use crate::error::AgentError;
 use crate::ingest::{self, Inbound, IngestShared};
+use crate::node::{InputError, NodeOptions, Outbound, RobotNode, SensorInput, TrafficClass};
 use crate::ratelimit::RateLimiter;
 use crate::stats::{AgentStats, StatsSnapshot};
+use crate::store::{SubmapStore, submaps};
 
 /// What the caller injects: the clock and the counters it wants to watch.
 #[derive(Debug, Clone)]
@@ -48,8 +53,15 @@ impl Default for RunOptions {
 
 /// Commands are few and precious: their own small queue, never shared with scan floods.
 const COMMAND_QUEUE: usize = 16;
+/// Liveliness changes are few; losing one would show a dead robot alive.
+const LIVELINESS_QUEUE: usize = 256;
+/// Most declared publishers kept; further keys (old sub-maps' chunk keys) are put
+/// through the session with the same QoS.
+const MAX_PUBLISHERS: usize = 512;
+/// Local SLAM takes scans at this rate at most (the scan stream's rate is separate).
+const SLAM_SCAN_HZ: f64 = 10.0;
 
-fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
+pub(crate) fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
     Ok(match config.drive.kind {
         DriveKind::Synthetic => Box::new(SyntheticDrive::new(&SyntheticParams {
             seed: config.drive.seed,
@@ -70,148 +82,147 @@ fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError>
     })
 }
 
-/// A stream published at a fixed rate, with its own sequence numbers.
-#[derive(Debug)]
-struct Stream {
-    publisher: Publisher<'static>,
-    period_ns: Option<u64>,
-    next_due_ns: u64,
-    seq: u64,
+/// Priority of a traffic class: commands and alerts > poses > sub-maps > raw scans.
+fn priority(class: TrafficClass) -> Priority {
+    match class {
+        TrafficClass::Control => Priority::DataHigh,
+        TrafficClass::Pose => Priority::Data,
+        TrafficClass::Submap => Priority::DataLow,
+        TrafficClass::Sensor => Priority::Background,
+    }
 }
 
-impl Stream {
-    async fn declare(
-        session: &Session,
-        mission: &MissionId,
-        robot: RobotId,
-        topic: Topic,
-        hz: f64,
-        priority: Priority,
-    ) -> Result<Self, RunError> {
-        let publisher = session
-            .declare_publisher(keys::robot(mission, robot, topic))
-            // Sensor streams are superseded by the next sample: never block on them.
-            .congestion_control(CongestionControl::Drop)
-            .priority(priority)
-            .await
-            .map_err(|e| RunError::zenoh("declare publisher", e))?;
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-        let period_ns = (hz > 0.0).then(|| (1e9 / hz) as u64);
-        Ok(Self {
-            publisher,
-            period_ns,
-            next_due_ns: 0,
-            seq: 0,
-        })
-    }
+/// The bandwidth budget: a token bucket over encoded bytes (see [`BudgetConfig`]).
+#[derive(Debug)]
+pub(crate) struct Budget {
+    rate_bytes_per_s: f64,
+    burst_bytes: f64,
+    tokens: f64,
+    last_ns: Option<u64>,
+    pub dropped: HashMap<TrafficClass, u64>,
+}
 
-    /// Whether a sample is due at `now_ns`; schedules the next one.
-    fn due(&mut self, now_ns: u64) -> bool {
-        let Some(period) = self.period_ns else {
-            return false;
-        };
-        if now_ns < self.next_due_ns {
-            return false;
+impl Budget {
+    pub(crate) fn new(config: BudgetConfig) -> Self {
+        #[allow(clippy::cast_precision_loss)]
+        let burst = config.burst_bytes as f64;
+        #[allow(clippy::cast_precision_loss)]
+        let rate = config.bytes_per_s as f64;
+        Self {
+            rate_bytes_per_s: rate,
+            burst_bytes: burst,
+            tokens: burst,
+            last_ns: None,
+            dropped: HashMap::new(),
         }
-        // Keep the cadence; after a stall, restart it instead of bursting.
-        self.next_due_ns = if self.next_due_ns == 0 || now_ns - self.next_due_ns > period {
-            now_ns + period
-        } else {
-            self.next_due_ns + period
+    }
+
+    /// Whether a message of `len` bytes of `class` may go at `now_ns` (and pays for it).
+    /// Control always goes (and may overdraw by one burst); poses need a non-negative
+    /// bucket, sub-map traffic the whole message, raw sensor data the message plus a
+    /// quarter of the bucket in reserve.
+    pub(crate) fn admit(&mut self, now_ns: u64, class: TrafficClass, len: usize) -> bool {
+        if let Some(last) = self.last_ns {
+            #[allow(clippy::cast_precision_loss)]
+            let dt_s = now_ns.saturating_sub(last) as f64 * 1e-9;
+            self.tokens = (self.tokens + dt_s * self.rate_bytes_per_s).min(self.burst_bytes);
+        }
+        self.last_ns = Some(now_ns);
+        #[allow(clippy::cast_precision_loss)]
+        let len = len as f64;
+        let ok = match class {
+            TrafficClass::Control => self.tokens - len >= -self.burst_bytes,
+            TrafficClass::Pose => self.tokens >= 0.0,
+            TrafficClass::Submap => self.tokens >= len,
+            TrafficClass::Sensor => self.tokens >= len + 0.25 * self.burst_bytes,
         };
-        true
+        if ok {
+            self.tokens -= len;
+        } else {
+            *self.dropped.entry(class).or_default() += 1;
+        }
+        ok
     }
 }
 
-/// Everything the publishing side needs.
-#[derive(Debug)]
-struct Outbox {
-    me: NodeId,
+/// One declared publisher per key, with its class's QoS.
+struct Publishers<'s> {
+    session: &'s Session,
+    cache: HashMap<String, Publisher<'static>>,
     stats: Arc<AgentStats>,
     error_log: RateLimiter,
 }
 
-impl Outbox {
-    async fn publish<P: Message>(
-        &self,
-        stream: &mut Stream,
-        stamp_ns: u64,
-        payload: P,
-        counter: &std::sync::atomic::AtomicU64,
-        now_ns: u64,
-    ) {
-        let env = Envelope::new(self.me, stream.seq, stamp_ns, payload);
-        stream.seq += 1;
-        let result = match encode(&env) {
-            Ok(bytes) => stream.publisher.put(bytes).await.map_err(|e| e.to_string()),
-            Err(e) => Err(e.to_string()),
-        };
-        match result {
-            Ok(()) => {
-                AgentStats::bump(counter);
-            }
-            Err(reason) => {
-                let total = AgentStats::bump(&self.stats.publish_errors);
-                if self.error_log.allow(now_ns) {
-                    // The sample is lost (the next one supersedes it).
-                    error!(key = %stream.publisher.key_expr(), %reason, publish_errors = total, "publish failed");
+impl Publishers<'_> {
+    async fn send(&mut self, o: Outbound, now_ns: u64) {
+        let prio = priority(o.class);
+        if !self.cache.contains_key(&o.key) && self.cache.len() < MAX_PUBLISHERS {
+            match self
+                .session
+                .declare_publisher(o.key.clone())
+                // Never `Block`: a blocked transport is closed after 5 s, and big payloads
+                // (sub-map chunks) are fetched again when dropped.
+                .congestion_control(CongestionControl::Drop)
+                .priority(prio)
+                .await
+            {
+                Ok(p) => {
+                    self.cache.insert(o.key.clone(), p);
+                }
+                Err(e) => {
+                    self.failed(&o.key, &e.to_string(), now_ns);
+                    return;
                 }
             }
         }
-    }
-}
-
-/// Odometry-only pose estimate (local SLAM replaces it): the odometry pose with a
-/// covariance that grows with the distance driven.
-#[derive(Debug, Default)]
-struct DeadReckoning {
-    path_m: f64,
-    turned_rad: f64,
-    last: Option<meshslam_slam::Pose2>,
-}
-
-impl DeadReckoning {
-    fn update(&mut self, pose: meshslam_slam::Pose2) {
-        if let Some(last) = self.last {
-            let d = last.between(&pose);
-            self.path_m += d.translation_norm_m();
-            self.turned_rad += d.theta_rad.abs();
+        let topic = match keys::parse(&o.key) {
+            Ok(ParsedKey::Robot { topic, .. }) => Some(topic),
+            _ => None,
+        };
+        let result = match self.cache.get(&o.key) {
+            Some(p) => p.put(o.bytes).await,
+            None => {
+                self.session
+                    .put(o.key.clone(), o.bytes)
+                    .congestion_control(CongestionControl::Drop)
+                    .priority(prio)
+                    .await
+            }
+        };
+        match result {
+            Ok(()) => {
+                let s = &self.stats;
+                let counter = match topic {
+                    Some(Topic::Scan) => Some(&s.published_scans),
+                    Some(Topic::Odom) => Some(&s.published_odom),
+                    Some(Topic::Gyro) => Some(&s.published_gyro),
+                    Some(Topic::Pose) => Some(&s.published_poses),
+                    Some(Topic::Status) => Some(&s.published_status),
+                    _ => None,
+                };
+                if let Some(c) = counter {
+                    AgentStats::bump(c);
+                }
+            }
+            Err(e) => self.failed(&o.key, &e.to_string(), now_ns),
         }
-        self.last = Some(pose);
     }
 
-    #[allow(clippy::cast_possible_truncation)]
-    fn estimate(&self) -> Option<PoseEstimate> {
-        let pose = self.last?;
-        // 2 % of distance (1 sigma) in position, 1 % of distance + 2 % of rotation in heading.
-        let var_xy = (0.02 * self.path_m).powi(2) as f32 + 1e-6;
-        let var_t = (0.01 * self.path_m + 0.02 * self.turned_rad).powi(2) as f32 + 1e-6;
-        Some(PoseEstimate {
-            x_m: pose.x_m as f32,
-            y_m: pose.y_m as f32,
-            theta_rad: pose.theta_rad as f32,
-            covariance: [var_xy, 0.0, 0.0, var_xy, 0.0, var_t],
-            frame: Frame::Local,
-        })
-    }
-
-    /// Battery model (these drives have no battery sensor): 0.5 %/min standing, plus
-    /// 2 % per 100 m driven.
-    #[allow(clippy::cast_possible_truncation, clippy::cast_precision_loss)]
-    fn battery_pct(&self, elapsed_ns: u64) -> f32 {
-        let minutes = elapsed_ns as f64 / 60e9;
-        (100.0 - 0.5 * minutes - 0.02 * self.path_m).clamp(0.0, 100.0) as f32
+    fn failed(&self, key: &str, reason: &str, now_ns: u64) {
+        let total = AgentStats::bump(&self.stats.publish_errors);
+        if self.error_log.allow(now_ns) {
+            // The message is lost (streams supersede it; sub-maps are fetched again).
+            error!(key, reason, publish_errors = total, "publish failed");
+        }
     }
 }
 
-#[allow(clippy::cast_possible_truncation)]
-fn wire_scan(scan: &meshslam_slam::LaserScanInput) -> Result<LaserScan, meshslam_wire::WireError> {
-    LaserScan::from_ranges_m(
-        scan.angle_min_rad as f32,
-        scan.angle_increment_rad as f32,
-        scan.range_max_m as f32,
-        &scan.ranges_m,
-    )
+/// Battery model (these drives have no battery sensor): 0.5 %/min standing, plus 2 % per
+/// 100 m driven.
+#[allow(clippy::cast_possible_truncation, clippy::cast_precision_loss)]
+fn battery_pct(elapsed_ns: u64, path_m: f64) -> f32 {
+    let minutes = elapsed_ns as f64 / 60e9;
+    (100.0 - 0.5 * minutes - 0.02 * path_m).clamp(0.0, 100.0) as f32
 }
 
 /// Runs the agent until `shutdown` resolves; returns the final counters.
@@ -223,7 +234,6 @@ pub async fn run(
     config.validate()?;
     let mission = meshslam_relay::config::check_mission(&config.mission)?;
     let robot = RobotId(config.robot_id);
-    let me = NodeId::Robot(robot);
     let mut drive = make_drive(&config)?;
     let RunOptions { clock, stats } = options;
 
@@ -241,7 +251,6 @@ pub async fn run(
         &config,
         &mission,
         robot,
-        me,
         drive.as_mut(),
         &session,
         clock,
@@ -257,12 +266,109 @@ pub async fn run(
     result.map(|()| stats.snapshot())
 }
 
+fn node_options(config: &AgentConfig, mission: &MissionId, steerable: bool) -> NodeOptions {
+    NodeOptions {
+        robot: RobotId(config.robot_id),
+        mission: mission.clone(),
+        may_be_master: config.may_be_master,
+        carries_relay: config.carries_relay,
+        explore_at_start: config.explore_at_start,
+        steerable,
+        teleop: TeleopLimits {
+            max_speed_mps: config.teleop.max_speed_mps,
+            max_turn_radps: config.teleop.max_turn_radps,
+            max_horizon_ns: config.teleop.max_horizon_ms * 1_000_000,
+        },
+        rates: config.rates,
+        slam: meshslam_slam::SlamOptions::default(),
+        seed: config.drive.seed ^ u64::from(config.robot_id),
+    }
+}
+
+/// Opens the store and hands every stored sub-map to the node (before any sensor input).
+fn restore(config: &AgentConfig, node: &mut RobotNode) -> Option<SubmapStore> {
+    let dir = config.store_dir.as_ref()?;
+    let (mut store, report) = match SubmapStore::open(dir) {
+        Ok(s) => s,
+        Err(err) => {
+            error!(%err, dir = %dir.display(), "cannot open the sub-map store; sub-maps stay in memory only");
+            return None;
+        }
+    };
+    for q in &report.quarantined {
+        warn!(file = %q.file.display(), reason = q.reason, "corrupt store entry quarantined; it will be fetched again from a peer");
+    }
+    let keys: Vec<_> = store.index().keys().copied().collect();
+    let mut restored = 0;
+    for key in keys {
+        match store.get(key) {
+            Ok(Some(payload)) => match submaps::from_payload(&payload) {
+                Ok(s) => {
+                    node.restore_submap(s);
+                    restored += 1;
+                }
+                Err(err) => {
+                    warn!(robot = key.robot, index = key.index, %err, "stored sub-map unreadable; it will be fetched again");
+                }
+            },
+            Ok(None) => {}
+            Err(err) => warn!(%err, "stored sub-map lost; it will be fetched again"),
+        }
+    }
+    info!(dir = %dir.display(), restored, temp_files_removed = report.temp_files_removed, "sub-map store opened");
+    Some(store)
+}
+
+/// Persists the sub-maps the node newly holds.
+fn persist(store: Option<&mut SubmapStore>, node: &mut RobotNode) {
+    let fresh = node.take_new_submaps();
+    let Some(store) = store else {
+        return;
+    };
+    for s in fresh {
+        let result = submaps::to_payload(&s)
+            .map_err(|e| e.to_string())
+            .and_then(|p| store.put(submaps::key_of(&s), &p).map_err(|e| e.to_string()));
+        if let Err(err) = result {
+            // Still held in memory and by peers: fetched again after a restart.
+            warn!(robot = %s.id.robot, seq = s.id.seq, err, "sub-map not persisted");
+        }
+    }
+}
+
+/// Takes one inbound message: the robot streams keep their sender check and per-peer
+/// counters ([`ingest::handle_peer`]); everything then goes through the node.
+fn take_inbound(shared: &IngestShared, node: &mut RobotNode, msg: &Inbound, now_ns: u64) {
+    let robot_stream = matches!(
+        keys::parse(&msg.key),
+        Ok(ParsedKey::Robot { topic, .. }) if topic != Topic::Cmd
+    );
+    if robot_stream && !ingest::handle_peer(shared, msg) {
+        return;
+    }
+    match node.on_message(now_ns, &msg.key, &msg.bytes) {
+        Ok(()) => {
+            if !robot_stream {
+                AgentStats::bump(&shared.stats.received);
+            }
+        }
+        // Our own publications come back through our subscriptions.
+        Err(InputError::Own { .. }) => {}
+        Err(err) => {
+            if !robot_stream {
+                shared.malformed(&msg.key, &err);
+            } else {
+                debug!(%err, "peer message not taken by the node");
+            }
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments, clippy::too_many_lines)]
 async fn serve(
     config: &AgentConfig,
     mission: &MissionId,
     robot: RobotId,
-    me: NodeId,
     drive: &mut dyn SensorDriver,
     session: &Session,
     clock: Arc<dyn Clock>,
@@ -270,105 +376,72 @@ async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), AgentError> {
     let zerr = |context| move |e: zenoh::Error| AgentError::from(RunError::zenoh(context, e));
+    let me = NodeId::Robot(robot);
+    let mut node = RobotNode::new(node_options(config, mission, drive.steerable()));
+    let mut store = restore(config, &mut node);
+
     let token = session
         .liveliness()
         .declare_token(keys::alive(mission, me))
         .await
         .map_err(zerr("declare liveliness token"))?;
 
-    let rates = config.rates;
-    let mut scan = Stream::declare(
-        session,
-        mission,
-        robot,
-        Topic::Scan,
-        rates.scan_hz,
-        Priority::DataLow,
-    )
-    .await?;
-    let mut odom = Stream::declare(
-        session,
-        mission,
-        robot,
-        Topic::Odom,
-        rates.odom_hz,
-        Priority::Data,
-    )
-    .await?;
-    let mut gyro = Stream::declare(
-        session,
-        mission,
-        robot,
-        Topic::Gyro,
-        rates.gyro_hz,
-        Priority::Data,
-    )
-    .await?;
-    let mut pose = Stream::declare(
-        session,
-        mission,
-        robot,
-        Topic::Pose,
-        rates.pose_hz,
-        Priority::Data,
-    )
-    .await?;
-    let mut status = Stream::declare(
-        session,
-        mission,
-        robot,
-        Topic::Status,
-        rates.status_hz,
-        Priority::DataHigh,
-    )
-    .await?;
-
     let shared = Arc::new(IngestShared::new(stats.clone(), clock.clone(), robot));
     let (peer_tx, mut peer_rx) = mpsc::channel::<Inbound>(config.ingest_queue);
     let (cmd_tx, mut cmd_rx) = mpsc::channel::<Inbound>(COMMAND_QUEUE);
-    let mut topics = vec![Topic::Pose, Topic::Status];
-    if config.may_be_master {
-        topics.extend([Topic::Scan, Topic::Odom]);
-    }
+    let (alive_tx, mut alive_rx) = mpsc::channel::<(NodeId, bool)>(LIVELINESS_QUEUE);
+    let own_cmd = keys::robot(mission, robot, Topic::Cmd);
     let mut subscribers = Vec::new();
-    for topic in topics {
+    for key in node.subscriptions() {
+        let tx = if key == own_cmd {
+            cmd_tx.clone()
+        } else {
+            peer_tx.clone()
+        };
         subscribers.push(
             session
-                .declare_subscriber(keys::all_robots(mission, topic))
-                .callback(ingest::callback(peer_tx.clone(), shared.clone()))
+                .declare_subscriber(key)
+                .callback(ingest::callback(tx, shared.clone()))
                 .await
                 .map_err(zerr("declare subscriber"))?,
         );
     }
     drop(peer_tx);
-    let cmd_sub = session
-        .declare_subscriber(keys::robot(mission, robot, Topic::Cmd))
-        .callback(ingest::callback(cmd_tx, shared.clone()))
+    drop(cmd_tx);
+    let alive_shared = shared.clone();
+    let alive_sub = session
+        .liveliness()
+        .declare_subscriber(keys::alive_all(mission))
+        .history(true)
+        .callback(move |sample: Sample| {
+            let Ok((_, node)) = keys::parse_alive(sample.key_expr().as_str()) else {
+                return;
+            };
+            if alive_tx
+                .try_send((node, sample.kind() == SampleKind::Put))
+                .is_err()
+            {
+                AgentStats::bump(&alive_shared.stats.dropped);
+                warn!(%node, "liveliness queue full: a presence change was dropped");
+            }
+        })
         .await
-        .map_err(zerr("declare command subscriber"))?;
+        .map_err(zerr("declare liveliness subscriber"))?;
 
-    let ingest_shared = shared.clone();
-    let ingest_task = tokio::spawn(async move {
-        while let Some(msg) = peer_rx.recv().await {
-            ingest::handle_peer(&ingest_shared, &msg);
-        }
-    });
-
-    let outbox = Outbox {
-        me,
+    let mut publishers = Publishers {
+        session,
+        cache: HashMap::new(),
         stats: stats.clone(),
         error_log: RateLimiter::new(1_000_000_000),
     };
-    let limits = TeleopLimits {
-        max_speed_mps: config.teleop.max_speed_mps,
-        max_turn_radps: config.teleop.max_turn_radps,
-        max_horizon_ns: config.teleop.max_horizon_ms * 1_000_000,
-    };
-    let mut commands = CommandState::new(limits, drive.steerable(), config.explore_at_start);
-    let mut reckoning = DeadReckoning::default();
+    let mut budget = Budget::new(config.budget);
     let started_ns = clock.now_ns();
     let drive_log = RateLimiter::new(5_000_000_000);
+    let budget_log = RateLimiter::new(10_000_000_000);
     let mut replay_end_logged = false;
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let slam_period_ns = (1e9 / SLAM_SCAN_HZ) as u64;
+    let mut next_scan_ns = 0u64;
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let step = Duration::from_nanos((1e9 / config.drive.step_hz) as u64);
     let mut ticker = tokio::time::interval(step);
@@ -380,15 +453,25 @@ async fn serve(
         tokio::select! {
             () = &mut shutdown => break,
             Some(msg) = cmd_rx.recv() => {
-                if let Some(env) = ingest::decode_command(&shared, &msg) {
-                    apply_command(&mut commands, &env, clock.now_ns(), stats);
-                }
+                let before = node.counters();
+                take_inbound(&shared, &mut node, &msg, clock.now_ns());
+                let after = node.counters();
+                stats.commands_applied.fetch_add(after.commands_applied - before.commands_applied, Ordering::Relaxed);
+                stats.commands_rejected.fetch_add(after.commands_rejected - before.commands_rejected, Ordering::Relaxed);
+                continue;
+            }
+            Some(msg) = peer_rx.recv() => {
+                take_inbound(&shared, &mut node, &msg, clock.now_ns());
+                continue;
+            }
+            Some((peer, alive)) = alive_rx.recv() => {
+                node.on_liveliness(clock.now_ns(), peer, alive);
                 continue;
             }
             _ = ticker.tick() => {}
         }
         let now_ns = clock.now_ns();
-        let motion = commands.motion(now_ns);
+        let motion = node.motion(now_ns);
         if let Err(err) = drive.step(now_ns, motion)
             && drive_log.allow(now_ns)
         {
@@ -398,67 +481,19 @@ async fn serve(
             info!("replay reached the end of its log: sensor streams stop, status goes on");
             replay_end_logged = true;
         }
-        if let Some(sample) = drive.odometry() {
-            reckoning.update(sample.odometry.odom_from_robot);
-            if odom.due(now_ns) {
-                let p = sample.odometry.odom_from_robot;
-                #[allow(clippy::cast_possible_truncation)]
-                let payload = Odometry {
-                    x_m: p.x_m as f32,
-                    y_m: p.y_m as f32,
-                    theta_rad: p.theta_rad as f32,
-                    v_mps: sample.v_mps as f32,
-                    omega_radps: sample.omega_radps as f32,
-                };
-                outbox
-                    .publish(
-                        &mut odom,
-                        sample.odometry.stamp_ns,
-                        payload,
-                        &stats.published_odom,
-                        now_ns,
-                    )
-                    .await;
-            }
-        }
-        if let Some(g) = drive.gyro()
-            && gyro.due(now_ns)
-        {
-            #[allow(clippy::cast_possible_truncation)]
-            let payload = Gyro {
-                yaw_rate_radps: g.yaw_rate_radps as f32,
-            };
-            outbox
-                .publish(
-                    &mut gyro,
-                    g.stamp_ns,
-                    payload,
-                    &stats.published_gyro,
-                    now_ns,
-                )
-                .await;
-        }
-        if scan.due(now_ns) {
+        let mut input = SensorInput {
+            odometry: drive.odometry(),
+            gyro: drive.gyro(),
+            battery_pct: Some(battery_pct(
+                now_ns.saturating_sub(started_ns),
+                node.mapping().path_m(),
+            )),
+            ..SensorInput::default()
+        };
+        if now_ns >= next_scan_ns {
+            next_scan_ns = now_ns + slam_period_ns;
             match drive.take_scan() {
-                Ok(Some(s)) => match wire_scan(&s) {
-                    Ok(payload) => {
-                        outbox
-                            .publish(
-                                &mut scan,
-                                s.stamp_ns,
-                                payload,
-                                &stats.published_scans,
-                                now_ns,
-                            )
-                            .await;
-                    }
-                    Err(err) => {
-                        if drive_log.allow(now_ns) {
-                            warn!(%err, "scan cannot be sent; dropped");
-                        }
-                    }
-                },
-                Ok(None) => {}
+                Ok(s) => input.scan = s,
                 Err(err) => {
                     if drive_log.allow(now_ns) {
                         warn!(%err, "sensor drive failed to produce a scan");
@@ -466,65 +501,61 @@ async fn serve(
                 }
             }
         }
-        if pose.due(now_ns)
-            && let Some(estimate) = reckoning.estimate()
-        {
-            outbox
-                .publish(&mut pose, now_ns, estimate, &stats.published_poses, now_ns)
-                .await;
+        node.on_sensors(&input);
+        for o in node.poll(now_ns) {
+            if budget.admit(now_ns, o.class, o.bytes.len()) {
+                publishers.send(o, now_ns).await;
+            } else if budget_log.allow(now_ns) {
+                debug!(class = ?o.class, dropped = ?budget.dropped, "bandwidth budget short: messages dropped");
+            }
         }
-        if status.due(now_ns) {
-            let payload = Status {
-                battery_pct: reckoning.battery_pct(now_ns.saturating_sub(started_ns)),
-                mode: commands.mode(now_ns),
-                // Master election comes with the global-map issue.
-                role: RobotRole::Follower,
-                carries_relay: config.carries_relay,
-                map: None,
-                // Filled from the radio model once the simulator provides link quality.
-                link_summary: Vec::new(),
-            };
-            outbox
-                .publish(
-                    &mut status,
-                    now_ns,
-                    payload,
-                    &stats.published_status,
-                    now_ns,
-                )
-                .await;
-        }
+        persist(store.as_mut(), &mut node);
     }
 
     debug!("agent shutting down: undeclaring");
     stats.ready.store(false, Ordering::Release);
     drop(subscribers);
-    drop(cmd_sub);
+    drop(alive_sub);
     if let Err(err) = token.undeclare().await {
         warn!(%err, "undeclaring the liveliness token failed");
     }
-    ingest_task.abort();
     Ok(())
 }
 
-fn apply_command(
-    commands: &mut CommandState,
-    env: &Envelope<Command>,
-    now_ns: u64,
-    stats: &AgentStats,
-) {
-    match commands.apply(&env.payload, env.stamp_ns, now_ns) {
-        Ok(()) => {
-            AgentStats::bump(&stats.commands_applied);
-            debug!(sender = %env.sender, command = ?env.payload, "command applied");
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn budget_drops_sensor_first_and_never_control() {
+        let mut b = Budget::new(BudgetConfig {
+            bytes_per_s: 14_400,
+            burst_bytes: 24 * 1024,
+        });
+        // Offer 10 s of everything at 50 Hz: 8 KiB chunks, 400 B scans, 60 B poses,
+        // 100 B control.
+        let (mut sent, mut offered) = (HashMap::new(), HashMap::new());
+        for k in 0..500u64 {
+            let now = k * 20_000_000;
+            for (class, len) in [
+                (TrafficClass::Control, 100),
+                (TrafficClass::Pose, 60),
+                (TrafficClass::Submap, 8 * 1024),
+                (TrafficClass::Sensor, 400),
+            ] {
+                *offered.entry(class).or_insert(0u64) += len as u64;
+                if b.admit(now, class, len) {
+                    *sent.entry(class).or_insert(0u64) += len as u64;
+                }
+            }
         }
-        Err(why) => {
-            AgentStats::bump(&stats.commands_rejected);
-            // Expired teleop is normal with a stale console: not worth a WARN each time.
-            debug!(sender = %env.sender, command = ?env.payload, ?why, "command rejected");
-        }
-    }
-    if commands.motion(now_ns) == Motion::Stop {
-        debug!(mode = ?commands.mode(now_ns), "robot stopped");
+        let total: u64 = sent.values().sum();
+        // 10 s at 14 400 B/s plus the initial bucket.
+        assert!(total <= 14_400 * 10 + 24 * 1024 + 100, "{sent:?}");
+        assert_eq!(sent[&TrafficClass::Control], offered[&TrafficClass::Control]);
+        assert_eq!(sent[&TrafficClass::Pose], offered[&TrafficClass::Pose]);
+        let share = |c| sent.get(&c).copied().unwrap_or(0) as f64 / offered[&c] as f64;
+        assert!(share(TrafficClass::Sensor) < share(TrafficClass::Pose), "{sent:?}");
+        assert!(b.dropped.get(&TrafficClass::Control).is_none());
     }
 }

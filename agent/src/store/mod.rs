@@ -16,6 +16,7 @@
 //! Reads verify the checksum again. Payloads are opaque bytes (the encoded sub-map).
 
 pub mod format;
+pub mod submaps;
 
 #[cfg(test)]
 mod tests;
