@@ -61,7 +61,7 @@ const MAX_PUBLISHERS: usize = 512;
 /// Local SLAM takes scans at this rate at most (the scan stream's rate is separate).
 const SLAM_SCAN_HZ: f64 = 10.0;
 
-pub(crate) fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
+fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
     Ok(match config.drive.kind {
         DriveKind::Synthetic => Box::new(SyntheticDrive::new(&SyntheticParams {
             seed: config.drive.seed,

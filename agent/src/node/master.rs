@@ -58,7 +58,7 @@ impl Default for MasterOptions {
         Self {
             merge: MergeOptions::default(),
             update_period_ns: 500_000_000,
-            max_matches: 4,
+            max_matches: 8,
             max_new_submaps: 32,
             summary_period_ns: 2_000_000_000,
             resolution_m: 0.1,

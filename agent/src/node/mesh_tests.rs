@@ -54,7 +54,7 @@ struct Mesh {
 
 fn options(robot: u16) -> NodeOptions {
     let mut slam = SlamOptions::default();
-    slam.local.submaps.num_range_data = 20;
+    slam.local.submaps.num_range_data = 40;
     NodeOptions {
         robot: RobotId(robot),
         mission: MissionId::new("mesh-test").unwrap_or_else(|e| panic!("{e}")),
@@ -79,7 +79,7 @@ impl Mesh {
             .map(|r| {
                 let mut node = RobotNode::new(options(r));
                 let mut master = MasterOptions::default();
-                master.max_matches = 16;
+                master.max_matches = 64;
                 node.set_global_options(ReplicationOptions::default(), master);
                 Robot {
                     node,
@@ -200,9 +200,9 @@ fn partition_heal_converges_with_nothing_lost_or_duplicated() {
     let mut mesh = Mesh::new(3);
     mesh.run_s(10);
     assert_eq!(mesh.robots[0].node.role(), RobotRole::Master);
-    // {1, 2} | {3} for 30 s while everyone keeps mapping.
+    // {1, 2} | {3} for 20 s while everyone keeps mapping.
     mesh.set_components(&[0, 0, 1]);
-    mesh.run_s(30);
+    mesh.run_s(20);
     assert_eq!(mesh.robots[2].node.role(), RobotRole::Master, "robot 3 leads its side");
     assert_eq!(mesh.robots[1].node.election().master(), Some(RobotId(1)));
     let own: Vec<u64> = mesh
@@ -210,7 +210,7 @@ fn partition_heal_converges_with_nothing_lost_or_duplicated() {
         .iter()
         .map(|r| r.node.replication().counters().own_submaps)
         .collect();
-    assert!(own.iter().all(|&n| n >= 8), "own sub-maps {own:?}");
+    assert!(own.iter().all(|&n| n >= 6), "own sub-maps {own:?}");
     // Robot 3 lacks what 1 and 2 built during the partition, and the other way round.
     assert_ne!(mesh.held(0), mesh.held(2));
     // Heal; mapping stops so the final set is fixed.

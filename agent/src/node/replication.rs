@@ -364,24 +364,26 @@ impl Replication {
             h.update(id.robot.0.to_le_bytes());
             h.update(id.seq.to_le_bytes());
             h.update(entry.hash);
-            match held.last_mut() {
-                Some(last) if last.robot == id.robot => {
-                    match last.ranges.last_mut() {
-                        Some(r) if u64::from(r.last) + 1 == u64::from(id.seq) => r.last = id.seq,
-                        _ if last.ranges.len() >= MAX_INDEX_RANGES => {}
-                        _ => last.ranges.push(SeqRange {
-                            first: id.seq,
-                            last: id.seq,
-                        }),
-                    }
-                }
-                _ => held.push(HeldRanges {
+            let same_robot = held.last().is_some_and(|l| l.robot == id.robot);
+            if !same_robot {
+                held.push(HeldRanges {
                     robot: id.robot,
-                    ranges: vec![SeqRange {
+                    ranges: Vec::new(),
+                });
+            }
+            if let Some(last) = held.last_mut() {
+                let extends = last
+                    .ranges
+                    .last()
+                    .is_some_and(|r| u64::from(r.last) + 1 == u64::from(id.seq));
+                if extends && let Some(r) = last.ranges.last_mut() {
+                    r.last = id.seq;
+                } else if last.ranges.len() < MAX_INDEX_RANGES {
+                    last.ranges.push(SeqRange {
                         first: id.seq,
                         last: id.seq,
-                    }],
-                }),
+                    });
+                }
             }
         }
         let full: [u8; 32] = h.finalize().into();
@@ -437,13 +439,12 @@ impl Replication {
     ) {
         // Timed-out fetches are retried (the holder choice rotates with the attempt).
         let timeout = self.options.request_timeout_ns;
-        let mut retry: Vec<SubmapId> = Vec::new();
-        self.inflight.retain(|id, f| {
-            if now_ns.saturating_sub(f.since_ns) > timeout {
-                retry.push(*id);
-            }
-            true
-        });
+        let retry: BTreeSet<SubmapId> = self
+            .inflight
+            .iter()
+            .filter(|(_, f)| now_ns.saturating_sub(f.since_ns) > timeout)
+            .map(|(id, _)| *id)
+            .collect();
         // What live peers with a fresh index hold and we lack, with its holders.
         let mut missing: BTreeMap<SubmapId, Vec<RobotId>> = BTreeMap::new();
         for (&peer, p) in &self.peers {
@@ -473,27 +474,27 @@ impl Replication {
         self.inflight.retain(|id, _| missing.contains_key(id));
         let mut by_holder: BTreeMap<RobotId, Vec<SubmapWant>> = BTreeMap::new();
         for (id, holders) in &missing {
-            let attempts = match self.inflight.get_mut(id) {
-                Some(f) if retry.contains(id) => {
-                    f.attempts += 1;
-                    f.since_ns = now_ns;
-                    self.counters.retries += 1;
-                    f.attempts
+            let attempts = if let Some(f) = self.inflight.get_mut(id) {
+                if !retry.contains(id) {
+                    continue;
                 }
-                Some(_) => continue,
-                None => {
-                    if self.inflight.len() >= self.options.max_inflight {
-                        continue;
-                    }
-                    self.inflight.insert(
-                        *id,
-                        Inflight {
-                            since_ns: now_ns,
-                            attempts: 0,
-                        },
-                    );
-                    0
+                f.attempts += 1;
+                f.since_ns = now_ns;
+                let a = f.attempts;
+                self.counters.retries += 1;
+                a
+            } else {
+                if self.inflight.len() >= self.options.max_inflight {
+                    continue;
                 }
+                self.inflight.insert(
+                    *id,
+                    Inflight {
+                        since_ns: now_ns,
+                        attempts: 0,
+                    },
+                );
+                0
             };
             let holder = holders[attempts as usize % holders.len()];
             let chunks = self
