@@ -280,7 +280,7 @@ fn node_options(config: &AgentConfig, mission: &MissionId, steerable: bool) -> N
             max_horizon_ns: config.teleop.max_horizon_ms * 1_000_000,
         },
         rates: config.rates,
-        slam: meshslam_slam::SlamOptions::default(),
+        slam: meshslam_slam::options::SlamOptions::default(),
         seed: config.drive.seed ^ u64::from(config.robot_id),
     }
 }
@@ -296,7 +296,7 @@ fn restore(config: &AgentConfig, node: &mut RobotNode) -> Option<SubmapStore> {
         }
     };
     for q in &report.quarantined {
-        warn!(file = %q.file.display(), reason = q.reason, "corrupt store entry quarantined; it will be fetched again from a peer");
+        warn!(file = %q.file.display(), reason = %q.reason, "corrupt store entry quarantined; it will be fetched again from a peer");
     }
     let keys: Vec<_> = store.index().keys().copied().collect();
     let mut restored = 0;
@@ -331,7 +331,7 @@ fn persist(store: Option<&mut SubmapStore>, node: &mut RobotNode) {
             .and_then(|p| store.put(submaps::key_of(&s), &p).map_err(|e| e.to_string()));
         if let Err(err) = result {
             // Still held in memory and by peers: fetched again after a restart.
-            warn!(robot = %s.id.robot, seq = s.id.seq, err, "sub-map not persisted");
+            warn!(robot = %s.id.robot, seq = s.id.seq, %err, "sub-map not persisted");
         }
     }
 }

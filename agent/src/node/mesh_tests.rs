@@ -7,7 +7,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use meshslam_slam::SlamOptions;
+use meshslam_slam::options::SlamOptions;
 use meshslam_wire::{MissionId, RobotId, RobotRole, SubmapId};
 
 use super::master::MasterOptions;
@@ -15,7 +15,7 @@ use super::replication::ReplicationOptions;
 use super::{NodeOptions, RobotNode, SensorInput};
 use crate::command::TeleopLimits;
 use crate::config::Rates;
-use crate::drive::SensorDriver;
+use crate::drive::{Motion, SensorDriver};
 use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
 
 const STEP_NS: u64 = 100_000_000;
@@ -54,7 +54,7 @@ struct Mesh {
 
 fn options(robot: u16) -> NodeOptions {
     let mut slam = SlamOptions::default();
-    slam.local.submaps.num_range_data = 40;
+    slam.local.submaps.num_range_data = 20;
     NodeOptions {
         robot: RobotId(robot),
         mission: MissionId::new("mesh-test").unwrap_or_else(|e| panic!("{e}")),
@@ -139,9 +139,11 @@ impl Mesh {
                 continue;
             }
             if r.mapping {
-                let motion = r.node.motion(now);
+                // The node's autonomy has no planner yet (it stands still); the
+                // synthetic drive's own loop controller moves the robot instead.
+                let _ = r.node.motion(now);
                 r.drive
-                    .step(now, motion)
+                    .step(now, Motion::Autonomous)
                     .unwrap_or_else(|e| panic!("drive: {e}"));
                 let input = SensorInput {
                     odometry: r.drive.odometry(),

@@ -13,13 +13,20 @@
 //! ARCHITECTURE.md).
 
 pub mod autonomy;
+pub mod election;
+pub mod master;
+pub mod replication;
+
+#[cfg(test)]
+mod mesh_tests;
 pub mod mapping;
 pub mod outbox;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
-use meshslam_slam::{Pose2, SlamOptions};
+use meshslam_slam::Pose2;
+use meshslam_slam::options::SlamOptions;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
     AnyMessage, CameraBlob, Command, Frame, Gyro, MapVersion, MissionId, Mode, NodeId, Odometry,
@@ -30,6 +37,9 @@ use crate::command::{CommandState, Rejected, TeleopLimits};
 use crate::config::Rates;
 use crate::drive::{Motion, OdometrySample};
 use autonomy::Autonomy;
+use election::Election;
+use master::{GlobalMap, MasterOptions};
+use replication::{Replication, ReplicationOptions};
 use mapping::Mapping;
 use outbox::{Outbox, Schedule};
 
@@ -144,6 +154,13 @@ pub struct RobotNode {
     pending_scan: Option<LaserScanInput>,
     battery_pct: f32,
     counters: NodeCounters,
+    replication: Replication,
+    election: Election,
+    global: GlobalMap,
+    /// Own sub-maps' wire seq = base + local SLAM index (base: after what the store held).
+    own_seq_base: Option<u32>,
+    /// Next local SLAM sub-map index to hand to replication.
+    own_next_index: u32,
 }
 
 impl RobotNode {
@@ -164,6 +181,11 @@ impl RobotNode {
             pending_scan: None,
             battery_pct: 100.0,
             counters: NodeCounters::default(),
+            replication: Replication::new(options.robot, ReplicationOptions::default()),
+            election: Election::new(options.robot, options.may_be_master),
+            global: GlobalMap::new(options.robot, MasterOptions::default()),
+            own_seq_base: None,
+            own_next_index: 0,
             options,
         }
     }
@@ -199,6 +221,11 @@ impl RobotNode {
             keys::robot(m, self.options.robot, Topic::Cmd),
             keys::all_robots(m, Topic::Pose),
             keys::all_robots(m, Topic::Status),
+            keys::all_submaps(m),
+            keys::all_submap_indexes(m),
+            keys::submap_request(m, self.options.robot),
+            keys::global_map(m),
+            keys::constraint_decision(m),
         ];
         if self.options.may_be_master {
             subs.extend([
@@ -226,6 +253,7 @@ impl RobotNode {
             self.counters.scans_in += 1;
             self.mapping.add_scan(scan);
             self.pending_scan = Some(scan.clone());
+            self.collect_own_submaps();
         }
         if let Some(b) = input.battery_pct {
             self.battery_pct = b.clamp(0.0, 100.0);
@@ -290,6 +318,25 @@ impl RobotNode {
             }
             (_, AnyMessage::PoseEstimate(p)) => peer.last_pose = Some(p),
             (_, AnyMessage::Status(s)) => peer.last_status = Some(s),
+            (ParsedKey::Submap { robot, seq, .. }, AnyMessage::SubmapChunk(c))
+                if c.submap.robot == robot && c.submap.seq == seq =>
+            {
+                self.replication.on_chunk(now_ns, c);
+            }
+            (ParsedKey::SubmapIndex { robot, .. }, AnyMessage::SubmapIndex(i))
+                if header.sender == NodeId::Robot(robot) =>
+            {
+                self.replication.on_index(now_ns, robot, i);
+            }
+            (ParsedKey::SubmapRequest { robot, .. }, AnyMessage::SubmapRequest(r))
+                if robot == self.options.robot =>
+            {
+                self.replication.on_request(&r);
+            }
+            (_, AnyMessage::GlobalMapSummary(s)) if header.sender == NodeId::Robot(s.master) => {
+                self.global.on_summary(now_ns, self.election.master(), s);
+            }
+            (_, AnyMessage::ConstraintDecision(d)) => self.global.on_decision(&d),
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
         }
@@ -320,18 +367,123 @@ impl RobotNode {
 
     /// This node's role (master election plugs in here).
     pub fn role(&self) -> RobotRole {
-        RobotRole::Follower
+        self.election.role()
     }
 
     /// Where this robot's local frame sits in the global map frame, once a master has
     /// merged it (replication and the global map plug in here).
     pub fn global_from_local(&self) -> Option<Pose2> {
-        None
+        self.global.global_from_local(self.options.robot)
     }
 
     /// The global map version this node holds, if any.
     pub fn map_version(&self) -> Option<MapVersion> {
-        None
+        self.global.version()
+    }
+
+    /// Sub-map replication (held sub-maps, peers' indexes, counters).
+    pub fn replication(&self) -> &Replication {
+        &self.replication
+    }
+
+    /// The master election (who, and why).
+    pub fn election(&self) -> &Election {
+        &self.election
+    }
+
+    /// The global map this node holds or builds.
+    pub fn global_map(&self) -> &GlobalMap {
+        &self.global
+    }
+
+    /// Replaces the replication and merge pacing (defaults: [`ReplicationOptions`],
+    /// [`MasterOptions`]). Call before the first input.
+    pub fn set_global_options(&mut self, replication: ReplicationOptions, master: MasterOptions) {
+        self.replication = Replication::new(self.options.robot, replication);
+        self.global = GlobalMap::new(self.options.robot, master);
+    }
+
+    /// A sub-map read back from the store at start (own or received): held, not
+    /// announced. Call before the first sensor input, so own new sub-maps are numbered
+    /// after the restored ones.
+    pub fn restore_submap(&mut self, submap: meshslam_wire::Submap) {
+        self.replication.restore(submap);
+    }
+
+    /// Sub-maps newly held (own and received) since the last call: what the runner
+    /// persists.
+    pub fn take_new_submaps(&mut self) -> Vec<std::sync::Arc<meshslam_wire::Submap>> {
+        self.replication.take_fresh()
+    }
+
+    /// Hands local SLAM's newly finished sub-maps to replication, in index order.
+    fn collect_own_submaps(&mut self) {
+        let robot = self.options.robot;
+        for (submap, local_from_submap) in self.mapping.finished_submaps() {
+            if submap.id.0 < self.own_next_index {
+                continue;
+            }
+            self.own_next_index = submap.id.0 + 1;
+            let base = *self
+                .own_seq_base
+                .get_or_insert_with(|| self.replication.last_seq_of(robot).map_or(0, |s| s + 1));
+            let seq = base.saturating_add(submap.id.0);
+            match replication::to_wire(robot, seq, &submap, &local_from_submap) {
+                Ok(w) => self.replication.add_own(w),
+                Err(err) => tracing::warn!(%err, "a finished sub-map cannot be shared"),
+            }
+        }
+    }
+
+    /// Live robots (liveliness) and the eligible ones among them (fresh index says so).
+    fn live_robots(&self, now_ns: u64) -> (BTreeSet<RobotId>, BTreeSet<RobotId>) {
+        let mut alive = BTreeSet::new();
+        let mut eligible = BTreeSet::new();
+        for (node, info) in &self.peers {
+            if let (NodeId::Robot(r), true) = (node, info.alive) {
+                alive.insert(*r);
+                if self
+                    .replication
+                    .peer_fresh(now_ns, *r)
+                    .is_some_and(|i| i.may_be_master)
+                {
+                    eligible.insert(*r);
+                }
+            }
+        }
+        (alive, eligible)
+    }
+
+    /// Election, replication and the global map: what is due at `now_ns`.
+    fn poll_global(&mut self, now_ns: u64, out: &mut Vec<Outbound>) {
+        let m = self.options.mission.clone();
+        let (alive, eligible) = self.live_robots(now_ns);
+        self.election.update(now_ns, &eligible);
+        self.global
+            .set_master(self.election.role() == RobotRole::Master);
+        self.replication
+            .poll(now_ns, &m, &alive, &mut self.outbox, out);
+        if self.replication.index_due(now_ns) {
+            let mut index = self.replication.index();
+            let d = self.election.current();
+            index.may_be_master = self.options.may_be_master;
+            index.master = d.master;
+            index.candidates = d.candidates.clone();
+            self.outbox.push(
+                out,
+                keys::submap_index(&m, self.options.robot),
+                now_ns,
+                index,
+                TrafficClass::Control,
+            );
+        }
+        self.global.poll(
+            now_ns,
+            &m,
+            self.replication.held(),
+            &mut self.outbox,
+            out,
+        );
     }
 
     /// The robot's pose in its local map frame (local SLAM's estimate).
@@ -430,6 +582,7 @@ impl RobotNode {
                 TrafficClass::Control,
             );
         }
+        self.poll_global(now_ns, &mut out);
         for o in &out {
             self.counters.messages_out += 1;
             self.counters.bytes_out += o.bytes.len() as u64;
