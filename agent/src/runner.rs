@@ -23,7 +23,6 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::clock::{Clock, SystemClock};
-use crate::command::TeleopLimits;
 use crate::config::{AgentConfig, BudgetConfig, DriveKind};
 use crate::drive::SensorDriver;
 use crate::drive::replay::ReplayDrive;
@@ -266,24 +265,6 @@ pub async fn run(
     result.map(|()| stats.snapshot())
 }
 
-fn node_options(config: &AgentConfig, mission: &MissionId, steerable: bool) -> NodeOptions {
-    NodeOptions {
-        robot: RobotId(config.robot_id),
-        mission: mission.clone(),
-        may_be_master: config.may_be_master,
-        carries_relay: config.carries_relay,
-        explore_at_start: config.explore_at_start,
-        steerable,
-        teleop: TeleopLimits {
-            max_speed_mps: config.teleop.max_speed_mps,
-            max_turn_radps: config.teleop.max_turn_radps,
-            max_horizon_ns: config.teleop.max_horizon_ms * 1_000_000,
-        },
-        rates: config.rates,
-        slam: meshslam_slam::options::SlamOptions::default(),
-        seed: config.drive.seed ^ u64::from(config.robot_id),
-    }
-}
 
 /// Opens the store and hands every stored sub-map to the node (before any sensor input).
 fn restore(config: &AgentConfig, node: &mut RobotNode) -> Option<SubmapStore> {
@@ -377,7 +358,7 @@ async fn serve(
 ) -> Result<(), AgentError> {
     let zerr = |context| move |e: zenoh::Error| AgentError::from(RunError::zenoh(context, e));
     let me = NodeId::Robot(robot);
-    let mut node = RobotNode::new(node_options(config, mission, drive.steerable()));
+    let mut node = RobotNode::new(NodeOptions::from_config(config, drive.steerable())?);
     let mut store = restore(config, &mut node);
 
     let token = session
