@@ -198,7 +198,10 @@ impl AgentConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_mission(&self.mission)?;
         if self.budget.bytes_per_s == 0 {
-            return Err(ConfigError::invalid("budget.bytes_per_s", "must be positive"));
+            return Err(ConfigError::invalid(
+                "budget.bytes_per_s",
+                "must be positive",
+            ));
         }
         if self.budget.burst_bytes < 9 * 1024 {
             return Err(ConfigError::invalid(

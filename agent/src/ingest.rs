@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Envelope, Gyro, LaserScan, MAX_MESSAGE_BYTES, Message, NodeId, Odometry, PoseEstimate,
-    RobotId, Status, WireError, decode,
+    Envelope, Gyro, LaserScan, MAX_MESSAGE_BYTES, Message, NodeId, Odometry, PoseEstimate, RobotId,
+    Status, WireError, decode,
 };
 use tokio::sync::mpsc;
 use tracing::{trace, warn};
@@ -153,4 +153,3 @@ pub(crate) fn handle_peer(shared: &IngestShared, msg: &Inbound) -> bool {
         }
     }
 }
-

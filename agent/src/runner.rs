@@ -265,7 +265,6 @@ pub async fn run(
     result.map(|()| stats.snapshot())
 }
 
-
 /// Opens the store and hands every stored sub-map to the node (before any sensor input).
 fn restore(config: &AgentConfig, node: &mut RobotNode) -> Option<SubmapStore> {
     let dir = config.store_dir.as_ref()?;
@@ -309,7 +308,11 @@ fn persist(store: Option<&mut SubmapStore>, node: &mut RobotNode) {
     for s in fresh {
         let result = submaps::to_payload(&s)
             .map_err(|e| e.to_string())
-            .and_then(|p| store.put(submaps::key_of(&s), &p).map_err(|e| e.to_string()));
+            .and_then(|p| {
+                store
+                    .put(submaps::key_of(&s), &p)
+                    .map_err(|e| e.to_string())
+            });
         if let Err(err) = result {
             // Still held in memory and by peers: fetched again after a restart.
             warn!(robot = %s.id.robot, seq = s.id.seq, %err, "sub-map not persisted");
@@ -533,10 +536,16 @@ mod tests {
         let total: u64 = sent.values().sum();
         // 10 s at 14 400 B/s plus the initial bucket.
         assert!(total <= 14_400 * 10 + 24 * 1024 + 100, "{sent:?}");
-        assert_eq!(sent[&TrafficClass::Control], offered[&TrafficClass::Control]);
+        assert_eq!(
+            sent[&TrafficClass::Control],
+            offered[&TrafficClass::Control]
+        );
         assert_eq!(sent[&TrafficClass::Pose], offered[&TrafficClass::Pose]);
         let share = |c| sent.get(&c).copied().unwrap_or(0) as f64 / offered[&c] as f64;
-        assert!(share(TrafficClass::Sensor) < share(TrafficClass::Pose), "{sent:?}");
+        assert!(
+            share(TrafficClass::Sensor) < share(TrafficClass::Pose),
+            "{sent:?}"
+        );
         assert!(b.dropped.get(&TrafficClass::Control).is_none());
     }
 }

@@ -15,8 +15,8 @@ use super::replication::ReplicationOptions;
 use super::{NodeOptions, RobotNode, SensorInput};
 use crate::command::TeleopLimits;
 use crate::config::Rates;
-use crate::drive::{Motion, SensorDriver};
 use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
+use crate::drive::{Motion, SensorDriver};
 
 const STEP_NS: u64 = 100_000_000;
 
@@ -205,7 +205,11 @@ fn partition_heal_converges_with_nothing_lost_or_duplicated() {
     // {1, 2} | {3} for 20 s while everyone keeps mapping.
     mesh.set_components(&[0, 0, 1]);
     mesh.run_s(20);
-    assert_eq!(mesh.robots[2].node.role(), RobotRole::Master, "robot 3 leads its side");
+    assert_eq!(
+        mesh.robots[2].node.role(),
+        RobotRole::Master,
+        "robot 3 leads its side"
+    );
     assert_eq!(mesh.robots[1].node.election().master(), Some(RobotId(1)));
     let own: Vec<u64> = mesh
         .robots
@@ -225,7 +229,11 @@ fn partition_heal_converges_with_nothing_lost_or_duplicated() {
         .iter()
         .map(|r| r.node.replication().counters().own_submaps)
         .sum();
-    assert_eq!(expected.len() as u64, total_own, "every sub-map built is held somewhere");
+    assert_eq!(
+        expected.len() as u64,
+        total_own,
+        "every sub-map built is held somewhere"
+    );
     let bytes_before: u64 = mesh.bytes.values().sum();
     let healed_ns = mesh.now_ns;
     mesh.set_components(&[0, 0, 0]);
@@ -242,12 +250,17 @@ fn partition_heal_converges_with_nothing_lost_or_duplicated() {
             .global_map()
             .merger()
             .is_some_and(|m| m.pending_pairs() == 0 && m.stats().submaps == expected.len());
-        if all_held_ns.is_some() && done && versions[0].is_some() && versions.iter().all(|v| *v == versions[0]) {
+        if all_held_ns.is_some()
+            && done
+            && versions[0].is_some()
+            && versions.iter().all(|v| *v == versions[0])
+        {
             agreed_ns = Some(mesh.now_ns);
             break;
         }
     }
-    let all_held_ns = all_held_ns.unwrap_or_else(|| panic!("sub-maps not replicated within 120 s of healing"));
+    let all_held_ns =
+        all_held_ns.unwrap_or_else(|| panic!("sub-maps not replicated within 120 s of healing"));
     let agreed_ns = agreed_ns.unwrap_or_else(|| panic!("no agreement within 120 s of healing"));
     let moved: u64 = mesh.bytes.values().sum::<u64>() - bytes_before;
     eprintln!(
@@ -287,14 +300,21 @@ fn master_killed_new_master_within_3_s_and_the_version_goes_on() {
         mesh.step();
         let both = mesh.robots[1].node.role() == RobotRole::Master
             && mesh.robots[2].node.election().master() == Some(RobotId(2));
-        let adopted = mesh.robots[2].node.global_map().summary().is_some_and(|s| s.master == RobotId(2));
+        let adopted = mesh.robots[2]
+            .node
+            .global_map()
+            .summary()
+            .is_some_and(|s| s.master == RobotId(2));
         if both && adopted {
             new_master_ns = Some(mesh.now_ns);
             break;
         }
     }
     let new_master_ns = new_master_ns.unwrap_or_else(|| panic!("no new master within 10 s"));
-    let after = mesh.robots[2].node.map_version().unwrap_or_else(|| panic!("no version"));
+    let after = mesh.robots[2]
+        .node
+        .map_version()
+        .unwrap_or_else(|| panic!("no version"));
     eprintln!(
         "failover: new master's summary adopted {:.1} s after the kill; version {} -> {}",
         (new_master_ns - killed_ns) as f64 * 1e-9,
@@ -304,8 +324,16 @@ fn master_killed_new_master_within_3_s_and_the_version_goes_on() {
     assert!(new_master_ns - killed_ns <= 3_000_000_000);
     assert!(after.version > before.version, "{before:?} -> {after:?}");
     // The map goes on: robots 2 and 3 keep adding sub-maps to the new master's map.
-    let n0 = mesh.robots[1].node.global_map().merger().map_or(0, |m| m.stats().submaps);
+    let n0 = mesh.robots[1]
+        .node
+        .global_map()
+        .merger()
+        .map_or(0, |m| m.stats().submaps);
     mesh.run_s(10);
-    let n1 = mesh.robots[1].node.global_map().merger().map_or(0, |m| m.stats().submaps);
+    let n1 = mesh.robots[1]
+        .node
+        .global_map()
+        .merger()
+        .map_or(0, |m| m.stats().submaps);
     assert!(n1 > n0, "{n0} -> {n1} sub-maps in the new master's merge");
 }

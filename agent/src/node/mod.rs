@@ -14,10 +14,10 @@
 
 pub mod autonomy;
 pub mod election;
-pub mod master;
-pub mod replication;
 pub mod mapping;
+pub mod master;
 pub mod outbox;
+pub mod replication;
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -35,10 +35,10 @@ use crate::config::Rates;
 use crate::drive::{Motion, OdometrySample};
 use autonomy::Autonomy;
 use election::Election;
-use master::{GlobalMap, MasterOptions};
-use replication::{Replication, ReplicationOptions};
 use mapping::Mapping;
+use master::{GlobalMap, MasterOptions};
 use outbox::{Outbox, Schedule};
+use replication::{Replication, ReplicationOptions};
 
 /// How urgent an outbound message is. The runner maps classes to Zenoh priorities and the
 /// bandwidth budget drops from the bottom: control > pose > sub-maps > raw sensor data.
@@ -499,13 +499,8 @@ impl RobotNode {
                 TrafficClass::Control,
             );
         }
-        self.global.poll(
-            now_ns,
-            &m,
-            self.replication.held(),
-            &mut self.outbox,
-            out,
-        );
+        self.global
+            .poll(now_ns, &m, self.replication.held(), &mut self.outbox, out);
     }
 
     /// The robot's pose in its local map frame (local SLAM's estimate).

@@ -17,9 +17,7 @@ use std::sync::Arc;
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::{CellIndex, OccupancyGrid};
 use meshslam_slam::submap::{Submap as SlamSubmap, SubmapIndex as SlamIndex};
-use meshslam_wire::chunking::{
-    DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, split,
-};
+use meshslam_wire::chunking::{DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, split};
 use meshslam_wire::keys;
 use meshslam_wire::msg::replication::{MAX_INDEX_RANGES, MAX_REQUEST_SUBMAPS};
 use meshslam_wire::{
@@ -168,7 +166,12 @@ impl Replication {
     /// The highest seq of `robot`'s sub-maps held, if any.
     pub fn last_seq_of(&self, robot: RobotId) -> Option<u32> {
         self.held
-            .range(SubmapId { robot, seq: 0 }..=SubmapId { robot, seq: u32::MAX })
+            .range(
+                SubmapId { robot, seq: 0 }..=SubmapId {
+                    robot,
+                    seq: u32::MAX,
+                },
+            )
             .next_back()
             .map(|(id, _)| id.seq)
     }
@@ -328,7 +331,11 @@ impl Replication {
         self.counters.requests_in += 1;
         for want in &request.wants {
             let bytes = self.options.chunk_bytes;
-            let Some(count) = self.held.get_mut(&want.submap).map(|h| chunk_count(h, bytes)) else {
+            let Some(count) = self
+                .held
+                .get_mut(&want.submap)
+                .map(|h| chunk_count(h, bytes))
+            else {
                 continue;
             };
             if want.chunks.is_empty() {
@@ -771,7 +778,13 @@ mod tests {
         let mut again = Vec::new();
         c.poll(3, &m(), &alive, &mut oc, &mut again);
         assert!(again.is_empty(), "asked again before the timeout");
-        c.poll(3 + opts.request_timeout_ns + 1, &m(), &alive, &mut oc, &mut again);
+        c.poll(
+            3 + opts.request_timeout_ns + 1,
+            &m(),
+            &alive,
+            &mut oc,
+            &mut again,
+        );
         assert_eq!(again.len(), 1);
         assert_eq!(c.counters().retries, 4);
         let req = decode::<SubmapRequest>(&again[0].bytes).unwrap().payload;

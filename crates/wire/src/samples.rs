@@ -373,7 +373,10 @@ pub fn submap_index() -> SubmapIndex {
                 robot: RobotId(3),
                 ranges: vec![
                     SeqRange { first: 0, last: 11 },
-                    SeqRange { first: 14, last: 20 },
+                    SeqRange {
+                        first: 14,
+                        last: 20,
+                    },
                 ],
             },
         ],

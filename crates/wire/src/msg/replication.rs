@@ -96,8 +96,7 @@ impl Message for SubmapIndex {
                 return Err(WireError::invalid("held.ranges", "first > last"));
             }
             // Sorted, disjoint and not adjacent (adjacent ranges are one range).
-            if h
-                .ranges
+            if h.ranges
                 .windows(2)
                 .any(|w| u64::from(w[0].last) + 1 >= u64::from(w[1].first))
             {
