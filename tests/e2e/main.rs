@@ -9,6 +9,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod config_errors;
+mod global;
 mod liveliness;
 mod relay_restart;
 mod rogue;
