@@ -72,13 +72,17 @@ async fn lowest_robot_is_master_and_the_next_takes_over_within_3_s() {
     a1.wait_ready(Duration::from_secs(10)).await;
     a2.wait_ready(Duration::from_secs(10)).await;
     let s = seen.clone();
-    wait_for("robot 1 master, robot 2 follower", Duration::from_secs(10), || {
-        let s = s.lock().unwrap();
-        let ok = s.role.get(&1) == Some(&RobotRole::Master)
-            && s.role.get(&2) == Some(&RobotRole::Follower)
-            && s.summaries.contains_key(&1);
-        async move { ok }
-    })
+    wait_for(
+        "robot 1 master, robot 2 follower",
+        Duration::from_secs(10),
+        || {
+            let s = s.lock().unwrap();
+            let ok = s.role.get(&1) == Some(&RobotRole::Master)
+                && s.role.get(&2) == Some(&RobotRole::Follower)
+                && s.summaries.contains_key(&1);
+            async move { ok }
+        },
+    )
     .await;
     let left = Instant::now();
     a1.stop().await;
