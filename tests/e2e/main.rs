@@ -13,6 +13,7 @@
 
 mod compose;
 mod config_errors;
+mod global;
 mod liveliness;
 mod relay_restart;
 mod rogue;
