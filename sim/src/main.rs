@@ -19,8 +19,9 @@ enum Command {
     /// Cut a log into consecutive segments run as robots with unknown start poses, merge
     /// their sub-maps and score the merged trajectory next to the single-robot run.
     Merge(meshslam_sim::merge_cmd::MergeArgs),
-    /// Run a mission: a relay and N robot agents on a loopback Zenoh mesh (the default when
-    /// no subcommand is given).
+    /// Run a simulated search-and-rescue mission in lockstep: N robots exploring a site
+    /// with the agent's own core, a radio-driven mesh, a report (the default when no
+    /// subcommand is given).
     Mission(meshslam_sim::mission::MissionArgs),
     /// Generate simulated sites (map_server YAML + PNG + TOML marks).
     World(meshslam_sim::world::cmd::WorldArgs),

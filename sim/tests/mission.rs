@@ -1,31 +1,105 @@
-//! The main job, shortened: a relay, three agents and the observer in-process for 3 s.
+//! The main job, shortened: lockstep missions on the small shipped world.
 
-use meshslam_sim::mission::{MissionArgs, simulate};
+use meshslam_sim::mission::{MissionArgs, report::to_json, simulate};
+
+fn short(seed: u64, duration_s: f64) -> MissionArgs {
+    MissionArgs {
+        robots: 2,
+        seed,
+        duration_s,
+        quiet: true,
+        ..MissionArgs::default()
+    }
+}
 
 #[test]
-fn short_mission_runs_cleanly_through_the_relay() {
-    let args = MissionArgs {
-        robots: 3,
-        duration_s: 3,
-        seed: 1,
-    };
-    let report = simulate(&args).unwrap();
-    report.check().unwrap();
-    assert_eq!(report.agents.len(), 3);
-    for robot in 1..=3_u16 {
-        let seen = &report.observed.robots[&robot];
-        // 10 Hz poses and scans for ~3 s (minus start-up): far more than a handful.
-        assert!(
-            seen.poses >= 10 && seen.scans >= 10,
-            "robot {robot}: {seen:?}"
-        );
-        assert!(!seen.latencies_ns.is_empty());
+fn a_short_lockstep_mission_explores_and_talks() {
+    let outcome = simulate(&short(1, 20.0)).unwrap();
+    let r = &outcome.report;
+    assert_eq!(r.per_robot.len(), 2);
+    for p in &r.per_robot {
+        // The robots drove off on their own, mapped, and did not ram walls much.
+        assert!(p.driven_m > 1.0, "{}: drove {} m", p.name, p.driven_m);
+        assert!(p.scans >= 150, "{}: {} scans", p.name, p.scans);
+        assert!(p.coverage > 0.02, "{}: coverage {}", p.name, p.coverage);
+        assert!(p.plans >= 2, "{}: {} plans", p.name, p.plans);
+        let ate = p.ate_local.expect("ATE");
+        assert!(ate.start_aligned.rmse_m < 1.0, "{}: {ate:?}", p.name);
+        // Each robot heard the other over the simulated mesh.
+        assert!(p.messages_in > 50, "{}: {} messages in", p.name, p.messages_in);
+        assert_eq!(p.messages_rejected, 0, "{}", p.name);
     }
-    // The relay's telemetry lists its neighbours: three agents and the observer.
-    let telemetry = report
-        .observed
-        .relay_telemetry
-        .get(&1)
-        .expect("relay 1 telemetry");
-    assert!(telemetry.neighbours.len() >= 4, "{telemetry:?}");
+    // The union covers more than either robot alone.
+    let best_alone = r
+        .per_robot
+        .iter()
+        .map(|p| p.coverage)
+        .fold(0.0_f64, f64::max);
+    assert!(r.coverage >= best_alone && r.coverage > 0.05, "{r:?}");
+    // Poses reached the console at home.
+    assert!(r.console_poses.values().all(|&n| n > 50), "{:?}", r.console_poses);
+    assert!(r.traffic["pose"].delivered > 0);
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_differs() {
+    let a = to_json(&simulate(&short(7, 6.0)).unwrap().report).unwrap();
+    let b = to_json(&simulate(&short(7, 6.0)).unwrap().report).unwrap();
+    assert_eq!(a, b, "two runs with the same seed differ");
+    let c = to_json(&simulate(&short(8, 6.0)).unwrap().report).unwrap();
+    assert_ne!(a, c, "a different seed gave the same report");
+}
+
+#[test]
+fn a_scenario_partition_shows_in_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.toml");
+    std::fs::write(
+        &path,
+        r#"
+name = "isolate-robot-2"
+description = "robot-2 cut off from everyone for 3 s"
+
+[[event]]
+at_s = 2.0
+action = "partition"
+nodes = ["robot-2"]
+
+[[event]]
+at_s = 5.0
+action = "heal"
+"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let args = MissionArgs {
+        scenario: Some(path),
+        out: Some(out.clone()),
+        ..short(3, 7.0)
+    };
+    let r = simulate(&args).unwrap().report;
+    assert_eq!(r.scenario.as_deref(), Some("isolate-robot-2"));
+    // robot-2 alone in a group between 2 s and 5 s, everyone together before and after.
+    let alone = r.partitions.iter().find(|p| {
+        p.groups.iter().any(|g| g == &["robot-2".to_string()]) && (2.0..5.0).contains(&p.at_s)
+    });
+    assert!(alone.is_some(), "{:?}", r.partitions);
+    let last = r.partitions.last().unwrap();
+    assert!(last.at_s >= 5.0 && last.groups.len() == 1, "{:?}", r.partitions);
+    // Messages to and from robot-2 were unreachable meanwhile.
+    assert!(r.traffic["pose"].unreachable > 0, "{:?}", r.traffic);
+    for f in [
+        "report.json",
+        "timing.json",
+        "robot-1.truth.txt",
+        "robot-1.estimate.txt",
+        "robot-1.map.pgm",
+        "robot-1.map.png",
+        "world-map.png",
+        "world-map.yaml",
+    ] {
+        assert!(out.join(f).is_file(), "{f} not written");
+    }
+    let written = std::fs::read_to_string(out.join("report.json")).unwrap();
+    assert_eq!(written, to_json(&r).unwrap());
 }

@@ -1,372 +1,315 @@
-//! The interim main job: a whole mesh in one process. One relay and N robot agents (each
-//! its own Zenoh session on real 127.0.0.1 sockets, synthetic drives) plus an observer;
-//! after the run, a table of what actually crossed the mesh.
+//! The main job: a simulated multi-robot search-and-rescue mission, in lockstep.
 //!
-//! The robots only dial the relay and do not listen, so every message between them and to
-//! the observer is routed by the relay (the relay's region gateway is what makes that
-//! work; see docs/mesh.md).
+//! A site (a shipped world by default), N robots with laser, sonar, odometry, gyro and a
+//! camera, each running the agent's own sans-IO core (`meshslam_agent::node::RobotNode`:
+//! local SLAM, exploration, objects of interest, the messages it publishes), a relay and
+//! the console at home, and a simulated mesh whose links come from the radio model every
+//! tick ([`net`]). A scenario script can cut links, partition, kill and restart nodes,
+//! move the relay and add loss. At the end: ATE, coverage, KQ, objects found, mesh
+//! traffic ([`report`]), optionally written to a directory with maps and trajectories.
+//!
+//! Lockstep means simulated time advances one fixed tick at a time and the run is as
+//! fast as the CPU allows (or paced with `--speed`); the same arguments give the same
+//! report bytes. The real-time mode over real Zenoh sessions (agents driven over a sensor
+//! bus, mesh links through the userspace forwarder) is not built yet; see docs/mission.md.
 
-pub mod observer;
+pub mod engine;
+pub mod net;
+pub mod report;
 
-use std::net::TcpListener;
-use std::sync::{Arc, Mutex};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
-use meshslam_agent::{AgentConfig, AgentStats, RunOptions, StatsSnapshot};
-use meshslam_relay::RelayConfig;
-use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
-use meshslam_wire::MissionId;
-use tokio::sync::watch;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde::Serialize;
 
-use observer::{Observed, quantile};
+use crate::radio::RadioConfig;
+use crate::robot::DiffDriveParams;
+use crate::scenario::Scenario;
+use crate::sensors::{CameraParams, GyroParams, LaserParams, OdometryParams, SonarParams};
+use crate::world::generate::{WorldKind, generate};
+use crate::world::{Site, load_site};
+use engine::{Engine, EngineConfig, node_names};
+use net::NetOptions;
+pub use report::MissionReport;
 
 /// `meshslam-sim` with no subcommand (and `meshslam-sim mission`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct MissionArgs {
-    /// Number of robots.
+    /// The site: `small`, `office` or `collapsed` (the shipped worlds, regenerated from
+    /// their seeds), or a map_server YAML path (with an optional TOML sidecar of marks).
+    #[arg(long, default_value = "small")]
+    pub world: String,
+    /// Number of robots (robot 1 carries a relay).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(1..=32))]
     pub robots: u16,
-    /// Mission length in seconds.
-    #[arg(long = "duration", value_name = "SECONDS", default_value_t = 20)]
-    pub duration_s: u64,
-    /// Seed of the synthetic drives.
+    /// Seed of everything random (sensor noise, radio fading, loss, SLAM).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Simulated mission length in seconds.
+    #[arg(long = "duration", value_name = "SECONDS", default_value_t = 150.0)]
+    pub duration_s: f64,
+    /// Pace the run at this many times real time (0 = as fast as possible).
+    #[arg(long, default_value_t = 0.0)]
+    pub speed: f64,
+    /// Lockstep simulation: the default and, so far, the only mode.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Real time over real Zenoh sessions (not built yet: refused).
+    #[arg(long, conflicts_with = "lockstep")]
+    pub realtime: bool,
+    /// Scenario script (TOML, docs/radio.md) with node names robot-N, relay-1, console-0.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Write report.json, timing.json, trajectories and maps here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Simulation tick in milliseconds.
+    #[arg(long = "tick-ms", default_value_t = 50)]
+    pub tick_ms: u64,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl Default for MissionArgs {
     fn default() -> Self {
         Self {
+            world: "small".into(),
             robots: 3,
-            duration_s: 20,
             seed: 1,
+            duration_s: 150.0,
+            speed: 0.0,
+            lockstep: true,
+            realtime: false,
+            scenario: None,
+            out: None,
+            tick_ms: 50,
+            quiet: false,
         }
     }
 }
 
-const MISSION: &str = "sim";
-
-fn free_port() -> anyhow::Result<u16> {
-    let listener = TcpListener::bind("127.0.0.1:0").context("bind 127.0.0.1:0")?;
-    Ok(listener.local_addr()?.port())
+/// Host-dependent figures, kept out of the reproducible report.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Timing {
+    pub wall_s: f64,
+    pub sim_s: f64,
+    /// Simulated seconds per wall-clock second.
+    pub real_time_factor: f64,
+    pub ticks: u64,
 }
 
-/// Runs the mission, prints the summary, and fails unless it ran cleanly (see
-/// [`MissionReport::check`]).
-pub fn run(args: &MissionArgs) -> anyhow::Result<()> {
-    let report = simulate(args)?;
-    print_summary(&report);
-    report.check()
+/// A finished mission: the report and what it took.
+pub struct Outcome {
+    pub report: MissionReport,
+    pub timing: Timing,
+    pub engine: Engine,
 }
 
-/// Runs the mission and returns what happened, printing nothing but the progress bar.
-pub fn simulate(args: &MissionArgs) -> anyhow::Result<MissionReport> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .thread_name("mission-rt")
-        .build()
-        .context("start the async runtime")?;
-    runtime.block_on(run_async(args))
-}
-
-/// What one agent did, from its own counters.
-#[derive(Debug)]
-pub struct AgentOutcome {
-    pub robot: u16,
-    pub stats: Arc<AgentStats>,
-    /// The final counters, or `None` when the agent failed (the error was printed).
-    pub result: Option<StatsSnapshot>,
-}
-
-/// Everything a mission run measured.
-#[derive(Debug)]
-pub struct MissionReport {
-    pub args: MissionArgs,
-    pub elapsed_s: f64,
-    pub observed: Observed,
-    pub agents: Vec<AgentOutcome>,
-}
-
-impl MissionReport {
-    /// Poses robot `listener` received from robot `speaker`.
-    pub fn poses_heard(&self, listener: u16, speaker: u16) -> u64 {
-        self.agents
-            .iter()
-            .find(|o| o.robot == listener)
-            .and_then(|o| {
-                o.stats.peer(
-                    meshslam_wire::RobotId(speaker),
-                    meshslam_wire::keys::Topic::Pose,
-                )
-            })
-            .map_or(0, |p| p.messages)
-    }
-
-    /// A clean run: every agent stopped cleanly, the observer got poses from every robot,
-    /// every robot got poses from every other one, and nobody saw a malformed message.
-    pub fn check(&self) -> anyhow::Result<()> {
-        for o in &self.agents {
-            let Some(snap) = &o.result else {
-                anyhow::bail!(
-                    "robot {}: the agent did not run cleanly (see above)",
-                    o.robot
-                );
-            };
-            anyhow::ensure!(
-                snap.malformed == 0,
-                "robot {}: {} malformed messages from its peers",
-                o.robot,
-                snap.malformed
-            );
-            let seen = self.observed.robots.get(&o.robot);
-            anyhow::ensure!(
-                seen.is_some_and(|r| r.poses > 0 && r.malformed == 0),
-                "robot {}: the observer got no (valid) poses from it",
-                o.robot
-            );
-            for other in self.agents.iter().filter(|a| a.robot != o.robot) {
-                anyhow::ensure!(
-                    self.poses_heard(o.robot, other.robot) > 0,
-                    "robot {} got no pose from robot {}",
-                    o.robot,
-                    other.robot
-                );
-            }
-        }
-        Ok(())
-    }
-}
-
-#[allow(clippy::too_many_lines)]
-async fn run_async(args: &MissionArgs) -> anyhow::Result<MissionReport> {
-    let mission = MissionId::new(MISSION)?;
-    let relay_port = free_port()?;
-    let relay_endpoint = format!("tcp/127.0.0.1:{relay_port}");
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let stopped = |mut rx: watch::Receiver<bool>| async move {
-        // Resolves when told to stop (or when the sender is gone).
-        let _ = rx.wait_for(|s| *s).await;
+fn load_world(spec: &str) -> anyhow::Result<Site> {
+    let kind = match spec {
+        "small" => Some((WorldKind::Small, 1)),
+        "office" => Some((WorldKind::Office, 2)),
+        "collapsed" => Some((WorldKind::Collapsed, 3)),
+        _ => None,
     };
+    match kind {
+        Some((k, seed)) => generate(k, seed, spec).with_context(|| format!("generate {spec}")),
+        None => load_site(std::path::Path::new(spec)).with_context(|| format!("load {spec}")),
+    }
+}
 
-    let relay_config = RelayConfig {
-        relay_id: 1,
-        mission: MISSION.to_owned(),
-        mesh: MeshConfig {
-            listen: vec![relay_endpoint.clone()],
-            connect_timeout_ms: 0,
-            ..MeshConfig::default()
+/// The engine configuration for `args` (the mission's sensor and robot models).
+pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
+    anyhow::ensure!(
+        !args.realtime,
+        "only the lockstep mission is built so far (see docs/mission.md)"
+    );
+    anyhow::ensure!(
+        args.duration_s.is_finite() && args.duration_s > 0.0,
+        "--duration must be > 0"
+    );
+    anyhow::ensure!((1..=1000).contains(&args.tick_ms), "--tick-ms must be 1..=1000");
+    let tick_ns = args.tick_ms * 1_000_000;
+    let every = |hz: f64| {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let n = (1e9 / hz / tick_ns as f64).round() as u64;
+        n.max(1)
+    };
+    let names = node_names(args.robots, 1);
+    let scenario = args
+        .scenario
+        .as_deref()
+        .map(|p| Scenario::load(p, &names).with_context(|| format!("scenario {}", p.display())))
+        .transpose()?;
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let duration_ns = (args.duration_s * 1e9) as u64;
+    Ok(EngineConfig {
+        robots: args.robots,
+        seed: args.seed,
+        duration_ns,
+        tick_ns,
+        laser_every: every(10.0),
+        sonar_every: every(5.0),
+        camera_every: every(2.0),
+        laser: LaserParams {
+            range_max_m: 10.0,
+            ..LaserParams::default()
         },
-        ..RelayConfig::default()
-    };
-    let relay_task = tokio::spawn(meshslam_relay::run(relay_config, stopped(stop_rx.clone())));
-
-    // The observer dials the relay as a client; retry while the relay comes up.
-    let observer_mesh = MeshConfig {
-        connect: vec![relay_endpoint.clone()],
-        connect_timeout_ms: 3_000,
-        ..MeshConfig::default()
-    };
-    let observer = open_session(&observer_mesh, MeshMode::Client, "observer")
-        .await
-        .with_context(|| format!("observer cannot reach the relay at {relay_endpoint}"))?;
-    let observed = Arc::new(Mutex::new(Observed::default()));
-    let subs = observer::subscribe(&observer, &mission, &observed).await?;
-
-    let mut agents = Vec::new();
-    for robot in 1..=args.robots {
-        let mut config = AgentConfig {
-            robot_id: robot,
-            mission: MISSION.to_owned(),
-            ..AgentConfig::default()
-        };
-        config.drive.seed = args.seed;
-        config.mesh = MeshConfig {
-            listen: Vec::new(),
-            connect: vec![relay_endpoint.clone()],
-            ..MeshConfig::default()
-        };
-        let stats = Arc::new(AgentStats::default());
-        let options = RunOptions {
-            stats: stats.clone(),
-            ..RunOptions::default()
-        };
-        let task = tokio::spawn(meshslam_agent::run(
-            config,
-            options,
-            stopped(stop_rx.clone()),
-        ));
-        agents.push((robot, stats, task));
-    }
-
-    let bar = ProgressBar::new(args.duration_s);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} mission [{bar:30}] {pos}/{len} s  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let started = Instant::now();
-    let mut tick = tokio::time::interval(Duration::from_millis(250));
-    while started.elapsed() < Duration::from_secs(args.duration_s) {
-        tick.tick().await;
-        // A failed agent ends the mission early: report what we have.
-        if agents.iter().any(|(_, _, t)| t.is_finished()) {
-            bar.println("an agent stopped early; ending the mission");
-            break;
-        }
-        let (msgs, robots_heard) = observed.lock().map_or((0, 0), |o| {
-            let msgs: u64 = o
-                .robots
-                .values()
-                .map(|r| r.poses + r.scans + r.odom + r.gyro + r.status)
-                .sum();
-            (msgs, o.robots.len())
-        });
-        bar.set_position(started.elapsed().as_secs());
-        bar.set_message(format!(
-            "{robots_heard}/{} robots heard, {msgs} messages",
-            args.robots
-        ));
-    }
-    bar.finish_and_clear();
-    let elapsed_s = started.elapsed().as_secs_f64();
-
-    let _ = stop_tx.send(true);
-    let mut outcomes = Vec::new();
-    for (robot, stats, task) in agents {
-        let result = match tokio::time::timeout(Duration::from_secs(10), task).await {
-            Ok(Ok(Ok(snapshot))) => Some(snapshot),
-            Ok(Ok(Err(err))) => {
-                eprintln!("robot {robot}: agent failed: {err}");
-                None
-            }
-            Ok(Err(err)) => {
-                eprintln!("robot {robot}: agent task failed: {err}");
-                None
-            }
-            Err(_) => {
-                eprintln!("robot {robot}: agent did not stop within 10 s");
-                None
-            }
-        };
-        outcomes.push(AgentOutcome {
-            robot,
-            stats,
-            result,
-        });
-    }
-    drop(subs);
-    if let Err(err) = observer.close().await {
-        eprintln!("observer close: {err}");
-    }
-    match tokio::time::timeout(Duration::from_secs(10), relay_task).await {
-        Ok(Ok(Ok(()))) => {}
-        Ok(Ok(Err(err))) => eprintln!("relay failed: {err}"),
-        Ok(Err(err)) => eprintln!("relay task failed: {err}"),
-        Err(_) => eprintln!("relay did not stop within 10 s"),
-    }
-
-    let observed = std::mem::take(
-        &mut *observed
-            .lock()
-            .map_err(|_| anyhow::anyhow!("observer state poisoned"))?,
-    );
-    Ok(MissionReport {
-        args: args.clone(),
-        elapsed_s,
-        observed,
-        agents: outcomes,
+        sonar: Some(SonarParams::default()),
+        camera: CameraParams::default(),
+        drive: DiffDriveParams::default(),
+        odometry: OdometryParams::default(),
+        gyro: GyroParams::default(),
+        radio: RadioConfig::default(),
+        net: NetOptions::default(),
+        slam: meshslam_slam::SlamOptions::default(),
+        scenario,
     })
 }
 
-/// Prints the mission's tables.
-#[allow(clippy::cast_precision_loss)]
-pub fn print_summary(report: &MissionReport) {
-    let MissionReport {
-        args,
-        elapsed_s,
-        observed,
-        agents: outcomes,
-    } = report;
-    let elapsed_s = *elapsed_s;
-    println!(
-        "mission: {} robots, synthetic drives (seed {}), one relay, {:.1} s on 127.0.0.1; \
-         every robot reaches the observer only through the relay",
-        args.robots, args.seed, elapsed_s
+/// Runs the mission and returns its report, printing nothing but the progress bar.
+pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
+    let config = engine_config(args)?;
+    let site = load_world(&args.world)?;
+    let scenario_name = config.scenario.as_ref().map(|s| s.name.clone());
+    let mut engine = Engine::new(config, site)?;
+    let total = engine.total_ticks() + 1;
+    let bar = if args.quiet {
+        ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden())
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} mission [{bar:30}] {pos}/{len} ticks {msg} ({eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
     );
-    println!();
+    let started = Instant::now();
+    while !engine.finished() {
+        engine.step()?;
+        if engine.tick % 20 == 0 {
+            bar.set_position(engine.tick);
+            bar.set_message(format!("t = {:.0} s", engine.now_ns() as f64 * 1e-9));
+        }
+        if args.speed > 0.0 {
+            let target = Duration::from_secs_f64(engine.now_ns() as f64 * 1e-9 / args.speed);
+            if let Some(wait) = target.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    let (report, artifacts) = report::build(&engine, scenario_name)?;
+    let sim_s = engine.now_ns() as f64 * 1e-9;
+    let timing = Timing {
+        wall_s,
+        sim_s,
+        real_time_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        ticks: engine.tick,
+    };
+    if let Some(dir) = &args.out {
+        report::write(dir, &engine, &report, &artifacts, &timing)?;
+    }
+    Ok(Outcome {
+        report,
+        timing,
+        engine,
+    })
+}
+
+/// Runs the mission and prints the summary.
+pub fn run(args: &MissionArgs) -> anyhow::Result<()> {
+    let outcome = simulate(args)?;
+    print_summary(&outcome.report, &outcome.timing);
+    if let Some(dir) = &args.out {
+        println!("written to {}", dir.display());
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "—".into(), |v| format!("{v:.3}{unit}"))
+}
+
+/// The stdout summary.
+pub fn print_summary(r: &MissionReport, t: &Timing) {
     println!(
-        "{:>5} | {:>6} {:>6} {:>6} {:>6} | {:>7} {:>7} {:>8} | {:>8} {:>8} | {:>5} | {:>7} {:>9} | {:>5}",
-        "robot",
-        "poses",
-        "scans",
-        "odom",
-        "status",
-        "pose/s",
-        "scan/s",
-        "kB/s",
-        "lat p50",
-        "lat p99",
-        "lost",
-        "dropped",
-        "malformed",
-        "mode"
-    );
-    for o in outcomes {
-        let seen = observed.robots.get(&o.robot).cloned().unwrap_or_default();
-        let mut lat = seen.latencies_ns.clone();
-        let ms = |v: Option<u64>| {
-            v.map_or_else(|| "-".to_owned(), |ns| format!("{:.2} ms", ns as f64 / 1e6))
-        };
-        let p50 = ms(quantile(&mut lat, 0.5));
-        let p99 = ms(quantile(&mut lat, 0.99));
-        let snap = o.result.clone().unwrap_or_else(|| o.stats.snapshot());
-        let mode = seen
-            .last_status
+        "mission on '{}': {} robots, seed {}, {:.0} s simulated in {:.1} s (x{:.1} real time){}",
+        r.world,
+        r.robots,
+        r.seed,
+        t.sim_s,
+        t.wall_s,
+        t.real_time_factor,
+        r.scenario
             .as_ref()
-            .map_or_else(|| "-".to_owned(), |s| format!("{:?}", s.mode));
-        println!(
-            "{:>5} | {:>6} {:>6} {:>6} {:>6} | {:>7.1} {:>7.1} {:>8.1} | {:>8} {:>8} | {:>5} | {:>7} {:>9} | {:>5}",
-            o.robot,
-            seen.poses,
-            seen.scans,
-            seen.odom,
-            seen.status,
-            seen.poses as f64 / elapsed_s,
-            seen.scans as f64 / elapsed_s,
-            seen.bytes as f64 / elapsed_s / 1e3,
-            p50,
-            p99,
-            seen.seq_gaps,
-            snap.dropped,
-            snap.malformed,
-            mode,
-        );
-    }
-    println!();
-    println!(
-        "columns: what the observer received from each robot via the relay; lat = arrival - sender stamp"
+            .map_or_else(String::new, |s| format!(", scenario '{s}'"))
     );
     println!(
-        "(one host clock); lost = sequence gaps; dropped/malformed = the robot's own inbound counters."
+        "coverage {:.1} % of {:.0} m² reachable ({:.0} m² seen), KQ {} m²/m",
+        100.0 * r.coverage,
+        r.reachable_m2,
+        r.seen_m2,
+        opt(r.kq_m2_per_m, "")
     );
-    for o in outcomes {
-        let heard: Vec<String> = (1..=args.robots)
-            .filter(|&r| r != o.robot)
-            .map(|r| format!("robot {r}: {}", report.poses_heard(o.robot, r)))
-            .collect();
-        println!("robot {} heard poses from {}", o.robot, heard.join(", "));
-    }
-    for (id, t) in &observed.relay_telemetry {
-        let (rx, tx): (u64, u64) = t
-            .neighbours
-            .iter()
-            .fold((0, 0), |(a, b), n| (a + n.bytes_in, b + n.bytes_out));
+    println!(
+        "{:<9} {:>8} {:>6} {:>6} {:>8} {:>12} {:>12} {:>6}  autonomy",
+        "robot", "driven m", "scans", "coll.", "cover %", "ATE local m", "ATE glob. m", "OOIs"
+    );
+    for p in &r.per_robot {
         println!(
-            "relay {id}: {} neighbours, {:.1} kB in, {:.1} kB out (Zenoh transport counters)",
-            t.neighbours.len(),
-            rx as f64 / 1e3,
-            tx as f64 / 1e3
+            "{:<9} {:>8.1} {:>6} {:>6} {:>8.1} {:>12} {:>12} {:>6}  {}{}",
+            p.name,
+            p.driven_m,
+            p.scans,
+            p.collisions,
+            100.0 * p.coverage,
+            opt(p.ate_local.map(|a| a.start_aligned.rmse_m), ""),
+            opt(p.ate_global.map(|a| a.best_fit.rmse_m), ""),
+            p.objects_located,
+            p.autonomy,
+            if p.restarts > 0 {
+                format!(" (restarted {}x)", p.restarts)
+            } else {
+                String::new()
+            }
         );
     }
+    let o = &r.objects;
+    println!(
+        "objects of interest: {} true, {} seen by a camera, {} reported to the console → {} after de-duplication; precision {}, recall {:.2}, mean error {}",
+        o.truth,
+        o.seen_by_camera,
+        o.reported,
+        o.tracks.len(),
+        opt(o.precision, ""),
+        o.recall,
+        opt(o.mean_error_m, " m")
+    );
+    println!(
+        "{:<8} {:>10} {:>12} {:>10} {:>12} {:>9} {:>7} {:>9}",
+        "traffic", "published", "pub. bytes", "delivered", "deliv. bytes", "unreach.", "lost", "overflow"
+    );
+    for (class, s) in &r.traffic {
+        println!(
+            "{:<8} {:>10} {:>12} {:>10} {:>12} {:>9} {:>7} {:>9}",
+            class,
+            s.published,
+            s.published_bytes,
+            s.delivered,
+            s.delivered_bytes,
+            s.unreachable,
+            s.lost,
+            s.overflow
+        );
+    }
+    println!(
+        "mesh: {} partition change(s); last: {:?}",
+        r.partitions.len().saturating_sub(1),
+        r.partitions.last().map(|p| &p.groups)
+    );
 }

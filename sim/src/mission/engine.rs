@@ -1,0 +1,496 @@
+//! The lockstep engine: one fixed tick at a time, every robot's physics, sensors and
+//! agent core (`meshslam_agent::node::RobotNode`), then the simulated mesh.
+//!
+//! Per tick `k` (simulated time `k · tick`):
+//! 1. scenario events due now (kills stop a robot's agent, restarts start a fresh one,
+//!    moves put a relay elsewhere);
+//! 2. each live robot's agent gives its wheel command (`RobotNode::motion`), the
+//!    differential drive moves the robot with collisions;
+//! 3. its sensors read the world at the new pose (odometry and gyro every tick, laser,
+//!    sonar and camera at their rates) → `RobotNode::on_sensors`;
+//! 4. the radio model and the scenario give this tick's links and topology; liveliness
+//!    changes go to the agents (`on_liveliness`);
+//! 5. each agent's `poll` goes into the mesh; whatever the mesh delivers by now goes to
+//!    its receivers (`on_message`), the console's included.
+//!
+//! Nothing reads a clock or an unseeded RNG: the same arguments give the same bytes.
+
+use std::collections::BTreeMap;
+
+use anyhow::Context;
+use meshslam_agent::command::TeleopLimits;
+use meshslam_agent::config::Rates;
+use meshslam_agent::drive::{Motion, OdometrySample};
+use meshslam_agent::node::objects::CameraModel;
+use meshslam_agent::node::{NodeOptions, RobotNode, SensorInput};
+use meshslam_slam::{Pose2, SlamOptions};
+use meshslam_wire::keys::{self, Topic};
+use meshslam_wire::{AnyMessage, CameraBlob, MissionId, NodeId, ObjectOfInterest, RobotId};
+use meshslam_wire::{OoiKind, decode_any};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use zenoh::key_expr::OwnedKeyExpr;
+
+use super::net::{NetNode, NetOptions, SimNet};
+use crate::metrics::ate::StampedPose;
+use crate::radio::RadioConfig;
+use crate::robot::{DiffDrive, DiffDriveParams, VelocityCommand};
+use crate::scenario::{Action, Scenario, ScenarioPlayer};
+use crate::sensors::{
+    CameraParams, Gyro, GyroParams, LaserParams, Odometry, OdometryParams, SonarParams,
+    camera_detections, laser_scan, sonar_ring,
+};
+use crate::world::{ObjectKind, Site};
+
+/// Everything the engine needs besides the site.
+#[derive(Debug, Clone)]
+pub struct EngineConfig {
+    pub robots: u16,
+    pub seed: u64,
+    pub duration_ns: u64,
+    pub tick_ns: u64,
+    /// Ticks between laser scans, sonar readings, camera images.
+    pub laser_every: u64,
+    pub sonar_every: u64,
+    pub camera_every: u64,
+    pub laser: LaserParams,
+    pub sonar: Option<SonarParams>,
+    pub camera: CameraParams,
+    pub drive: DiffDriveParams,
+    pub odometry: OdometryParams,
+    pub gyro: GyroParams,
+    pub radio: RadioConfig,
+    pub net: NetOptions,
+    pub slam: SlamOptions,
+    pub scenario: Option<Scenario>,
+}
+
+pub const MISSION: &str = "sim";
+
+/// One simulated robot: body, sensors, its agent core and ground truth.
+pub struct SimRobot {
+    pub id: RobotId,
+    pub name: String,
+    pub start: Pose2,
+    pub drive: DiffDrive,
+    pub odometry: Odometry,
+    pub gyro: Gyro,
+    pub rng: ChaCha8Rng,
+    pub node: Option<RobotNode>,
+    pub options: NodeOptions,
+    pub camera_model: CameraModel,
+    /// Ground-truth poses at every tick.
+    pub truth: Vec<StampedPose>,
+    /// Ground-truth ids of objects the camera saw.
+    pub seen_objects: BTreeMap<u32, u64>,
+    pub restarts: u32,
+    /// Trajectories of agents that were killed (their SLAM state is lost on restart).
+    pub lost_trajectories: Vec<Vec<(u64, Pose2)>>,
+}
+
+/// What the console (the operator's station at home) received.
+#[derive(Debug, Default)]
+pub struct ConsoleView {
+    pub poses: BTreeMap<u16, u64>,
+    pub statuses: BTreeMap<u16, u64>,
+    pub objects: BTreeMap<(u16, u32), ObjectOfInterest>,
+    pub rejected: u64,
+}
+
+/// The whole simulated mission.
+pub struct Engine {
+    pub config: EngineConfig,
+    pub site: Site,
+    pub robots: Vec<SimRobot>,
+    /// Relay positions (fixed routers), `relay-1..`.
+    pub relays_m: Vec<[f64; 2]>,
+    pub console_m: [f64; 2],
+    pub net: SimNet,
+    pub console: ConsoleView,
+    pub scenario: Option<ScenarioPlayer>,
+    pub tick: u64,
+    pub events_applied: Vec<(u64, String)>,
+}
+
+/// Names of the mesh nodes in index order: robots, relays, the console.
+pub fn node_names(robots: u16, relays: usize) -> Vec<String> {
+    let mut names: Vec<String> = (1..=robots).map(|r| format!("robot-{r}")).collect();
+    names.extend((1..=relays).map(|r| format!("relay-{r}")));
+    names.push("console-0".into());
+    names
+}
+
+/// Free start poses near home, at least 0.8 m apart, all facing the same way.
+fn start_poses(site: &Site, n: usize, radius_m: f64) -> anyhow::Result<Vec<Pose2>> {
+    let home = site.marks.home;
+    let mut out: Vec<Pose2> = Vec::new();
+    let step = 0.2;
+    'ring: for ring in 0..40 {
+        let r = f64::from(ring) * step;
+        let around = if ring == 0 { 1 } else { 8 * ring };
+        for k in 0..around {
+            let a = f64::from(k) / f64::from(around) * std::f64::consts::TAU;
+            let (x, y) = (home.x_m + r * a.cos(), home.y_m + r * a.sin());
+            let clear = site.world.disc_is_free(x, y, radius_m + 0.15)
+                && out
+                    .iter()
+                    .all(|p| (p.x_m - x).hypot(p.y_m - y) >= 0.8);
+            if clear {
+                out.push(Pose2::new(x, y, home.theta_rad));
+                if out.len() == n {
+                    break 'ring;
+                }
+            }
+        }
+    }
+    anyhow::ensure!(
+        out.len() == n,
+        "only {} free start poses near home for {n} robots",
+        out.len()
+    );
+    Ok(out)
+}
+
+fn subscriptions(keys: &[String]) -> anyhow::Result<Vec<OwnedKeyExpr>> {
+    keys.iter()
+        .map(|k| {
+            OwnedKeyExpr::autocanonize(k.clone())
+                .map_err(|e| anyhow::anyhow!("subscription {k}: {e}"))
+        })
+        .collect()
+}
+
+fn blob_of(kind: ObjectKind, points: &[[f64; 2]], width_m: f64) -> CameraBlob {
+    #[allow(clippy::cast_possible_truncation)]
+    CameraBlob {
+        kind: match kind {
+            ObjectKind::Victim => OoiKind::Victim,
+            ObjectKind::Hazard => OoiKind::Hazard,
+        },
+        edge_points_px: points.iter().map(|p| [p[0] as f32, p[1] as f32]).collect(),
+        object_width_m: width_m as f32,
+    }
+}
+
+impl Engine {
+    /// Builds the mission: robots at free poses near home, one relay at the first dock
+    /// (or home), the console at home.
+    pub fn new(config: EngineConfig, site: Site) -> anyhow::Result<Self> {
+        let n = usize::from(config.robots);
+        let starts = start_poses(&site, n, config.drive.radius_m)?;
+        let mission = MissionId::new(MISSION).context("mission id")?;
+        let home = site.marks.home;
+        let relay = site.marks.docks.first().copied().unwrap_or(home);
+        let relays_m = vec![[relay.x_m, relay.y_m]];
+        let names = node_names(config.robots, relays_m.len());
+        let camera_model = CameraModel {
+            intrinsics: config.camera.intrinsics(),
+            robot_from_camera: config.camera.robot_from_camera,
+            pixel_noise_std_px: config.camera.pixel_noise_std_px,
+        };
+        let mut robots = Vec::with_capacity(n);
+        let mut net_nodes = Vec::with_capacity(names.len());
+        for (i, start) in starts.into_iter().enumerate() {
+            #[allow(clippy::cast_possible_truncation)]
+            let id = RobotId(i as u16 + 1);
+            let options = NodeOptions {
+                robot: id,
+                mission: mission.clone(),
+                may_be_master: true,
+                // Robot 1 carries a relay: it routes for the others.
+                carries_relay: i == 0,
+                explore_at_start: true,
+                steerable: true,
+                teleop: TeleopLimits {
+                    max_speed_mps: config.drive.max_speed_mps,
+                    max_turn_radps: config.drive.max_yaw_rate_radps,
+                    max_horizon_ns: 500_000_000,
+                },
+                rates: Rates::default(),
+                slam: config.slam.clone(),
+                seed: config.seed.wrapping_mul(1000).wrapping_add(u64::from(id.0)),
+            };
+            let mut node = RobotNode::new(options.clone());
+            node.set_camera(camera_model);
+            net_nodes.push(NetNode {
+                name: names[i].clone(),
+                router: options.carries_relay,
+                subscriptions: subscriptions(&node.subscriptions())?,
+            });
+            robots.push(SimRobot {
+                id,
+                name: names[i].clone(),
+                start,
+                drive: DiffDrive::new(config.drive.clone(), start),
+                odometry: Odometry::new(config.odometry.clone(), start),
+                gyro: Gyro::new(config.gyro.clone()),
+                rng: ChaCha8Rng::seed_from_u64(
+                    config.seed.wrapping_mul(7919).wrapping_add(u64::from(id.0)),
+                ),
+                node: Some(node),
+                options,
+                camera_model,
+                truth: Vec::new(),
+                seen_objects: BTreeMap::new(),
+                restarts: 0,
+                lost_trajectories: Vec::new(),
+            });
+        }
+        for name in &names[n..names.len() - 1] {
+            net_nodes.push(NetNode {
+                name: name.clone(),
+                router: true,
+                subscriptions: Vec::new(),
+            });
+        }
+        net_nodes.push(NetNode {
+            name: "console-0".into(),
+            router: false,
+            subscriptions: subscriptions(&[
+                keys::all_ooi(&mission),
+                keys::all_robots(&mission, Topic::Pose),
+                keys::all_robots(&mission, Topic::Status),
+            ])?,
+        });
+        let net = SimNet::new(net_nodes, config.radio.clone(), config.net, config.seed)
+            .context("radio model")?;
+        let scenario = match &config.scenario {
+            Some(s) => {
+                anyhow::ensure!(
+                    s.nodes == names,
+                    "scenario resolved against nodes {:?}, the mission has {:?}",
+                    s.nodes,
+                    names
+                );
+                Some(ScenarioPlayer::new(s.clone()))
+            }
+            None => None,
+        };
+        Ok(Self {
+            config,
+            site,
+            robots,
+            relays_m,
+            console_m: [home.x_m, home.y_m],
+            net,
+            console: ConsoleView::default(),
+            scenario,
+            tick: 0,
+            events_applied: Vec::new(),
+        })
+    }
+
+    pub fn now_ns(&self) -> u64 {
+        self.tick * self.config.tick_ns
+    }
+
+    pub fn total_ticks(&self) -> u64 {
+        self.config.duration_ns / self.config.tick_ns.max(1)
+    }
+
+    pub fn finished(&self) -> bool {
+        self.tick > self.total_ticks()
+    }
+
+    fn apply_events(&mut self, now_ns: u64) {
+        let Some(player) = self.scenario.as_mut() else {
+            return;
+        };
+        let events: Vec<Action> = player.advance(now_ns).iter().map(|e| e.action.clone()).collect();
+        let n = self.robots.len();
+        for action in events {
+            self.events_applied.push((now_ns, format!("{action:?}")));
+            match action {
+                Action::Kill { node } if node < n => {
+                    let r = &mut self.robots[node];
+                    if let Some(old) = r.node.take() {
+                        r.lost_trajectories.push(old.mapping().slam().trajectory());
+                    }
+                    self.net.forget(node);
+                }
+                Action::Restart { node } if node < n => {
+                    let r = &mut self.robots[node];
+                    if r.node.is_none() {
+                        // A fresh agent: its local frame starts where the robot is now.
+                        let mut fresh = RobotNode::new(r.options.clone());
+                        fresh.set_camera(r.camera_model);
+                        r.node = Some(fresh);
+                        r.restarts += 1;
+                        r.start = r.drive.pose();
+                        r.odometry = Odometry::new(self.config.odometry.clone(), r.start);
+                        r.truth.clear();
+                    }
+                }
+                Action::Kill { node } => self.net.forget(node),
+                _ => {}
+            }
+        }
+    }
+
+    fn positions_m(&self) -> Vec<[f64; 2]> {
+        let mut p: Vec<[f64; 2]> = self
+            .robots
+            .iter()
+            .map(|r| {
+                let q = r.drive.pose();
+                [q.x_m, q.y_m]
+            })
+            .collect();
+        p.extend(self.relays_m.iter().copied());
+        p.push(self.console_m);
+        if let Some(s) = &self.scenario {
+            for (i, q) in p.iter_mut().enumerate() {
+                if let Some(o) = s.state().position_override(i) {
+                    *q = o;
+                }
+            }
+        }
+        p
+    }
+
+    /// Runs one tick.
+    pub fn step(&mut self) -> anyhow::Result<()> {
+        let now_ns = self.now_ns();
+        let dt_s = self.config.tick_ns as f64 * 1e-9;
+        self.apply_events(now_ns);
+        let cfg = &self.config;
+        let k = self.tick;
+        for r in &mut self.robots {
+            let motion = r.node.as_mut().map_or(Motion::Stop, |n| n.motion(now_ns));
+            let cmd = match motion {
+                Motion::Twist { v_mps, omega_radps } => VelocityCommand { v_mps, omega_radps },
+                Motion::Stop | Motion::Autonomous => VelocityCommand::default(),
+            };
+            r.drive.step(&self.site.world, cmd, dt_s);
+            let pose = r.drive.pose();
+            r.truth.push(StampedPose {
+                stamp_ns: now_ns,
+                pose,
+            });
+            let Some(node) = r.node.as_mut() else {
+                continue;
+            };
+            let odom = r.odometry.read(&pose, now_ns, &mut r.rng);
+            let gyro = r.gyro.read(r.drive.omega_radps(), dt_s, now_ns, &mut r.rng);
+            let mut input = SensorInput {
+                odometry: Some(OdometrySample {
+                    odometry: odom,
+                    v_mps: r.drive.v_mps(),
+                    omega_radps: r.drive.omega_radps(),
+                }),
+                gyro: Some(gyro),
+                ..SensorInput::default()
+            };
+            if k % cfg.laser_every.max(1) == 0 {
+                input.scan = Some(laser_scan(
+                    &self.site.world,
+                    &pose,
+                    &cfg.laser,
+                    now_ns,
+                    &mut r.rng,
+                ));
+            }
+            if let Some(sonar) = &cfg.sonar
+                && k % cfg.sonar_every.max(1) == 0
+            {
+                input.sonar = Some(sonar_ring(
+                    &self.site.world,
+                    &pose,
+                    sonar,
+                    now_ns,
+                    &mut r.rng,
+                ));
+            }
+            if k % cfg.camera_every.max(1) == 0 {
+                let seen = camera_detections(
+                    &self.site.world,
+                    &pose,
+                    &self.site.marks.objects,
+                    &cfg.camera,
+                    now_ns,
+                    &mut r.rng,
+                );
+                for d in &seen {
+                    *r.seen_objects.entry(d.truth_id).or_insert(0) += 1;
+                }
+                input.blobs = seen
+                    .iter()
+                    .map(|d| blob_of(d.kind, &d.edge_points_px, d.object_width_m))
+                    .collect();
+            }
+            node.on_sensors(&input);
+        }
+        let positions = self.positions_m();
+        let default_state;
+        let state = match &self.scenario {
+            Some(s) => s.state(),
+            None => {
+                default_state = crate::scenario::ScenarioState::new(positions.len());
+                &default_state
+            }
+        };
+        self.net
+            .update(now_ns, &self.site.world, &positions, state)
+            .context("radio tick")?;
+        let names = self.net.nodes().len();
+        let node_id = |i: usize, robots: usize| -> NodeId {
+            if i < robots {
+                #[allow(clippy::cast_possible_truncation)]
+                NodeId::Robot(RobotId(i as u16 + 1))
+            } else if i + 1 < names {
+                #[allow(clippy::cast_possible_truncation)]
+                NodeId::Relay((i - robots) as u16 + 1)
+            } else {
+                NodeId::Console(0)
+            }
+        };
+        let n = self.robots.len();
+        for (observer, subject, alive) in self.net.liveliness_changes() {
+            if observer < n
+                && let Some(node) = self.robots[observer].node.as_mut()
+            {
+                node.on_liveliness(now_ns, node_id(subject, n), alive);
+            }
+        }
+        for i in 0..n {
+            let out = match self.robots[i].node.as_mut() {
+                Some(node) => node.poll(now_ns),
+                None => continue,
+            };
+            for o in out {
+                self.net.publish(now_ns, i, o);
+            }
+        }
+        for d in self.net.due(now_ns) {
+            if d.to < n {
+                if let Some(node) = self.robots[d.to].node.as_mut()
+                    && let Err(err) = node.on_message(now_ns, &d.key, &d.bytes)
+                {
+                    tracing::trace!(%err, "message rejected");
+                }
+            } else if d.to + 1 == names {
+                self.console_receive(&d.bytes);
+            }
+        }
+        self.tick += 1;
+        Ok(())
+    }
+
+    fn console_receive(&mut self, bytes: &[u8]) {
+        let Ok((header, message)) = decode_any(bytes) else {
+            self.console.rejected += 1;
+            return;
+        };
+        let NodeId::Robot(robot) = header.sender else {
+            return;
+        };
+        match message {
+            AnyMessage::PoseEstimate(_) => *self.console.poses.entry(robot.0).or_insert(0) += 1,
+            AnyMessage::Status(_) => *self.console.statuses.entry(robot.0).or_insert(0) += 1,
+            AnyMessage::ObjectOfInterest(o) => {
+                self.console.objects.insert((o.robot.0, o.id), o);
+            }
+            _ => {}
+        }
+    }
+}
