@@ -14,12 +14,14 @@
 
 pub mod autonomy;
 pub mod mapping;
+pub mod objects;
 pub mod outbox;
 
 use std::collections::BTreeMap;
 
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
-use meshslam_slam::{Pose2, SlamOptions};
+use meshslam_slam::Pose2;
+use meshslam_slam::options::SlamOptions;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
     AnyMessage, CameraBlob, Command, Frame, Gyro, MapVersion, MissionId, Mode, NodeId, Odometry,
@@ -31,6 +33,7 @@ use crate::config::Rates;
 use crate::drive::{Motion, OdometrySample};
 use autonomy::Autonomy;
 use mapping::Mapping;
+use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
 
 /// How urgent an outbound message is. The runner maps classes to Zenoh priorities and the
@@ -136,6 +139,7 @@ pub struct RobotNode {
     commands: CommandState,
     mapping: Mapping,
     autonomy: Autonomy,
+    objects: Objects,
     outbox: Outbox,
     schedule: Schedule,
     peers: BTreeMap<NodeId, PeerInfo>,
@@ -154,6 +158,7 @@ impl RobotNode {
         Self {
             mapping: Mapping::new(options.slam.clone(), options.seed),
             autonomy: Autonomy::default(),
+            objects: Objects::new(options.robot, ObjectOptions::default()),
             outbox: Outbox::new(me),
             schedule: Schedule::new(&options.rates),
             commands,
@@ -184,6 +189,21 @@ impl RobotNode {
         &self.mapping
     }
 
+    /// The exploration state (plans, path, counters).
+    pub fn autonomy(&self) -> &Autonomy {
+        &self.autonomy
+    }
+
+    /// Objects of interest: this robot's own, and the master's registry.
+    pub fn objects(&self) -> &Objects {
+        &self.objects
+    }
+
+    /// The camera that produces [`SensorInput::blobs`]; without one blobs are ignored.
+    pub fn set_camera(&mut self, camera: CameraModel) {
+        self.objects.set_camera(camera);
+    }
+
     pub fn peers(&self) -> &BTreeMap<NodeId, PeerInfo> {
         &self.peers
     }
@@ -204,6 +224,7 @@ impl RobotNode {
             subs.extend([
                 keys::all_robots(m, Topic::Scan),
                 keys::all_robots(m, Topic::Odom),
+                keys::all_ooi(m),
             ]);
         }
         subs
@@ -226,6 +247,23 @@ impl RobotNode {
             self.counters.scans_in += 1;
             self.mapping.add_scan(scan);
             self.pending_scan = Some(scan.clone());
+        }
+        if !input.blobs.is_empty() {
+            let stamp_ns = input
+                .odometry
+                .map(|o| o.odometry.stamp_ns)
+                .or(input.scan.as_ref().map(|s| s.stamp_ns))
+                .unwrap_or(0);
+            let covariance = self
+                .mapping
+                .pose_estimate(Frame::Local)
+                .map_or([0.0; 6], |p| p.covariance);
+            self.objects.on_blobs(
+                stamp_ns,
+                &input.blobs,
+                &self.mapping.local_from_robot(),
+                covariance,
+            );
         }
         if let Some(b) = input.battery_pct {
             self.battery_pct = b.clamp(0.0, 100.0);
@@ -280,6 +318,7 @@ impl RobotNode {
                 key: key.to_owned(),
             });
         }
+        let is_master = self.role() == RobotRole::Master;
         let peer = self.peers.entry(header.sender).or_default();
         peer.last_heard_ns = Some(now_ns);
         match (parsed, message) {
@@ -290,6 +329,7 @@ impl RobotNode {
             }
             (_, AnyMessage::PoseEstimate(p)) => peer.last_pose = Some(p),
             (_, AnyMessage::Status(s)) => peer.last_status = Some(s),
+            (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
         }
@@ -343,7 +383,11 @@ impl RobotNode {
     /// autonomy's own plan when the mission mode lets it drive.
     pub fn motion(&mut self, now_ns: u64) -> Motion {
         match self.commands.motion(now_ns) {
-            Motion::Autonomous => self.autonomy.motion(now_ns, &self.mapping),
+            Motion::Autonomous => {
+                let global_from_local = self.global_from_local();
+                self.autonomy
+                    .motion(now_ns, &self.mapping, global_from_local)
+            }
             other => other,
         }
     }
@@ -427,6 +471,20 @@ impl RobotNode {
                 keys::robot(&m, robot, Topic::Status),
                 now_ns,
                 payload,
+                TrafficClass::Control,
+            );
+        }
+        let is_master = self.role() == RobotRole::Master;
+        let global_from_local = self.global_from_local();
+        for o in self
+            .objects
+            .due(now_ns, is_master, global_from_local)
+        {
+            self.outbox.push(
+                &mut out,
+                keys::ooi(&m, robot, o.id),
+                now_ns,
+                o,
                 TrafficClass::Control,
             );
         }

@@ -23,7 +23,8 @@ use meshslam_agent::config::Rates;
 use meshslam_agent::drive::{Motion, OdometrySample};
 use meshslam_agent::node::objects::CameraModel;
 use meshslam_agent::node::{NodeOptions, RobotNode, SensorInput};
-use meshslam_slam::{Pose2, SlamOptions};
+use meshslam_slam::Pose2;
+use meshslam_slam::options::SlamOptions;
 use meshslam_wire::keys::{self, Topic};
 use meshslam_wire::{AnyMessage, CameraBlob, MissionId, NodeId, ObjectOfInterest, RobotId};
 use meshslam_wire::{OoiKind, decode_any};
@@ -68,6 +69,7 @@ pub struct EngineConfig {
 pub const MISSION: &str = "sim";
 
 /// One simulated robot: body, sensors, its agent core and ground truth.
+#[derive(Debug)]
 pub struct SimRobot {
     pub id: RobotId,
     pub name: String,
@@ -98,6 +100,7 @@ pub struct ConsoleView {
 }
 
 /// The whole simulated mission.
+#[derive(Debug)]
 pub struct Engine {
     pub config: EngineConfig,
     pub site: Site,

@@ -102,6 +102,7 @@ pub struct Timing {
 }
 
 /// A finished mission: the report and what it took.
+#[derive(Debug)]
 pub struct Outcome {
     pub report: MissionReport,
     pub timing: Timing,
@@ -165,7 +166,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         gyro: GyroParams::default(),
         radio: RadioConfig::default(),
         net: NetOptions::default(),
-        slam: meshslam_slam::SlamOptions::default(),
+        slam: meshslam_slam::options::SlamOptions::default(),
         scenario,
     })
 }

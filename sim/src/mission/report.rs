@@ -32,7 +32,7 @@ use crate::metrics::ate::{AteReport, StampedPose, ate_report};
 use crate::output::map::{MapRaster, write_map_server, write_png};
 use crate::output::metrics_json::write_json;
 use crate::output::trajectory::write_trajectory;
-use crate::slam_cmd::engine::raster_of;
+use crate::slam_cmd::raster_of;
 use crate::world::Cell;
 
 /// A reported object within this distance of a true one (same kind) found it.
@@ -123,6 +123,7 @@ pub struct MissionReport {
 }
 
 /// The maps and trajectories behind a report (for `--out`).
+#[derive(Debug)]
 pub struct Artifacts {
     pub local_maps: Vec<OccupancyGrid>,
     /// Every robot's map placed in the world by its true start pose (the first robot
