@@ -26,7 +26,12 @@ fn a_short_lockstep_mission_explores_and_talks() {
         let ate = p.ate_local.expect("ATE");
         assert!(ate.start_aligned.rmse_m < 1.0, "{}: {ate:?}", p.name);
         // Each robot heard the other over the simulated mesh.
-        assert!(p.messages_in > 50, "{}: {} messages in", p.name, p.messages_in);
+        assert!(
+            p.messages_in > 50,
+            "{}: {} messages in",
+            p.name,
+            p.messages_in
+        );
         assert_eq!(p.messages_rejected, 0, "{}", p.name);
     }
     // The union covers more than either robot alone.
@@ -37,7 +42,11 @@ fn a_short_lockstep_mission_explores_and_talks() {
         .fold(0.0_f64, f64::max);
     assert!(r.coverage >= best_alone && r.coverage > 0.05, "{r:?}");
     // Poses reached the console at home.
-    assert!(r.console_poses.values().all(|&n| n > 50), "{:?}", r.console_poses);
+    assert!(
+        r.console_poses.values().all(|&n| n > 50),
+        "{:?}",
+        r.console_poses
+    );
     assert!(r.traffic["pose"].delivered > 0);
 }
 
@@ -85,7 +94,11 @@ action = "heal"
     });
     assert!(alone.is_some(), "{:?}", r.partitions);
     let last = r.partitions.last().unwrap();
-    assert!(last.at_s >= 5.0 && last.groups.len() == 1, "{:?}", r.partitions);
+    assert!(
+        last.at_s >= 5.0 && last.groups.len() == 1,
+        "{:?}",
+        r.partitions
+    );
     // Messages to and from robot-2 were unreachable meanwhile.
     assert!(r.traffic["pose"].unreachable > 0, "{:?}", r.traffic);
     for f in [

@@ -501,10 +501,7 @@ impl RobotNode {
         }
         let is_master = self.role() == RobotRole::Master;
         let global_from_local = self.global_from_local();
-        for o in self
-            .objects
-            .due(now_ns, is_master, global_from_local)
-        {
+        for o in self.objects.due(now_ns, is_master, global_from_local) {
             self.outbox.push(
                 &mut out,
                 keys::ooi(&m, robot, o.id),

@@ -207,7 +207,8 @@ impl Objects {
                 continue;
             };
             let due = *dirty
-                && last.is_none_or(|t| now_ns.saturating_sub(t) >= self.options.republish_period_ns);
+                && last
+                    .is_none_or(|t| now_ns.saturating_sub(t) >= self.options.republish_period_ns);
             if !due {
                 continue;
             }
@@ -358,7 +359,12 @@ mod tests {
         objects.set_camera(camera());
         let k = camera().intrinsics;
         let r_px = k.focal_px * 0.5 / 2.0 / 2.0;
-        objects.on_blobs(0, &[blob(k.cx_px, 240.0, r_px, 0.5)], &Pose2::IDENTITY, [0.0; 6]);
+        objects.on_blobs(
+            0,
+            &[blob(k.cx_px, 240.0, r_px, 0.5)],
+            &Pose2::IDENTITY,
+            [0.0; 6],
+        );
         let g = Pose2::new(10.0, 0.0, std::f64::consts::FRAC_PI_2);
         let out = objects.due(1, true, Some(g));
         assert_eq!(out.len(), 1);

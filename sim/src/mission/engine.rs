@@ -135,9 +135,7 @@ fn start_poses(site: &Site, n: usize, radius_m: f64) -> anyhow::Result<Vec<Pose2
             let a = f64::from(k) / f64::from(around) * std::f64::consts::TAU;
             let (x, y) = (home.x_m + r * a.cos(), home.y_m + r * a.sin());
             let clear = site.world.disc_is_free(x, y, radius_m + 0.15)
-                && out
-                    .iter()
-                    .all(|p| (p.x_m - x).hypot(p.y_m - y) >= 0.8);
+                && out.iter().all(|p| (p.x_m - x).hypot(p.y_m - y) >= 0.8);
             if clear {
                 out.push(Pose2::new(x, y, home.theta_rad));
                 if out.len() == n {
@@ -299,7 +297,11 @@ impl Engine {
         let Some(player) = self.scenario.as_mut() else {
             return;
         };
-        let events: Vec<Action> = player.advance(now_ns).iter().map(|e| e.action.clone()).collect();
+        let events: Vec<Action> = player
+            .advance(now_ns)
+            .iter()
+            .map(|e| e.action.clone())
+            .collect();
         let n = self.robots.len();
         for action in events {
             self.events_applied.push((now_ns, format!("{action:?}")));

@@ -132,7 +132,10 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         args.duration_s.is_finite() && args.duration_s > 0.0,
         "--duration must be > 0"
     );
-    anyhow::ensure!((1..=1000).contains(&args.tick_ms), "--tick-ms must be 1..=1000");
+    anyhow::ensure!(
+        (1..=1000).contains(&args.tick_ms),
+        "--tick-ms must be 1..=1000"
+    );
     let tick_ns = args.tick_ms * 1_000_000;
     let every = |hz: f64| {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
@@ -184,9 +187,11 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
         ProgressBar::new(total)
     };
     bar.set_style(
-        ProgressStyle::with_template("{spinner} mission [{bar:30}] {pos}/{len} ticks {msg} ({eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{spinner} mission [{bar:30}] {pos}/{len} ticks {msg} ({eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     let started = Instant::now();
     while !engine.finished() {
@@ -293,7 +298,14 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
     );
     println!(
         "{:<8} {:>10} {:>12} {:>10} {:>12} {:>9} {:>7} {:>9}",
-        "traffic", "published", "pub. bytes", "delivered", "deliv. bytes", "unreach.", "lost", "overflow"
+        "traffic",
+        "published",
+        "pub. bytes",
+        "delivered",
+        "deliv. bytes",
+        "unreach.",
+        "lost",
+        "overflow"
     );
     for (class, s) in &r.traffic {
         println!(

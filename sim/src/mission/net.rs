@@ -184,7 +184,11 @@ impl SimNet {
             .into_iter()
             .map(|g| g.into_iter().map(|i| self.nodes[i].name.clone()).collect())
             .collect();
-        if self.partitions.last().is_none_or(|(_, last)| *last != groups) {
+        if self
+            .partitions
+            .last()
+            .is_none_or(|(_, last)| *last != groups)
+        {
             self.partitions.push((now_ns, groups));
         }
         self.links = Some(links);
@@ -236,8 +240,7 @@ impl SimNet {
             };
             let busy = self.busy_until_ns.entry((from, to)).or_insert(0);
             let start = (*busy).max(now_ns);
-            if start - now_ns > self.options.max_backlog_ns && out.class != TrafficClass::Control
-            {
+            if start - now_ns > self.options.max_backlog_ns && out.class != TrafficClass::Control {
                 s.overflow += 1;
                 continue;
             }
@@ -271,7 +274,8 @@ impl SimNet {
     /// Drops what is queued for or from `node` (it was killed).
     pub fn forget(&mut self, node: usize) {
         self.queue.retain(|_, d| d.to != node && d.from != node);
-        self.busy_until_ns.retain(|&(a, b), _| a != node && b != node);
+        self.busy_until_ns
+            .retain(|&(a, b), _| a != node && b != node);
     }
 
     /// `(observer, subject, alive)` for every pair whose reachability changed since the

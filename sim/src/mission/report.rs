@@ -178,15 +178,19 @@ fn ate_of(estimate: &[(u64, Pose2)], truth: &[StampedPose], frame: &Pose2) -> Op
 }
 
 /// Scores the mission as it stands.
-pub fn build(engine: &Engine, scenario_name: Option<String>) -> anyhow::Result<(MissionReport, Artifacts)> {
+pub fn build(
+    engine: &Engine,
+    scenario_name: Option<String>,
+) -> anyhow::Result<(MissionReport, Artifacts)> {
     let (truth, start_cell) = truth_navgrid(engine)?;
     let local_maps: Vec<OccupancyGrid> = engine
         .robots
         .iter()
         .map(|r| {
-            r.node
-                .as_ref()
-                .map_or_else(|| OccupancyGrid::new(MAP_RESOLUTION_M), |n| n.mapping().render(MAP_RESOLUTION_M))
+            r.node.as_ref().map_or_else(
+                || OccupancyGrid::new(MAP_RESOLUTION_M),
+                |n| n.mapping().render(MAP_RESOLUTION_M),
+            )
         })
         .collect();
     let local_from_world: Vec<Pose2> = engine.robots.iter().map(|r| r.start.inverse()).collect();
@@ -259,7 +263,11 @@ pub fn build(engine: &Engine, scenario_name: Option<String>) -> anyhow::Result<(
                     global,
                     n.mapping().scans(),
                     n.mapping().finished_submaps().len(),
-                    Some((n.counters(), n.autonomy().counters(), n.objects().counters())),
+                    Some((
+                        n.counters(),
+                        n.autonomy().counters(),
+                        n.objects().counters(),
+                    )),
                     format!("{:?}", n.autonomy().state()),
                     peers,
                 )
@@ -367,7 +375,8 @@ pub fn build(engine: &Engine, scenario_name: Option<String>) -> anyhow::Result<(
         } else {
             matched as f64 / truth_objects.len() as f64
         },
-        mean_error_m: (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64),
+        mean_error_m: (!errors.is_empty())
+            .then(|| errors.iter().sum::<f64>() / errors.len() as f64),
         tracks,
     };
 
@@ -438,7 +447,11 @@ pub fn write(
         if let Some(n) = &r.node {
             let traj = n.mapping().slam().trajectory();
             let (stamps, poses): (Vec<u64>, Vec<Pose2>) = traj.into_iter().unzip();
-            write_trajectory(&dir.join(format!("{}.estimate.txt", r.name)), &stamps, &poses)?;
+            write_trajectory(
+                &dir.join(format!("{}.estimate.txt", r.name)),
+                &stamps,
+                &poses,
+            )?;
         }
         let (stamps, poses): (Vec<u64>, Vec<Pose2>) =
             r.truth.iter().map(|t| (t.stamp_ns, t.pose)).unzip();
