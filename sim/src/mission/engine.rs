@@ -222,9 +222,9 @@ impl Engine {
                 id,
                 name: names[i].clone(),
                 start,
-                drive: DiffDrive::new(config.drive.clone(), start),
-                odometry: Odometry::new(config.odometry.clone(), start),
-                gyro: Gyro::new(config.gyro.clone()),
+                drive: DiffDrive::new(config.drive, start),
+                odometry: Odometry::new(config.odometry, start),
+                gyro: Gyro::new(config.gyro),
                 rng: ChaCha8Rng::seed_from_u64(
                     config.seed.wrapping_mul(7919).wrapping_add(u64::from(id.0)),
                 ),
@@ -322,7 +322,7 @@ impl Engine {
                         r.node = Some(fresh);
                         r.restarts += 1;
                         r.start = r.drive.pose();
-                        r.odometry = Odometry::new(self.config.odometry.clone(), r.start);
+                        r.odometry = Odometry::new(self.config.odometry, r.start);
                         r.truth.clear();
                     }
                 }
