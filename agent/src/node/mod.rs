@@ -16,6 +16,7 @@ pub mod autonomy;
 pub mod election;
 pub mod mapping;
 pub mod master;
+pub mod objects;
 pub mod outbox;
 pub mod replication;
 
@@ -37,6 +38,7 @@ use autonomy::Autonomy;
 use election::Election;
 use mapping::Mapping;
 use master::{GlobalMap, MasterOptions};
+use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
 use replication::{Replication, ReplicationOptions};
 
@@ -168,6 +170,7 @@ pub struct RobotNode {
     commands: CommandState,
     mapping: Mapping,
     autonomy: Autonomy,
+    objects: Objects,
     outbox: Outbox,
     schedule: Schedule,
     peers: BTreeMap<NodeId, PeerInfo>,
@@ -193,6 +196,7 @@ impl RobotNode {
         Self {
             mapping: Mapping::new(options.slam.clone(), options.seed),
             autonomy: Autonomy::default(),
+            objects: Objects::new(options.robot, ObjectOptions::default()),
             outbox: Outbox::new(me),
             schedule: Schedule::new(&options.rates),
             commands,
@@ -228,6 +232,21 @@ impl RobotNode {
         &self.mapping
     }
 
+    /// The exploration state (plans, path, counters).
+    pub fn autonomy(&self) -> &Autonomy {
+        &self.autonomy
+    }
+
+    /// Objects of interest: this robot's own, and the master's registry.
+    pub fn objects(&self) -> &Objects {
+        &self.objects
+    }
+
+    /// The camera that produces [`SensorInput::blobs`]; without one blobs are ignored.
+    pub fn set_camera(&mut self, camera: CameraModel) {
+        self.objects.set_camera(camera);
+    }
+
     pub fn peers(&self) -> &BTreeMap<NodeId, PeerInfo> {
         &self.peers
     }
@@ -249,11 +268,10 @@ impl RobotNode {
             keys::global_map(m),
             keys::constraint_decision(m),
         ];
+        // Raw scans and odometry of others would be the centralised mode's input, which is
+        // not built: subscribing would only pull them across the radio for nothing.
         if self.options.may_be_master {
-            subs.extend([
-                keys::all_robots(m, Topic::Scan),
-                keys::all_robots(m, Topic::Odom),
-            ]);
+            subs.push(keys::all_ooi(m));
         }
         subs
     }
@@ -276,6 +294,23 @@ impl RobotNode {
             self.mapping.add_scan(scan);
             self.pending_scan = Some(scan.clone());
             self.collect_own_submaps();
+        }
+        if !input.blobs.is_empty() {
+            let stamp_ns = input
+                .odometry
+                .map(|o| o.odometry.stamp_ns)
+                .or(input.scan.as_ref().map(|s| s.stamp_ns))
+                .unwrap_or(0);
+            let covariance = self
+                .mapping
+                .pose_estimate(Frame::Local)
+                .map_or([0.0; 6], |p| p.covariance);
+            self.objects.on_blobs(
+                stamp_ns,
+                &input.blobs,
+                &self.mapping.local_from_robot(),
+                covariance,
+            );
         }
         if let Some(b) = input.battery_pct {
             self.battery_pct = b.clamp(0.0, 100.0);
@@ -330,6 +365,7 @@ impl RobotNode {
                 key: key.to_owned(),
             });
         }
+        let is_master = self.role() == RobotRole::Master;
         let peer = self.peers.entry(header.sender).or_default();
         peer.last_heard_ns = Some(now_ns);
         match (parsed, message) {
@@ -359,6 +395,7 @@ impl RobotNode {
                 self.global.on_summary(now_ns, self.election.master(), s);
             }
             (_, AnyMessage::ConstraintDecision(d)) => self.global.on_decision(&d),
+            (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
         }
@@ -512,7 +549,11 @@ impl RobotNode {
     /// autonomy's own plan when the mission mode lets it drive.
     pub fn motion(&mut self, now_ns: u64) -> Motion {
         match self.commands.motion(now_ns) {
-            Motion::Autonomous => self.autonomy.motion(now_ns, &self.mapping),
+            Motion::Autonomous => {
+                let global_from_local = self.global_from_local();
+                self.autonomy
+                    .motion(now_ns, &self.mapping, global_from_local)
+            }
             other => other,
         }
     }
@@ -600,6 +641,17 @@ impl RobotNode {
             );
         }
         self.poll_global(now_ns, &mut out);
+        let is_master = self.role() == RobotRole::Master;
+        let global_from_local = self.global_from_local();
+        for o in self.objects.due(now_ns, is_master, global_from_local) {
+            self.outbox.push(
+                &mut out,
+                keys::ooi(&m, robot, o.id),
+                now_ns,
+                o,
+                TrafficClass::Control,
+            );
+        }
         for o in &out {
             self.counters.messages_out += 1;
             self.counters.bytes_out += o.bytes.len() as u64;
