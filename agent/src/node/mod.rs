@@ -268,10 +268,12 @@ impl RobotNode {
             keys::global_map(m),
             keys::constraint_decision(m),
         ];
-        // Raw scans and odometry of others would be the centralised mode's input, which is
-        // not built: subscribing would only pull them across the radio for nothing.
         if self.options.may_be_master {
-            subs.push(keys::all_ooi(m));
+            subs.extend([
+                keys::all_robots(m, Topic::Scan),
+                keys::all_robots(m, Topic::Odom),
+                keys::all_ooi(m),
+            ]);
         }
         subs
     }
