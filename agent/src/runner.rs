@@ -546,6 +546,6 @@ mod tests {
             share(TrafficClass::Sensor) < share(TrafficClass::Pose),
             "{sent:?}"
         );
-        assert!(b.dropped.get(&TrafficClass::Control).is_none());
+        assert!(!b.dropped.contains_key(&TrafficClass::Control));
     }
 }

@@ -434,7 +434,7 @@ fn robots(s: &Value) -> impl Iterator<Item = &Value> {
     s["robots"].as_array().into_iter().flatten()
 }
 
-fn robot<'a>(s: &'a Value, id: u64) -> Option<&'a Value> {
+fn robot(s: &Value, id: u64) -> Option<&Value> {
     robots(s).find(|r| r["id"].as_u64() == Some(id))
 }
 

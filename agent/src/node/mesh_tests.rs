@@ -78,8 +78,10 @@ impl Mesh {
         let robots = (1..=n)
             .map(|r| {
                 let mut node = RobotNode::new(options(r));
-                let mut master = MasterOptions::default();
-                master.max_matches = 64;
+                let master = MasterOptions {
+                    max_matches: 64,
+                    ..MasterOptions::default()
+                };
                 node.set_global_options(ReplicationOptions::default(), master);
                 Robot {
                     node,

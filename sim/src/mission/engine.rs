@@ -386,7 +386,7 @@ impl Engine {
                 gyro: Some(gyro),
                 ..SensorInput::default()
             };
-            if k % cfg.laser_every.max(1) == 0 {
+            if k.is_multiple_of(cfg.laser_every.max(1)) {
                 input.scan = Some(laser_scan(
                     &self.site.world,
                     &pose,
@@ -396,7 +396,7 @@ impl Engine {
                 ));
             }
             if let Some(sonar) = &cfg.sonar
-                && k % cfg.sonar_every.max(1) == 0
+                && k.is_multiple_of(cfg.sonar_every.max(1))
             {
                 input.sonar = Some(sonar_ring(
                     &self.site.world,
@@ -406,7 +406,7 @@ impl Engine {
                     &mut r.rng,
                 ));
             }
-            if k % cfg.camera_every.max(1) == 0 {
+            if k.is_multiple_of(cfg.camera_every.max(1)) {
                 let seen = camera_detections(
                     &self.site.world,
                     &pose,
@@ -463,7 +463,7 @@ impl Engine {
                 None => continue,
             };
             for o in out {
-                self.net.publish(now_ns, i, o);
+                self.net.publish(now_ns, i, &o);
             }
         }
         for d in self.net.due(now_ns) {

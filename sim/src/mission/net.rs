@@ -197,7 +197,7 @@ impl SimNet {
     }
 
     /// Publishes `out` from node `from` at `now_ns`.
-    pub fn publish(&mut self, now_ns: u64, from: usize, out: Outbound) {
+    pub fn publish(&mut self, now_ns: u64, from: usize, out: &Outbound) {
         let class = class_name(out.class);
         let s = self.stats.entry(class).or_default();
         s.published += 1;
