@@ -297,6 +297,21 @@ pub mod acl {
         format!("{ROOT}/*/map/global/**")
     }
 
+    /// `meshslam/*/repl/<id>/index`: the sub-map index one robot gossips.
+    pub fn submap_index_of(robot: RobotId) -> String {
+        format!("{ROOT}/*/repl/{robot}/index")
+    }
+
+    /// `meshslam/*/repl/*/request`: sub-map requests (any robot may ask any other).
+    pub fn submap_requests() -> String {
+        format!("{ROOT}/*/repl/*/request")
+    }
+
+    /// `meshslam/*/map/decision`: the operator's constraint decisions (consoles only).
+    pub fn constraint_decisions() -> String {
+        format!("{ROOT}/*/map/decision")
+    }
+
     /// `meshslam/*/mark/*`: the operator's map marks (only consoles may put there).
     pub fn map_marks() -> String {
         format!("{ROOT}/*/mark/*")
@@ -629,6 +644,9 @@ mod tests {
         assert_eq!(acl::alive_role(Role::Console), "meshslam/*/alive/console/*");
         assert_eq!(acl::global_map(), "meshslam/*/map/global/**");
         assert_eq!(acl::map_marks(), "meshslam/*/mark/*");
+        assert_eq!(acl::submap_index_of(RobotId(3)), "meshslam/*/repl/3/index");
+        assert_eq!(acl::submap_requests(), "meshslam/*/repl/*/request");
+        assert_eq!(acl::constraint_decisions(), "meshslam/*/map/decision");
     }
 
     #[test]

@@ -8,8 +8,8 @@
 //! | subject | may send us (ingress) | we send it (egress) |
 //! |---------|------------------------|---------------------|
 //! | every listed node (`members`) | subscriptions, queries, queryables, replies, liveliness subscriptions and queries, on `meshslam/**` | everything on `meshslam/**` |
-//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global/**`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
-//! | `console-<name>` | puts/deletes on `robot/*/cmd` and `mark/*`; console liveliness tokens | |
+//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global/**`, `repl/<i>/index`, `repl/*/request`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
+//! | `console-<name>` | puts/deletes on `robot/*/cmd`, `mark/*` and `map/decision`; console liveliness tokens | |
 //! | routers (`relay-<i>`, and robots listed in `router_robots`) | everything on `meshslam/**` (they forward others' traffic) | |
 //!
 //! Zenoh's semantics: every configured subject naming the same common name becomes one
@@ -140,6 +140,8 @@ pub fn access_control(access: &AccessConfig) -> Value {
                 acl::objects_of(id),
                 acl::links_from(node),
                 acl::global_map(),
+                acl::submap_index_of(id),
+                acl::submap_requests(),
             ],
         ));
         rules.push(rule(
@@ -163,7 +165,11 @@ pub fn access_control(access: &AccessConfig) -> Value {
         rules.push(put_rule(
             "consoles-command",
             "allow",
-            &[acl::commands(), acl::map_marks()],
+            &[
+                acl::commands(),
+                acl::map_marks(),
+                acl::constraint_decisions(),
+            ],
         ));
         rules.push(rule(
             "consoles-alive",
