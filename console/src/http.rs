@@ -534,8 +534,9 @@ async fn estop_all(State(app): State<Arc<App>>, headers: HeaderMap) -> Response 
     (status, Json(EStopAll { robots, failed })).into_response()
 }
 
-/// A download: `body` with its content type and a `Content-Disposition` file name.
-fn download(body: String, content_type: &'static str, file_name: &str) -> Response {
+/// A download: `body` (text or bytes) with its content type and a `Content-Disposition`
+/// file name.
+fn download(body: impl IntoResponse, content_type: &'static str, file_name: &str) -> Response {
     let disposition = format!("attachment; filename=\"{file_name}\"");
     let mut response = (
         [
@@ -622,27 +623,9 @@ fn map_raster(app: &App, headers: &HeaderMap) -> Result<crate::map::Raster, Resp
     }
 }
 
-fn download_bytes(body: Vec<u8>, content_type: &'static str, file_name: &str) -> Response {
-    let disposition = format!("attachment; filename=\"{file_name}\"");
-    let mut response = (
-        [
-            (header::CONTENT_TYPE, content_type),
-            (header::CACHE_CONTROL, "no-cache"),
-        ],
-        body,
-    )
-        .into_response();
-    if let Ok(value) = HeaderValue::from_str(&disposition) {
-        response
-            .headers_mut()
-            .insert(header::CONTENT_DISPOSITION, value);
-    }
-    response
-}
-
 async fn export_map_pgm(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
     match map_raster(&app, &headers) {
-        Ok(r) => download_bytes(
+        Ok(r) => download(
             r.pgm(),
             "image/x-portable-graymap",
             &format!("{}-map.pgm", app.mission),
@@ -664,7 +647,7 @@ async fn export_map_yaml(State(app): State<Arc<App>>, headers: HeaderMap) -> Res
 
 async fn export_map_png(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
     match map_raster(&app, &headers).map(|r| r.png()) {
-        Ok(Ok(png)) => download_bytes(png, "image/png", &format!("{}-map.png", app.mission)),
+        Ok(Ok(png)) => download(png, "image/png", &format!("{}-map.png", app.mission)),
         Ok(Err(why)) => error(StatusCode::INTERNAL_SERVER_ERROR, why),
         Err(r) => r,
     }

@@ -85,9 +85,9 @@ impl Mapping {
         self.slam.render_map(resolution_m)
     }
 
-    /// The pose estimate to publish, with a covariance that grows with the distance
-    /// driven since the last loop closure would be better; until the engine reports its
-    /// marginals, 1 % of the distance driven (1 σ) bounded below by 2 cm.
+    /// The pose estimate to publish. Until the engine reports its marginals, the
+    /// covariance is a stand-in that grows with the distance driven: 1 % of it (1 σ) in
+    /// position, at least 2 cm.
     #[allow(clippy::cast_possible_truncation)]
     pub fn pose_estimate(&self, frame: Frame) -> Option<PoseEstimate> {
         if self.scans == 0 && self.last_odom.is_none() {
