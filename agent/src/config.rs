@@ -24,6 +24,10 @@ pub struct AgentConfig {
     pub carries_relay: bool,
     /// Start exploring (the drive's own plan) at once; otherwise idle until commanded.
     pub explore_at_start: bool,
+    /// Subscribe to every other robot's raw scans and odometry (monitoring, the
+    /// centralised mode). Off by default: on a 115.2 kbit/s radio the other robots' raw
+    /// scans alone would fill this robot's link; sub-maps carry what the merge needs.
+    pub receive_peer_scans: bool,
     pub rates: Rates,
     pub drive: DriveConfig,
     pub teleop: TeleopConfig,
@@ -44,7 +48,9 @@ pub struct AgentConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BudgetConfig {
-    /// Sustained rate; the default fits a 115.2 kbit/s serial radio (14 400 bytes/s).
+    /// Sustained rate of encoded messages. The default fits a 115.2 kbit/s serial radio
+    /// (14 400 bytes/s raw) with room for Zenoh, TCP/IP framing and keep-alives: 12 000
+    /// bytes/s of messages, 83 % of the link.
     pub bytes_per_s: u64,
     /// Bucket size (the largest burst); must hold one sub-map chunk.
     pub burst_bytes: u64,
@@ -53,7 +59,7 @@ pub struct BudgetConfig {
 impl Default for BudgetConfig {
     fn default() -> Self {
         Self {
-            bytes_per_s: 14_400,
+            bytes_per_s: 12_000,
             burst_bytes: 24 * 1024,
         }
     }
@@ -147,6 +153,7 @@ impl Default for AgentConfig {
             robot_id: 1,
             mission: "sar".to_owned(),
             may_be_master: true,
+            receive_peer_scans: false,
             carries_relay: false,
             explore_at_start: true,
             rates: Rates::default(),

@@ -59,6 +59,9 @@ const LIVELINESS_QUEUE: usize = 256;
 const MAX_PUBLISHERS: usize = 512;
 /// Local SLAM takes scans at this rate at most (the scan stream's rate is separate).
 const SLAM_SCAN_HZ: f64 = 10.0;
+/// One loop step (SLAM on a scan, the master's merge update) longer than this delays
+/// commands and mesh input: worth a warning.
+const SLOW_STEP: Duration = Duration::from_millis(500);
 
 fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
     Ok(match config.drive.kind {
@@ -422,6 +425,7 @@ async fn serve(
     let started_ns = clock.now_ns();
     let drive_log = RateLimiter::new(5_000_000_000);
     let budget_log = RateLimiter::new(10_000_000_000);
+    let slow_log = RateLimiter::new(10_000_000_000);
     let mut replay_end_logged = false;
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let slam_period_ns = (1e9 / SLAM_SCAN_HZ) as u64;
@@ -485,8 +489,17 @@ async fn serve(
                 }
             }
         }
+        let step_started = std::time::Instant::now();
         node.on_sensors(&input);
-        for o in node.poll(now_ns) {
+        let polled = node.poll(now_ns);
+        let step = step_started.elapsed();
+        if step > SLOW_STEP && slow_log.allow(now_ns) {
+            warn!(
+                took_ms = step.as_millis(),
+                "agent step (SLAM + merge) was slow: commands and mesh input waited meanwhile"
+            );
+        }
+        for o in polled {
             if budget.admit(now_ns, o.class, o.bytes.len()) {
                 publishers.send(o, now_ns).await;
             } else if budget_log.allow(now_ns) {

@@ -158,6 +158,38 @@ async fn forwarder_freezes_tcp_on_cut_and_resumes_on_heal() {
     assert_eq!(fwd.stats("robot-1", "relay-1").unwrap().closed_by_cut, 0);
 }
 
+/// A connection attempted across a frozen link fails at once (nothing reaches upstream),
+/// so no stale handshake is replayed at heal; after the heal new connections work.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forwarder_refuses_connections_while_cut() {
+    let fwd = Forwarder::new(ForwarderConfig::default());
+    let addr = proxy(&fwd, Transport::Tcp, echo_server().await).await;
+    let cut = LinkImpairment {
+        cut: true,
+        ..LinkImpairment::NONE
+    };
+    fwd.apply(&link(), &cut).unwrap();
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    let mut buf = [0u8; 4];
+    // The forwarder closes it: EOF or a reset, within the limit.
+    let r = timeout(LIMIT, async {
+        let _ = s.write_all(b"ping").await;
+        s.read(&mut buf).await
+    })
+    .await
+    .expect("a connection made while cut is closed at once");
+    assert!(
+        matches!(r, Ok(0) | Err(_)),
+        "data crossed a cut link: {r:?}"
+    );
+    let stats = fwd.stats("robot-1", "relay-1").unwrap();
+    assert_eq!(stats.connections, 0, "{stats:?}");
+    assert_eq!(stats.closed_by_cut, 1, "{stats:?}");
+    fwd.apply(&link(), &LinkImpairment::NONE).unwrap();
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    round_trip(&mut s, b"after").await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forwarder_closes_tcp_on_cut_in_close_mode() {
     let fwd = Forwarder::new(ForwarderConfig {

@@ -116,3 +116,25 @@ action = "heal"
     let written = std::fs::read_to_string(out.join("report.json")).unwrap();
     assert_eq!(written, to_json(&r).unwrap());
 }
+
+/// Issue 4, test 1: three robots that do not know where the others started; at the end of
+/// the default mission every robot's trajectory, in the global frame it adopted from the
+/// master, is within 0.2 m of ground truth under ONE transform for all of them.
+#[test]
+fn three_robots_with_unknown_starts_share_one_global_frame_within_0_2_m() {
+    let args = MissionArgs {
+        quiet: true,
+        ..MissionArgs::default()
+    };
+    assert_eq!(args.robots, 3);
+    let r = simulate(&args).unwrap().report;
+    let fit = r
+        .global_common_fit
+        .as_ref()
+        .expect("robots placed in the global frame");
+    assert_eq!(fit.robots.len(), 3, "not every robot was placed: {fit:?}");
+    for p in &fit.robots {
+        assert!(p.end_error_m < 0.2, "{}: {fit:?}", p.name);
+        assert!(p.ate.rmse_m < 0.2, "{}: {fit:?}", p.name);
+    }
+}

@@ -902,7 +902,6 @@ async fn cut_nodes(m: &mut Mission, services: &[&str]) -> Box<dyn Impairment> {
 /// Issue test 1: cut robot 3 off for 60 s while it maps, heal; one digest everywhere within
 /// 10 s of the heal.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs global-map replication (issue 4)"]
 async fn compose_cut_robot_60s_then_digests_agree() {
     let _serial = SERIAL.lock().await;
     let test = "compose_cut_robot_60s_then_digests_agree (issue test 1)";
@@ -932,7 +931,6 @@ async fn compose_cut_robot_60s_then_digests_agree() {
 
 /// Issue test 2: kill the master's container; a new master within 5 s; the map goes on.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs master election and global-map replication (issue 4)"]
 async fn compose_master_killed_new_master_within_5s() {
     let _serial = SERIAL.lock().await;
     let test = "compose_master_killed_new_master_within_5s (issue test 2)";
@@ -973,7 +971,6 @@ async fn compose_master_killed_new_master_within_5s() {
 
 /// Issue test 3, the rest: after the restart every sub-map the robot had is there once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs the sub-map store wired into the agent and global-map replication (issue 4)"]
 async fn compose_agent_restart_loses_no_submap() {
     let _serial = SERIAL.lock().await;
     let test = "compose_agent_restart_loses_no_submap (issue test 3)";
@@ -997,7 +994,6 @@ async fn compose_agent_restart_loses_no_submap() {
 /// Issue test 5: 20 % loss on every mesh link for 2 minutes; the mission goes on and the map
 /// converges.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs global-map replication (issue 4)"]
 async fn compose_20_percent_loss_everywhere_map_converges() {
     let _serial = SERIAL.lock().await;
     let test = "compose_20_percent_loss_everywhere_map_converges (issue test 5)";

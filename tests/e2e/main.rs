@@ -11,10 +11,12 @@
 //! without Docker, failing instead when CI=true; they need root for the netns impairment).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod agent_kill;
 mod compose;
 mod config_errors;
 mod global;
 mod liveliness;
+mod partition;
 mod relay_restart;
 mod rogue;
 mod security;

@@ -13,6 +13,17 @@ use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
 use tokio::process::{Child, Command};
 use tokio::sync::oneshot;
 
+/// Logs of the in-process nodes to stderr when `MESHSLAM_TEST_LOG` holds a filter (e.g.
+/// `meshslam_agent=debug`): what to look at when an end-to-end test fails.
+pub fn init_test_log() {
+    if let Ok(filter) = std::env::var("MESHSLAM_TEST_LOG") {
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+            .with_writer(std::io::stderr)
+            .try_init();
+    }
+}
+
 /// One test at a time (see main.rs).
 pub static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
@@ -95,6 +106,16 @@ impl Proc {
 
 /// Starts a relay process listening on `port` (dialling nobody).
 pub fn spawn_relay(id: u16, port: u16, dir: &Arc<tempfile::TempDir>) -> Proc {
+    spawn_relay_with_lease(id, port, dir, 1000)
+}
+
+/// [`spawn_relay`] with a Zenoh lease of `lease_ms`.
+pub fn spawn_relay_with_lease(
+    id: u16,
+    port: u16,
+    dir: &Arc<tempfile::TempDir>,
+    lease_ms: u64,
+) -> Proc {
     let args = vec![
         "--id".to_owned(),
         id.to_string(),
@@ -103,7 +124,7 @@ pub fn spawn_relay(id: u16, port: u16, dir: &Arc<tempfile::TempDir>) -> Proc {
         "--listen".to_owned(),
         endpoint(port),
         "--lease-ms".to_owned(),
-        "1000".to_owned(),
+        lease_ms.to_string(),
     ];
     Proc::spawn(
         "meshslam-relay",

@@ -7,6 +7,8 @@ use std::time::Duration;
 use meshslam_wire::keys::{self, Topic};
 use meshslam_wire::{MissionId, PoseEstimate, RobotId, decode};
 
+use meshslam_agent::AgentConfig;
+
 use crate::support::{
     InProcAgent, MISSION, agent_config, client, endpoint, free_port, spawn_relay, tempdir,
     wait_for, wait_listening,
@@ -14,6 +16,15 @@ use crate::support::{
 
 /// 1. A relay and three agents: every agent's pose reaches every other agent and a
 ///    listening test client within 2 s (counted from the moment all agents are up).
+
+/// These tests watch raw scans cross the mesh, so the receiving agents subscribe to them
+/// (off by default).
+fn scan_config(robot_id: u16, listen: Vec<String>, connect: Vec<String>) -> AgentConfig {
+    let mut c = agent_config(robot_id, listen, connect);
+    c.receive_peer_scans = true;
+    c
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn relay_and_three_agents_all_hear_every_pose() {
     let _serial = crate::support::SERIAL.lock().await;
@@ -41,7 +52,7 @@ async fn relay_and_three_agents_all_hear_every_pose() {
     let agents: Vec<InProcAgent> = ids
         .iter()
         .map(|&id| {
-            InProcAgent::start(agent_config(
+            InProcAgent::start(scan_config(
                 id,
                 vec![endpoint(free_port())],
                 vec![endpoint(relay_port)],
@@ -96,8 +107,8 @@ async fn scans_cross_a_relay() {
     let _relay = spawn_relay(1, relay_port, &dir);
     wait_listening(relay_port, Duration::from_secs(10)).await;
 
-    let a = InProcAgent::start(agent_config(1, vec![], vec![endpoint(relay_port)]));
-    let c = InProcAgent::start(agent_config(3, vec![], vec![endpoint(relay_port)]));
+    let a = InProcAgent::start(scan_config(1, vec![], vec![endpoint(relay_port)]));
+    let c = InProcAgent::start(scan_config(3, vec![], vec![endpoint(relay_port)]));
     a.wait_ready(Duration::from_secs(10)).await;
     c.wait_ready(Duration::from_secs(10)).await;
     let took = wait_for("C hears 5 of A's scans", Duration::from_secs(5), || {
@@ -120,13 +131,13 @@ async fn scans_cross_a_relay() {
 async fn scans_cross_a_relay_carrying_robot() {
     let _serial = crate::support::SERIAL.lock().await;
     let b_port = free_port();
-    let mut b_config = agent_config(2, vec![endpoint(b_port)], vec![]);
+    let mut b_config = scan_config(2, vec![endpoint(b_port)], vec![]);
     b_config.carries_relay = true;
     let b = InProcAgent::start(b_config);
     b.wait_ready(Duration::from_secs(10)).await;
 
-    let a = InProcAgent::start(agent_config(1, vec![], vec![endpoint(b_port)]));
-    let c = InProcAgent::start(agent_config(3, vec![], vec![endpoint(b_port)]));
+    let a = InProcAgent::start(scan_config(1, vec![], vec![endpoint(b_port)]));
+    let c = InProcAgent::start(scan_config(3, vec![], vec![endpoint(b_port)]));
     a.wait_ready(Duration::from_secs(10)).await;
     c.wait_ready(Duration::from_secs(10)).await;
     let took = wait_for(

@@ -1,7 +1,8 @@
 //! Master election: deterministic, without a protocol of its own. The candidates are this
 //! robot (when master-eligible) and every peer robot whose liveliness token is present
-//! (Zenoh liveliness reflects the connected component) and whose recent sub-map index
-//! says it is master-eligible. The master is the lowest robot id among them. Every node of
+//! (Zenoh liveliness reflects the connected component) and whose latest sub-map index
+//! says it is master-eligible (eligibility is configuration; liveliness alone decides
+//! who is there). The master is the lowest robot id among them. Every node of
 //! a component sees the same tokens, so it picks the same master; when two components
 //! join, both see the union and the higher of the two masters steps down at its next
 //! poll. When the master vanishes its token goes with it and the next lowest takes over.

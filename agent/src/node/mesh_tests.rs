@@ -59,6 +59,7 @@ fn options(robot: u16) -> NodeOptions {
         robot: RobotId(robot),
         mission: MissionId::new("mesh-test").unwrap_or_else(|e| panic!("{e}")),
         may_be_master: true,
+        receive_peer_scans: false,
         carries_relay: false,
         explore_at_start: true,
         steerable: true,

@@ -70,6 +70,8 @@ pub struct NodeOptions {
     pub robot: RobotId,
     pub mission: MissionId,
     pub may_be_master: bool,
+    /// Subscribe to every robot's raw scans and odometry.
+    pub receive_peer_scans: bool,
     pub carries_relay: bool,
     pub explore_at_start: bool,
     /// Whether the robot obeys motion (false for a log replay).
@@ -91,6 +93,7 @@ impl NodeOptions {
             robot: RobotId(config.robot_id),
             mission: meshslam_relay::config::check_mission(&config.mission)?,
             may_be_master: config.may_be_master,
+            receive_peer_scans: config.receive_peer_scans,
             carries_relay: config.carries_relay,
             explore_at_start: config.explore_at_start,
             steerable,
@@ -269,10 +272,12 @@ impl RobotNode {
             keys::constraint_decision(m),
         ];
         if self.options.may_be_master {
+            subs.push(keys::all_ooi(m));
+        }
+        if self.options.receive_peer_scans {
             subs.extend([
                 keys::all_robots(m, Topic::Scan),
                 keys::all_robots(m, Topic::Odom),
-                keys::all_ooi(m),
             ]);
         }
         subs
@@ -324,6 +329,7 @@ impl RobotNode {
         if node == self.me {
             return;
         }
+        tracing::debug!(me = %self.options.robot, %node, alive, "liveliness");
         let peer = self.peers.entry(node).or_default();
         peer.alive = alive;
         if alive {
@@ -496,8 +502,11 @@ impl RobotNode {
         }
     }
 
-    /// Live robots (liveliness) and the eligible ones among them (fresh index says so).
-    fn live_robots(&self, now_ns: u64) -> (BTreeSet<RobotId>, BTreeSet<RobotId>) {
+    /// Live robots (liveliness) and the eligible ones among them: their latest index says
+    /// so. Eligibility is configuration, so an old index still tells it; liveliness alone
+    /// is the failure detector. (Requiring a fresh index made a master that was busy
+    /// merging for a few seconds lose its role to the next robot, and the two flap.)
+    fn live_robots(&self) -> (BTreeSet<RobotId>, BTreeSet<RobotId>) {
         let mut alive = BTreeSet::new();
         let mut eligible = BTreeSet::new();
         for (node, info) in &self.peers {
@@ -505,7 +514,7 @@ impl RobotNode {
                 alive.insert(*r);
                 if self
                     .replication
-                    .peer_fresh(now_ns, *r)
+                    .peer_latest(*r)
                     .is_some_and(|i| i.may_be_master)
                 {
                     eligible.insert(*r);
@@ -518,7 +527,7 @@ impl RobotNode {
     /// Election, replication and the global map: what is due at `now_ns`.
     fn poll_global(&mut self, now_ns: u64, out: &mut Vec<Outbound>) {
         let m = self.options.mission.clone();
-        let (alive, eligible) = self.live_robots(now_ns);
+        let (alive, eligible) = self.live_robots();
         self.election.update(now_ns, &eligible);
         self.global
             .set_master(self.election.role() == RobotRole::Master);

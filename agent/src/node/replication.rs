@@ -49,7 +49,7 @@ pub struct ReplicationOptions {
     pub max_send_queue: usize,
     /// Most partial sub-maps being assembled; chunks of further ones are dropped.
     pub max_assemblies: usize,
-    /// A peer's index older than this is not trusted for fetching or election.
+    /// A peer's index older than this is not trusted for fetching.
     pub peer_index_max_age_ns: u64,
     /// Compressed cell bytes per chunk.
     pub chunk_bytes: usize,
@@ -406,12 +406,9 @@ impl Replication {
         }
     }
 
-    /// Whether a peer's index is fresh enough at `now_ns`.
-    pub fn peer_fresh(&self, now_ns: u64, robot: RobotId) -> Option<&SubmapIndex> {
-        self.peers
-            .get(&robot)
-            .filter(|p| now_ns.saturating_sub(p.heard_ns) <= self.options.peer_index_max_age_ns)
-            .map(|p| &p.index)
+    /// A peer's latest index, however old.
+    pub fn peer_latest(&self, robot: RobotId) -> Option<&SubmapIndex> {
+        self.peers.get(&robot).map(|p| &p.index)
     }
 
     /// Whether the periodic index is due (the caller then publishes [`Self::index`]).

@@ -188,6 +188,64 @@ pub fn landmark_error(
     })
 }
 
+/// One robot under the common fit of [`common_fit`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommonFitRobot {
+    pub name: String,
+    pub ate: AteStats,
+    /// Position error of the robot's last evaluated pose.
+    pub end_error_m: f64,
+}
+
+/// Several robots' trajectories in one shared estimate frame (the global map's) scored
+/// with ONE rigid transform for all of them: what "every robot in the global frame within
+/// x m of ground truth" means. A per-robot best fit would hide a wrong inter-robot
+/// alignment; this does not.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommonFitReport {
+    /// `truth_from_estimate` as (x m, y m, θ rad).
+    pub transform: [f64; 3],
+    pub robots: Vec<CommonFitRobot>,
+    /// Largest `end_error_m` over the robots.
+    pub worst_end_error_m: f64,
+}
+
+/// `runs`: (name, estimate in the shared frame, that robot's ground truth). Robots with
+/// fewer than two matched stamps are left out; `None` when no transform can be fitted.
+#[must_use]
+pub fn common_fit(
+    runs: &[(String, Vec<StampedPose>, &[StampedPose])],
+    max_gap_ns: u64,
+) -> Option<CommonFitReport> {
+    let matched: Vec<(&str, Vec<(Pose2, Pose2)>)> = runs
+        .iter()
+        .map(|(name, est, truth)| (name.as_str(), match_in_time(est, truth, max_gap_ns)))
+        .filter(|(_, pairs)| pairs.len() >= 2)
+        .collect();
+    let all: Vec<(Pose2, Pose2)> = matched
+        .iter()
+        .flat_map(|(_, p)| p.iter().copied())
+        .collect();
+    let fit = best_fit_se2(&all)?;
+    let mut robots = Vec::new();
+    for (name, pairs) in &matched {
+        let ate = ate(pairs, &fit)?;
+        let (e, t) = pairs[pairs.len() - 1];
+        let e = fit * e;
+        robots.push(CommonFitRobot {
+            name: (*name).to_owned(),
+            ate,
+            end_error_m: (e.x_m - t.x_m).hypot(e.y_m - t.y_m),
+        });
+    }
+    let worst_end_error_m = robots.iter().map(|r| r.end_error_m).fold(0.0, f64::max);
+    Some(CommonFitReport {
+        transform: [fit.x_m, fit.y_m, fit.theta_rad],
+        robots,
+        worst_end_error_m,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,5 +320,52 @@ mod tests {
         let e = landmark_error(&est, &truth, &Pose2::IDENTITY).unwrap();
         assert_eq!(e.matched, 2);
         assert!((e.rmse_m - 5.0f64.sqrt()).abs() < 1e-12 && (e.max_m - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn common_fit_exposes_a_misaligned_robot() {
+        // Two robots in one estimate frame that is the truth frame rotated by 90° and
+        // shifted; robot b is additionally placed 1 m off (a wrong inter-robot alignment).
+        let frame = Pose2::new(2.0, -1.0, std::f64::consts::FRAC_PI_2);
+        let truth_a: Vec<StampedPose> = (0..20)
+            .map(|i| sp(i, f64::from(i as u32), 0.0, 0.0))
+            .collect();
+        let truth_b: Vec<StampedPose> = (0..20)
+            .map(|i| sp(i, 0.0, f64::from(i as u32), 0.0))
+            .collect();
+        let to_est = |t: &StampedPose, dx: f64| StampedPose {
+            stamp_ns: t.stamp_ns,
+            pose: frame.inverse() * Pose2::new(t.pose.x_m + dx, t.pose.y_m, t.pose.theta_rad),
+        };
+        let est_a: Vec<StampedPose> = truth_a.iter().map(|t| to_est(t, 0.0)).collect();
+        let good = common_fit(
+            &[
+                ("a".into(), est_a.clone(), &truth_a),
+                (
+                    "b".into(),
+                    truth_b.iter().map(|t| to_est(t, 0.0)).collect(),
+                    &truth_b,
+                ),
+            ],
+            10,
+        )
+        .unwrap();
+        assert!(good.worst_end_error_m < 1e-9, "{good:?}");
+        assert!((good.transform[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        let bad = common_fit(
+            &[
+                ("a".into(), est_a, &truth_a),
+                (
+                    "b".into(),
+                    truth_b.iter().map(|t| to_est(t, 1.0)).collect(),
+                    &truth_b,
+                ),
+            ],
+            10,
+        )
+        .unwrap();
+        // One transform cannot absorb b's offset: the error is shared, ~0.5 m each.
+        assert!(bad.worst_end_error_m > 0.4, "{bad:?}");
+        assert_eq!(bad.robots.len(), 2);
     }
 }

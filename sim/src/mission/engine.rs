@@ -198,6 +198,7 @@ impl Engine {
                 robot: id,
                 mission: mission.clone(),
                 may_be_master: true,
+                receive_peer_scans: false,
                 // Robot 1 carries a relay: it routes for the others.
                 carries_relay: i == 0,
                 explore_at_start: true,

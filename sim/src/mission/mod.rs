@@ -285,6 +285,18 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
             }
         );
     }
+    match &r.global_common_fit {
+        Some(f) => println!(
+            "global frame, one fit for all robots: worst end error {:.3} m; ATE {}",
+            f.worst_end_error_m,
+            f.robots
+                .iter()
+                .map(|p| format!("{} {:.3} m", p.name, p.ate.rmse_m))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => println!("global frame: no robot placed in the global map yet"),
+    }
     let o = &r.objects;
     println!(
         "objects of interest: {} true, {} seen by a camera, {} reported to the console → {} after de-duplication; precision {}, recall {:.2}, mean error {}",

@@ -4,7 +4,9 @@
 //!   true path expressed in that frame (the local frame starts at the robot's true start
 //!   pose), start-aligned and best-fit; in the global frame too once the node reports
 //!   `global_from_local` (best fit against world truth, since the global frame is the
-//!   master's choice).
+//!   master's choice), and once more with ONE transform for all robots together
+//!   ([`MissionReport::global_common_fit`]), which a wrong inter-robot alignment cannot hide
+//!   from.
 //! - Coverage: share of the free area reachable from home that some robot's map knows
 //!   (each local map placed in the world by its robot's true start pose), and KQ (Eq. 31).
 //! - Objects of interest: what reached the console, placed in the world the same way and
@@ -28,7 +30,7 @@ use serde::Serialize;
 
 use super::engine::Engine;
 use super::net::ClassStats;
-use crate::metrics::ate::{AteReport, StampedPose, ate_report};
+use crate::metrics::ate::{AteReport, CommonFitReport, StampedPose, ate_report, common_fit};
 use crate::output::map::{MapRaster, write_map_server, write_png};
 use crate::output::metrics_json::write_json;
 use crate::output::trajectory::write_trajectory;
@@ -113,6 +115,9 @@ pub struct MissionReport {
     pub coverage: f64,
     pub kq_m2_per_m: Option<f64>,
     pub per_robot: Vec<RobotReport>,
+    /// Every placed robot's trajectory in the global frame (its own `global_from_local`)
+    /// scored with one transform for all robots (issue 4, test 1).
+    pub global_common_fit: Option<CommonFitReport>,
     pub objects: ObjectsReport,
     pub traffic: BTreeMap<String, ClassStats>,
     /// Poses and statuses the console received per robot.
@@ -175,6 +180,30 @@ fn ate_of(estimate: &[(u64, Pose2)], truth: &[StampedPose], frame: &Pose2) -> Op
         })
         .collect();
     ate_report(&est, truth, 60_000_000)
+}
+
+/// Each live robot placed in the global frame: (name, trajectory in the global frame,
+/// world truth).
+fn global_runs(engine: &Engine) -> Vec<(String, Vec<StampedPose>, &[StampedPose])> {
+    engine
+        .robots
+        .iter()
+        .filter_map(|r| {
+            let n = r.node.as_ref()?;
+            let global_from_local = n.global_from_local()?;
+            let est = n
+                .mapping()
+                .slam()
+                .trajectory()
+                .iter()
+                .map(|&(stamp_ns, pose)| StampedPose {
+                    stamp_ns,
+                    pose: global_from_local.compose(&pose),
+                })
+                .collect();
+            Some((r.name.clone(), est, r.truth.as_slice()))
+        })
+        .collect()
 }
 
 /// Scores the mission as it stands.
@@ -380,6 +409,7 @@ pub fn build(
         tracks,
     };
 
+    let global_common_fit = common_fit(&global_runs(engine), 60_000_000);
     let report = MissionReport {
         world: engine.site.name.clone(),
         robots: engine.config.robots,
@@ -392,6 +422,7 @@ pub fn build(
         coverage: all.fraction,
         kq_m2_per_m: coverage_index_kq(all.seen_area_m2, &driven),
         per_robot,
+        global_common_fit,
         objects,
         traffic: engine
             .net

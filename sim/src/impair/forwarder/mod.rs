@@ -11,8 +11,9 @@
 //!   timeout, doubling; later chunks wait behind it (head-of-line blocking).
 //! - Cut: [`CutMode::Freeze`] stops forwarding and reading (the sockets stay open, as a
 //!   radio that lost its link: the endpoints' own timeouts fire), UDP datagrams are
-//!   dropped; [`CutMode::Close`] closes every TCP connection of the link and refuses new ones.
-//!   Heal resumes forwarding / accepting.
+//!   dropped; [`CutMode::Close`] closes every TCP connection of the link. In both modes a
+//!   connection attempted while the link is cut is refused (no handshake crosses a dead
+//!   link). Heal resumes forwarding / accepting.
 //!
 //! Buffers are bounded: `queue_chunks` chunks of `chunk_bytes` per TCP direction (then the
 //! reader stops, which back-pressures the sender), `udp_queue_datagrams` per UDP direction
@@ -114,7 +115,8 @@ pub struct LinkStats {
     pub datagrams_forwarded: u64,
     /// TCP connections accepted.
     pub connections: u64,
-    /// TCP connections closed or refused because of a cut ([`CutMode::Close`]).
+    /// TCP connections closed because of a cut ([`CutMode::Close`]), or refused because
+    /// they were attempted while the link was cut (either mode).
     pub closed_by_cut: u64,
     /// TCP: modelled retransmissions (each a lost try).
     pub retransmissions: u64,

@@ -19,6 +19,13 @@ pub(crate) async fn serve(listener: TcpListener, upstream: SocketAddr, shared: S
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
+                // A cut link carries no handshake either: a connection attempt made while
+                // it is cut fails at once (the client retries), instead of waiting frozen
+                // and replaying a stale handshake next to the client's fresh one at heal.
+                Ok((client, _)) if shared.params.borrow().cut => {
+                    bump(&shared.counters.closed_by_cut, 1);
+                    drop(client);
+                }
                 Ok((client, _)) => {
                     connections.spawn(connection(client, upstream, shared.clone()));
                 }
