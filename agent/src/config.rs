@@ -90,6 +90,9 @@ pub enum DriveKind {
     Synthetic,
     /// A recorded CARMEN log (`drive.file`).
     Replay,
+    /// The simulator's sensor bus (`drive.bus_connect`): sensor frames in, wheel commands
+    /// out, on a second Zenoh session that link impairment never touches.
+    Bus,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -106,6 +109,14 @@ pub struct DriveConfig {
     pub replay_range_max_m: f64,
     /// Physics / sensor step of the drive.
     pub step_hz: f64,
+    /// Bus: the simulator's sensor-bus endpoints this agent dials (e.g.
+    /// `tcp/sim:7500`); multicast and gossip stay off on that session.
+    pub bus_connect: Vec<String>,
+    /// Bus: no sensor frame for this long and the robot stops (warned once).
+    pub bus_stale_ms: u64,
+    /// Bus: the laser's mounting on the robot, `[x_m, y_m, theta_rad]` (the simulator's
+    /// laser sits at `[0.1, 0.0, 0.0]`).
+    pub bus_robot_from_laser: [f64; 3],
 }
 
 impl Default for DriveConfig {
@@ -118,6 +129,9 @@ impl Default for DriveConfig {
             file: None,
             replay_range_max_m: 80.0,
             step_hz: 50.0,
+            bus_connect: Vec::new(),
+            bus_stale_ms: 500,
+            bus_robot_from_laser: [0.1, 0.0, 0.0],
         }
     }
 }
@@ -239,7 +253,25 @@ impl AgentConfig {
                     format!("{} is not a readable file", file.display()),
                 ));
             }
+            (DriveKind::Bus, _) if d.bus_connect.is_empty() => {
+                return Err(ConfigError::invalid(
+                    "drive.bus_connect",
+                    "drive.kind = \"bus\" needs at least one endpoint",
+                ));
+            }
             _ => {}
+        }
+        if !(1..=60_000).contains(&d.bus_stale_ms) {
+            return Err(ConfigError::invalid(
+                "drive.bus_stale_ms",
+                format!("{} is outside 1 ..= 60000", d.bus_stale_ms),
+            ));
+        }
+        if d.bus_robot_from_laser.iter().any(|v| !v.is_finite()) {
+            return Err(ConfigError::invalid(
+                "drive.bus_robot_from_laser",
+                "must be finite",
+            ));
         }
         let t = &self.teleop;
         check_positive("teleop.max_speed_mps", t.max_speed_mps, 10.0)?;
@@ -301,7 +333,7 @@ pub struct AgentArgs {
     /// rates.status_hz.
     #[arg(long, value_name = "HZ")]
     pub status_hz: Option<f64>,
-    /// drive.kind (synthetic | replay).
+    /// drive.kind (synthetic | replay | bus).
     #[arg(long, value_name = "KIND")]
     pub drive: Option<DriveKindArg>,
     /// drive.file (implies --drive replay).
@@ -319,6 +351,7 @@ pub struct AgentArgs {
 pub enum DriveKindArg {
     Synthetic,
     Replay,
+    Bus,
 }
 
 impl AgentArgs {
@@ -353,6 +386,7 @@ impl AgentArgs {
             c.drive.kind = match kind {
                 DriveKindArg::Synthetic => DriveKind::Synthetic,
                 DriveKindArg::Replay => DriveKind::Replay,
+                DriveKindArg::Bus => DriveKind::Bus,
             };
         }
         if let Some(file) = &self.replay {

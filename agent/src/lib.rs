@@ -21,5 +21,5 @@ pub mod store;
 pub use clock::{Clock, ManualClock, SystemClock};
 pub use config::{AgentArgs, AgentConfig};
 pub use error::AgentError;
-pub use runner::{RunOptions, run};
+pub use runner::{NodeSlot, RunOptions, run};
 pub use stats::{AgentStats, StatsSnapshot};

@@ -25,20 +25,31 @@ use zenoh::sample::{Sample, SampleKind};
 use crate::clock::{Clock, SystemClock};
 use crate::config::{AgentConfig, BudgetConfig, DriveKind};
 use crate::drive::SensorDriver;
+use crate::drive::bus::{BusDrive, BusParams};
 use crate::drive::replay::ReplayDrive;
 use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
 use crate::error::AgentError;
 use crate::ingest::{self, Inbound, IngestShared};
+use crate::node::objects::CameraModel;
 use crate::node::{InputError, NodeOptions, Outbound, RobotNode, SensorInput, TrafficClass};
 use crate::ratelimit::RateLimiter;
 use crate::stats::{AgentStats, StatsSnapshot};
 use crate::store::{SubmapStore, submaps};
 
-/// What the caller injects: the clock and the counters it wants to watch.
+/// Where a caller that scores the run (the simulator's real-time mission) gets the
+/// node back when the agent stops.
+pub type NodeSlot = Arc<std::sync::Mutex<Option<RobotNode>>>;
+
+/// What the caller injects: the clock, the counters it wants to watch, and (for the
+/// simulator) the robot's camera model and a slot for the node at the end.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub clock: Arc<dyn Clock>,
     pub stats: Arc<AgentStats>,
+    /// The camera as the simulator models it (blobs are ignored without one).
+    pub camera: Option<CameraModel>,
+    /// Receives the node when the agent stops.
+    pub node_slot: Option<NodeSlot>,
 }
 
 impl Default for RunOptions {
@@ -46,6 +57,8 @@ impl Default for RunOptions {
         Self {
             clock: Arc::new(SystemClock),
             stats: Arc::new(AgentStats::default()),
+            camera: None,
+            node_slot: None,
         }
     }
 }
@@ -60,7 +73,10 @@ const MAX_PUBLISHERS: usize = 512;
 /// Local SLAM takes scans at this rate at most (the scan stream's rate is separate).
 const SLAM_SCAN_HZ: f64 = 10.0;
 
-fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError> {
+async fn make_drive(
+    config: &AgentConfig,
+    clock: &Arc<dyn Clock>,
+) -> Result<Box<dyn SensorDriver>, AgentError> {
     Ok(match config.drive.kind {
         DriveKind::Synthetic => Box::new(SyntheticDrive::new(&SyntheticParams {
             seed: config.drive.seed,
@@ -77,6 +93,17 @@ fn make_drive(config: &AgentConfig) -> Result<Box<dyn SensorDriver>, AgentError>
                 .into());
             };
             Box::new(ReplayDrive::open(file, config.drive.replay_range_max_m)?)
+        }
+        DriveKind::Bus => {
+            let [x, y, theta] = config.drive.bus_robot_from_laser;
+            let params = BusParams {
+                robot: RobotId(config.robot_id),
+                mission: meshslam_relay::config::check_mission(&config.mission)?,
+                connect: config.drive.bus_connect.clone(),
+                stale_ns: config.drive.bus_stale_ms.saturating_mul(1_000_000),
+                robot_from_laser: meshslam_slam::pose::Pose2::new(x, y, theta),
+            };
+            Box::new(BusDrive::open(params, clock.clone()).await?)
         }
     })
 }
@@ -233,8 +260,13 @@ pub async fn run(
     config.validate()?;
     let mission = meshslam_relay::config::check_mission(&config.mission)?;
     let robot = RobotId(config.robot_id);
-    let mut drive = make_drive(&config)?;
-    let RunOptions { clock, stats } = options;
+    let RunOptions {
+        clock,
+        stats,
+        camera,
+        node_slot,
+    } = options;
+    let mut drive = make_drive(&config, &clock).await?;
 
     let mode = if config.carries_relay {
         MeshMode::Router
@@ -254,6 +286,7 @@ pub async fn run(
         &session,
         clock,
         &stats,
+        (camera, node_slot),
         shutdown,
     )
     .await;
@@ -357,11 +390,15 @@ async fn serve(
     session: &Session,
     clock: Arc<dyn Clock>,
     stats: &Arc<AgentStats>,
+    (camera, node_slot): (Option<CameraModel>, Option<NodeSlot>),
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), AgentError> {
     let zerr = |context| move |e: zenoh::Error| AgentError::from(RunError::zenoh(context, e));
     let me = NodeId::Robot(robot);
     let mut node = RobotNode::new(NodeOptions::from_config(config, drive.steerable())?);
+    if let Some(camera) = camera {
+        node.set_camera(camera);
+    }
     let mut store = restore(config, &mut node);
 
     let token = session
@@ -468,10 +505,11 @@ async fn serve(
         let mut input = SensorInput {
             odometry: drive.odometry(),
             gyro: drive.gyro(),
-            battery_pct: Some(battery_pct(
-                now_ns.saturating_sub(started_ns),
-                node.mapping().path_m(),
-            )),
+            sonar: drive.take_sonar(),
+            blobs: drive.take_blobs(),
+            battery_pct: Some(drive.battery_pct().unwrap_or_else(|| {
+                battery_pct(now_ns.saturating_sub(started_ns), node.mapping().path_m())
+            })),
             ..SensorInput::default()
         };
         if now_ns >= next_scan_ns {
@@ -502,6 +540,11 @@ async fn serve(
     drop(alive_sub);
     if let Err(err) = token.undeclare().await {
         warn!(%err, "undeclaring the liveliness token failed");
+    }
+    if let Some(slot) = node_slot {
+        *slot
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(node);
     }
     Ok(())
 }

@@ -8,6 +8,7 @@ pub mod metrics;
 pub mod mission;
 pub mod output;
 pub mod radio;
+pub mod realtime;
 pub mod robot;
 pub mod scenario;
 pub mod sensors;

@@ -10,6 +10,7 @@ mod impair;
 mod landmark;
 mod merge;
 mod mission;
+mod realtime;
 mod relations_metric;
 mod robot;
 mod sensors;

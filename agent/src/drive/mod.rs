@@ -4,14 +4,16 @@
 //!   room (ray-cast 181-beam 180° laser, drifting odometry, biased gyro). Deterministic for
 //!   a given seed and sequence of `step` times.
 //! - [`replay::ReplayDrive`]: replays a recorded drive (CARMEN `FLASER`/`ODOM` text log).
-//!
-//! The simulator's sensor bus will be a third implementation.
+//! - [`bus::BusDrive`]: the simulator's sensor bus (sensor frames in, wheel commands out,
+//!   on a second Zenoh session that link impairment never touches).
 
+pub mod bus;
 pub mod replay;
 pub mod synthetic;
 pub mod world;
 
-use meshslam_slam::sensor::{GyroInput, LaserScanInput, OdometryInput};
+use meshslam_slam::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
+use meshslam_wire::CameraBlob;
 
 /// What the robot is asked to do during the next step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,6 +70,21 @@ pub trait SensorDriver: Send + std::fmt::Debug {
     /// A scan taken at the current time, or the newest not yet returned one; `None` when
     /// there is nothing new.
     fn take_scan(&mut self) -> Result<Option<LaserScanInput>, DriveError>;
+
+    /// A sonar ring reading not yet returned, if the robot has sonar.
+    fn take_sonar(&mut self) -> Option<SonarInput> {
+        None
+    }
+
+    /// Camera blobs of objects of interest not yet returned, if the robot has a camera.
+    fn take_blobs(&mut self) -> Vec<CameraBlob> {
+        Vec::new()
+    }
+
+    /// The robot's battery charge, 0..=100 %, if the drive measures it.
+    fn battery_pct(&self) -> Option<f32> {
+        None
+    }
 
     /// Whether the drive has no more data (a replay at its end).
     fn finished(&self) -> bool {

@@ -173,6 +173,73 @@ fn blob_of(kind: ObjectKind, points: &[[f64; 2]], width_m: f64) -> CameraBlob {
     }
 }
 
+/// Moves robot `r` under `cmd` for one tick `k` (recording ground truth) and, when
+/// `sense`, reads its sensors at the new pose: odometry and gyro every tick, laser, sonar
+/// and camera at their rates (in that order: the robot's RNG stream depends on it).
+fn move_and_sense(
+    r: &mut SimRobot,
+    site: &Site,
+    cfg: &EngineConfig,
+    k: u64,
+    cmd: VelocityCommand,
+    sense: bool,
+) -> Option<SensorInput> {
+    let now_ns = k * cfg.tick_ns;
+    let dt_s = cfg.tick_ns as f64 * 1e-9;
+    r.drive.step(&site.world, cmd, dt_s);
+    let pose = r.drive.pose();
+    r.truth.push(StampedPose {
+        stamp_ns: now_ns,
+        pose,
+    });
+    if !sense {
+        return None;
+    }
+    let odom = r.odometry.read(&pose, now_ns, &mut r.rng);
+    let gyro = r.gyro.read(r.drive.omega_radps(), dt_s, now_ns, &mut r.rng);
+    let mut input = SensorInput {
+        odometry: Some(OdometrySample {
+            odometry: odom,
+            v_mps: r.drive.v_mps(),
+            omega_radps: r.drive.omega_radps(),
+        }),
+        gyro: Some(gyro),
+        ..SensorInput::default()
+    };
+    if k.is_multiple_of(cfg.laser_every.max(1)) {
+        input.scan = Some(laser_scan(
+            &site.world,
+            &pose,
+            &cfg.laser,
+            now_ns,
+            &mut r.rng,
+        ));
+    }
+    if let Some(sonar) = &cfg.sonar
+        && k.is_multiple_of(cfg.sonar_every.max(1))
+    {
+        input.sonar = Some(sonar_ring(&site.world, &pose, sonar, now_ns, &mut r.rng));
+    }
+    if k.is_multiple_of(cfg.camera_every.max(1)) {
+        let seen = camera_detections(
+            &site.world,
+            &pose,
+            &site.marks.objects,
+            &cfg.camera,
+            now_ns,
+            &mut r.rng,
+        );
+        for d in &seen {
+            *r.seen_objects.entry(d.truth_id).or_insert(0) += 1;
+        }
+        input.blobs = seen
+            .iter()
+            .map(|d| blob_of(d.kind, &d.edge_points_px, d.object_width_m))
+            .collect();
+    }
+    Some(input)
+}
+
 impl Engine {
     /// Builds the mission: robots at free poses near home, one relay at the first dock
     /// (or home), the console at home.
@@ -356,9 +423,7 @@ impl Engine {
     /// Runs one tick.
     pub fn step(&mut self) -> anyhow::Result<()> {
         let now_ns = self.now_ns();
-        let dt_s = self.config.tick_ns as f64 * 1e-9;
         self.apply_events(now_ns);
-        let cfg = &self.config;
         let k = self.tick;
         for r in &mut self.robots {
             let motion = r.node.as_mut().map_or(Motion::Stop, |n| n.motion(now_ns));
@@ -366,77 +431,13 @@ impl Engine {
                 Motion::Twist { v_mps, omega_radps } => VelocityCommand { v_mps, omega_radps },
                 Motion::Stop | Motion::Autonomous => VelocityCommand::default(),
             };
-            r.drive.step(&self.site.world, cmd, dt_s);
-            let pose = r.drive.pose();
-            r.truth.push(StampedPose {
-                stamp_ns: now_ns,
-                pose,
-            });
-            let Some(node) = r.node.as_mut() else {
-                continue;
-            };
-            let odom = r.odometry.read(&pose, now_ns, &mut r.rng);
-            let gyro = r.gyro.read(r.drive.omega_radps(), dt_s, now_ns, &mut r.rng);
-            let mut input = SensorInput {
-                odometry: Some(OdometrySample {
-                    odometry: odom,
-                    v_mps: r.drive.v_mps(),
-                    omega_radps: r.drive.omega_radps(),
-                }),
-                gyro: Some(gyro),
-                ..SensorInput::default()
-            };
-            if k.is_multiple_of(cfg.laser_every.max(1)) {
-                input.scan = Some(laser_scan(
-                    &self.site.world,
-                    &pose,
-                    &cfg.laser,
-                    now_ns,
-                    &mut r.rng,
-                ));
+            let sense = r.node.is_some();
+            let input = move_and_sense(r, &self.site, &self.config, k, cmd, sense);
+            if let (Some(node), Some(input)) = (r.node.as_mut(), input) {
+                node.on_sensors(&input);
             }
-            if let Some(sonar) = &cfg.sonar
-                && k.is_multiple_of(cfg.sonar_every.max(1))
-            {
-                input.sonar = Some(sonar_ring(
-                    &self.site.world,
-                    &pose,
-                    sonar,
-                    now_ns,
-                    &mut r.rng,
-                ));
-            }
-            if k.is_multiple_of(cfg.camera_every.max(1)) {
-                let seen = camera_detections(
-                    &self.site.world,
-                    &pose,
-                    &self.site.marks.objects,
-                    &cfg.camera,
-                    now_ns,
-                    &mut r.rng,
-                );
-                for d in &seen {
-                    *r.seen_objects.entry(d.truth_id).or_insert(0) += 1;
-                }
-                input.blobs = seen
-                    .iter()
-                    .map(|d| blob_of(d.kind, &d.edge_points_px, d.object_width_m))
-                    .collect();
-            }
-            node.on_sensors(&input);
         }
-        let positions = self.positions_m();
-        let default_state;
-        let state = match &self.scenario {
-            Some(s) => s.state(),
-            None => {
-                default_state = crate::scenario::ScenarioState::new(positions.len());
-                &default_state
-            }
-        };
-        self.net
-            .update(now_ns, &self.site.world, &positions, state)
-            .context("radio tick")?;
+        self.update_radio(now_ns)?;
         let names = self.net.nodes().len();
         let node_id = |i: usize, robots: usize| -> NodeId {
             if i < robots {
@@ -481,7 +482,51 @@ impl Engine {
         Ok(())
     }
 
-    fn console_receive(&mut self, bytes: &[u8]) {
+    /// This tick's links and topology from the radio model (and the scenario).
+    fn update_radio(&mut self, now_ns: u64) -> anyhow::Result<()> {
+        let positions = self.positions_m();
+        let default_state;
+        let state = match &self.scenario {
+            Some(s) => s.state(),
+            None => {
+                default_state = crate::scenario::ScenarioState::new(positions.len());
+                &default_state
+            }
+        };
+        self.net
+            .update(now_ns, &self.site.world, &positions, state)
+            .context("radio tick")
+    }
+
+    /// One tick for agents that live elsewhere (the real-time mission's agents over the
+    /// sensor bus): the robots move under `commands` (one per robot), every robot's
+    /// sensors read the world, the radio model gives this tick's links. The simulated
+    /// mesh carries nothing (the agents use real sessions); no scenario.
+    pub fn step_external(
+        &mut self,
+        commands: &[VelocityCommand],
+    ) -> anyhow::Result<Vec<SensorInput>> {
+        anyhow::ensure!(
+            commands.len() == self.robots.len(),
+            "{} commands for {} robots",
+            commands.len(),
+            self.robots.len()
+        );
+        let now_ns = self.now_ns();
+        let k = self.tick;
+        let mut inputs = Vec::with_capacity(self.robots.len());
+        for (r, cmd) in self.robots.iter_mut().zip(commands) {
+            if let Some(input) = move_and_sense(r, &self.site, &self.config, k, *cmd, true) {
+                inputs.push(input);
+            }
+        }
+        self.update_radio(now_ns)?;
+        self.tick += 1;
+        Ok(inputs)
+    }
+
+    /// Takes one message that reached the console.
+    pub fn console_receive(&mut self, bytes: &[u8]) {
         let Ok((header, message)) = decode_any(bytes) else {
             self.console.rejected += 1;
             return;

@@ -10,8 +10,9 @@
 //!
 //! Lockstep means simulated time advances one fixed tick at a time and the run is as
 //! fast as the CPU allows (or paced with `--speed`); the same arguments give the same
-//! report bytes. The real-time mode over real Zenoh sessions (agents driven over a sensor
-//! bus, mesh links through the userspace forwarder) is not built yet; see docs/mission.md.
+//! report bytes. `--realtime` runs the same engine paced by the wall clock with real
+//! agents over real Zenoh sessions (sensor bus, mesh through the userspace forwarder):
+//! see [`crate::realtime`].
 
 pub mod engine;
 pub mod net;
@@ -53,12 +54,16 @@ pub struct MissionArgs {
     /// Pace the run at this many times real time (0 = as fast as possible).
     #[arg(long, default_value_t = 0.0)]
     pub speed: f64,
-    /// Lockstep simulation: the default and, so far, the only mode.
+    /// Lockstep simulation (the default).
     #[arg(long)]
     pub lockstep: bool,
-    /// Real time over real Zenoh sessions (not built yet: refused).
-    #[arg(long, conflicts_with = "lockstep")]
+    /// Real time: the agents are real agents over real Zenoh sessions (sensor bus; mesh
+    /// through the userspace impairment forwarder), paced by the wall clock.
+    #[arg(long, conflicts_with_all = ["lockstep", "speed"])]
     pub realtime: bool,
+    /// Real time: where the simulator's sensor bus listens.
+    #[arg(long, default_value = "tcp/127.0.0.1:0")]
+    pub bus_listen: String,
     /// Scenario script (TOML, docs/radio.md) with node names robot-N, relay-1, console-0.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -83,6 +88,7 @@ impl Default for MissionArgs {
             speed: 0.0,
             lockstep: true,
             realtime: false,
+            bus_listen: "tcp/127.0.0.1:0".into(),
             scenario: None,
             out: None,
             tick_ms: 50,
@@ -109,7 +115,7 @@ pub struct Outcome {
     pub engine: Engine,
 }
 
-fn load_world(spec: &str) -> anyhow::Result<Site> {
+pub(crate) fn load_world(spec: &str) -> anyhow::Result<Site> {
     let kind = match spec {
         "small" => Some((WorldKind::Small, 1)),
         "office" => Some((WorldKind::Office, 2)),
@@ -124,10 +130,6 @@ fn load_world(spec: &str) -> anyhow::Result<Site> {
 
 /// The engine configuration for `args` (the mission's sensor and robot models).
 pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
-    anyhow::ensure!(
-        !args.realtime,
-        "only the lockstep mission is built so far (see docs/mission.md)"
-    );
     anyhow::ensure!(
         args.duration_s.is_finite() && args.duration_s > 0.0,
         "--duration must be > 0"
@@ -176,6 +178,9 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
 
 /// Runs the mission and returns its report, printing nothing but the progress bar.
 pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
+    if args.realtime {
+        return crate::realtime::run_blocking(args);
+    }
     let config = engine_config(args)?;
     let site = load_world(&args.world)?;
     let scenario_name = config.scenario.as_ref().map(|s| s.name.clone());
@@ -325,4 +330,18 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
         r.partitions.len().saturating_sub(1),
         r.partitions.last().map(|p| &p.groups)
     );
+    if let Some(rt) = &r.realtime {
+        let l = &rt.tick_lag;
+        println!(
+            "real time: tick lag max {:.1} ms, mean {:.2} ms, {} of {} ticks more than a tick late; bus {} frames out, {} motion requests in ({} malformed); forwarder carried {} bytes",
+            l.max_ms,
+            l.mean_ms,
+            l.late_ticks,
+            l.ticks,
+            rt.bus.frames_sent,
+            rt.bus.motion_received,
+            rt.bus.motion_malformed,
+            rt.mesh_bytes_forwarded
+        );
+    }
 }

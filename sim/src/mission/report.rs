@@ -120,6 +120,10 @@ pub struct MissionReport {
     pub console_statuses: BTreeMap<u16, u64>,
     pub partitions: Vec<PartitionChange>,
     pub events: Vec<(f64, String)>,
+    /// The real-time mission only (host-dependent: tick lag, bus and forwarder counters);
+    /// absent from lockstep reports, which stay byte-identical per seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<crate::realtime::RealtimeStats>,
 }
 
 /// The maps and trajectories behind a report (for `--out`).
@@ -415,6 +419,7 @@ pub fn build(
             .iter()
             .map(|(t, e)| (*t as f64 * 1e-9, e.clone()))
             .collect(),
+        realtime: None,
     };
     Ok((
         report,

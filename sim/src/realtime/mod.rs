@@ -1,0 +1,375 @@
+//! The real-time mission (`meshslam-sim mission --realtime`): the lockstep engine's world,
+//! robots, sensors and radio model ([`Engine::step_external`]), paced by the wall clock,
+//! with real agents.
+//!
+//! - Agents: `meshslam_agent::run` tasks in this process, one per robot, each with its own
+//!   mesh session ([`mesh`]) and its own sensor-bus session (`[drive] kind = "bus"`).
+//! - Sensor bus ([`bus`]): the simulator's router session publishes every robot's
+//!   [`SensorFrame`](meshslam_wire::SensorFrame) each tick and applies the newest
+//!   [`MotionRequest`](meshslam_wire::MotionRequest) of each robot (standing still when its
+//!   agent is silent for [`RealtimeOptions::motion_timeout_ms`]).
+//! - Mesh: every robot-robot and robot-console link goes through one proxy of the
+//!   userspace forwarder, which the radio model sets every tick. The standing relay of the
+//!   lockstep mission has a radio position but no session here, and robot 1 runs as a
+//!   peer (not a router): in real time the mesh is the full mesh of peers.
+//! - Clock: [`MissionClock`] on an injected base clock, shared with the agents. The
+//!   simulator waits until every agent has answered on the bus, starts the clock, then
+//!   runs tick `k` at mission time `k · tick`; how late each tick started is the tick lag
+//!   ([`TickLag`]), reported with the mission.
+//! - At the end the agents stop and hand their nodes back (`RunOptions::node_slot`), so
+//!   the mission is scored by the same [`report::build`] as in lockstep; the scenario
+//!   player (kills, restarts) is lockstep-only.
+
+pub mod bus;
+pub mod clock;
+pub mod frame;
+pub mod mesh;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use meshslam_agent::clock::Clock;
+use meshslam_agent::config::{AgentConfig, DriveConfig, DriveKind, TeleopConfig};
+use meshslam_agent::{AgentStats, NodeSlot, RunOptions, StatsSnapshot};
+use meshslam_wire::MissionId;
+use serde::Serialize;
+use tokio::sync::watch;
+use tracing::{info, warn};
+
+use crate::mission::engine::{Engine, MISSION};
+use crate::mission::{MissionArgs, Outcome, Timing, engine_config, load_world, report};
+use bus::{BusServer, BusStats};
+pub use clock::{MissionClock, MonotonicClock};
+use mesh::{ConsoleSession, MeshWiring};
+
+/// Knobs of the real-time mission besides the mission's own arguments.
+#[derive(Debug, Clone)]
+pub struct RealtimeOptions {
+    /// Where the sensor bus listens.
+    pub bus_listen: String,
+    /// A robot whose agent is silent this long stands still.
+    pub motion_timeout_ms: u64,
+    /// How long the agents get to answer on the bus before the mission starts.
+    pub ready_timeout: Duration,
+    /// How long the agents get to stop at the end.
+    pub stop_timeout: Duration,
+}
+
+impl Default for RealtimeOptions {
+    fn default() -> Self {
+        Self {
+            bus_listen: "tcp/127.0.0.1:0".into(),
+            motion_timeout_ms: 500,
+            ready_timeout: Duration::from_secs(60),
+            stop_timeout: Duration::from_secs(30),
+        }
+    }
+}
+
+/// How far behind real time the ticks started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TickLag {
+    pub ticks: u64,
+    pub max_ms: f64,
+    pub mean_ms: f64,
+    /// Ticks that started more than one tick late.
+    pub late_ticks: u64,
+}
+
+#[derive(Debug, Default)]
+struct LagMeter {
+    ticks: u64,
+    sum_ns: u128,
+    max_ns: u64,
+    late: u64,
+}
+
+impl LagMeter {
+    fn add(&mut self, lag_ns: u64, tick_ns: u64) {
+        self.ticks += 1;
+        self.sum_ns += u128::from(lag_ns);
+        self.max_ns = self.max_ns.max(lag_ns);
+        if lag_ns > tick_ns {
+            self.late += 1;
+        }
+    }
+
+    #[allow(clippy::cast_precision_loss)]
+    fn report(&self) -> TickLag {
+        TickLag {
+            ticks: self.ticks,
+            max_ms: self.max_ns as f64 * 1e-6,
+            mean_ms: if self.ticks == 0 {
+                0.0
+            } else {
+                self.sum_ns as f64 / self.ticks as f64 * 1e-6
+            },
+            late_ticks: self.late,
+        }
+    }
+}
+
+/// What only the real-time run measures (in the report's `realtime` section).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RealtimeStats {
+    pub tick_lag: TickLag,
+    pub bus: BusStats,
+    /// Bytes the impairment forwarder carried between the mesh sessions.
+    pub mesh_bytes_forwarded: u64,
+    /// Console messages dropped on a full inbox.
+    pub console_dropped: u64,
+    /// Per robot: frames its bus drive took, malformed frames, motion requests sent.
+    pub agents: Vec<AgentBusReport>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgentBusReport {
+    pub name: String,
+    pub published_scans: u64,
+    pub published_poses: u64,
+    pub publish_errors: u64,
+    /// Whether the agent stopped cleanly and handed its node back.
+    pub stopped_cleanly: bool,
+}
+
+struct RunningAgent {
+    name: String,
+    slot: NodeSlot,
+    task: tokio::task::JoinHandle<Result<StatsSnapshot, meshslam_agent::AgentError>>,
+}
+
+/// The agent configuration of robot `i` in the real-time mission.
+fn agent_config(
+    engine: &Engine,
+    i: usize,
+    bus_endpoints: &[String],
+    mesh: &mesh::WiredNode,
+) -> AgentConfig {
+    let cfg = &engine.config;
+    let r = &engine.robots[i];
+    let laser = cfg.laser.robot_from_laser;
+    #[allow(clippy::cast_precision_loss)]
+    let step_hz = 1e9 / cfg.tick_ns as f64;
+    AgentConfig {
+        robot_id: r.id.0,
+        mission: MISSION.into(),
+        may_be_master: r.options.may_be_master,
+        // Peers only: see the module docs.
+        carries_relay: false,
+        explore_at_start: r.options.explore_at_start,
+        rates: r.options.rates,
+        drive: DriveConfig {
+            kind: DriveKind::Bus,
+            seed: r.options.seed,
+            step_hz,
+            bus_connect: bus_endpoints.to_vec(),
+            bus_stale_ms: 500,
+            bus_robot_from_laser: [laser.x_m, laser.y_m, laser.theta_rad],
+            ..DriveConfig::default()
+        },
+        teleop: TeleopConfig {
+            max_speed_mps: r.options.teleop.max_speed_mps,
+            max_turn_radps: r.options.teleop.max_turn_radps,
+            max_horizon_ms: r.options.teleop.max_horizon_ns / 1_000_000,
+        },
+        mesh: mesh.mesh_config(),
+        ..AgentConfig::default()
+    }
+}
+
+/// Runs the real-time mission on `base` (the wall clock) and scores it.
+pub async fn simulate(
+    args: &MissionArgs,
+    options: &RealtimeOptions,
+    base: Arc<dyn Clock>,
+) -> anyhow::Result<Outcome> {
+    let config = engine_config(args)?;
+    anyhow::ensure!(
+        config.scenario.is_none(),
+        "--scenario is lockstep-only (the real-time mission has no kill/restart player)"
+    );
+    let site = load_world(&args.world)?;
+    let mut engine = Engine::new(config, site)?;
+    // The agents run as real agents: the engine keeps only bodies, sensors and radio.
+    for r in &mut engine.robots {
+        r.node = None;
+    }
+    let n = engine.robots.len();
+    let mission = MissionId::new(MISSION).context("mission id")?;
+    let clock = Arc::new(MissionClock::new(base.clone()));
+    let mut bus = BusServer::open(
+        &options.bus_listen,
+        &mission,
+        engine.config.robots,
+        clock.clone(),
+    )
+    .await?;
+    let bus_endpoints = bus.endpoints().await;
+    anyhow::ensure!(!bus_endpoints.is_empty(), "the sensor bus listens nowhere");
+
+    // Mesh nodes: the robots and the console (the last radio node).
+    let radio_names: Vec<String> = engine.net.nodes().iter().map(|n| n.name.clone()).collect();
+    let mut wired: Vec<(String, usize)> = (0..n).map(|i| (radio_names[i].clone(), i)).collect();
+    wired.push(("console-0".into(), radio_names.len() - 1));
+    let mut wiring = MeshWiring::start(&wired, args.seed).await?;
+    let mut console = ConsoleSession::open(&wiring.nodes[n], &mission).await?;
+
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut agents = Vec::with_capacity(n);
+    let mut stats = Vec::with_capacity(n);
+    for i in 0..n {
+        let config = agent_config(&engine, i, &bus_endpoints, &wiring.nodes[i]);
+        let slot: NodeSlot = Arc::default();
+        let agent_stats = Arc::new(AgentStats::default());
+        let run_options = RunOptions {
+            clock: clock.clone(),
+            stats: agent_stats.clone(),
+            camera: Some(engine.robots[i].camera_model),
+            node_slot: Some(slot.clone()),
+        };
+        let mut rx = stop_rx.clone();
+        let task = tokio::spawn(meshslam_agent::run(config, run_options, async move {
+            let _ = rx.wait_for(|s| *s).await;
+        }));
+        stats.push(agent_stats);
+        agents.push(RunningAgent {
+            name: engine.robots[i].name.clone(),
+            slot,
+            task,
+        });
+    }
+
+    // Every agent answers on the bus before the clock starts.
+    let deadline = Instant::now() + options.ready_timeout;
+    while !bus.heard_all() {
+        if let Some(a) = agents.iter().find(|a| a.task.is_finished()) {
+            anyhow::bail!("agent {} stopped before the mission started", a.name);
+        }
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "agents not on the sensor bus within {:?}",
+            options.ready_timeout
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    info!(robots = n, bus = ?bus_endpoints, "every agent is on the sensor bus: mission starts");
+    clock.start();
+    let started = Instant::now();
+    let tick_ns = engine.config.tick_ns;
+    let timeout_ns = options.motion_timeout_ms.saturating_mul(1_000_000);
+    let mut lag = LagMeter::default();
+    while !engine.finished() {
+        let target_ns = engine.now_ns();
+        let now_ns = clock.now_ns();
+        if now_ns < target_ns {
+            tokio::time::sleep(Duration::from_nanos(target_ns - now_ns)).await;
+        }
+        let now_ns = clock.now_ns();
+        lag.add(now_ns.saturating_sub(target_ns), tick_ns);
+        let commands = bus.commands(now_ns, timeout_ns);
+        let k = engine.tick;
+        let inputs = engine.step_external(&commands)?;
+        for (i, input) in inputs.iter().enumerate() {
+            let battery = frame::battery_pct(target_ns, engine.robots[i].drive.distance_m());
+            match frame::frame_of(k, input, battery) {
+                Ok(f) => bus.publish(i, f, target_ns).await,
+                Err(err) => warn!(robot = i + 1, %err, "sensor frame not encodable"),
+            }
+        }
+        if let Some(links) = engine.net.links() {
+            wiring.apply(links);
+        }
+        while let Ok(bytes) = console.inbox.try_recv() {
+            engine.console_receive(&bytes);
+        }
+        if agents.iter().any(|a| a.task.is_finished()) {
+            warn!("an agent stopped during the mission");
+        }
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+
+    let _ = stop_tx.send(true);
+    let mut agent_reports = Vec::with_capacity(n);
+    for (i, a) in agents.into_iter().enumerate() {
+        let clean = match tokio::time::timeout(options.stop_timeout, a.task).await {
+            Ok(Ok(Ok(_))) => true,
+            Ok(Ok(Err(err))) => {
+                warn!(agent = a.name, %err, "agent failed");
+                false
+            }
+            Ok(Err(err)) => {
+                warn!(agent = a.name, %err, "agent task panicked");
+                false
+            }
+            Err(_) => {
+                warn!(agent = a.name, "agent did not stop in time");
+                false
+            }
+        };
+        let node = a
+            .slot
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take();
+        let handed_back = node.is_some();
+        engine.robots[i].node = node;
+        let s = stats[i].snapshot();
+        agent_reports.push(AgentBusReport {
+            name: a.name,
+            published_scans: s.published_scans,
+            published_poses: s.published_poses,
+            publish_errors: s.publish_errors,
+            stopped_cleanly: clean && handed_back,
+        });
+    }
+    while let Ok(bytes) = console.inbox.try_recv() {
+        engine.console_receive(&bytes);
+    }
+    let realtime = RealtimeStats {
+        tick_lag: lag.report(),
+        bus: bus.stats(),
+        mesh_bytes_forwarded: wiring.bytes_forwarded(),
+        console_dropped: console.dropped.load(std::sync::atomic::Ordering::Relaxed),
+        agents: agent_reports,
+    };
+    console.close().await;
+    bus.close().await;
+    drop(wiring);
+
+    let (mut report, artifacts) = report::build(&engine, None)?;
+    report.realtime = Some(realtime);
+    #[allow(clippy::cast_precision_loss)]
+    let sim_s = engine.now_ns() as f64 * 1e-9;
+    let timing = Timing {
+        wall_s,
+        sim_s,
+        real_time_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        ticks: engine.tick,
+    };
+    if let Some(dir) = &args.out {
+        report::write(dir, &engine, &report, &artifacts, &timing)?;
+    }
+    Ok(Outcome {
+        report,
+        timing,
+        engine,
+    })
+}
+
+/// `meshslam-sim mission --realtime`: its own multi-threaded runtime, then [`simulate`].
+pub fn run_blocking(args: &MissionArgs) -> anyhow::Result<Outcome> {
+    let workers = std::thread::available_parallelism()
+        .map_or(4, std::num::NonZero::get)
+        .max(4);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers)
+        .enable_all()
+        .build()
+        .context("start the async runtime")?;
+    let options = RealtimeOptions {
+        bus_listen: args.bus_listen.clone(),
+        ..RealtimeOptions::default()
+    };
+    runtime.block_on(simulate(args, &options, Arc::new(MonotonicClock::new())))
+}
