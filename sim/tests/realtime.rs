@@ -15,7 +15,7 @@ use meshslam_sim::realtime::{MonotonicClock, RealtimeOptions, frame, simulate};
 use meshslam_sim::world::generate::{WorldKind, generate};
 use meshslam_slam::Pose2;
 use meshslam_wire::keys;
-use meshslam_wire::{Envelope, MissionId, NodeId, RobotId, SensorFrame, encode};
+use meshslam_wire::{Envelope, MissionId, NodeId, RobotId, encode};
 
 fn one_robot_engine() -> Engine {
     let args = MissionArgs {
@@ -55,7 +55,7 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
     .await
     .unwrap();
     let counters = drive.counters();
-    // A rogue publisher on the bus: garbage, and a valid frame from a robot.
+    // A rogue client of the bus router: garbage, and a valid frame from a robot.
     let rogue = open_session(
         &MeshConfig {
             connect: endpoints,
@@ -63,7 +63,7 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
             gossip_scouting: false,
             ..MeshConfig::default()
         },
-        MeshMode::Peer,
+        MeshMode::Client,
         "rogue",
     )
     .await
