@@ -470,6 +470,13 @@ mod tests {
                     ..AgentArgs::default()
                 },
             ),
+            (
+                "drive.bus_connect",
+                AgentArgs {
+                    drive: Some(DriveKindArg::Bus),
+                    ..AgentArgs::default()
+                },
+            ),
         ];
         for (key, args) in cases {
             let err = args.load().unwrap_err().to_string();
