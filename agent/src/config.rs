@@ -438,7 +438,7 @@ mod tests {
 
     #[test]
     fn bad_values_name_their_key() {
-        let cases: [(&str, AgentArgs); 4] = [
+        let cases: [(&str, AgentArgs); 5] = [
             (
                 "rates.scan_hz",
                 AgentArgs {
