@@ -32,7 +32,7 @@ use crate::ingest::{self, Inbound, IngestShared};
 use crate::node::{InputError, NodeOptions, Outbound, RobotNode, SensorInput, TrafficClass};
 use crate::ratelimit::RateLimiter;
 use crate::stats::{AgentStats, StatsSnapshot};
-use crate::store::{SubmapStore, submaps};
+use crate::store::service::{self, StoreWriter};
 
 /// What the caller injects: the clock and the counters it wants to watch.
 #[derive(Debug, Clone)]
@@ -265,58 +265,63 @@ pub async fn run(
     result.map(|()| stats.snapshot())
 }
 
-/// Opens the store and hands every stored sub-map to the node (before any sensor input).
-fn restore(config: &AgentConfig, node: &mut RobotNode) -> Option<SubmapStore> {
-    let dir = config.store_dir.as_ref()?;
-    let (mut store, report) = match SubmapStore::open(dir) {
-        Ok(s) => s,
-        Err(err) => {
+/// Opens the store (on a blocking thread), hands every stored sub-map to the node and
+/// tells it which ones a damaged entry lost (before any sensor input), then starts the
+/// store's writer thread.
+async fn restore(
+    config: &AgentConfig,
+    node: &mut RobotNode,
+    stats: &AgentStats,
+) -> Option<StoreWriter> {
+    let dir = config.store_dir.clone()?;
+    let opened = tokio::task::spawn_blocking({
+        let dir = dir.clone();
+        move || service::open_and_read(dir)
+    })
+    .await;
+    let (store, restored) = match opened {
+        Ok(Ok(s)) => s,
+        Ok(Err(err)) => {
             error!(%err, dir = %dir.display(), "cannot open the sub-map store; sub-maps stay in memory only");
             return None;
         }
+        Err(err) => {
+            error!(%err, dir = %dir.display(), "opening the sub-map store failed; sub-maps stay in memory only");
+            return None;
+        }
     };
-    for q in &report.quarantined {
-        warn!(file = %q.file.display(), reason = %q.reason, "corrupt store entry quarantined; it will be fetched again from a peer");
+    // Each damaged entry was logged (WARN, file and reason) as it was quarantined.
+    let quarantined = restored.report.quarantined.len();
+    stats.store_quarantined.store(quarantined as u64, Ordering::Relaxed);
+    stats.store_restored.store(restored.submaps.len() as u64, Ordering::Relaxed);
+    let count = restored.submaps.len();
+    for s in restored.submaps {
+        node.restore_submap(s);
     }
-    let keys: Vec<_> = store.index().keys().copied().collect();
-    let mut restored = 0;
-    for key in keys {
-        match store.get(key) {
-            Ok(Some(payload)) => match submaps::from_payload(&payload) {
-                Ok(s) => {
-                    node.restore_submap(s);
-                    restored += 1;
-                }
-                Err(err) => {
-                    warn!(robot = key.robot, index = key.index, %err, "stored sub-map unreadable; it will be fetched again");
-                }
-            },
-            Ok(None) => {}
-            Err(err) => warn!(%err, "stored sub-map lost; it will be fetched again"),
+    for &id in &restored.lost {
+        node.expect_submap(id);
+    }
+    if quarantined > 0 {
+        warn!(
+            dir = %dir.display(), quarantined, lost = ?restored.lost, lost_unknown = restored.lost_unknown,
+            "sub-map store had damaged entries: moved to quarantine/, fetching them again from peers"
+        );
+    }
+    info!(dir = %dir.display(), restored = count, temp_files_removed = restored.report.temp_files_removed, "sub-map store opened");
+    match StoreWriter::spawn(store, stats.store_written.clone()) {
+        Ok(w) => Some(w),
+        Err(err) => {
+            error!(%err, "cannot start the store writer thread; sub-maps stay in memory only");
+            None
         }
     }
-    info!(dir = %dir.display(), restored, temp_files_removed = report.temp_files_removed, "sub-map store opened");
-    Some(store)
 }
 
-/// Persists the sub-maps the node newly holds.
-fn persist(store: Option<&mut SubmapStore>, node: &mut RobotNode) {
+/// Hands the sub-maps the node newly holds to the store's writer thread (never blocks).
+fn persist(store: Option<&mut StoreWriter>, node: &mut RobotNode) {
     let fresh = node.take_new_submaps();
-    let Some(store) = store else {
-        return;
-    };
-    for s in fresh {
-        let result = submaps::to_payload(&s)
-            .map_err(|e| e.to_string())
-            .and_then(|p| {
-                store
-                    .put(submaps::key_of(&s), &p)
-                    .map_err(|e| e.to_string())
-            });
-        if let Err(err) = result {
-            // Still held in memory and by peers: fetched again after a restart.
-            warn!(robot = %s.id.robot, seq = s.id.seq, %err, "sub-map not persisted");
-        }
+    if let Some(store) = store {
+        store.submit(fresh);
     }
 }
 
@@ -362,7 +367,7 @@ async fn serve(
     let zerr = |context| move |e: zenoh::Error| AgentError::from(RunError::zenoh(context, e));
     let me = NodeId::Robot(robot);
     let mut node = RobotNode::new(NodeOptions::from_config(config, drive.steerable())?);
-    let mut store = restore(config, &mut node);
+    let mut store = restore(config, &mut node, stats).await;
 
     let token = session
         .liveliness()
@@ -497,6 +502,13 @@ async fn serve(
     }
 
     debug!("agent shutting down: undeclaring");
+    persist(store.as_mut(), &mut node);
+    if let Some(store) = store {
+        // What is queued still goes to disk (off the executor).
+        if let Err(err) = tokio::task::spawn_blocking(move || store.close()).await {
+            error!(%err, "the store writer did not finish; recent sub-maps may not be on disk");
+        }
+    }
     stats.ready.store(false, Ordering::Release);
     drop(subscribers);
     drop(alive_sub);

@@ -31,6 +31,11 @@ pub struct AgentStats {
     /// Commands obeyed / rejected (bad, expired, while e-stopped).
     pub commands_applied: AtomicU64,
     pub commands_rejected: AtomicU64,
+    /// Sub-map store: damaged entries quarantined at start, sub-maps it restored, and
+    /// entries written since.
+    pub store_quarantined: AtomicU64,
+    pub store_restored: AtomicU64,
+    pub store_written: std::sync::Arc<AtomicU64>,
     peers: Mutex<BTreeMap<(u16, TopicId), PeerCounters>>,
 }
 
@@ -83,6 +88,9 @@ pub struct StatsSnapshot {
     pub malformed: u64,
     pub commands_applied: u64,
     pub commands_rejected: u64,
+    pub store_quarantined: u64,
+    pub store_restored: u64,
+    pub store_written: u64,
 }
 
 impl AgentStats {
@@ -101,6 +109,9 @@ impl AgentStats {
             malformed: get(&self.malformed),
             commands_applied: get(&self.commands_applied),
             commands_rejected: get(&self.commands_rejected),
+            store_quarantined: get(&self.store_quarantined),
+            store_restored: get(&self.store_restored),
+            store_written: get(&self.store_written),
         }
     }
 

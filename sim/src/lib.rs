@@ -12,4 +12,5 @@ pub mod robot;
 pub mod scenario;
 pub mod sensors;
 pub mod slam_cmd;
+pub mod soak;
 pub mod world;

@@ -23,6 +23,10 @@ enum Command {
     /// with the agent's own core, a radio-driven mesh, a report (the default when no
     /// subcommand is given).
     Mission(meshslam_sim::mission::MissionArgs),
+    /// Soak and load (issue 8): N robots and R relays in lockstep for a long simulated
+    /// time with a steady stream of console commands; memory over time, commands and
+    /// sub-maps accounted for.
+    Soak(meshslam_sim::soak::SoakArgs),
     /// Generate simulated sites (map_server YAML + PNG + TOML marks).
     World(meshslam_sim::world::cmd::WorldArgs),
 }
@@ -51,6 +55,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Some(Command::Mission(args)) => meshslam_sim::mission::run(&args),
+        Some(Command::Soak(args)) => meshslam_sim::soak::run(&args),
         Some(Command::World(args)) => meshslam_sim::world::cmd::run(&args).map(|_| ()),
         // The main job: the default mission, no arguments needed.
         None => meshslam_sim::mission::run(&meshslam_sim::mission::MissionArgs::default()),

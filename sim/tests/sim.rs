@@ -13,5 +13,6 @@ mod mission;
 mod relations_metric;
 mod robot;
 mod sensors;
+mod soak;
 mod world_files;
 mod world_generator;

@@ -18,5 +18,6 @@ mod liveliness;
 mod relay_restart;
 mod rogue;
 mod security;
+mod store_repair;
 mod support;
 mod topology;

@@ -471,6 +471,13 @@ impl RobotNode {
         self.replication.restore(submap);
     }
 
+    /// A sub-map the store lost (corrupt entry): known to exist, fetched again from a
+    /// peer, its id never reused. Call before the first sensor input, like
+    /// [`Self::restore_submap`].
+    pub fn expect_submap(&mut self, id: meshslam_wire::SubmapId) {
+        self.replication.expect(id);
+    }
+
     /// Sub-maps newly held (own and received) since the last call: what the runner
     /// persists.
     pub fn take_new_submaps(&mut self) -> Vec<std::sync::Arc<meshslam_wire::Submap>> {
@@ -487,7 +494,7 @@ impl RobotNode {
             self.own_next_index = submap.id.0 + 1;
             let base = *self
                 .own_seq_base
-                .get_or_insert_with(|| self.replication.last_seq_of(robot).map_or(0, |s| s + 1));
+                .get_or_insert_with(|| self.replication.next_own_seq());
             let seq = base.saturating_add(submap.id.0);
             match replication::to_wire(robot, seq, &submap, &local_from_submap) {
                 Ok(w) => self.replication.add_own(w),

@@ -10,6 +10,14 @@
 //!
 //! Every node, the producer included, merges the wire form ([`to_slam`]), so the merge
 //! sees bit-identical inputs wherever it runs.
+//!
+//! Repair: a sub-map whose store entry failed its checksum at start is [`Replication::expect`]ed
+//! (known to exist, not held). It is fetched like anything else a live peer's index lists,
+//! ahead of the rest, and counted as repaired when it arrives. The index keeps listing only
+//! what is held (peers must not ask us for it, and the set digest must stay true), but the
+//! id is not forgotten: own sub-maps are numbered after every own id held, expected or seen
+//! in a peer's index ([`Replication::next_own_seq`]), so a robot whose newest file is
+//! corrupt never reuses its id for other content.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
@@ -76,6 +84,8 @@ pub struct ReplicationCounters {
     pub own_submaps: u64,
     pub received_submaps: u64,
     pub restored_submaps: u64,
+    /// Expected sub-maps (lost from the store) that arrived again from a peer.
+    pub repaired_submaps: u64,
     pub chunks_in: u64,
     pub duplicate_chunks: u64,
     pub bad_chunks: u64,
@@ -114,6 +124,8 @@ pub struct Replication {
     me: RobotId,
     options: ReplicationOptions,
     held: BTreeMap<SubmapId, Held>,
+    /// Known to exist (the store lost them), not held: fetched first.
+    expected: BTreeSet<SubmapId>,
     assembling: BTreeMap<SubmapId, Assembler>,
     inflight: BTreeMap<SubmapId, Inflight>,
     peers: BTreeMap<RobotId, PeerIndex>,
@@ -131,6 +143,7 @@ impl Replication {
             me,
             options,
             held: BTreeMap::new(),
+            expected: BTreeSet::new(),
             assembling: BTreeMap::new(),
             inflight: BTreeMap::new(),
             peers: BTreeMap::new(),
@@ -174,6 +187,42 @@ impl Replication {
             )
             .next_back()
             .map(|(id, _)| id.seq)
+    }
+
+    /// The wire seq of this robot's next own sub-map: after every own id held, expected
+    /// (lost from the store, to be fetched again) or listed in a peer's index.
+    pub fn next_own_seq(&self) -> u32 {
+        let me = self.me;
+        let held = self.last_seq_of(me);
+        let expected = self
+            .expected
+            .range(SubmapId { robot: me, seq: 0 }..=SubmapId { robot: me, seq: u32::MAX })
+            .next_back()
+            .map(|id| id.seq);
+        let peers = self
+            .peers
+            .values()
+            .flat_map(|p| p.index.held.iter())
+            .filter(|h| h.robot == me)
+            .filter_map(|h| h.ranges.iter().map(|r| r.last).max());
+        held.into_iter()
+            .chain(expected)
+            .chain(peers)
+            .max()
+            .map_or(0, |s| s.saturating_add(1))
+    }
+
+    /// A sub-map known to exist that is not held (its store entry was corrupt): fetched
+    /// again, first, from any live peer that lists it.
+    pub fn expect(&mut self, id: SubmapId) {
+        if !self.held.contains_key(&id) {
+            self.expected.insert(id);
+        }
+    }
+
+    /// Expected sub-maps not yet back.
+    pub fn expected(&self) -> impl Iterator<Item = &SubmapId> {
+        self.expected.iter()
     }
 
     /// Sub-maps newly held since the last call (own and received, not restored), for the
@@ -222,6 +271,10 @@ impl Replication {
                 );
             }
             return false;
+        }
+        if self.expected.remove(&id) {
+            self.counters.repaired_submaps += 1;
+            tracing::warn!(robot = %id.robot, seq = id.seq, "sub-map lost from the store fetched again from a peer");
         }
         let submap = Arc::new(submap);
         if fresh {
@@ -480,7 +533,12 @@ impl Replication {
         // Fetches whose every holder is gone are dropped (another holder may appear).
         self.inflight.retain(|id, _| missing.contains_key(id));
         let mut by_holder: BTreeMap<RobotId, Vec<SubmapWant>> = BTreeMap::new();
-        for (id, holders) in &missing {
+        // Expected (lost) sub-maps first, then the rest in id order.
+        let order = missing
+            .iter()
+            .filter(|(id, _)| self.expected.contains(id))
+            .chain(missing.iter().filter(|(id, _)| !self.expected.contains(id)));
+        for (id, holders) in order {
             let attempts = if let Some(f) = self.inflight.get_mut(id) {
                 if !retry.contains(id) {
                     continue;
@@ -797,6 +855,49 @@ mod tests {
         }
         assert_eq!(c.len(), 4);
         assert_eq!(c.index(), a.index());
+    }
+
+    /// Robot 2 lost its own newest sub-map (seq 1) and an older one (seq 0) from its
+    /// store: it still numbers new sub-maps after them, asks for them first, and holds the
+    /// same bytes again once robot 1 answers.
+    #[test]
+    fn lost_own_submaps_keep_their_ids_and_are_fetched_back_first() {
+        let opts = ReplicationOptions {
+            max_inflight: 1,
+            ..ReplicationOptions::default()
+        };
+        let mut a = Replication::new(RobotId(1), opts);
+        let mut b = Replication::new(RobotId(2), opts);
+        let lost = [wire_submap(2, 0, 0), wire_submap(2, 1, 0)];
+        for s in &lost {
+            a.restore(s.clone());
+        }
+        a.restore(wire_submap(1, 0, 0));
+        assert_eq!(b.next_own_seq(), 0);
+        b.expect(lost[1].id);
+        assert_eq!(b.next_own_seq(), 2, "the lost newest id is not reused");
+        b.on_index(0, RobotId(1), a.index());
+        assert_eq!(b.next_own_seq(), 2);
+        let alive: BTreeSet<RobotId> = [RobotId(1)].into();
+        let mut ob = Outbox::new(NodeId::Robot(RobotId(2)));
+        let mut oa = Outbox::new(NodeId::Robot(RobotId(1)));
+        let mut out = Vec::new();
+        b.poll(1, &m(), &alive, &mut ob, &mut out);
+        let req = decode::<SubmapRequest>(&out[0].bytes).unwrap().payload;
+        assert_eq!(req.wants.len(), 1);
+        assert_eq!(req.wants[0].submap, lost[1].id, "the expected one goes first");
+        a.on_request(&req);
+        for t in 0..50 {
+            let mut served = Vec::new();
+            a.poll(t, &m(), &BTreeSet::new(), &mut oa, &mut served);
+            deliver(&served, &mut b);
+        }
+        assert!(b.holds(lost[1].id));
+        assert_eq!(b.counters().repaired_submaps, 1);
+        assert_eq!(b.expected().count(), 0);
+        let back = b.held().find(|(id, _)| **id == lost[1].id).unwrap().1;
+        assert_eq!(back.content_hash(), lost[1].content_hash());
+        assert_eq!(b.take_fresh().len(), 1, "repaired sub-maps are stored again");
     }
 
     #[test]

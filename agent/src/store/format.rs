@@ -1,20 +1,25 @@
 //! The on-disk format of one store entry (`objects/<sha256 hex>.smap`):
 //!
 //! ```text
-//! magic   8 bytes  "MSSTORE1"
+//! magic   8 bytes  "MSSTORE2"
 //! robot   u32 LE   producing robot
 //! index   u32 LE   sub-map index within that robot
 //! length  u64 LE   payload bytes
 //! payload length bytes (the encoded sub-map, opaque to the store)
-//! digest  32 bytes SHA-256 of the payload; also the file name
+//! digest  32 bytes SHA-256 of header and payload (a flipped key byte is caught too)
 //! ```
 //!
-//! An entry is valid only when the file is exactly that long, the magic matches, and the
-//! payload hashes to both the trailer and the file name.
+//! The file name is the SHA-256 of the payload alone (the content hash replication uses).
+//! An entry is valid only when the file is exactly that long, the magic matches, the
+//! trailer matches header and payload, and the payload hashes to the file name.
+//! `MSSTORE1` files (written before the header was covered: trailer = payload hash) are
+//! still read.
 
 use sha2::{Digest, Sha256};
 
-pub const MAGIC: &[u8; 8] = b"MSSTORE1";
+pub const MAGIC: &[u8; 8] = b"MSSTORE2";
+/// The first format, whose trailer covered the payload only.
+pub const MAGIC_V1: &[u8; 8] = b"MSSTORE1";
 pub const HEADER_LEN: usize = 8 + 4 + 4 + 8;
 pub const DIGEST_LEN: usize = 32;
 
@@ -54,7 +59,7 @@ pub fn parse_hex(stem: &str) -> Option<[u8; 32]> {
     Some(out)
 }
 
-/// The bytes of an entry file.
+/// The bytes of an entry file (`hash` is the payload's [`content_hash`], the file name).
 #[must_use]
 pub fn encode(key: EntryKey, payload: &[u8], hash: &[u8; 32]) -> Vec<u8> {
     let mut out = Vec::with_capacity(HEADER_LEN + payload.len() + DIGEST_LEN);
@@ -63,7 +68,9 @@ pub fn encode(key: EntryKey, payload: &[u8], hash: &[u8; 32]) -> Vec<u8> {
     out.extend_from_slice(&key.index.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     out.extend_from_slice(payload);
-    out.extend_from_slice(hash);
+    let digest: [u8; 32] = Sha256::digest(&out).into();
+    debug_assert_eq!(*hash, content_hash(payload));
+    out.extend_from_slice(&digest);
     out
 }
 
@@ -87,7 +94,8 @@ pub fn decode(bytes: &[u8], named: &[u8; 32]) -> Result<(EntryKey, Vec<u8>), For
     if bytes.len() < HEADER_LEN + DIGEST_LEN {
         return Err(FormatError::Short(bytes.len()));
     }
-    if &bytes[..8] != MAGIC {
+    let v1 = &bytes[..8] == MAGIC_V1;
+    if &bytes[..8] != MAGIC && !v1 {
         return Err(FormatError::Magic);
     }
     let u32_at = |at: usize| {
@@ -110,10 +118,15 @@ pub fn decode(bytes: &[u8], named: &[u8; 32]) -> Result<(EntryKey, Vec<u8>), For
     let mut stored = [0u8; 32];
     stored.copy_from_slice(&bytes[HEADER_LEN + actual..]);
     let computed = content_hash(payload);
-    if stored != computed {
+    let covered: [u8; 32] = if v1 {
+        computed
+    } else {
+        Sha256::digest(&bytes[..HEADER_LEN + actual]).into()
+    };
+    if stored != covered {
         return Err(FormatError::Checksum {
             stored: hex(&stored),
-            computed: hex(&computed),
+            computed: hex(&covered),
         });
     }
     if *named != computed {
@@ -128,7 +141,7 @@ pub fn decode(bytes: &[u8], named: &[u8; 32]) -> Result<(EntryKey, Vec<u8>), For
 /// The key of a (possibly damaged) entry, when its header is still readable.
 #[must_use]
 pub fn peek_key(bytes: &[u8]) -> Option<EntryKey> {
-    if bytes.len() < 16 || &bytes[..8] != MAGIC {
+    if bytes.len() < 16 || (&bytes[..8] != MAGIC && &bytes[..8] != MAGIC_V1) {
         return None;
     }
     let mut r = [0u8; 4];
@@ -178,5 +191,30 @@ mod tests {
         ));
         assert_eq!(peek_key(&truncated), Some(key));
         assert_eq!(parse_hex("zz"), None);
+        // The header is covered too: a flipped key byte is caught.
+        let mut key_flip = bytes.clone();
+        key_flip[12] ^= 0x01;
+        assert!(matches!(
+            decode(&key_flip, &hash),
+            Err(FormatError::Checksum { .. })
+        ));
+    }
+
+    #[test]
+    fn first_format_entries_are_still_read() {
+        let key = EntryKey { robot: 1, index: 3 };
+        let payload = b"old entry".to_vec();
+        let hash = content_hash(&payload);
+        let mut v1 = Vec::new();
+        v1.extend_from_slice(MAGIC_V1);
+        v1.extend_from_slice(&key.robot.to_le_bytes());
+        v1.extend_from_slice(&key.index.to_le_bytes());
+        v1.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        v1.extend_from_slice(&payload);
+        v1.extend_from_slice(&hash);
+        assert_eq!(decode(&v1, &hash), Ok((key, payload)));
+        let mut flipped = v1.clone();
+        flipped[HEADER_LEN] ^= 0x01;
+        assert!(decode(&flipped, &hash).is_err());
     }
 }

@@ -14,8 +14,11 @@
 //! listed by [`SubmapStore::missing`] (its hash, and its key when the header is readable),
 //! so anti-entropy fetches it again from a peer; storing it again clears the listing.
 //! Reads verify the checksum again. Payloads are opaque bytes (the encoded sub-map).
+//! Nothing here is async: the agent runs the store through [`service`] (opened under
+//! `spawn_blocking`, written by a dedicated thread).
 
 pub mod format;
+pub mod service;
 pub mod submaps;
 
 #[cfg(test)]
@@ -65,6 +68,8 @@ pub struct Quarantined {
     pub file: PathBuf,
     /// The content hash its name claimed (what to fetch again), when the name was valid.
     pub hash: Option<[u8; 32]>,
+    /// The sub-map its header claims, when the header is readable. A claim only: the
+    /// damage may be in the header itself.
     pub key: Option<EntryKey>,
     pub reason: String,
 }
@@ -129,7 +134,15 @@ impl SubmapStore {
                 .and_then(|n| n.strip_suffix(".smap"))
                 .unwrap_or("");
             let named = format::parse_hex(stem);
-            let bytes = fs::read(&path).map_err(io(&path))?;
+            // An unreadable file is one bad entry, not a store that cannot open.
+            let bytes = match fs::read(&path) {
+                Ok(b) => b,
+                Err(e) => {
+                    let q = store.quarantine(&path, named, None, format!("unreadable: {e}"));
+                    report.quarantined.push(q);
+                    continue;
+                }
+            };
             // Err: (reason, hash to fetch again; none for a conflicting second content).
             let verdict: Result<(EntryKey, [u8; 32]), Rejected> = match named {
                 None => Err(("file name is not <sha256 hex>.smap".to_owned(), None)),
@@ -154,7 +167,7 @@ impl SubmapStore {
                     store.index.insert(key, named);
                 }
                 Err((reason, refetch)) => {
-                    let q = store.quarantine(&path, refetch, format::peek_key(&bytes), reason)?;
+                    let q = store.quarantine(&path, refetch, format::peek_key(&bytes), reason);
                     report.quarantined.push(q);
                 }
             }
@@ -253,7 +266,7 @@ impl SubmapStore {
                     stored_key.robot, stored_key.index
                 );
                 self.index.remove(&key);
-                let q = self.quarantine(&path, Some(hash), Some(key), reason.clone())?;
+                let q = self.quarantine(&path, Some(hash), Some(key), reason.clone());
                 Err(StoreError::Corrupt {
                     path: q.file,
                     reason,
@@ -261,7 +274,7 @@ impl SubmapStore {
             }
             Err(e) => {
                 self.index.remove(&key);
-                let q = self.quarantine(&path, Some(hash), Some(key), e.to_string())?;
+                let q = self.quarantine(&path, Some(hash), Some(key), e.to_string());
                 Err(StoreError::Corrupt {
                     path: q.file,
                     reason: e.to_string(),
@@ -276,13 +289,16 @@ impl SubmapStore {
             .join(format!("{}.smap", hex(hash)))
     }
 
+    /// Moves a damaged entry aside (never deletes it) and lists its hash as missing. When
+    /// even the move fails the file stays where it is, unindexed (a later store of the same
+    /// content replaces it), and the reason says so.
     fn quarantine(
         &mut self,
         path: &Path,
         hash: Option<[u8; 32]>,
         key: Option<EntryKey>,
-        reason: String,
-    ) -> Result<Quarantined, StoreError> {
+        mut reason: String,
+    ) -> Quarantined {
         let name = path
             .file_name()
             .map_or_else(|| "entry".into(), |n| n.to_string_lossy().into_owned());
@@ -293,21 +309,34 @@ impl SubmapStore {
             dest = qdir.join(format!("{name}.{n}"));
             n += 1;
         }
-        fs::rename(path, &dest).map_err(io(&dest))?;
+        let file = match fs::rename(path, &dest) {
+            Ok(()) => {
+                if let Err(e) = self.sync_dir(&qdir) {
+                    tracing::warn!(%e, "quarantine folder not synced");
+                }
+                dest
+            }
+            Err(e) => {
+                reason = format!("{reason}; could not be moved to quarantine ({e}), left in place");
+                path.to_owned()
+            }
+        };
         if let Some(h) = hash {
             self.missing.insert(h, key);
         }
         tracing::warn!(
-            file = %dest.display(),
+            file = %file.display(),
             reason = %reason,
-            "corrupt sub-map store entry quarantined; it will be fetched again"
+            robot = key.map(|k| k.robot),
+            index = key.map(|k| k.index),
+            "corrupt sub-map store entry quarantined; it will be fetched again from a peer"
         );
-        Ok(Quarantined {
-            file: dest,
+        Quarantined {
+            file,
             hash,
             key,
             reason,
-        })
+        }
     }
 
     fn sync_dir(&self, dir: &Path) -> Result<(), StoreError> {

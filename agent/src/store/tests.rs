@@ -1,5 +1,6 @@
-//! Store tests: durability across reopen, corruption detected by checksum (flipped byte,
-//! truncation), leftovers of interrupted writes, and a writer process killed with SIGKILL.
+//! Store tests: durability across reopen, corruption detected by checksum (torn write,
+//! flipped byte in payload or header, truncation, garbage), quarantine, leftovers of
+//! interrupted writes, and a writer process killed with SIGKILL.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -89,6 +90,89 @@ fn a_flipped_byte_or_a_truncation_is_quarantined_and_listed_missing() {
     s.put(key(0, 0), &payload(0)).unwrap();
     assert_eq!(s.missing().len(), 1);
     assert_eq!(s.get(key(0, 0)).unwrap(), Some(payload(0)));
+}
+
+/// Every kind of damage found at open: reported with file and reason, moved aside with
+/// its bytes intact (nothing deleted), listed missing with the key its header claims; the
+/// good entries still load.
+#[test]
+fn torn_flipped_truncated_and_garbage_entries_are_quarantined_and_the_rest_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut s, _) = SubmapStore::open(dir.path()).unwrap();
+    for i in 0..6 {
+        s.put(key(2, i), &payload(i)).unwrap();
+    }
+    let paths: Vec<PathBuf> = (0..6).map(|i| object_of(&s, key(2, i))).collect();
+    drop(s);
+    let objects = dir.path().join("objects");
+    let mut damaged: Vec<(PathBuf, Vec<u8>, &str)> = Vec::new();
+    // Torn write: the rename landed but the tail of the data did not (zeros, same length).
+    let mut torn = fs::read(&paths[0]).unwrap();
+    let half = torn.len() / 2;
+    torn[half..].fill(0);
+    damaged.push((paths[0].clone(), torn, "checksum"));
+    // A flipped payload byte.
+    let mut flipped = fs::read(&paths[1]).unwrap();
+    flipped[format::HEADER_LEN + 7] ^= 0x20;
+    damaged.push((paths[1].clone(), flipped, "checksum"));
+    // A flipped byte in the header's key (covered by the trailer since MSSTORE2).
+    let mut header = fs::read(&paths[2]).unwrap();
+    header[9] ^= 0x01;
+    damaged.push((paths[2].clone(), header, "checksum"));
+    // Truncated.
+    let full = fs::read(&paths[3]).unwrap();
+    damaged.push((paths[3].clone(), full[..full.len() - 40].to_vec(), "length"));
+    for (path, bytes, _) in &damaged {
+        fs::write(path, bytes).unwrap();
+    }
+    // Garbage under a valid name, an empty file, and a stray file.
+    let garbage_name = objects.join(format!("{}.smap", hex(&[7u8; 32])));
+    let garbage: Vec<u8> = (0..5000u32).map(|i| (i * 7919 % 251) as u8).collect();
+    fs::write(&garbage_name, &garbage).unwrap();
+    damaged.push((garbage_name, garbage, "magic"));
+    let empty = objects.join(format!("{}.smap", hex(&[9u8; 32])));
+    fs::write(&empty, b"").unwrap();
+    damaged.push((empty, Vec::new(), "shorter"));
+    let stray = objects.join("notes.txt");
+    fs::write(&stray, b"hello").unwrap();
+    damaged.push((stray, b"hello".to_vec(), "file name"));
+
+    let (mut s, report) = SubmapStore::open(dir.path()).unwrap();
+    assert_eq!(report.entries, 2, "{report:?}");
+    assert_eq!(report.quarantined.len(), damaged.len(), "{report:?}");
+    for (path, bytes, why) in &damaged {
+        let name = path.file_name().unwrap();
+        let q = report
+            .quarantined
+            .iter()
+            .find(|q| q.file.file_name() == Some(name))
+            .unwrap_or_else(|| panic!("{} not reported: {report:?}", path.display()));
+        assert!(q.reason.contains(why), "{}: {}", path.display(), q.reason);
+        assert!(q.file.starts_with(dir.path().join("quarantine")));
+        assert_eq!(&fs::read(&q.file).unwrap(), bytes, "quarantined bytes kept");
+        assert!(!path.exists());
+    }
+    // The claimed keys of the damaged sub-map entries are listed, to fetch again.
+    let missing = s.missing();
+    assert_eq!(missing.len(), 6, "{missing:?}");
+    for i in [0, 1, 3] {
+        assert!(missing.contains(&MissingEntry {
+            hash: content_hash(&payload(i)),
+            key: Some(key(2, i)),
+        }));
+    }
+    assert_eq!(s.get(key(2, 4)).unwrap(), Some(payload(4)));
+    assert_eq!(s.get(key(2, 5)).unwrap(), Some(payload(5)));
+    assert_eq!(s.get(key(2, 1)).unwrap(), None);
+    // Fetched again: stored again, and a reopen is clean.
+    for i in 0..4 {
+        s.put(key(2, i), &payload(i)).unwrap();
+    }
+    drop(s);
+    let (s, report) = SubmapStore::open(dir.path()).unwrap();
+    assert_eq!(report.entries, 6);
+    assert!(report.quarantined.is_empty());
+    assert_eq!(s.missing().len(), 0);
 }
 
 #[test]

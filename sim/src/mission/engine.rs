@@ -177,12 +177,21 @@ impl Engine {
     /// Builds the mission: robots at free poses near home, one relay at the first dock
     /// (or home), the console at home.
     pub fn new(config: EngineConfig, site: Site) -> anyhow::Result<Self> {
+        Self::with_relays(config, site, 1)
+    }
+
+    /// [`Self::new`] with `relays` fixed relays, at the site's docks in turn (home when it
+    /// has none); scenario node names come from [`node_names`] with the same count.
+    pub fn with_relays(config: EngineConfig, site: Site, relays: usize) -> anyhow::Result<Self> {
         let n = usize::from(config.robots);
         let starts = start_poses(&site, n, config.drive.radius_m)?;
         let mission = MissionId::new(MISSION).context("mission id")?;
         let home = site.marks.home;
-        let relay = site.marks.docks.first().copied().unwrap_or(home);
-        let relays_m = vec![[relay.x_m, relay.y_m]];
+        let docks = &site.marks.docks;
+        let relays_m: Vec<[f64; 2]> = (0..relays)
+            .map(|i| docks.get(i % docks.len().max(1)).copied().unwrap_or(home))
+            .map(|p| [p.x_m, p.y_m])
+            .collect();
         let names = node_names(config.robots, relays_m.len());
         let camera_model = CameraModel {
             intrinsics: config.camera.intrinsics(),

@@ -109,7 +109,8 @@ pub struct Outcome {
     pub engine: Engine,
 }
 
-fn load_world(spec: &str) -> anyhow::Result<Site> {
+/// A shipped world by name, or a map_server YAML path.
+pub fn load_world(spec: &str) -> anyhow::Result<Site> {
     let kind = match spec {
         "small" => Some((WorldKind::Small, 1)),
         "office" => Some((WorldKind::Office, 2)),
