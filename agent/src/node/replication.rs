@@ -536,8 +536,8 @@ impl Replication {
         // Expected (lost) sub-maps first, then the rest in id order.
         let order = missing
             .iter()
-            .filter(|(id, _)| self.expected.contains(id))
-            .chain(missing.iter().filter(|(id, _)| !self.expected.contains(id)));
+            .filter(|(id, _)| self.expected.contains(*id))
+            .chain(missing.iter().filter(|(id, _)| !self.expected.contains(*id)));
         for (id, holders) in order {
             let attempts = if let Some(f) = self.inflight.get_mut(id) {
                 if !retry.contains(id) {
