@@ -292,8 +292,12 @@ async fn restore(
     };
     // Each damaged entry was logged (WARN, file and reason) as it was quarantined.
     let quarantined = restored.report.quarantined.len();
-    stats.store_quarantined.store(quarantined as u64, Ordering::Relaxed);
-    stats.store_restored.store(restored.submaps.len() as u64, Ordering::Relaxed);
+    stats
+        .store_quarantined
+        .store(quarantined as u64, Ordering::Relaxed);
+    stats
+        .store_restored
+        .store(restored.submaps.len() as u64, Ordering::Relaxed);
     let count = restored.submaps.len();
     for s in restored.submaps {
         node.restore_submap(s);

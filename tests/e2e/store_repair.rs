@@ -52,7 +52,10 @@ async fn a_corrupt_own_submap_is_quarantined_and_fetched_back_from_a_peer() {
         "a sub-map of robot 2 in both stores",
         Duration::from_secs(180),
         || {
-            let mine: Vec<_> = entries(&s2).into_iter().filter(|(k, _)| k.robot == 2).collect();
+            let mine: Vec<_> = entries(&s2)
+                .into_iter()
+                .filter(|(k, _)| k.robot == 2)
+                .collect();
             let theirs = entries(&s1);
             let ok = mine.iter().any(|m| theirs.contains(m));
             async move { ok }

@@ -196,7 +196,12 @@ impl Replication {
         let held = self.last_seq_of(me);
         let expected = self
             .expected
-            .range(SubmapId { robot: me, seq: 0 }..=SubmapId { robot: me, seq: u32::MAX })
+            .range(
+                SubmapId { robot: me, seq: 0 }..=SubmapId {
+                    robot: me,
+                    seq: u32::MAX,
+                },
+            )
             .next_back()
             .map(|id| id.seq);
         let peers = self
@@ -537,7 +542,11 @@ impl Replication {
         let order = missing
             .iter()
             .filter(|(id, _)| self.expected.contains(*id))
-            .chain(missing.iter().filter(|(id, _)| !self.expected.contains(*id)));
+            .chain(
+                missing
+                    .iter()
+                    .filter(|(id, _)| !self.expected.contains(*id)),
+            );
         for (id, holders) in order {
             let attempts = if let Some(f) = self.inflight.get_mut(id) {
                 if !retry.contains(id) {
@@ -885,7 +894,10 @@ mod tests {
         b.poll(1, &m(), &alive, &mut ob, &mut out);
         let req = decode::<SubmapRequest>(&out[0].bytes).unwrap().payload;
         assert_eq!(req.wants.len(), 1);
-        assert_eq!(req.wants[0].submap, lost[1].id, "the expected one goes first");
+        assert_eq!(
+            req.wants[0].submap, lost[1].id,
+            "the expected one goes first"
+        );
         a.on_request(&req);
         for t in 0..50 {
             let mut served = Vec::new();
@@ -897,7 +909,11 @@ mod tests {
         assert_eq!(b.expected().count(), 0);
         let back = b.held().find(|(id, _)| **id == lost[1].id).unwrap().1;
         assert_eq!(back.content_hash(), lost[1].content_hash());
-        assert_eq!(b.take_fresh().len(), 1, "repaired sub-maps are stored again");
+        assert_eq!(
+            b.take_fresh().len(),
+            1,
+            "repaired sub-maps are stored again"
+        );
     }
 
     #[test]

@@ -142,8 +142,12 @@ impl Audit {
                 if !holds(r) {
                     t.lost += 1;
                     if t.lost_listed.len() < MAX_LISTED {
-                        t.lost_listed
-                            .push(format!("robot-{} lacks {}/{}", r + 1, id.robot.0, id.seq));
+                        t.lost_listed.push(format!(
+                            "robot-{} lacks {}/{}",
+                            r + 1,
+                            id.robot.0,
+                            id.seq
+                        ));
                     }
                 }
             }

@@ -74,7 +74,10 @@ pub struct Operator {
 
 fn taken(engine: &Engine, robot: usize) -> Option<(u64, u64)> {
     let c = engine.robots.get(robot)?.node.as_ref()?.counters();
-    Some((c.commands_applied + c.commands_rejected, c.commands_rejected))
+    Some((
+        c.commands_applied + c.commands_rejected,
+        c.commands_rejected,
+    ))
 }
 
 impl Operator {
@@ -157,10 +160,20 @@ impl Operator {
             bytes,
             class: TrafficClass::Control,
         };
-        let before = engine.net.stats().get("control").copied().unwrap_or_default();
+        let before = engine
+            .net
+            .stats()
+            .get("control")
+            .copied()
+            .unwrap_or_default();
         let console = engine.net.nodes().len() - 1;
         engine.net.publish(now_ns, console, &out);
-        let after = engine.net.stats().get("control").copied().unwrap_or_default();
+        let after = engine
+            .net
+            .stats()
+            .get("control")
+            .copied()
+            .unwrap_or_default();
         self.tally.sent += 1;
         self.last_sent_ns.insert(robot, now_ns);
         if after.delivered > before.delivered {
@@ -196,7 +209,11 @@ impl Operator {
                     self.tally.max_latency_ms = self.tally.max_latency_ms.max(ms);
                 } else if now_ns.saturating_sub(p.sent_ns) > DELIVERY_DEADLINE_NS {
                     self.tally.lost += 1;
-                    tracing::warn!(robot = robot + 1, sent_ns = p.sent_ns, "console command lost");
+                    tracing::warn!(
+                        robot = robot + 1,
+                        sent_ns = p.sent_ns,
+                        "console command lost"
+                    );
                 } else {
                     break;
                 }
