@@ -153,22 +153,12 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
         if now_ns >= next_sample_ns {
             next_sample_ns += sample_ns;
             if let Some((now_kib, _)) = rss::rss_kib() {
-                let s = RssSample {
+                rss.push(RssSample {
                     sim_s: now_ns as f64 * 1e-9,
                     wall_s: started.elapsed().as_secs_f64(),
                     rss_mib: mib(now_kib),
                     submap_copies: copies(&engine),
-                };
-                // Progress of a long run (the figures also go in the report).
-                tracing::info!(
-                    sim_s = s.sim_s,
-                    wall_s = s.wall_s,
-                    rss_mib = s.rss_mib,
-                    submap_copies = s.submap_copies,
-                    commands_sent = operator.tally.sent,
-                    "soak sample"
-                );
-                rss.push(s);
+                });
             }
         }
         operator.before_tick(&mut engine, now_ns, stop_commands_ns);
