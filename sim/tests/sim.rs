@@ -14,5 +14,6 @@ mod realtime;
 mod relations_metric;
 mod robot;
 mod sensors;
+mod soak;
 mod world_files;
 mod world_generator;

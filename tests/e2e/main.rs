@@ -20,5 +20,6 @@ mod partition;
 mod relay_restart;
 mod rogue;
 mod security;
+mod store_repair;
 mod support;
 mod topology;
