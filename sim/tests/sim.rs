@@ -11,6 +11,7 @@ mod landmark;
 mod merge;
 mod mission;
 mod relations_metric;
+mod relays;
 mod robot;
 mod sensors;
 mod world_files;

@@ -8,7 +8,8 @@
 //!    differential drive moves the robot with collisions;
 //! 3. its sensors read the world at the new pose (odometry and gyro every tick, laser,
 //!    sonar and camera at their rates) → `RobotNode::on_sensors`;
-//! 4. the radio model and the scenario give this tick's links and topology; liveliness
+//! 4. the relay carrier's breadcrumb policy may drop a relay here (`super::relays`);
+//!    the radio model and the scenario give this tick's links and topology; liveliness
 //!    changes go to the agents (`on_liveliness`);
 //! 5. each agent's `poll` goes into the mesh; whatever the mesh delivers by now goes to
 //!    its receivers (`on_message`), the console's included.
@@ -33,6 +34,7 @@ use rand_chacha::ChaCha8Rng;
 use zenoh::key_expr::OwnedKeyExpr;
 
 use super::net::{NetNode, NetOptions, SimNet};
+use super::relays::{Breadcrumbs, Carrier, RadioLink, RelayOptions};
 use crate::metrics::ate::StampedPose;
 use crate::radio::RadioConfig;
 use crate::robot::{DiffDrive, DiffDriveParams, VelocityCommand};
@@ -64,6 +66,8 @@ pub struct EngineConfig {
     pub net: NetOptions,
     pub slam: SlamOptions,
     pub scenario: Option<Scenario>,
+    /// Relays robot-1 carries and drops, and the planner after the mission.
+    pub relays: RelayOptions,
 }
 
 pub const MISSION: &str = "sim";
@@ -113,9 +117,12 @@ pub struct Engine {
     pub scenario: Option<ScenarioPlayer>,
     pub tick: u64,
     pub events_applied: Vec<(u64, String)>,
+    /// The relay carrier's drops (robot-1; `None` when it carries none).
+    pub breadcrumbs: Option<Breadcrumbs>,
 }
 
-/// Names of the mesh nodes in index order: robots, relays, the console.
+/// Names of the mesh nodes in index order: robots, relays (standing, then carried), the
+/// console.
 pub fn node_names(robots: u16, relays: usize) -> Vec<String> {
     let mut names: Vec<String> = (1..=robots).map(|r| format!("robot-{r}")).collect();
     names.extend((1..=relays).map(|r| format!("relay-{r}")));
@@ -175,7 +182,7 @@ fn blob_of(kind: ObjectKind, points: &[[f64; 2]], width_m: f64) -> CameraBlob {
 
 impl Engine {
     /// Builds the mission: robots at free poses near home, one relay at the first dock
-    /// (or home), the console at home.
+    /// (or home), the relays robot-1 carries (inactive until dropped), the console at home.
     pub fn new(config: EngineConfig, site: Site) -> anyhow::Result<Self> {
         let n = usize::from(config.robots);
         let starts = start_poses(&site, n, config.drive.radius_m)?;
@@ -183,7 +190,12 @@ impl Engine {
         let home = site.marks.home;
         let relay = site.marks.docks.first().copied().unwrap_or(home);
         let relays_m = vec![[relay.x_m, relay.y_m]];
-        let names = node_names(config.robots, relays_m.len());
+        let carried = if n > 0 {
+            config.relays.carried as usize
+        } else {
+            0
+        };
+        let names = node_names(config.robots, relays_m.len() + carried);
         let camera_model = CameraModel {
             intrinsics: config.camera.intrinsics(),
             robot_from_camera: config.camera.robot_from_camera,
@@ -253,8 +265,17 @@ impl Engine {
                 keys::all_robots(&mission, Topic::Status),
             ])?,
         });
-        let net = SimNet::new(net_nodes, config.radio.clone(), config.net, config.seed)
+        let mut net = SimNet::new(net_nodes, config.radio.clone(), config.net, config.seed)
             .context("radio model")?;
+        let slots: Vec<usize> = (n + relays_m.len()..names.len() - 1).collect();
+        for &slot in &slots {
+            net.set_active(slot, false);
+        }
+        let breadcrumbs = if slots.is_empty() {
+            None
+        } else {
+            Some(Breadcrumbs::new(&config.relays, 0, slots)?)
+        };
         let scenario = match &config.scenario {
             Some(s) => {
                 anyhow::ensure!(
@@ -278,6 +299,7 @@ impl Engine {
             scenario,
             tick: 0,
             events_applied: Vec::new(),
+            breadcrumbs,
         })
     }
 
@@ -342,6 +364,10 @@ impl Engine {
             })
             .collect();
         p.extend(self.relays_m.iter().copied());
+        if let Some(b) = &self.breadcrumbs {
+            let carrier_m = p[b.carrier()];
+            p.extend(b.slot_positions_m(carrier_m));
+        }
         p.push(self.console_m);
         if let Some(s) = &self.scenario {
             for (i, q) in p.iter_mut().enumerate() {
@@ -426,6 +452,25 @@ impl Engine {
             node.on_sensors(&input);
         }
         let positions = self.positions_m();
+        if let Some(crumbs) = self.breadcrumbs.as_mut() {
+            let link = RadioLink {
+                config: &self.config.radio,
+                env: &self.site.world,
+            };
+            let console = positions.len() - 1;
+            if let Some(carrier) = Carrier::of(&self.robots[crumbs.carrier()])
+                && let Some(drop) =
+                    crumbs.tick(now_ns, &carrier, &positions, console, &mut self.net, &link)
+            {
+                self.events_applied.push((
+                    now_ns,
+                    format!(
+                        "Drop {{ relay: {:?}, by: {:?}, at_m: [{:.2}, {:.2}] }}",
+                        drop.name, drop.by, drop.position_m[0], drop.position_m[1]
+                    ),
+                ));
+            }
+        }
         let default_state;
         let state = match &self.scenario {
             Some(s) => s.state(),

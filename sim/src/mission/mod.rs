@@ -4,17 +4,23 @@
 //! camera, each running the agent's own sans-IO core (`meshslam_agent::node::RobotNode`:
 //! local SLAM, exploration, objects of interest, the messages it publishes), a relay and
 //! the console at home, and a simulated mesh whose links come from the radio model every
-//! tick ([`net`]). A scenario script can cut links, partition, kill and restart nodes,
-//! move the relay and add loss. At the end: ATE, coverage, KQ, objects found, mesh
-//! traffic ([`report`]), optionally written to a directory with maps and trajectories.
+//! tick ([`net`]). Robot 1 carries relays and drops them where its predicted link to the
+//! mesh fades ([`relays`]). A scenario script can cut links, partition, kill and restart
+//! nodes, move the relay and add loss. At the end: ATE, coverage, KQ, objects found, mesh
+//! traffic, relay drops and the planner's proposal ([`report`]), optionally the same
+//! mission without the mesh side by side ([`compare`]), written to a directory with
+//! maps and trajectories.
 //!
 //! Lockstep means simulated time advances one fixed tick at a time and the run is as
 //! fast as the CPU allows (or paced with `--speed`); the same arguments give the same
 //! report bytes. The real-time mode over real Zenoh sessions (agents driven over a sensor
 //! bus, mesh links through the userspace forwarder) is not built yet; see docs/mission.md.
 
+pub mod compare;
 pub mod engine;
+pub mod markdown;
 pub mod net;
+pub mod relays;
 pub mod report;
 
 use std::path::PathBuf;
@@ -32,6 +38,7 @@ use crate::world::generate::{WorldKind, generate};
 use crate::world::{Site, load_site};
 use engine::{Engine, EngineConfig, node_names};
 use net::NetOptions;
+use relays::RelayOptions;
 pub use report::MissionReport;
 
 /// `meshslam-sim` with no subcommand (and `meshslam-sim mission`).
@@ -71,6 +78,13 @@ pub struct MissionArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Relays robot 1 carries and drops where its predicted link to the mesh fades.
+    #[arg(long = "carry-relays", value_name = "N", default_value_t = 2)]
+    pub carry_relays: u32,
+    /// Also run the same mission with every mesh link cut (the robots map alone) and
+    /// report both side by side.
+    #[arg(long)]
+    pub compare_no_mesh: bool,
 }
 
 impl Default for MissionArgs {
@@ -87,6 +101,8 @@ impl Default for MissionArgs {
             out: None,
             tick_ms: 50,
             quiet: false,
+            carry_relays: 2,
+            compare_no_mesh: false,
         }
     }
 }
@@ -142,7 +158,8 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         let n = (1e9 / hz / tick_ns as f64).round() as u64;
         n.max(1)
     };
-    let names = node_names(args.robots, 1);
+    anyhow::ensure!(args.carry_relays <= 64, "--carry-relays must be 0..=64");
+    let names = node_names(args.robots, 1 + args.carry_relays as usize);
     let scenario = args
         .scenario
         .as_deref()
@@ -171,15 +188,54 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         net: NetOptions::default(),
         slam: meshslam_slam::options::SlamOptions::default(),
         scenario,
+        relays: RelayOptions {
+            carried: args.carry_relays,
+            ..RelayOptions::default()
+        },
     })
 }
 
-/// Runs the mission and returns its report, printing nothing but the progress bar.
+/// Runs the mission and returns its report, printing nothing but the progress bar. With
+/// `--compare-no-mesh` the same mission runs again with the mesh disabled first, and the
+/// report holds both side by side (the timing is the mission's own).
 pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
     let config = engine_config(args)?;
     let site = load_world(&args.world)?;
     let scenario_name = config.scenario.as_ref().map(|s| s.name.clone());
+    let alone = if args.compare_no_mesh {
+        let mut c = config.clone();
+        c.net.mesh_disabled = true;
+        let mut engine = Engine::new(c, site.clone())?;
+        run_engine(&mut engine, args, "no-mesh")?;
+        Some(report::build(&engine, scenario_name.clone())?.0)
+    } else {
+        None
+    };
     let mut engine = Engine::new(config, site)?;
+    let wall_s = run_engine(&mut engine, args, "mission")?;
+    let (mut report, artifacts) = report::build(&engine, scenario_name)?;
+    if let Some(alone) = &alone {
+        report.compare_no_mesh = Some(compare::side_by_side(&report, alone));
+    }
+    let sim_s = engine.now_ns() as f64 * 1e-9;
+    let timing = Timing {
+        wall_s,
+        sim_s,
+        real_time_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        ticks: engine.tick,
+    };
+    if let Some(dir) = &args.out {
+        report::write(dir, &engine, &report, &artifacts, &timing)?;
+    }
+    Ok(Outcome {
+        report,
+        timing,
+        engine,
+    })
+}
+
+/// Steps `engine` to the end (paced by `--speed`) behind a progress bar; the wall time.
+fn run_engine(engine: &mut Engine, args: &MissionArgs, label: &str) -> anyhow::Result<f64> {
     let total = engine.total_ticks() + 1;
     let bar = if args.quiet {
         ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden())
@@ -187,9 +243,9 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
         ProgressBar::new(total)
     };
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} mission [{bar:30}] {pos}/{len} ticks {msg} ({eta})",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} {label} [{{bar:30}}] {{pos}}/{{len}} ticks {{msg}} ({{eta}})"
+        ))
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
@@ -208,23 +264,7 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
         }
     }
     bar.finish_and_clear();
-    let wall_s = started.elapsed().as_secs_f64();
-    let (report, artifacts) = report::build(&engine, scenario_name)?;
-    let sim_s = engine.now_ns() as f64 * 1e-9;
-    let timing = Timing {
-        wall_s,
-        sim_s,
-        real_time_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
-        ticks: engine.tick,
-    };
-    if let Some(dir) = &args.out {
-        report::write(dir, &engine, &report, &artifacts, &timing)?;
-    }
-    Ok(Outcome {
-        report,
-        timing,
-        engine,
-    })
+    Ok(started.elapsed().as_secs_f64())
 }
 
 /// Runs the mission and prints the summary.
@@ -325,4 +365,79 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
         r.partitions.len().saturating_sub(1),
         r.partitions.last().map(|p| &p.groups)
     );
+    print_relays(&r.relays);
+    if let Some(c) = &r.compare_no_mesh {
+        println!(
+            "{:<28} {:>10} {:>10}",
+            "with / without the mesh", "mesh", "no mesh"
+        );
+        let (a, b) = (&c.mesh, &c.no_mesh);
+        println!(
+            "{:<28} {:>10.1} {:>10.1}",
+            "coverage %",
+            100.0 * a.coverage,
+            100.0 * b.coverage
+        );
+        println!(
+            "{:<28} {:>10} {:>10}",
+            "KQ m²/m",
+            opt(a.kq_m2_per_m, ""),
+            opt(b.kq_m2_per_m, "")
+        );
+        println!(
+            "{:<28} {:>10} {:>10}",
+            "objects found (console)", a.objects_found, b.objects_found
+        );
+        println!(
+            "{:<28} {:>10} {:>10}",
+            "messages delivered", a.delivered_messages, b.delivered_messages
+        );
+        for (p, q) in a.per_robot.iter().zip(&b.per_robot) {
+            println!(
+                "{:<28} {:>10} {:>10}",
+                format!("{} ATE local m", p.name),
+                opt(p.ate_local_m, ""),
+                opt(q.ate_local_m, "")
+            );
+        }
+    }
+}
+
+fn print_relays(r: &relays::RelaysReport) {
+    let drops: Vec<String> = r
+        .drops
+        .iter()
+        .map(|d| {
+            format!(
+                "{} at ({:.1}, {:.1}) t = {:.1} s",
+                d.name, d.position_m[0], d.position_m[1], d.at_s
+            )
+        })
+        .collect();
+    println!(
+        "relays: {} dropped {} of {}{}{}",
+        r.carrier.as_deref().unwrap_or("no robot"),
+        r.drops.len(),
+        r.carried,
+        if drops.is_empty() { "" } else { ": " },
+        drops.join(", ")
+    );
+    if let Some(p) = &r.plan {
+        let proposed: Vec<String> = p
+            .proposed_m
+            .iter()
+            .map(|q| format!("({:.1}, {:.1})", q[0], q[1]))
+            .collect();
+        println!(
+            "relay plan: proposed {}; explored area linked to the console: {:.1} % standing, {:.1} % with the drops, {:.1} % with the proposal",
+            if proposed.is_empty() {
+                "nothing".to_owned()
+            } else {
+                proposed.join(", ")
+            },
+            100.0 * p.covered_standing,
+            100.0 * p.covered_with_drops,
+            100.0 * p.covered_with_proposed
+        );
+    }
 }

@@ -18,6 +18,11 @@
 //! Liveliness is reachability: [`SimNet::liveliness_changes`] reports, per observer and
 //! subject, when one started or stopped reaching the other. Everything iterates in a
 //! fixed order and draws from one seeded RNG, so a run is reproducible.
+//!
+//! A node can be inactive ([`SimNet::set_active`]): a relay still carried by a robot has
+//! its slot in the mesh from the start (so node indices and scenario names never move)
+//! but no links and no place in the partitions until it is dropped. With
+//! [`NetOptions::mesh_disabled`] every link is cut (the robots map alone).
 
 use std::collections::BTreeMap;
 
@@ -36,12 +41,15 @@ use crate::scenario::ScenarioState;
 pub struct NetOptions {
     /// A sender→receiver queue longer than this drops new non-control messages.
     pub max_backlog_ns: u64,
+    /// Cut every link, every tick: no node reaches another.
+    pub mesh_disabled: bool,
 }
 
 impl Default for NetOptions {
     fn default() -> Self {
         Self {
             max_backlog_ns: 1_000_000_000,
+            mesh_disabled: false,
         }
     }
 }
@@ -105,6 +113,10 @@ pub struct SimNet {
     stats: BTreeMap<&'static str, ClassStats>,
     /// Partitions (sorted node-name groups) whenever they changed: (time, groups).
     partitions: Vec<(u64, Vec<Vec<String>>)>,
+    /// Whether each node is in the mesh (see the module docs).
+    active: Vec<bool>,
+    /// Per node: deliveries it forwarded as an intermediate hop.
+    forwarded: Vec<u64>,
 }
 
 impl std::fmt::Debug for SimNet {
@@ -125,6 +137,7 @@ impl SimNet {
         options: NetOptions,
         seed: u64,
     ) -> Result<Self, RadioError> {
+        let n = nodes.len();
         Ok(Self {
             nodes,
             options,
@@ -138,7 +151,29 @@ impl SimNet {
             told_alive: BTreeMap::new(),
             stats: BTreeMap::new(),
             partitions: Vec::new(),
+            active: vec![true; n],
+            forwarded: vec![0; n],
         })
+    }
+
+    /// Takes `node` into the mesh or out of it (from the next [`update`](Self::update)).
+    pub fn set_active(&mut self, node: usize, active: bool) {
+        if let Some(a) = self.active.get_mut(node) {
+            *a = active;
+        }
+    }
+
+    pub fn is_active(&self, node: usize) -> bool {
+        self.active.get(node).copied().unwrap_or(false)
+    }
+
+    pub fn options(&self) -> &NetOptions {
+        &self.options
+    }
+
+    /// Per node: deliveries it forwarded for others as an intermediate hop.
+    pub fn forwarded(&self) -> &[u64] {
+        &self.forwarded
     }
 
     pub fn nodes(&self) -> &[NetNode] {
@@ -177,12 +212,23 @@ impl SimNet {
     ) -> Result<(), RadioError> {
         let mut links = self.radio.tick(env, positions_m)?.clone();
         scenario.apply(&mut links);
+        for node in 0..links.node_count() {
+            if self.options.mesh_disabled || !self.is_active(node) {
+                links.cut_node(node);
+            }
+        }
         let routers: Vec<bool> = self.nodes.iter().map(|n| n.router).collect();
         let topology = Topology::new(&links, &routers)?;
         let groups: Vec<Vec<String>> = topology
             .partitions()
             .into_iter()
-            .map(|g| g.into_iter().map(|i| self.nodes[i].name.clone()).collect())
+            .map(|g| {
+                g.into_iter()
+                    .filter(|&i| self.is_active(i))
+                    .map(|i| self.nodes[i].name.clone())
+                    .collect::<Vec<String>>()
+            })
+            .filter(|g| !g.is_empty())
             .collect();
         if self
             .partitions
@@ -250,6 +296,11 @@ impl SimNet {
             let at = busy.saturating_add(latency_ns);
             s.delivered += 1;
             s.delivered_bytes += out.bytes.len() as u64;
+            for &hop in route.nodes.iter().skip(1).rev().skip(1) {
+                if let Some(f) = self.forwarded.get_mut(hop) {
+                    *f += 1;
+                }
+            }
             self.queue.insert(
                 (at, self.next_seq),
                 Delivery {

@@ -10,7 +10,10 @@
 //! - Objects of interest: what reached the console, placed in the world the same way and
 //!   de-duplicated; precision and recall against the site's objects (match: same kind,
 //!   within [`OOI_MATCH_M`]).
-//! - Mesh traffic per class, partitions over time, scenario events.
+//! - Mesh traffic per class, partitions over time, scenario events and relay drops.
+//! - Relays: standing and dropped ones, what they forwarded, and the planner's proposal
+//!   on the explored map ([`super::relays`]); with `--compare-no-mesh`, the same mission
+//!   without the mesh side by side ([`super::compare`]).
 //!
 //! The report holds nothing that depends on the host (no wall-clock time), so two runs
 //! with the same arguments serialise to the same bytes; timing is reported separately.
@@ -26,8 +29,10 @@ use meshslam_slam::ooi::{ObjectKind, OoiObservation, OoiRegistry};
 use meshslam_wire::OoiKind;
 use serde::Serialize;
 
+use super::compare::NoMeshComparison;
 use super::engine::Engine;
 use super::net::ClassStats;
+use super::relays::{RelaysReport, relays_report};
 use crate::metrics::ate::{AteReport, StampedPose, ate_report};
 use crate::output::map::{MapRaster, write_map_server, write_png};
 use crate::output::metrics_json::write_json;
@@ -120,6 +125,9 @@ pub struct MissionReport {
     pub console_statuses: BTreeMap<u16, u64>,
     pub partitions: Vec<PartitionChange>,
     pub events: Vec<(f64, String)>,
+    pub relays: RelaysReport,
+    /// The same mission with every mesh link cut (`--compare-no-mesh`).
+    pub compare_no_mesh: Option<NoMeshComparison>,
 }
 
 /// The maps and trajectories behind a report (for `--out`).
@@ -235,6 +243,7 @@ pub fn build(
         height: w.height(),
         probability,
     };
+    let relays = relays_report(engine, &world_map)?;
 
     let mut per_robot = Vec::new();
     for (i, r) in engine.robots.iter().enumerate() {
@@ -415,6 +424,8 @@ pub fn build(
             .iter()
             .map(|(t, e)| (*t as f64 * 1e-9, e.clone()))
             .collect(),
+        relays,
+        compare_no_mesh: None,
     };
     Ok((
         report,
@@ -430,8 +441,9 @@ pub fn to_json(report: &MissionReport) -> anyhow::Result<String> {
     serde_json::to_string_pretty(report).context("serialise the report")
 }
 
-/// Writes `report.json`, `timing.json`, per-robot trajectories (estimate in the local
-/// frame, truth in the world frame) and maps (local, and the world-frame union) to `dir`.
+/// Writes `report.json`, `report.md`, `timing.json`, per-robot trajectories (estimate in
+/// the local frame, truth in the world frame) and maps (local, and the world-frame union)
+/// to `dir`.
 pub fn write(
     dir: &Path,
     engine: &Engine,
@@ -442,6 +454,8 @@ pub fn write(
     std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     std::fs::write(dir.join("report.json"), to_json(report)?)
         .with_context(|| format!("write {}", dir.join("report.json").display()))?;
+    std::fs::write(dir.join("report.md"), super::markdown::render(report))
+        .with_context(|| format!("write {}", dir.join("report.md").display()))?;
     write_json(&dir.join("timing.json"), timing)?;
     for (r, map) in engine.robots.iter().zip(&artifacts.local_maps) {
         if let Some(n) = &r.node {
