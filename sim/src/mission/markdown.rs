@@ -3,8 +3,8 @@
 use std::fmt::Write as _;
 
 use super::compare::{MissionFigures, NoMeshComparison};
-use super::report::MissionReport;
 use super::relays::RelaysReport;
+use super::report::MissionReport;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "—".into(), |v| format!("{v:.digits$}"))
@@ -149,7 +149,10 @@ fn relays(s: &mut String, r: &RelaysReport) -> std::fmt::Result {
     )?;
     writeln!(s)?;
     if !r.drops.is_empty() {
-        writeln!(s, "| dropped | by | at s | position m | predicted link dBm |")?;
+        writeln!(
+            s,
+            "| dropped | by | at s | position m | predicted link dBm |"
+        )?;
         writeln!(s, "|---|---|---:|---|---:|")?;
         for d in &r.drops {
             writeln!(
@@ -200,7 +203,11 @@ fn relays(s: &mut String, r: &RelaysReport) -> std::fmt::Result {
         writeln!(s, "| explored area with a link to the console | share |")?;
         writeln!(s, "|---|---:|")?;
         writeln!(s, "| standing relays only | {} |", pct(p.covered_standing))?;
-        writeln!(s, "| with the relays dropped | {} |", pct(p.covered_with_drops))?;
+        writeln!(
+            s,
+            "| with the relays dropped | {} |",
+            pct(p.covered_with_drops)
+        )?;
         writeln!(
             s,
             "| with the proposed relays | {} |",
@@ -232,7 +239,9 @@ fn comparison(s: &mut String, c: &NoMeshComparison) -> std::fmt::Result {
         format!("{} of {}", f.objects_found, f.objects_truth)
     })?;
     row(s, "recall", &|f| format!("{:.2}", f.objects_recall))?;
-    row(s, "messages delivered", &|f| f.delivered_messages.to_string())?;
+    row(s, "messages delivered", &|f| {
+        f.delivered_messages.to_string()
+    })?;
     for (i, p) in a.per_robot.iter().enumerate() {
         let robot = |f: &MissionFigures| f.per_robot.get(i).cloned();
         row(s, &format!("{} ATE local m", p.name), &|f| {

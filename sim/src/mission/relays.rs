@@ -65,6 +65,14 @@ pub struct RadioLink<'a> {
     pub env: &'a dyn RadioEnvironment,
 }
 
+impl std::fmt::Debug for RadioLink<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RadioLink")
+            .field("config", self.config)
+            .finish_non_exhaustive()
+    }
+}
+
 impl LinkModel for RadioLink<'_> {
     fn predicted_rssi_dbm(&self, a_m: (f64, f64), b_m: (f64, f64)) -> f64 {
         let (a, b) = ([a_m.0, a_m.1], [b_m.0, b_m.1]);
