@@ -268,7 +268,7 @@ fn a_mission_carrier_drops_relays_within_count_and_spacing_and_the_plan_is_conne
             }
             other => {
                 let j: usize = other.strip_prefix("proposed-").unwrap().parse().unwrap();
-                assert!(j >= 1 && j <= k, "proposed-{} links to {other}", k + 1);
+                assert!((1..=k).contains(&j), "proposed-{} links to {other}", k + 1);
                 let q = plan.proposed_m[j - 1];
                 (q[0], q[1])
             }

@@ -282,12 +282,17 @@ pub fn connected_without(net: &SimNet, console: usize, without: usize) -> Vec<us
     }
     while let Some(u) = queue.pop_front() {
         out.push(u);
-        for v in 0..n {
-            let up = links.get(u, v).is_some_and(|l| l.up);
-            if !seen[v] && up && v != without && nodes.get(v).is_some_and(|x| x.router) {
-                seen[v] = true;
-                queue.push_back(v);
-            }
+        let next: Vec<usize> = (0..n)
+            .filter(|&v| {
+                !seen[v]
+                    && v != without
+                    && links.get(u, v).is_some_and(|l| l.up)
+                    && nodes.get(v).is_some_and(|x| x.router)
+            })
+            .collect();
+        for v in next {
+            seen[v] = true;
+            queue.push_back(v);
         }
     }
     out.sort_unstable();
