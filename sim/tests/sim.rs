@@ -12,6 +12,7 @@ mod merge;
 mod mission;
 mod realtime;
 mod relations_metric;
+mod relays;
 mod robot;
 mod sensors;
 mod soak;
