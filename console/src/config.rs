@@ -10,6 +10,9 @@ use meshslam_relay::layers;
 use meshslam_relay::mesh::MeshConfig;
 use serde::{Deserialize, Serialize};
 
+/// At this scan rate or more the console stays subscribed to every scan.
+pub const CONTINUOUS_SCAN_HZ: f64 = 5.0;
+
 /// Effective console configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -25,6 +28,12 @@ pub struct ConsoleConfig {
     pub ui: UiConfig,
     /// Capacity of the bounded queue between Zenoh's callbacks and the state task.
     pub ingest_queue: usize,
+    /// Raw laser scans taken from the mesh per second (all robots' scans in one short
+    /// subscription window each period), and only while a browser has the live view open
+    /// or the Foxglove server is on. 0: never. At [`CONTINUOUS_SCAN_HZ`] or more, or while
+    /// recording (`record`), the console stays subscribed and gets every scan. Raw scans
+    /// are most of what a thin link to the console carries.
+    pub scan_rate_hz: f64,
     /// Foxglove WebSocket server address, e.g. `127.0.0.1:8765` (port 0: any free port).
     /// Empty (the default): no Foxglove server. It has no login: keep it on a trusted
     /// network.
@@ -106,6 +115,9 @@ pub struct UiConfig {
     pub trajectory_spacing_m: f64,
     /// Beams of the latest scan kept per robot for display.
     pub scan_display_beams: usize,
+    /// The site's free floor area, m², for the coverage %; 0: unknown (the UI shows the
+    /// mapped area instead).
+    pub site_area_m2: f64,
 }
 
 impl Default for UiConfig {
@@ -116,6 +128,7 @@ impl Default for UiConfig {
             max_trajectory_points: 5_000,
             trajectory_spacing_m: 0.1,
             scan_display_beams: 90,
+            site_area_m2: 0.0,
         }
     }
 }
@@ -130,6 +143,7 @@ impl Default for ConsoleConfig {
             teleop: ConsoleTeleopConfig::default(),
             ui: UiConfig::default(),
             ingest_queue: 1024,
+            scan_rate_hz: 1.0,
             foxglove_listen: String::new(),
             record: String::new(),
             mesh: MeshConfig {
@@ -225,7 +239,9 @@ impl ConsoleConfig {
             100.0,
         )?;
         check_range("ui.scan_display_beams", u.scan_display_beams, 0, 4096)?;
+        check_range("ui.site_area_m2", u.site_area_m2, 0.0, 1e9)?;
         check_range("ingest_queue", self.ingest_queue, 1, 65_536)?;
+        check_range("scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0)?;
         self.mesh.validate("mesh")
     }
 }

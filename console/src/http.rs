@@ -18,6 +18,8 @@
 //! | GET `/api/export/map.pgm`, `map.yaml`, `map.png` | view | the global map (ROS map_server, PNG) |
 //! | POST `/api/marks` `{kind, x_m, y_m, radius_m?, label?, for_robot?}` | operator + CSRF | place a map mark |
 //! | POST `/api/marks/{id}/remove` | operator + CSRF | take a mark off the map |
+//! | GET `/api/constraints` | view | the master's inter-robot constraints (merge review), or null |
+//! | POST `/api/constraints/{id}/reject`, `/restore` | operator + CSRF | a `ConstraintDecision` to the mesh (`id` as `1.4-3.17`) |
 //!
 //! "view" is a session, or nothing when `auth.read_only_view` is set.
 
@@ -34,7 +36,9 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use futures_util::Stream;
-use meshslam_wire::{Command, Frame, MapMark, MarkKind, MissionCommand, NodeId, RobotId};
+use meshslam_wire::{
+    Command, ConstraintDecision, Frame, MapMark, MarkKind, MissionCommand, NodeId, RobotId,
+};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
@@ -44,7 +48,8 @@ use crate::auth::{AccessError, Auth, CSRF_HEADER, LoginError, SESSION_COOKIE};
 use crate::config::ConsoleTeleopConfig;
 use crate::export;
 use crate::mesh::CommandSender;
-use crate::state::{Cursor, MissionState};
+use crate::scans::ScanDemand;
+use crate::state::{Cursor, MissionState, parse_constraint_id};
 use crate::web;
 
 /// Largest request body accepted (login and commands are tiny).
@@ -68,6 +73,8 @@ pub struct App {
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     /// Numbers this console's marks: `console_id << 20 | n`.
     pub mark_seq: std::sync::atomic::AtomicU32,
+    /// Open live views want raw scans (see [`crate::scans`]).
+    pub scan_demand: Arc<ScanDemand>,
 }
 
 /// The console's router.
@@ -92,6 +99,9 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/export/map.png", get(export_map_png))
         .route("/api/marks", post(add_mark))
         .route("/api/marks/{id}/remove", post(remove_mark))
+        .route("/api/constraints", get(list_constraints))
+        .route("/api/constraints/{id}/reject", post(reject_constraint))
+        .route("/api/constraints/{id}/restore", post(restore_constraint))
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY_BYTES))
         .with_state(app)
 }
@@ -326,9 +336,11 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
     let mut interval = tokio::time::interval(app.update_period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let shutdown = app.shutdown.clone();
+    // The live view shows scans: the console takes them from the mesh while it is open.
+    let viewer = app.scan_demand.viewer();
     futures_util::stream::unfold(
-        (app, Cursor::default(), interval, shutdown),
-        |(app, mut cursor, mut interval, mut shutdown)| async move {
+        (app, Cursor::default(), interval, shutdown, viewer),
+        |(app, mut cursor, mut interval, mut shutdown, viewer)| async move {
             loop {
                 if *shutdown.borrow() {
                     return None;
@@ -352,7 +364,7 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
                     Ok(data) => {
                         return Some((
                             Ok(Event::default().event("delta").data(data)),
-                            (app, cursor, interval, shutdown),
+                            (app, cursor, interval, shutdown, viewer),
                         ));
                     }
                     Err(err) => {
@@ -788,4 +800,65 @@ async fn remove_mark(
     };
     mark.removed = true;
     publish_mark(&app, mark, &operator).await
+}
+
+async fn list_constraints(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
+    match with_state(&app, &headers, |s| s.constraints().cloned()) {
+        Ok(list) => Json(list).into_response(),
+        Err(r) => r,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct DecisionSent {
+    id: String,
+    reject: bool,
+}
+
+/// Sends the operator's decision on constraint `id` to the mesh (the master applies it).
+async fn decide(app: &App, headers: &HeaderMap, id: &str, reject: bool) -> Response {
+    let operator = match may_command(app, headers, true) {
+        Ok(o) => o,
+        Err(r) => return r,
+    };
+    let Some((a, b)) = parse_constraint_id(id) else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            format!(
+                "constraint id {id:?} is not <robot>.<seq>-<robot>.<seq> (two robots, a < b)"
+            ),
+        );
+    };
+    match app
+        .commands
+        .send_decision(ConstraintDecision { a, b, reject })
+        .await
+    {
+        Ok(()) => {
+            info!(id, reject, %operator, "constraint decision");
+            Json(DecisionSent {
+                id: id.to_owned(),
+                reject,
+            })
+            .into_response()
+        }
+        Err(err) if app.replay_of.is_some() => error(StatusCode::CONFLICT, err),
+        Err(err) => error(StatusCode::BAD_GATEWAY, err),
+    }
+}
+
+async fn reject_constraint(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Response {
+    decide(&app, &headers, &id, true).await
+}
+
+async fn restore_constraint(
+    State(app): State<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Response {
+    decide(&app, &headers, &id, false).await
 }

@@ -2,7 +2,7 @@
 //!
 //! The console joins the mesh (as a client of a relay, by default), keeps a live picture of
 //! the mission ([`state`]) fed by the robots' status, pose, scan, link, relay and object
-//! streams ([`mesh`]), and serves the operator's web UI and its JSON/SSE API ([`http`]).
+//! streams ([`mesh`]; raw scans only on demand and decimated, [`scans`]), and serves the operator's web UI and its JSON/SSE API ([`http`]).
 //! Anything that moves a robot needs an operator login ([`auth`]); commands carry a short
 //! expiry so a robot stops when commands stop (deadman), and are rate limited.
 //! `--record` writes what arrives from the mesh into MCAP ([`record`]); `replay` feeds such
@@ -11,6 +11,7 @@
 
 pub mod auth;
 pub mod config;
+pub mod coverage;
 pub mod error;
 pub mod export;
 pub mod foxglove_bridge;
@@ -19,6 +20,7 @@ pub mod map;
 pub mod mesh;
 pub mod record;
 mod runner;
+pub mod scans;
 pub mod state;
 mod web;
 

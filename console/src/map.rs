@@ -45,6 +45,18 @@ struct Tile {
     cells: Vec<u8>,
     resolution_m: f64,
     changed_rev: u64,
+    /// Cells drawn free and cells known (free, occupied or in between), counted once.
+    free_cells: usize,
+    known_cells: usize,
+}
+
+/// Known area of the map (tiles of the current version's resolution).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct KnownArea {
+    /// Cells drawn free (below [`FREE_THRESH`]), m².
+    pub free_m2: f64,
+    /// Every known cell, m².
+    pub known_m2: f64,
 }
 
 /// Geometry and identity of the global map.
@@ -175,15 +187,38 @@ impl GlobalMap {
         if !self.tiles.contains_key(&(tx, ty)) && self.tiles.len() >= MAX_TILES {
             return Err(format!("more than {MAX_TILES} tiles"));
         }
+        let free_cells = cells.iter().filter(|&&c| pixel(c) == PIXEL_FREE).count();
+        let known_cells = cells.iter().filter(|&&c| c <= 100).count();
         self.tiles.insert(
             (tx, ty),
             Tile {
                 cells,
                 resolution_m,
                 changed_rev: rev,
+                free_cells,
+                known_cells,
             },
         );
         Ok(())
+    }
+
+    /// Known free and known area over the tiles of the current version.
+    pub fn known_area(&self) -> KnownArea {
+        let Some(h) = &self.header else {
+            return KnownArea::default();
+        };
+        let cell_m2 = h.resolution_m * h.resolution_m;
+        let (free, known) = self
+            .tiles
+            .values()
+            .filter(|t| t.resolution_m == h.resolution_m)
+            .fold((0usize, 0usize), |(f, k), t| {
+                (f + t.free_cells, k + t.known_cells)
+            });
+        KnownArea {
+            free_m2: free as f64 * cell_m2,
+            known_m2: known as f64 * cell_m2,
+        }
     }
 
     /// Drops a tile that the map no longer has.

@@ -12,7 +12,7 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES,
+    Command, ConstraintDecision, ConstraintList, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES,
     MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId,
     Status, decode, encode,
 };
@@ -35,18 +35,53 @@ pub enum Inbound {
 #[derive(Debug, Default)]
 pub struct IngestCounters {
     pub received: AtomicU64,
+    /// Payload bytes of every sample received (Zenoh's framing not counted).
+    pub received_bytes: AtomicU64,
+    /// Of those, raw laser scans.
+    pub scan_bytes: AtomicU64,
     pub dropped_queue_full: AtomicU64,
     pub malformed: AtomicU64,
 }
 
-/// Declares every subscription of the console; the returned handles keep them alive.
+/// What every data subscription's callback does: count, check the size, `try_send` the
+/// raw sample (a full queue drops and counts). `scan`: it came on the scan subscription.
+pub(crate) fn forward_sample(
+    sample: &Sample,
+    tx: &mpsc::Sender<Inbound>,
+    counters: &IngestCounters,
+    scan: bool,
+) {
+    counters.received.fetch_add(1, Ordering::Relaxed);
+    let len = sample.payload().len();
+    counters
+        .received_bytes
+        .fetch_add(len as u64, Ordering::Relaxed);
+    let key = sample.key_expr().as_str();
+    if scan {
+        counters.scan_bytes.fetch_add(len as u64, Ordering::Relaxed);
+    }
+    if len > MAX_MESSAGE_BYTES {
+        counters.malformed.fetch_add(1, Ordering::Relaxed);
+        return;
+    }
+    let inbound = Inbound::Data {
+        key: key.to_owned(),
+        bytes: sample.payload().to_bytes().into_owned(),
+    };
+    if tx.try_send(inbound).is_err() {
+        counters.dropped_queue_full.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Declares every subscription of the console but the scans' (see [`crate::scans`]); the
+/// returned handles keep them alive.
 pub(crate) async fn subscribe(
     session: &Session,
     mission: &MissionId,
     tx: &mpsc::Sender<Inbound>,
     counters: &Arc<IngestCounters>,
 ) -> Result<Subscriptions, RunError> {
-    let mut exprs: Vec<String> = [Topic::Status, Topic::Pose, Topic::Scan]
+    let mut exprs: Vec<String> = [Topic::Status, Topic::Pose]
         .into_iter()
         .map(|t| keys::all_robots(mission, t))
         .collect();
@@ -55,6 +90,7 @@ pub(crate) async fn subscribe(
     exprs.push(keys::all_ooi(mission));
     // The global map: its summary on map/global, its tiles on map/global/tile/<tx>/<ty>.
     exprs.push(keys::global_map_all(mission));
+    exprs.push(keys::constraint_list(mission));
     exprs.push(keys::all_marks(mission));
     let mut data = Vec::with_capacity(exprs.len());
     for expr in exprs {
@@ -62,21 +98,7 @@ pub(crate) async fn subscribe(
         let counters = counters.clone();
         let sub = session
             .declare_subscriber(expr)
-            .callback(move |sample: Sample| {
-                counters.received.fetch_add(1, Ordering::Relaxed);
-                let len = sample.payload().len();
-                if len > MAX_MESSAGE_BYTES {
-                    counters.malformed.fetch_add(1, Ordering::Relaxed);
-                    return;
-                }
-                let inbound = Inbound::Data {
-                    key: sample.key_expr().as_str().to_owned(),
-                    bytes: sample.payload().to_bytes().into_owned(),
-                };
-                if tx.try_send(inbound).is_err() {
-                    counters.dropped_queue_full.fetch_add(1, Ordering::Relaxed);
-                }
-            })
+            .callback(move |sample: Sample| forward_sample(&sample, &tx, &counters, false))
             .await
             .map_err(|e| RunError::zenoh("declare subscriber", e))?;
         data.push(sub);
@@ -154,6 +176,8 @@ pub(crate) enum Decoded {
     },
     Ooi(ObjectOfInterest),
     MapSummary(GlobalMapSummary),
+    /// The master's inter-robot constraints (merge review).
+    Constraints(ConstraintList),
     /// A tile with its cells inflated and checked against its hash.
     MapTile {
         tile: GlobalMapTile,
@@ -237,6 +261,16 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
                 }
                 Decoded::MapSummary(env.payload)
             }
+            ParsedKey::ConstraintList { .. } => {
+                let env = decode::<ConstraintList>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Robot(env.payload.master) {
+                    return Err(format!(
+                        "sender {} is not the list's master robot {}",
+                        env.sender, env.payload.master.0
+                    ));
+                }
+                Decoded::Constraints(env.payload)
+            }
             ParsedKey::GlobalMapTile { tx, ty, .. } => {
                 let env = decode::<GlobalMapTile>(bytes).map_err(|e| e.to_string())?;
                 if !matches!(env.sender, NodeId::Robot(_)) {
@@ -283,6 +317,7 @@ pub(crate) fn apply_decoded(state: &mut MissionState, decoded: &Decoded, now_ns:
         Decoded::Relay { relay, telemetry } => state.on_relay(*relay, telemetry, now_ns),
         Decoded::Ooi(ooi) => state.on_ooi(ooi, now_ns),
         Decoded::MapSummary(summary) => state.on_map_summary(summary, now_ns),
+        Decoded::Constraints(list) => state.on_constraints(list, now_ns),
         Decoded::MapTile { tile, cells } => state.on_map_tile(tile, cells.clone(), now_ns),
         Decoded::Mark { sender, mark } => state.on_mark(*sender, mark, now_ns),
     }
@@ -456,6 +491,27 @@ impl CommandSender {
             .priority(Priority::InteractiveHigh)
             .await
             .map_err(|e| format!("publishing the mark failed: {e}"))
+    }
+
+    /// Publishes the operator's reject (or restore) of an inter-robot constraint, reliably:
+    /// every robot keeps the decisions (a new master applies them too).
+    pub async fn send_decision(&self, decision: ConstraintDecision) -> Result<(), String> {
+        let Some(session) = &self.session else {
+            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+        };
+        let envelope = Envelope::new(
+            self.me,
+            self.seq.fetch_add(1, Ordering::Relaxed),
+            self.clock.now_ns(),
+            decision,
+        );
+        let bytes = encode(&envelope).map_err(|e| e.to_string())?;
+        session
+            .put(keys::constraint_decision(&self.mission), bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .await
+            .map_err(|e| format!("publishing the decision failed: {e}"))
     }
 
     /// The console's clock (also used for teleop expiries).

@@ -24,6 +24,7 @@ use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
 use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
+use crate::scans::{self, ScanDemand, ScanPacing};
 use crate::state::MissionState;
 
 /// How often this console's live map marks are published again.
@@ -52,6 +53,8 @@ pub struct Running {
     pub foxglove_addr: Option<SocketAddr>,
     pub state: Arc<Mutex<MissionState>>,
     pub counters: Arc<IngestCounters>,
+    /// Who wants raw scans, and how many subscription windows were opened.
+    pub scans: Arc<ScanDemand>,
     /// Replay only: resolves when every recorded sample has been applied.
     pub replay_done: Option<oneshot::Receiver<()>>,
     stop: Option<oneshot::Sender<()>>,
@@ -100,6 +103,8 @@ struct Feed {
     token: Option<zenoh::liveliness::LivelinessToken>,
     subscriptions: Option<mesh::Subscriptions>,
     ingest: JoinHandle<Result<(), ConsoleError>>,
+    /// The scan subscription's task and its stop signal (live only).
+    scans: Option<(JoinHandle<()>, tokio::sync::watch::Sender<bool>)>,
     /// The clock the state's times are in.
     state_clock: Arc<dyn Clock>,
 }
@@ -169,6 +174,8 @@ async fn start_with(
     let state = Arc::new(Mutex::new(MissionState::new(config.ui)));
     let counters = Arc::new(IngestCounters::default());
     let me = NodeId::Console(config.console_id);
+    let recording = !config.record.is_empty();
+    let scan_demand = Arc::new(ScanDemand::new(foxglove.is_some() || recording));
 
     // The mesh (live) or the recording (replay) feeds the state.
     let mut replay_done = None;
@@ -179,6 +186,7 @@ async fn start_with(
         token,
         subscriptions,
         ingest,
+        scans: scan_task,
         state_clock,
     } = match source {
         Source::Mesh => {
@@ -200,6 +208,17 @@ async fn start_with(
                 .map_err(|e| RunError::zenoh("declare liveliness token", e))?;
             let (tx, rx) = mpsc::channel(config.ingest_queue);
             let subscriptions = mesh::subscribe(&session, &mission, &tx, &counters).await?;
+            let (scan_stop, scan_stopped) = tokio::sync::watch::channel(false);
+            let scan_task = tokio::spawn(scans::scan_task(
+                session.clone(),
+                mission.clone(),
+                tx.clone(),
+                counters.clone(),
+                state.clone(),
+                scan_demand.clone(),
+                ScanPacing::new(config.scan_rate_hz, recording),
+                scan_stopped,
+            ));
             drop(tx);
             let (stop_tx, stop_rx) = oneshot::channel();
             ingest_stop = Some(stop_tx);
@@ -219,6 +238,7 @@ async fn start_with(
                 token: Some(token),
                 subscriptions: Some(subscriptions),
                 ingest,
+                scans: Some((scan_task, scan_stop)),
                 state_clock: options.clock.clone(),
             }
         }
@@ -244,6 +264,7 @@ async fn start_with(
                 token: None,
                 subscriptions: None,
                 ingest,
+                scans: None,
                 state_clock: clock,
             }
         }
@@ -310,6 +331,7 @@ async fn start_with(
         mission: config.mission.clone(),
         shutdown: shutdown_rx,
         mark_seq: std::sync::atomic::AtomicU32::new(0),
+        scan_demand: scan_demand.clone(),
     });
     if config.auth.password_hash.is_empty() {
         warn!(
@@ -333,6 +355,12 @@ async fn start_with(
             task.abort();
         }
         drop(subscriptions);
+        if let Some((task, stop)) = scan_task {
+            let _ = stop.send(true);
+            if tokio::time::timeout(Duration::from_secs(5), task).await.is_err() {
+                warn!("the scan subscription task did not stop within 5 s");
+            }
+        }
         // The ingest task applies what is queued, finishes the recording and returns.
         let ingested = if let Some(stop) = ingest_stop {
             let _ = stop.send(());
@@ -375,6 +403,7 @@ async fn start_with(
         foxglove_addr,
         state,
         counters,
+        scans: scan_demand,
         replay_done,
         stop: Some(stop_tx),
         server,

@@ -10,12 +10,14 @@ use std::collections::{BTreeMap, VecDeque};
 
 use meshslam_wire::msg::map::TILE_CELLS;
 use meshslam_wire::{
-    Frame, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MapMark, MapVersion, MarkKind,
-    Mode, NodeId, ObjectOfInterest, OoiStatus, PoseEstimate, RelayTelemetry, RobotRole, Status,
+    ConstraintList, ConstraintStatus, Frame, GlobalMapSummary, GlobalMapTile, LaserScan,
+    LinkQuality, MapMark, MapVersion, MarkKind, Mode, NodeId, ObjectOfInterest, OoiStatus,
+    PoseEstimate, RelayTelemetry, RobotId, RobotRole, Status, SubmapId,
 };
 use serde::Serialize;
 
 use crate::config::UiConfig;
+use crate::coverage::{self, CoverageView};
 use crate::map::{GlobalMap, MapHeader, TileView};
 
 /// Alerts kept for the UI.
@@ -45,13 +47,26 @@ pub struct RobotView {
     /// Liveliness token present.
     pub alive: bool,
     pub lost: bool,
-    /// The latest scan's hit points in the robot frame (downsampled), metres.
+    /// Distance driven, metres (sum of pose-to-pose steps in one frame; see
+    /// [`MAX_POSE_STEP_M`]).
+    pub driven_m: f64,
+    /// The latest scan's hit points in the robot frame (downsampled), metres. Sent to
+    /// browsers in [`Delta::scans`] only when a new scan arrived.
+    #[serde(skip)]
     pub scan_robot_m: Vec<[f32; 2]>,
     #[serde(skip)]
     pub trajectory_map_m: Vec<[f32; 2]>,
     #[serde(skip)]
     changed_rev: u64,
+    #[serde(skip)]
+    scan_rev: u64,
+    /// The previous pose (x, y, frame) the driven distance is counted from.
+    #[serde(skip)]
+    last_pose: Option<(f32, f32, Frame)>,
 }
+
+/// A pose step longer than this is a jump (a frame correction, a restart), not driving.
+pub const MAX_POSE_STEP_M: f32 = 2.0;
 
 impl RobotView {
     fn new(id: u16) -> Self {
@@ -68,9 +83,12 @@ impl RobotView {
             last_seen_ns: 0,
             alive: false,
             lost: false,
+            driven_m: 0.0,
             scan_robot_m: Vec::new(),
             trajectory_map_m: Vec::new(),
             changed_rev: 0,
+            scan_rev: 0,
+            last_pose: None,
         }
     }
 }
@@ -179,6 +197,63 @@ pub fn mark_kind_name(kind: MarkKind) -> &'static str {
     }
 }
 
+/// One inter-robot constraint as the merge review lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConstraintView {
+    /// Stable id, the same on every node: `<robot>.<seq>-<robot>.<seq>` of sub-maps `a`
+    /// and `b` (see [`constraint_id`]).
+    pub id: String,
+    /// Sub-map `a`: robot, seq.
+    pub a: [u32; 2],
+    pub b: [u32; 2],
+    /// Pose of `b` in `a`'s frame: x, y (m), θ (rad).
+    pub a_from_b: [f32; 3],
+    pub score: f32,
+    /// `accepted`, `rejected_by_operator`, `outlier_consistency`, `outlier_graph`.
+    pub status: &'static str,
+}
+
+/// The master's latest constraint list.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConstraintsView {
+    /// The map version the list belongs to.
+    pub version: u64,
+    pub digest_hex: String,
+    pub master: u16,
+    /// How many the master has (the list may be cut to the accepted and rejected ones).
+    pub total: u32,
+    pub constraints: Vec<ConstraintView>,
+}
+
+/// The id of the constraint between sub-maps `a` and `b`.
+pub fn constraint_id(a: SubmapId, b: SubmapId) -> String {
+    format!("{}.{}-{}.{}", a.robot.0, a.seq, b.robot.0, b.seq)
+}
+
+/// Parses [`constraint_id`]'s form back; `None` unless it names two sub-maps of different
+/// robots, `a < b`.
+pub fn parse_constraint_id(id: &str) -> Option<(SubmapId, SubmapId)> {
+    let one = |s: &str| -> Option<SubmapId> {
+        let (robot, seq) = s.split_once('.')?;
+        Some(SubmapId {
+            robot: RobotId(robot.parse().ok()?),
+            seq: seq.parse().ok()?,
+        })
+    };
+    let (a, b) = id.split_once('-')?;
+    let (a, b) = (one(a)?, one(b)?);
+    (a < b && a.robot != b.robot).then_some((a, b))
+}
+
+fn status_name(s: ConstraintStatus) -> &'static str {
+    match s {
+        ConstraintStatus::Accepted => "accepted",
+        ConstraintStatus::RejectedByOperator => "rejected_by_operator",
+        ConstraintStatus::RejectedByConsistency => "outlier_consistency",
+        ConstraintStatus::RejectedByGraph => "outlier_graph",
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Alert {
     pub rev: u64,
@@ -197,6 +272,8 @@ pub struct Delta {
     pub master: Option<u16>,
     pub map: Option<MapView>,
     pub robots: Vec<RobotView>,
+    /// The latest scan points (robot frame, m) of robots that sent a new scan.
+    pub scans: BTreeMap<u16, Vec<[f32; 2]>>,
     /// New trajectory points per robot id: (index of the first point, points).
     pub trajectories: BTreeMap<u16, (usize, Vec<[f32; 2]>)>,
     pub links: Vec<LinkView>,
@@ -209,6 +286,10 @@ pub struct Delta {
     pub tiles: Vec<TileView>,
     /// Map marks that changed (removed ones with `removed: true`).
     pub marks: Vec<MarkView>,
+    /// The master's inter-robot constraints, when the list changed (or in a snapshot).
+    pub constraints: Option<ConstraintsView>,
+    /// Coverage and KQ, when they changed (or in a snapshot).
+    pub coverage: Option<CoverageView>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -248,6 +329,10 @@ pub struct MissionState {
     master_rev: u64,
     global: GlobalMap,
     marks: BTreeMap<u32, MarkView>,
+    constraints: Option<ConstraintsView>,
+    constraints_rev: u64,
+    coverage: Option<CoverageView>,
+    coverage_rev: u64,
     /// Messages rejected at decode (shown in the UI's footer).
     pub malformed: u64,
 }
@@ -287,8 +372,22 @@ impl MissionState {
             master_rev: 0,
             global: GlobalMap::new(usize::from(TILE_CELLS)),
             marks: BTreeMap::new(),
+            constraints: None,
+            constraints_rev: 0,
+            coverage: None,
+            coverage_rev: 0,
             malformed: 0,
         }
+    }
+
+    /// The master's latest inter-robot constraint list.
+    pub fn constraints(&self) -> Option<&ConstraintsView> {
+        self.constraints.as_ref()
+    }
+
+    /// Coverage and KQ as of the last [`MissionState::tick`].
+    pub fn coverage(&self) -> Option<&CoverageView> {
+        self.coverage.as_ref()
     }
 
     pub fn revision(&self) -> u64 {
@@ -441,6 +540,15 @@ impl MissionState {
             return;
         };
         r.pose = Some([pose.x_m, pose.y_m, pose.theta_rad]);
+        if let Some((x, y, frame)) = r.last_pose
+            && frame == pose.frame
+        {
+            let step = (pose.x_m - x).hypot(pose.y_m - y);
+            if step.is_finite() && step <= MAX_POSE_STEP_M {
+                r.driven_m += f64::from(step);
+            }
+        }
+        r.last_pose = Some((pose.x_m, pose.y_m, pose.frame));
         r.frame = Some(match pose.frame {
             Frame::Local => "local",
             Frame::Global => "global",
@@ -465,6 +573,7 @@ impl MissionState {
         let Some(r) = self.robot_mut(id, now_ns) else {
             return;
         };
+        r.scan_rev = r.changed_rev;
         let step = scan.len().div_ceil(beams.max(1)).max(1);
         r.scan_robot_m = scan
             .beams()
@@ -616,6 +725,33 @@ impl MissionState {
         }
     }
 
+    /// The master's constraint list (merge review); a repeat of the same list changes
+    /// nothing.
+    pub fn on_constraints(&mut self, list: &ConstraintList, _now_ns: u64) {
+        let view = ConstraintsView {
+            version: list.version.version,
+            digest_hex: digest_hex(&list.version).digest_hex,
+            master: list.master.0,
+            total: list.total,
+            constraints: list
+                .constraints
+                .iter()
+                .map(|c| ConstraintView {
+                    id: constraint_id(c.a, c.b),
+                    a: [u32::from(c.a.robot.0), c.a.seq],
+                    b: [u32::from(c.b.robot.0), c.b.seq],
+                    a_from_b: [c.x_m, c.y_m, c.theta_rad],
+                    score: c.score,
+                    status: status_name(c.status),
+                })
+                .collect(),
+        };
+        if self.constraints.as_ref() != Some(&view) {
+            self.constraints = Some(view);
+            self.constraints_rev = self.bump();
+        }
+    }
+
     /// A map mark from a console (this one's own, echoed by the mesh, included).
     pub fn on_mark(&mut self, sender: NodeId, mark: &MapMark, _now_ns: u64) {
         if !self.marks.contains_key(&mark.id) && self.marks.len() >= MAX_MARKS {
@@ -686,6 +822,12 @@ impl MissionState {
 
     /// Marks robots not heard from for `ui.robot_lost_after_ms` as lost (with an alert).
     pub fn tick(&mut self, now_ns: u64) {
+        let driven: Vec<f64> = self.robots.values().map(|r| r.driven_m).collect();
+        let view = coverage::compute(&self.global, &driven, self.ui.site_area_m2);
+        if self.coverage.as_ref() != Some(&view) {
+            self.coverage = Some(view);
+            self.coverage_rev = self.bump();
+        }
         let limit_ns = self.ui.robot_lost_after_ms * 1_000_000;
         let newly_lost: Vec<u16> = self
             .robots
@@ -738,6 +880,12 @@ impl MissionState {
                 .filter(|r| r.changed_rev > since)
                 .cloned()
                 .collect(),
+            scans: self
+                .robots
+                .values()
+                .filter(|r| r.scan_rev > since)
+                .map(|r| (r.id, r.scan_robot_m.clone()))
+                .collect(),
             trajectories,
             links: self
                 .links
@@ -775,6 +923,16 @@ impl MissionState {
                 .filter(|m| m.changed_rev > since && !(full && m.removed))
                 .cloned()
                 .collect(),
+            constraints: if full || self.constraints_rev > since {
+                self.constraints.clone()
+            } else {
+                None
+            },
+            coverage: if full || self.coverage_rev > since {
+                self.coverage.clone()
+            } else {
+                None
+            },
         };
         cursor.rev = self.rev;
         delta
@@ -894,5 +1052,72 @@ mod tests {
         let kinds: Vec<&str> = d.alerts.iter().map(|a| a.kind).collect();
         assert_eq!(kinds, ["link-down", "link-up"]);
         assert_eq!(d.links.len(), 1);
+    }
+
+    #[test]
+    fn constraint_ids_round_trip_and_bad_ones_are_refused() {
+        let a = SubmapId {
+            robot: RobotId(1),
+            seq: 4,
+        };
+        let b = SubmapId {
+            robot: RobotId(3),
+            seq: 17,
+        };
+        assert_eq!(constraint_id(a, b), "1.4-3.17");
+        assert_eq!(parse_constraint_id("1.4-3.17"), Some((a, b)));
+        for bad in ["3.17-1.4", "1.4-1.5", "1.4", "1.4-3", "x.4-3.17", "1.4-3.17-2.1", ""] {
+            assert_eq!(parse_constraint_id(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_constraint_list_is_sent_once_until_it_changes() {
+        let mut s = MissionState::new(UiConfig::default());
+        let mut cursor = Cursor::default();
+        let list = meshslam_wire::samples::constraint_list();
+        s.on_constraints(&list, 1);
+        let d = s.delta_since(&mut cursor, 2);
+        let c = d.constraints.unwrap();
+        assert_eq!(c.constraints[0].id, "1.4-3.17");
+        assert_eq!(c.constraints[1].status, "outlier_consistency");
+        // The master's repeat of the same list changes nothing.
+        s.on_constraints(&list, 3);
+        assert!(s.delta_since(&mut cursor, 4).constraints.is_none());
+        let mut next = list;
+        next.constraints[0].status = ConstraintStatus::RejectedByOperator;
+        s.on_constraints(&next, 5);
+        let d = s.delta_since(&mut cursor, 6);
+        assert_eq!(d.constraints.unwrap().constraints[0].status, "rejected_by_operator");
+    }
+
+    #[test]
+    fn driven_distance_sums_steps_in_one_frame_and_skips_jumps() {
+        let mut s = MissionState::new(UiConfig::default());
+        for (i, x) in [0.0, 0.5, 1.0, 1.5, 11.5, 12.0].into_iter().enumerate() {
+            s.on_pose(1, &pose(x), i as u64);
+        }
+        // 3 steps of 0.5 m, a 10 m jump (not driving), one more step.
+        assert!((s.robot(1).unwrap().driven_m - 2.0).abs() < 1e-6);
+        let mut global = pose(50.0);
+        global.frame = Frame::Global;
+        s.on_pose(1, &global, 7);
+        assert!((s.robot(1).unwrap().driven_m - 2.0).abs() < 1e-6, "a frame change is no step");
+    }
+
+    #[test]
+    fn scans_go_to_browsers_only_when_a_new_one_arrived() {
+        let mut s = MissionState::new(UiConfig::default());
+        let mut cursor = Cursor::default();
+        let scan = LaserScan::from_ranges_m(-1.0, 0.1, 30.0, &[2.0; 21]).unwrap();
+        s.on_scan(1, &scan, 1);
+        let d = s.delta_since(&mut cursor, 2);
+        assert_eq!(d.scans[&1].len(), 21);
+        s.on_pose(1, &pose(1.0), 3);
+        let d = s.delta_since(&mut cursor, 4);
+        assert_eq!(d.robots.len(), 1);
+        assert!(d.scans.is_empty(), "a pose does not re-send the scan");
+        let json = serde_json::to_string(&d.robots[0]).unwrap();
+        assert!(!json.contains("scan"), "{json}");
     }
 }

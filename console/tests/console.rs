@@ -7,6 +7,7 @@
 mod browser;
 mod foxglove;
 mod map;
+mod merge_review;
 mod record;
 
 use std::future::Future;

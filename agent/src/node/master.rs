@@ -8,7 +8,12 @@
 //! inter-robot matches (the CPU bound), applies the operator's decisions, and when the
 //! digest changed renders the main component and publishes a [`GlobalMapSummary`] plus
 //! the tiles whose content changed, at [`TrafficClass::Submap`]; the summary is repeated
-//! every [`MasterOptions::summary_period_ns`] for late joiners.
+//! every [`MasterOptions::summary_period_ns`] for late joiners. The inter-robot
+//! constraints with their status go out as a [`ConstraintList`] on `map/constraints`
+//! whenever the list changes, and again with every repeated summary (the console's merge
+//! review). A [`ConstraintDecision`] (reject or restore) is applied at the next update;
+//! the operator's rejections are part of the digest, so rejecting changes version and
+//! digest, and restoring returns to the digest of the same set without the rejection.
 //!
 //! A follower adopts the summary of the master its election chose; its `map_version()`
 //! and `global_from_local()` answer from it. A node that becomes master rebuilds the
@@ -21,13 +26,15 @@ use std::sync::Arc;
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::{CellIndex, OccupancyGrid};
 use meshslam_slam::merge::{
-    InterConstraintId, IntraConstraint, MapMerger, MergeError, MergeOptions, MergeSubmap,
-    RobotId as MergeRobot, SubmapKey,
+    InterConstraintId, InterStatus, IntraConstraint, MapMerger, MergeError, MergeOptions,
+    MergeSubmap, RobotId as MergeRobot, SubmapKey,
 };
 use meshslam_slam::submap::SubmapIndex as SlamIndex;
-use meshslam_wire::msg::map::{MAX_GLOBAL_TILES, MAX_PLACED_ROBOTS, TILE_CELLS, UNKNOWN_CELL};
+use meshslam_wire::msg::map::{
+    MAX_GLOBAL_TILES, MAX_LISTED_CONSTRAINTS, MAX_PLACED_ROBOTS, TILE_CELLS, UNKNOWN_CELL,
+};
 use meshslam_wire::{
-    ConstraintDecision, GlobalMapSummary, GlobalMapTile, MapVersion, MissionId, RobotId,
+    ConstraintDecision, ConstraintList, ConstraintStatus, GlobalMapSummary, ListedConstraint, GlobalMapTile, MapVersion, MissionId, RobotId,
     RobotPlacement, Submap, SubmapId, TileRef, keys,
 };
 
@@ -77,6 +84,7 @@ pub struct MasterCounters {
     pub tiles_out: u64,
     pub summaries_adopted: u64,
     pub merge_errors: u64,
+    pub constraint_lists_out: u64,
 }
 
 #[derive(Debug)]
@@ -86,6 +94,7 @@ struct Merging {
     /// Decisions applied to the merger (pair → reject).
     applied: BTreeMap<InterConstraintId, bool>,
     published: Option<GlobalMapSummary>,
+    published_list: Option<ConstraintList>,
     tile_hashes: BTreeMap<(i32, i32), [u8; 8]>,
     next_update_ns: u64,
     next_summary_ns: u64,
@@ -193,6 +202,7 @@ impl GlobalMap {
                         fed: BTreeSet::new(),
                         applied: BTreeMap::new(),
                         published: None,
+                        published_list: None,
                         tile_hashes: BTreeMap::new(),
                         next_update_ns: 0,
                         next_summary_ns: 0,
@@ -233,6 +243,16 @@ impl GlobalMap {
                     s.clone(),
                     TrafficClass::Submap,
                 );
+                if let Some(list) = &m.published_list {
+                    self.counters.constraint_lists_out += 1;
+                    outbox.push(
+                        out,
+                        keys::constraint_list(mission),
+                        now_ns,
+                        list.clone(),
+                        TrafficClass::Submap,
+                    );
+                }
             }
             return;
         }
@@ -275,7 +295,20 @@ impl GlobalMap {
             .as_ref()
             .or(self.adopted.as_ref())
             .is_some_and(|p| p.version.digest == digest);
-        if unchanged && m.published.is_some() {
+        if unchanged && let Some(published) = &m.published {
+            // The statuses can change without the digest (a new outlier match).
+            let list = constraint_list(&m.merger, published.version, me);
+            if m.published_list.as_ref() != Some(&list) {
+                self.counters.constraint_lists_out += 1;
+                m.published_list = Some(list.clone());
+                outbox.push(
+                    out,
+                    keys::constraint_list(mission),
+                    now_ns,
+                    list,
+                    TrafficClass::Submap,
+                );
+            }
             return;
         }
         let last_number = m
@@ -356,6 +389,77 @@ impl GlobalMap {
             summary,
             TrafficClass::Submap,
         );
+        let list = constraint_list(&m.merger, version, me);
+        self.counters.constraint_lists_out += 1;
+        m.published_list = Some(list.clone());
+        outbox.push(
+            out,
+            keys::constraint_list(mission),
+            now_ns,
+            list,
+            TrafficClass::Submap,
+        );
+    }
+
+    /// The constraint list last published while master.
+    pub fn constraint_list(&self) -> Option<&ConstraintList> {
+        self.merging.as_ref()?.published_list.as_ref()
+    }
+}
+
+fn submap_id(k: SubmapKey) -> Option<SubmapId> {
+    Some(SubmapId {
+        robot: RobotId(u16::try_from(k.robot.0).ok()?),
+        seq: k.index.0,
+    })
+}
+
+fn wire_status(s: InterStatus) -> ConstraintStatus {
+    match s {
+        InterStatus::Accepted => ConstraintStatus::Accepted,
+        InterStatus::RejectedByOperator => ConstraintStatus::RejectedByOperator,
+        InterStatus::RejectedByConsistency => ConstraintStatus::RejectedByConsistency,
+        InterStatus::RejectedByGraph => ConstraintStatus::RejectedByGraph,
+    }
+}
+
+/// The merger's inter-robot constraints as the wire lists them (sorted by id; beyond
+/// [`MAX_LISTED_CONSTRAINTS`], accepted and operator-rejected ones are kept first).
+fn constraint_list(merger: &MapMerger, version: MapVersion, master: RobotId) -> ConstraintList {
+    let all = merger.inter_constraints();
+    let total = u32::try_from(all.len()).unwrap_or(u32::MAX);
+    let mut listed: Vec<ListedConstraint> = all
+        .into_iter()
+        .filter_map(|c| {
+            #[allow(clippy::cast_possible_truncation)]
+            Some(ListedConstraint {
+                a: submap_id(c.id.a)?,
+                b: submap_id(c.id.b)?,
+                x_m: c.a_from_b.x_m as f32,
+                y_m: c.a_from_b.y_m as f32,
+                theta_rad: c.a_from_b.theta_rad as f32,
+                score: (c.score as f32).clamp(0.0, 1.0),
+                status: wire_status(c.status),
+            })
+        })
+        .filter(|c| c.x_m.is_finite() && c.y_m.is_finite() && c.theta_rad.is_finite())
+        .collect();
+    if listed.len() > MAX_LISTED_CONSTRAINTS {
+        // Stable: within a priority, id order stays.
+        listed.sort_by_key(|c| {
+            !matches!(
+                c.status,
+                ConstraintStatus::Accepted | ConstraintStatus::RejectedByOperator
+            )
+        });
+        listed.truncate(MAX_LISTED_CONSTRAINTS);
+        listed.sort_by_key(|c| (c.a, c.b));
+    }
+    ConstraintList {
+        version,
+        master,
+        total: total.max(u32::try_from(listed.len()).unwrap_or(u32::MAX)),
+        constraints: listed,
     }
 }
 

@@ -50,6 +50,8 @@ struct Mesh {
     component: Vec<u32>,
     now_ns: u64,
     bytes: BTreeMap<super::TrafficClass, u64>,
+    /// The latest message sent on each key.
+    last: BTreeMap<String, Vec<u8>>,
 }
 
 fn options(robot: u16) -> NodeOptions {
@@ -101,6 +103,7 @@ impl Mesh {
             component: vec![0; usize::from(n)],
             now_ns: 0,
             bytes: BTreeMap::new(),
+            last: BTreeMap::new(),
         };
         mesh.set_components(&vec![0; usize::from(n)]);
         mesh
@@ -161,6 +164,7 @@ impl Mesh {
         }
         for (from, o) in sent {
             *self.bytes.entry(o.class).or_default() += o.bytes.len() as u64;
+            self.last.insert(o.key.clone(), o.bytes.clone());
             for to in 0..self.robots.len() {
                 if to == from || !self.linked(from, to) {
                     continue;
@@ -338,4 +342,132 @@ fn master_killed_new_master_within_3_s_and_the_version_goes_on() {
         .merger()
         .map_or(0, |m| m.stats().submaps);
     assert!(n1 > n0, "{n0} -> {n1} sub-maps in the new master's merge");
+}
+
+/// Steps until `done` holds, at most `seconds` of simulated time; whether it held.
+fn step_until(mesh: &mut Mesh, seconds: u64, mut done: impl FnMut(&Mesh) -> bool) -> bool {
+    let until = mesh.now_ns + seconds * 1_000_000_000;
+    while mesh.now_ns < until {
+        mesh.step();
+        if done(mesh) {
+            return true;
+        }
+    }
+    false
+}
+
+/// Every node holds `Some` version and all hold the same.
+fn agreed(mesh: &Mesh) -> Option<meshslam_wire::MapVersion> {
+    let v = mesh.robots[0].node.map_version()?;
+    mesh.robots
+        .iter()
+        .all(|r| r.node.map_version().is_some_and(|w| w.digest == v.digest))
+        .then_some(v)
+}
+
+#[test]
+fn an_operator_reject_changes_version_and_digest_and_a_restore_returns_to_the_digest() {
+    use meshslam_wire::{
+        ConstraintDecision, ConstraintList, ConstraintStatus, Envelope, NodeId, decode, encode,
+        keys,
+    };
+    let mut mesh = Mesh::new(3);
+    mesh.run_s(20);
+    for r in &mut mesh.robots {
+        r.mapping = false;
+    }
+    // Settled: the master tried every pair of the final set, and everyone holds its digest.
+    let settled = step_until(&mut mesh, 60, |m| {
+        m.robots[0]
+            .node
+            .global_map()
+            .merger()
+            .is_some_and(|g| g.pending_pairs() == 0)
+            && agreed(m).is_some()
+    });
+    assert!(settled, "no settled global map within 60 s");
+    step_until(&mut mesh, 3, |_| false);
+    let before = agreed(&mesh).unwrap_or_else(|| panic!("nodes disagree"));
+    let mission = mesh.robots[0].node.options().mission.clone();
+    let list_key = keys::constraint_list(&mission);
+    let list = |mesh: &Mesh| -> ConstraintList {
+        let bytes = mesh
+            .last
+            .get(&list_key)
+            .unwrap_or_else(|| panic!("no constraint list published"));
+        decode::<ConstraintList>(bytes)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .payload
+    };
+    let listed = list(&mesh);
+    assert_eq!(listed.version, before, "the list is of the current version");
+    assert_eq!(listed.master, RobotId(1));
+    let target = *listed
+        .constraints
+        .iter()
+        .find(|c| c.status == ConstraintStatus::Accepted)
+        .unwrap_or_else(|| panic!("no accepted inter-robot constraint: {listed:?}"));
+    // The console's decision, as it arrives from the mesh, at every node.
+    let mut seq = 0;
+    let mut decide = |mesh: &mut Mesh, reject: bool| {
+        let env = Envelope::new(
+            NodeId::Console(1),
+            seq,
+            mesh.now_ns,
+            ConstraintDecision {
+                a: target.a,
+                b: target.b,
+                reject,
+            },
+        );
+        seq += 1;
+        let bytes = encode(&env).unwrap_or_else(|e| panic!("{e}"));
+        let key = keys::constraint_decision(&mission);
+        let now = mesh.now_ns;
+        for r in &mut mesh.robots {
+            r.node
+                .on_message(now, &key, &bytes)
+                .unwrap_or_else(|e| panic!("decision refused: {e}"));
+        }
+    };
+    decide(&mut mesh, true);
+    let rejected = step_until(&mut mesh, 10, |m| {
+        agreed(m).is_some_and(|v| v.digest != before.digest)
+    });
+    assert!(rejected, "the reject did not change the agreed digest within 10 s");
+    let after_reject = agreed(&mesh).unwrap_or_else(|| panic!("nodes disagree"));
+    assert!(after_reject.version > before.version);
+    let status = |l: &ConstraintList| {
+        l.constraints
+            .iter()
+            .find(|c| (c.a, c.b) == (target.a, target.b))
+            .map(|c| c.status)
+    };
+    step_until(&mut mesh, 3, |_| false);
+    let l = list(&mesh);
+    assert_eq!(l.version, after_reject);
+    assert_eq!(status(&l), Some(ConstraintStatus::RejectedByOperator));
+    assert_eq!(agreed(&mesh), Some(after_reject), "the reject is stable");
+
+    decide(&mut mesh, false);
+    let restored = step_until(&mut mesh, 10, |m| {
+        agreed(m).is_some_and(|v| v.digest == before.digest)
+    });
+    assert!(restored, "the restore did not return to the digest within 10 s");
+    let after_restore = agreed(&mesh).unwrap_or_else(|| panic!("nodes disagree"));
+    assert!(after_restore.version > after_reject.version);
+    step_until(&mut mesh, 3, |_| false);
+    assert_eq!(status(&list(&mesh)), Some(ConstraintStatus::Accepted));
+    eprintln!(
+        "merge review: {} inter-robot constraints; reject r{}s{}-r{}s{}: version {} -> {}, restore -> {} (digest back to {})",
+        listed.total,
+        target.a.robot.0,
+        target.a.seq,
+        target.b.robot.0,
+        target.b.seq,
+        before.version,
+        after_reject.version,
+        after_restore.version,
+        before.digest.iter().take(4).map(|b| format!("{b:02x}")).collect::<String>()
+    );
 }

@@ -12,6 +12,9 @@ const S = {
   mapImage: null,         // global map geometry (resolution, tile list)
   tiles: new Map(),       // "tx,ty" -> offscreen canvas of map_server pixels
   alerts: [],
+  scans: new Map(),       // id -> latest scan points, robot frame
+  constraints: null,      // the master's inter-robot constraints (merge review)
+  coverage: null,
   master: null,
   map: null,
   session: { logged_in: false, csrf_token: null, read_only_view: false },
@@ -67,8 +70,11 @@ function connectEvents() {
 function apply(d) {
   if (d.full) {
     S.robots.clear(); S.traj.clear(); S.links.clear(); S.relays.clear(); S.oois.clear(); S.alerts = [];
-    S.marks.clear(); S.tiles.clear(); S.mapImage = null;
+    S.marks.clear(); S.tiles.clear(); S.mapImage = null; S.scans.clear(); S.constraints = null; S.coverage = null;
   }
+  for (const [id, pts] of Object.entries(d.scans)) S.scans.set(Number(id), pts);
+  if (d.constraints) S.constraints = d.constraints;
+  if (d.coverage) S.coverage = d.coverage;
   if (d.map_image) {
     if (S.mapImage && S.mapImage.resolution_m !== d.map_image.resolution_m) S.tiles.clear();
     S.mapImage = d.map_image;
@@ -131,8 +137,43 @@ function renderTables() {
     `<tr><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
     `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join("");
   $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${S.tiles.size}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
+  renderCoverage();
+  renderConstraints();
   $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
 }
+
+function renderCoverage() {
+  const c = S.coverage;
+  if (!c) return;
+  $("coverage-pct").textContent = c.coverage_pct === null ? "– (set ui.site_area_m2)" : `${c.coverage_pct.toFixed(1)} %`;
+  $("coverage-area").textContent = `${c.free_area_m2.toFixed(1)} m²`;
+  $("coverage-driven").textContent = `${c.driven_m.toFixed(1)} m`;
+  $("coverage-kq").textContent = c.kq_m2_per_m === null ? "–" : `${c.kq_m2_per_m.toFixed(2)} m²/m`;
+}
+
+const STATUS_TEXT = { accepted: "accepted", rejected_by_operator: "rejected (operator)", outlier_consistency: "outlier (consistency)", outlier_graph: "outlier (graph)" };
+function renderConstraints() {
+  const l = S.constraints;
+  if (!l) return;
+  const canCommand = S.session.logged_in && !S.session.replay_of;
+  $("constraints-version").textContent = `(map v${l.version} ${l.digest_hex.slice(0, 12)}…)`;
+  const accepted = l.constraints.filter((c) => c.status === "accepted").length;
+  $("constraints-summary").textContent = `${l.total} inter-robot constraints from master robot ${l.master}, ${accepted} accepted` +
+    (l.total > l.constraints.length ? ` (${l.constraints.length} listed)` : "");
+  $("constraints").tBodies[0].innerHTML = l.constraints.map((c) => {
+    const action = c.status === "rejected_by_operator" ? "restore" : "reject";
+    return `<tr data-constraint="${esc(c.id)}" class="c-${esc(c.status)}"><td>r${c.a[0]}/${c.a[1]} – r${c.b[0]}/${c.b[1]}</td>` +
+      `<td>${c.a_from_b[0].toFixed(2)}, ${c.a_from_b[1].toFixed(2)}, ${c.a_from_b[2].toFixed(2)}</td><td>${c.score.toFixed(2)}</td>` +
+      `<td>${esc(STATUS_TEXT[c.status] || c.status)}</td>` +
+      `<td><button data-decide="${action}" data-id="${esc(c.id)}" ${canCommand ? "" : "disabled"}>${action}</button></td></tr>`;
+  }).join("");
+}
+$("constraints").addEventListener("click", async (e) => {
+  const b = e.target.closest("button[data-decide]");
+  if (!b) return;
+  const r = await api(`/api/constraints/${encodeURIComponent(b.dataset.id)}/${b.dataset.decide}`, {});
+  $("command-status").textContent = r.ok ? `constraint ${b.dataset.id}: ${b.dataset.decide} sent (the master's next version shows it)` : `${b.dataset.decide}: ${(r.data && r.data.error) || r.status}`;
+});
 
 $("robots").addEventListener("click", (e) => {
   const tr = e.target.closest("tr[data-robot]");
@@ -175,7 +216,7 @@ function draw() {
     const [x, y, th] = r.pose;
     // latest scan, robot frame -> map frame
     ctx.fillStyle = color;
-    for (const [sx, sy] of r.scan_robot_m) {
+    for (const [sx, sy] of S.scans.get(id) || []) {
       const mx = x + Math.cos(th) * sx - Math.sin(th) * sy, my = y + Math.sin(th) * sx + Math.cos(th) * sy;
       const [px, py] = toPx(mx, my); ctx.fillRect(px - 1, py - 1, 2, 2);
     }

@@ -5,7 +5,7 @@ use crate::error::WireError;
 use crate::msg::bus::{MotionRequest, SensorFrame};
 use crate::msg::command::Command;
 use crate::msg::link::LinkQuality;
-use crate::msg::map::{GlobalMapSummary, GlobalMapTile};
+use crate::msg::map::{ConstraintList, GlobalMapSummary, GlobalMapTile};
 use crate::msg::mark::MapMark;
 use crate::msg::ooi::ObjectOfInterest;
 use crate::msg::pose::PoseEstimate;
@@ -37,6 +37,7 @@ pub enum AnyMessage {
     SubmapIndex(SubmapIndex),
     SubmapRequest(SubmapRequest),
     ConstraintDecision(ConstraintDecision),
+    ConstraintList(ConstraintList),
 }
 
 impl AnyMessage {
@@ -61,6 +62,7 @@ impl AnyMessage {
             AnyMessage::SubmapIndex(_) => SubmapIndex::KIND,
             AnyMessage::SubmapRequest(_) => SubmapRequest::KIND,
             AnyMessage::ConstraintDecision(_) => ConstraintDecision::KIND,
+            AnyMessage::ConstraintList(_) => ConstraintList::KIND,
         }
     }
 }
@@ -94,5 +96,6 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::SubmapIndex => get(bytes, AnyMessage::SubmapIndex),
         MessageKind::SubmapRequest => get(bytes, AnyMessage::SubmapRequest),
         MessageKind::ConstraintDecision => get(bytes, AnyMessage::ConstraintDecision),
+        MessageKind::ConstraintList => get(bytes, AnyMessage::ConstraintList),
     }
 }

@@ -45,10 +45,11 @@ pub enum MessageKind {
     SubmapIndex = 17,
     SubmapRequest = 18,
     ConstraintDecision = 19,
+    ConstraintList = 20,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 19] = [
+    pub const ALL: [MessageKind; 20] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,
@@ -68,6 +69,7 @@ impl MessageKind {
         MessageKind::SubmapIndex,
         MessageKind::SubmapRequest,
         MessageKind::ConstraintDecision,
+        MessageKind::ConstraintList,
     ];
 
     pub const fn as_u8(self) -> u8 {

@@ -29,7 +29,10 @@ pub use ids::{MissionId, NodeId, RobotId, Role};
 pub use msg::bus::{CameraBlob, MotionRequest, SensorFrame};
 pub use msg::command::{Command, MissionCommand};
 pub use msg::link::LinkQuality;
-pub use msg::map::{GlobalMapSummary, GlobalMapTile, RobotPlacement, TileRef};
+pub use msg::map::{
+    ConstraintList, ConstraintStatus, GlobalMapSummary, GlobalMapTile, ListedConstraint,
+    RobotPlacement, TileRef,
+};
 pub use msg::mark::{MapMark, MarkKind};
 pub use msg::ooi::{ObjectOfInterest, OoiKind, OoiStatus};
 pub use msg::pose::{Frame, PoseEstimate};

@@ -430,3 +430,39 @@ pub fn constraint_decision() -> ConstraintDecision {
         reject: true,
     }
 }
+
+pub fn constraint_list() -> crate::ConstraintList {
+    use crate::{ConstraintStatus, ListedConstraint};
+    let id = |robot, seq| SubmapId {
+        robot: RobotId(robot),
+        seq,
+    };
+    crate::ConstraintList {
+        version: crate::MapVersion {
+            version: 12,
+            digest: [0x5a; 32],
+        },
+        master: RobotId(1),
+        total: 2,
+        constraints: vec![
+            ListedConstraint {
+                a: id(1, 4),
+                b: id(3, 17),
+                x_m: 1.25,
+                y_m: -0.5,
+                theta_rad: 0.3,
+                score: 0.82,
+                status: ConstraintStatus::Accepted,
+            },
+            ListedConstraint {
+                a: id(2, 0),
+                b: id(3, 2),
+                x_m: 0.0,
+                y_m: 4.0,
+                theta_rad: -1.5,
+                score: 0.41,
+                status: ConstraintStatus::RejectedByConsistency,
+            },
+        ],
+    }
+}

@@ -442,6 +442,7 @@ proptest! {
             keys::bus_sensors(&m, r),
             keys::bus_motion(&m, r),
             keys::constraint_decision(&m),
+            keys::constraint_list(&m),
             keys::submap_index(&m, r),
             keys::submap_request(&m, r),
         ] {
@@ -507,6 +508,7 @@ fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
             t,
             samples::constraint_decision(),
         )),
+        encode(&Envelope::new(s, 20, t, samples::constraint_list())),
     ];
     let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
     MessageKind::ALL.into_iter().zip(out).collect()
@@ -534,6 +536,7 @@ fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
         MessageKind::SubmapIndex => decode::<SubmapIndex>(bytes).map(drop),
         MessageKind::SubmapRequest => decode::<SubmapRequest>(bytes).map(drop),
         MessageKind::ConstraintDecision => decode::<ConstraintDecision>(bytes).map(drop),
+        MessageKind::ConstraintList => decode::<ConstraintList>(bytes).map(drop),
     }
 }
 
@@ -646,6 +649,7 @@ fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
         AnyMessage::SubmapIndex(p) => enc(h, p),
         AnyMessage::SubmapRequest(p) => enc(h, p),
         AnyMessage::ConstraintDecision(p) => enc(h, p),
+        AnyMessage::ConstraintList(p) => enc(h, p),
     }
 }
 
@@ -931,4 +935,22 @@ fn replication_dtos_reject_unsorted_and_inconsistent_fields() {
     let mut d = samples::constraint_decision();
     d.b.robot = d.a.robot;
     assert!(encode(&Envelope::new(s, 0, 0, d)).is_err());
+
+    let list = samples::constraint_list();
+    assert!(encode(&Envelope::new(s, 0, 0, list.clone())).is_ok());
+    let mut l = list.clone();
+    l.constraints.swap(0, 1);
+    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "unsorted");
+    let mut l = list.clone();
+    l.constraints[1] = l.constraints[0];
+    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "a pair twice");
+    let mut l = list.clone();
+    l.total = 1;
+    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "total too small");
+    let mut l = list.clone();
+    l.constraints[0].score = f32::NAN;
+    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "score");
+    let mut l = list;
+    l.constraints[0].b.robot = l.constraints[0].a.robot;
+    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "same robot");
 }

@@ -8,7 +8,7 @@
 //! | subject | may send us (ingress) | we send it (egress) |
 //! |---------|------------------------|---------------------|
 //! | every listed node (`members`) | subscriptions, queries, queryables, replies, liveliness subscriptions and queries, on `meshslam/**` | everything on `meshslam/**` |
-//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global/**`, `repl/<i>/index`, `repl/*/request`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
+//! | `robot-<i>` | puts/deletes on `robot/<i>/**`, `ooi/<i>/*`, `link/robot-<i>/*`, `map/global/**`, `map/constraints`, `repl/<i>/index`, `repl/*/request`; its own liveliness token; **never** on `robot/*/cmd` (unless a router) | |
 //! | `console-<name>` | puts/deletes on `robot/*/cmd`, `mark/*` and `map/decision`; console liveliness tokens | |
 //! | routers (`relay-<i>`, and robots listed in `router_robots`) | everything on `meshslam/**` (they forward others' traffic) | |
 //!
@@ -140,6 +140,7 @@ pub fn access_control(access: &AccessConfig) -> Value {
                 acl::objects_of(id),
                 acl::links_from(node),
                 acl::global_map(),
+                acl::constraint_lists(),
                 acl::submap_index_of(id),
                 acl::submap_requests(),
             ],

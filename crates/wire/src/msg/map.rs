@@ -170,3 +170,81 @@ impl Message for GlobalMapTile {
         max_len("cells", self.cells.len(), tile_len() + 64)
     }
 }
+
+/// Most inter-robot constraints one [`ConstraintList`] carries (about 30 bytes each: well
+/// under [`crate::MAX_MESSAGE_BYTES`]).
+pub const MAX_LISTED_CONSTRAINTS: usize = 1500;
+
+/// Where an inter-robot constraint stands in the master's merge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum ConstraintStatus {
+    /// In the global pose graph of this version.
+    Accepted,
+    /// The operator rejected it (a [`crate::ConstraintDecision`]); out until restored.
+    RejectedByOperator,
+    /// Outlier: not in the maximum pairwise-consistent set of its robot pair.
+    RejectedByConsistency,
+    /// Outlier: consistent, but the optimised graph disagreed with it.
+    RejectedByGraph,
+}
+
+/// One inter-robot constraint. Its id is the pair `(a, b)`, `a < b`, of different robots
+/// (the merge keeps at most one per pair), the same on every node.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ListedConstraint {
+    pub a: crate::SubmapId,
+    pub b: crate::SubmapId,
+    /// Pose of sub-map `b` in sub-map `a`'s frame.
+    pub x_m: f32,
+    pub y_m: f32,
+    pub theta_rad: f32,
+    /// Match score, 0..=1.
+    pub score: f32,
+    pub status: ConstraintStatus,
+}
+
+/// The master's inter-robot constraints for `version`, on `map/constraints`: published
+/// when the list changes and repeated with the summary. Strictly sorted by `(a, b)`; when
+/// there are more than [`MAX_LISTED_CONSTRAINTS`], accepted and operator-rejected ones are
+/// kept first and `total` says how many there are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConstraintList {
+    pub version: MapVersion,
+    pub master: RobotId,
+    pub total: u32,
+    pub constraints: Vec<ListedConstraint>,
+}
+
+impl Message for ConstraintList {
+    const KIND: MessageKind = MessageKind::ConstraintList;
+
+    fn validate(&self) -> Result<(), WireError> {
+        max_len("constraints", self.constraints.len(), MAX_LISTED_CONSTRAINTS)?;
+        if (self.total as usize) < self.constraints.len() {
+            return Err(WireError::invalid("total", "fewer than the listed constraints"));
+        }
+        for c in &self.constraints {
+            if c.a >= c.b || c.a.robot == c.b.robot {
+                return Err(WireError::invalid(
+                    "constraints.a",
+                    "must be a < b and of different robots",
+                ));
+            }
+            finite("constraints.x_m", c.x_m)?;
+            finite("constraints.y_m", c.y_m)?;
+            finite("constraints.theta_rad", c.theta_rad)?;
+            in_range("constraints.score", c.score, 0.0, 1.0)?;
+        }
+        if self
+            .constraints
+            .windows(2)
+            .any(|w| (w[0].a, w[0].b) >= (w[1].a, w[1].b))
+        {
+            return Err(WireError::invalid(
+                "constraints",
+                "not strictly sorted by (a, b)",
+            ));
+        }
+        Ok(())
+    }
+}
