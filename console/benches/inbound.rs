@@ -168,7 +168,12 @@ fn main() {
     .into_iter()
     .enumerate()
     {
-        let f = runtime.block_on(measure(&format!("bench-inbound-{i}"), rate, browser, seconds));
+        let f = runtime.block_on(measure(
+            &format!("bench-inbound-{i}"),
+            rate,
+            browser,
+            seconds,
+        ));
         println!(
             "| {label} | {} | {} | {} | {} |",
             kbit(f.inbound_bps),

@@ -109,7 +109,10 @@ mod tests {
         assert_eq!(v.kq_m2_per_m, None);
         assert_eq!(v.driven_m, 0.0);
         // Coverage is capped at 100 % (a site area smaller than what was mapped).
-        assert_eq!(from_areas(12.0, 15.0, &[2.0], 10.0).coverage_pct, Some(100.0));
+        assert_eq!(
+            from_areas(12.0, 15.0, &[2.0], 10.0).coverage_pct,
+            Some(100.0)
+        );
         assert_eq!(compute(&GlobalMap::new(4), &[1.0], 10.0).free_area_m2, 0.0);
     }
 }

@@ -824,9 +824,7 @@ async fn decide(app: &App, headers: &HeaderMap, id: &str, reject: bool) -> Respo
     let Some((a, b)) = parse_constraint_id(id) else {
         return error(
             StatusCode::BAD_REQUEST,
-            format!(
-                "constraint id {id:?} is not <robot>.<seq>-<robot>.<seq> (two robots, a < b)"
-            ),
+            format!("constraint id {id:?} is not <robot>.<seq>-<robot>.<seq> (two robots, a < b)"),
         );
     };
     match app

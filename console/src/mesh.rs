@@ -12,9 +12,9 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, ConstraintDecision, ConstraintList, Envelope, GlobalMapSummary, GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES,
-    MapMark, Message, MissionId, NodeId, ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId,
-    Status, decode, encode,
+    Command, ConstraintDecision, ConstraintList, Envelope, GlobalMapSummary, GlobalMapTile,
+    LaserScan, LinkQuality, MAX_MESSAGE_BYTES, MapMark, Message, MissionId, NodeId,
+    ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId, Status, decode, encode,
 };
 use tokio::sync::mpsc;
 use tracing::{trace, warn};
@@ -43,6 +43,16 @@ pub struct IngestCounters {
     pub malformed: AtomicU64,
 }
 
+/// Counts a sample that reached the console (what crossed the link).
+pub(crate) fn count_sample(sample: &Sample, counters: &IngestCounters, scan: bool) {
+    counters.received.fetch_add(1, Ordering::Relaxed);
+    let len = sample.payload().len() as u64;
+    counters.received_bytes.fetch_add(len, Ordering::Relaxed);
+    if scan {
+        counters.scan_bytes.fetch_add(len, Ordering::Relaxed);
+    }
+}
+
 /// What every data subscription's callback does: count, check the size, `try_send` the
 /// raw sample (a full queue drops and counts). `scan`: it came on the scan subscription.
 pub(crate) fn forward_sample(
@@ -51,15 +61,9 @@ pub(crate) fn forward_sample(
     counters: &IngestCounters,
     scan: bool,
 ) {
-    counters.received.fetch_add(1, Ordering::Relaxed);
+    count_sample(sample, counters, scan);
     let len = sample.payload().len();
-    counters
-        .received_bytes
-        .fetch_add(len as u64, Ordering::Relaxed);
     let key = sample.key_expr().as_str();
-    if scan {
-        counters.scan_bytes.fetch_add(len as u64, Ordering::Relaxed);
-    }
     if len > MAX_MESSAGE_BYTES {
         counters.malformed.fetch_add(1, Ordering::Relaxed);
         return;

@@ -357,7 +357,10 @@ async fn start_with(
         drop(subscriptions);
         if let Some((task, stop)) = scan_task {
             let _ = stop.send(true);
-            if tokio::time::timeout(Duration::from_secs(5), task).await.is_err() {
+            if tokio::time::timeout(Duration::from_secs(5), task)
+                .await
+                .is_err()
+            {
                 warn!("the scan subscription task did not stop within 5 s");
             }
         }

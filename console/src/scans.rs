@@ -20,7 +20,7 @@ use tracing::warn;
 use zenoh::Session;
 
 use crate::config::CONTINUOUS_SCAN_HZ;
-use crate::mesh::{IngestCounters, Inbound, forward_sample};
+use crate::mesh::{Inbound, IngestCounters, count_sample, forward_sample};
 use crate::state::MissionState;
 
 /// Longest a sampling window stays open.
@@ -118,23 +118,35 @@ async fn declare(
     mission: &MissionId,
     tx: &mpsc::Sender<Inbound>,
     counters: &Arc<IngestCounters>,
-    window: &Arc<Window>,
+    window: Option<&Arc<Window>>,
 ) -> Result<zenoh::pubsub::Subscriber<()>, RunError> {
     let tx = tx.clone();
     let counters = counters.clone();
-    let window = window.clone();
+    let window = window.cloned();
     session
         .declare_subscriber(keys::all_robots(mission, Topic::Scan))
         .callback(move |sample| {
-            if let Ok(keys::ParsedKey::Robot { robot, .. }) =
-                keys::parse(sample.key_expr().as_str())
-                && let Ok(mut seen) = window.robots.lock()
-            {
-                let RobotId(id) = robot;
-                seen.insert(id);
+            // One scan per robot a window: later ones (sent before the undeclare reached
+            // the robot) crossed the link but are not passed on.
+            let Some(window) = &window else {
+                forward_sample(&sample, &tx, &counters, true);
+                return;
+            };
+            let first = match keys::parse(sample.key_expr().as_str()) {
+                Ok(keys::ParsedKey::Robot {
+                    robot: RobotId(id), ..
+                }) => window
+                    .robots
+                    .lock()
+                    .map_or(true, |mut seen| seen.insert(id)),
+                _ => true,
+            };
+            if first {
                 window.more.notify_one();
+                forward_sample(&sample, &tx, &counters, true);
+            } else {
+                count_sample(&sample, &counters, true);
             }
-            forward_sample(&sample, &tx, &counters, true);
         })
         .await
         .map_err(|e| RunError::zenoh("declare scan subscriber", e))
@@ -171,8 +183,7 @@ pub(crate) async fn scan_task(
             ScanPacing::Never => {}
             ScanPacing::Continuous => {
                 if held.is_none() {
-                    let window = Arc::new(Window::default());
-                    match declare(&session, &mission, &tx, &counters, &window).await {
+                    match declare(&session, &mission, &tx, &counters, None).await {
                         Ok(sub) => {
                             demand.windows.fetch_add(1, Ordering::Relaxed);
                             held = Some(sub);
@@ -188,7 +199,7 @@ pub(crate) async fn scan_task(
                 let started = tokio::time::Instant::now();
                 let window = Arc::new(Window::default());
                 let want = expected(&state);
-                match declare(&session, &mission, &tx, &counters, &window).await {
+                match declare(&session, &mission, &tx, &counters, Some(&window)).await {
                     Ok(sub) => {
                         demand.windows.fetch_add(1, Ordering::Relaxed);
                         let close_at = started + (period / 2).min(MAX_WINDOW);

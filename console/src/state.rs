@@ -337,6 +337,11 @@ pub struct MissionState {
     pub malformed: u64,
 }
 
+/// Rounded to the centimetre.
+fn cm(v: f32) -> f32 {
+    (v * 100.0).round() / 100.0
+}
+
 /// An `f32` as the `f64` of its shortest decimal form (0.1f32 is 0.1, not
 /// 0.10000000149011612), so exported YAML reads as the sender meant it.
 fn decimal(v: f32) -> f64 {
@@ -579,7 +584,8 @@ impl MissionState {
             .beams()
             .step_by(step)
             .filter_map(|(angle, range)| {
-                range.map(|range_m| [range_m * angle.cos(), range_m * angle.sin()])
+                // Centimetres are plenty for display and halve the JSON.
+                range.map(|range_m| [cm(range_m * angle.cos()), cm(range_m * angle.sin())])
             })
             .collect();
     }
@@ -1066,7 +1072,15 @@ mod tests {
         };
         assert_eq!(constraint_id(a, b), "1.4-3.17");
         assert_eq!(parse_constraint_id("1.4-3.17"), Some((a, b)));
-        for bad in ["3.17-1.4", "1.4-1.5", "1.4", "1.4-3", "x.4-3.17", "1.4-3.17-2.1", ""] {
+        for bad in [
+            "3.17-1.4",
+            "1.4-1.5",
+            "1.4",
+            "1.4-3",
+            "x.4-3.17",
+            "1.4-3.17-2.1",
+            "",
+        ] {
             assert_eq!(parse_constraint_id(bad), None, "{bad}");
         }
     }
@@ -1088,7 +1102,10 @@ mod tests {
         next.constraints[0].status = ConstraintStatus::RejectedByOperator;
         s.on_constraints(&next, 5);
         let d = s.delta_since(&mut cursor, 6);
-        assert_eq!(d.constraints.unwrap().constraints[0].status, "rejected_by_operator");
+        assert_eq!(
+            d.constraints.unwrap().constraints[0].status,
+            "rejected_by_operator"
+        );
     }
 
     #[test]
@@ -1102,7 +1119,10 @@ mod tests {
         let mut global = pose(50.0);
         global.frame = Frame::Global;
         s.on_pose(1, &global, 7);
-        assert!((s.robot(1).unwrap().driven_m - 2.0).abs() < 1e-6, "a frame change is no step");
+        assert!(
+            (s.robot(1).unwrap().driven_m - 2.0).abs() < 1e-6,
+            "a frame change is no step"
+        );
     }
 
     #[test]

@@ -137,7 +137,9 @@ async fn the_constraint_list_is_shown_and_a_reject_needs_the_login_and_reaches_t
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    let got = within("the restore at the master", rx.recv()).await.unwrap();
+    let got = within("the restore at the master", rx.recv())
+        .await
+        .unwrap();
     let sample = samples::constraint_decision();
     assert!(!got.payload.reject);
     assert_eq!((got.payload.a, got.payload.b), (sample.a, sample.b));
@@ -220,7 +222,10 @@ async fn raw_scans_are_taken_from_the_mesh_only_while_a_live_view_is_open() {
         assert!(state.robot(1).unwrap().scan_robot_m.is_empty());
     }
     assert_eq!(
-        rig.console().counters.scan_bytes.load(std::sync::atomic::Ordering::Relaxed),
+        rig.console()
+            .counters
+            .scan_bytes
+            .load(std::sync::atomic::Ordering::Relaxed),
         0
     );
     // A live view opens: scans come (at the default 1 Hz) and reach the browser's stream.
@@ -249,7 +254,13 @@ async fn raw_scans_are_taken_from_the_mesh_only_while_a_live_view_is_open() {
         }
     })
     .await;
-    assert!(rig.console().scans.windows.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+    assert!(
+        rig.console()
+            .scans
+            .windows
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 1
+    );
     drop(events);
     robot.close().await.unwrap();
     rig.stop().await;

@@ -34,8 +34,9 @@ use meshslam_wire::msg::map::{
     MAX_GLOBAL_TILES, MAX_LISTED_CONSTRAINTS, MAX_PLACED_ROBOTS, TILE_CELLS, UNKNOWN_CELL,
 };
 use meshslam_wire::{
-    ConstraintDecision, ConstraintList, ConstraintStatus, GlobalMapSummary, ListedConstraint, GlobalMapTile, MapVersion, MissionId, RobotId,
-    RobotPlacement, Submap, SubmapId, TileRef, keys,
+    ConstraintDecision, ConstraintList, ConstraintStatus, GlobalMapSummary, GlobalMapTile,
+    ListedConstraint, MapVersion, MissionId, RobotId, RobotPlacement, Submap, SubmapId, TileRef,
+    keys,
 };
 
 use super::outbox::Outbox;

@@ -434,7 +434,10 @@ fn an_operator_reject_changes_version_and_digest_and_a_restore_returns_to_the_di
     let rejected = step_until(&mut mesh, 10, |m| {
         agreed(m).is_some_and(|v| v.digest != before.digest)
     });
-    assert!(rejected, "the reject did not change the agreed digest within 10 s");
+    assert!(
+        rejected,
+        "the reject did not change the agreed digest within 10 s"
+    );
     let after_reject = agreed(&mesh).unwrap_or_else(|| panic!("nodes disagree"));
     assert!(after_reject.version > before.version);
     let status = |l: &ConstraintList| {
@@ -453,7 +456,10 @@ fn an_operator_reject_changes_version_and_digest_and_a_restore_returns_to_the_di
     let restored = step_until(&mut mesh, 10, |m| {
         agreed(m).is_some_and(|v| v.digest == before.digest)
     });
-    assert!(restored, "the restore did not return to the digest within 10 s");
+    assert!(
+        restored,
+        "the restore did not return to the digest within 10 s"
+    );
     let after_restore = agreed(&mesh).unwrap_or_else(|| panic!("nodes disagree"));
     assert!(after_restore.version > after_reject.version);
     step_until(&mut mesh, 3, |_| false);
@@ -468,6 +474,11 @@ fn an_operator_reject_changes_version_and_digest_and_a_restore_returns_to_the_di
         before.version,
         after_reject.version,
         after_restore.version,
-        before.digest.iter().take(4).map(|b| format!("{b:02x}")).collect::<String>()
+        before
+            .digest
+            .iter()
+            .take(4)
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>()
     );
 }

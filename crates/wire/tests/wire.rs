@@ -946,7 +946,10 @@ fn replication_dtos_reject_unsorted_and_inconsistent_fields() {
     assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "a pair twice");
     let mut l = list.clone();
     l.total = 1;
-    assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "total too small");
+    assert!(
+        encode(&Envelope::new(s, 0, 0, l)).is_err(),
+        "total too small"
+    );
     let mut l = list.clone();
     l.constraints[0].score = f32::NAN;
     assert!(encode(&Envelope::new(s, 0, 0, l)).is_err(), "score");

@@ -219,9 +219,16 @@ impl Message for ConstraintList {
     const KIND: MessageKind = MessageKind::ConstraintList;
 
     fn validate(&self) -> Result<(), WireError> {
-        max_len("constraints", self.constraints.len(), MAX_LISTED_CONSTRAINTS)?;
+        max_len(
+            "constraints",
+            self.constraints.len(),
+            MAX_LISTED_CONSTRAINTS,
+        )?;
         if (self.total as usize) < self.constraints.len() {
-            return Err(WireError::invalid("total", "fewer than the listed constraints"));
+            return Err(WireError::invalid(
+                "total",
+                "fewer than the listed constraints",
+            ));
         }
         for c in &self.constraints {
             if c.a >= c.b || c.a.robot == c.b.robot {
