@@ -35,6 +35,25 @@ pub struct AgentConfig {
     /// Directory of the on-disk sub-map store (own and received sub-maps survive a
     /// restart); none: sub-maps live in memory only.
     pub store_dir: Option<PathBuf>,
+    pub autonomy: AutonomyConfig,
+}
+
+/// Exploration options of the agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AutonomyConfig {
+    /// Take part in the master's frontier assignment (the task split over the global
+    /// map): as master compute and publish it, as follower drive to the assigned frontier
+    /// while the assignment is fresh. False: always split the tasks alone on the local map.
+    pub master_assignment: bool,
+}
+
+impl Default for AutonomyConfig {
+    fn default() -> Self {
+        Self {
+            master_assignment: true,
+        }
+    }
 }
 
 /// The outbound bandwidth budget: a token bucket over encoded message bytes. Control
@@ -159,6 +178,7 @@ impl Default for AgentConfig {
             },
             budget: BudgetConfig::default(),
             store_dir: None,
+            autonomy: AutonomyConfig::default(),
         }
     }
 }

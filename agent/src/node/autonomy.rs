@@ -4,11 +4,16 @@
 //!
 //! The pipeline is `meshslam_slam::explore` (docs/exploration.md): the local map rendered
 //! at [`AutonomyOptions::map_resolution_m`] → classified grid → inflated costmap →
-//! frontiers → goal (the task split with this robot alone; the master's assignment over
-//! the mesh is not wired yet) → shortcut waypoints → pure pursuit. Planning is the
-//! expensive part, so it runs at a bounded rate ([`AutonomyOptions::replan_period_ns`]),
-//! and sooner only when the robot has arrived or is stuck; every tick in between is a
-//! pure-pursuit step on the current path.
+//! frontiers → goal → shortcut waypoints → pure pursuit. The goal comes from one of two
+//! places ([`GoalSource`]): while a fresh [`FrontierAssignment`] of the current master
+//! names this robot (the task split over the global map, [`super::assignment`]), the
+//! robot plans its own path on its local map to the assigned point; otherwise (no master,
+//! cut off, the assignment older than its validity or from another node, the point not
+//! reachable on the local map, or already reached) it runs the task split with itself
+//! alone on its local map. Planning is the expensive part, so it runs at a bounded rate
+//! ([`AutonomyOptions::replan_period_ns`]), and sooner only when the robot has arrived, is
+//! stuck or got a new assigned goal; every tick in between is a pure-pursuit step on the
+//! current path.
 //!
 //! A robot that makes no progress for [`AutonomyOptions::stuck_after_ns`] backs off for
 //! [`AutonomyOptions::back_off_ns`] and plans again. Like the rest of the node it reads
@@ -20,7 +25,7 @@ use meshslam_slam::explore::{
     PathFollower, PlanOptions, PurePursuitOptions, RobotMode, RobotState, detect_frontiers,
     plan_goals,
 };
-use meshslam_wire::{Command, MissionCommand};
+use meshslam_wire::{Command, FrontierAssignment, MissionCommand, RobotId};
 
 use super::mapping::Mapping;
 use crate::drive::Motion;
@@ -47,6 +52,14 @@ pub struct AutonomyOptions {
     pub frontier: FrontierOptions,
     pub plan: PlanOptions,
     pub follow: PurePursuitOptions,
+    /// Follow the current master's frontier assignment while it is fresh (false: always
+    /// the split with this robot alone).
+    pub master_assignment: bool,
+    /// An assignment is followed at most this long after it arrived, whatever it claims.
+    pub max_assignment_age_ns: u64,
+    /// A new assigned goal farther than this from the current one makes the robot plan
+    /// at once.
+    pub reassign_radius_m: f64,
 }
 
 impl Default for AutonomyOptions {
@@ -79,6 +92,9 @@ impl Default for AutonomyOptions {
                 lookahead_m: 0.4,
                 ..PurePursuitOptions::default()
             },
+            master_assignment: true,
+            max_assignment_age_ns: 7_500_000_000,
+            reassign_radius_m: 0.5,
         }
     }
 }
@@ -99,12 +115,45 @@ pub enum AutonomyState {
     Failed,
 }
 
+/// Where the current goal came from (for status and reports).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GoalSource {
+    /// No goal (idle, or not exploring).
+    #[default]
+    None,
+    /// The task split with this robot alone on its local map (or a commanded point).
+    SelfChosen,
+    /// The current master's frontier assignment.
+    MasterAssigned,
+}
+
 /// Counters for reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct AutonomyCounters {
     pub plans: u64,
     pub plan_failures: u64,
     pub stuck: u64,
+    /// Assignments taken (from the current master, with a goal for this robot).
+    pub assignments_in: u64,
+    /// Plans to a master-assigned goal.
+    pub assigned_plans: u64,
+    /// Assigned goals this robot could not plan to on its local map (it fell back to its
+    /// own split).
+    pub assigned_unreachable: u64,
+    /// Time spent driving a path, by goal source.
+    pub driving_assigned_ns: u64,
+    pub driving_self_ns: u64,
+}
+
+/// The latest assignment that named this robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Assigned {
+    received_ns: u64,
+    valid_for_ns: u64,
+    master: RobotId,
+    round: u64,
+    /// Local frame.
+    goal_m: (f64, f64),
 }
 
 /// See the module docs.
@@ -123,6 +172,12 @@ pub struct Autonomy {
     progress_ref: Option<(u64, Pose2)>,
     back_off_until_ns: u64,
     counters: AutonomyCounters,
+    /// The master the election chose, as the node last said.
+    master: Option<RobotId>,
+    assigned: Option<Assigned>,
+    /// (master, round) of an assignment already reached or found unreachable.
+    consumed: Option<(RobotId, u64)>,
+    source: GoalSource,
 }
 
 impl Default for Autonomy {
@@ -146,7 +201,66 @@ impl Autonomy {
             progress_ref: None,
             back_off_until_ns: 0,
             counters: AutonomyCounters::default(),
+            master: None,
+            assigned: None,
+            consumed: None,
+            source: GoalSource::None,
         }
+    }
+
+    pub fn options(&self) -> &AutonomyOptions {
+        &self.options
+    }
+
+    /// Where the current goal came from.
+    pub fn goal_source(&self) -> GoalSource {
+        self.source
+    }
+
+    /// The master the election chose (assignments of anyone else are ignored).
+    pub fn set_master(&mut self, master: Option<RobotId>) {
+        self.master = master;
+    }
+
+    /// An assignment arrived at `now_ns` (or this node, as master, computed it). Taken
+    /// when it comes from the current master and names robot `me`; a new goal makes the
+    /// robot plan at once.
+    pub fn on_assignment(&mut self, now_ns: u64, me: RobotId, a: &FrontierAssignment) {
+        if !self.options.master_assignment || self.master != Some(a.master) {
+            return;
+        }
+        let Some(goal) = a.goal_of(me) else {
+            // Placed but nothing reachable for us, or not placed: our own split.
+            self.assigned = None;
+            return;
+        };
+        self.counters.assignments_in += 1;
+        let goal_m = (f64::from(goal.x_m), f64::from(goal.y_m));
+        let moved = self.assigned.is_none_or(|p| {
+            (p.goal_m.0 - goal_m.0).hypot(p.goal_m.1 - goal_m.1) > self.options.reassign_radius_m
+        });
+        self.assigned = Some(Assigned {
+            received_ns: now_ns,
+            valid_for_ns: (u64::from(a.valid_for_ms) * 1_000_000)
+                .min(self.options.max_assignment_age_ns),
+            master: a.master,
+            round: a.round,
+            goal_m,
+        });
+        if self.mode == RobotMode::Explore && (moved || self.source != GoalSource::MasterAssigned) {
+            self.next_plan_ns = now_ns;
+        }
+    }
+
+    /// The assigned goal to follow at `now_ns`, if any (see the module docs).
+    fn fresh_assignment(&self, now_ns: u64) -> Option<Assigned> {
+        let a = self.assigned?;
+        let fresh = self.options.master_assignment
+            && self.mode == RobotMode::Explore
+            && self.master == Some(a.master)
+            && now_ns.saturating_sub(a.received_ns) <= a.valid_for_ns
+            && self.consumed != Some((a.master, a.round));
+        fresh.then_some(a)
     }
 
     pub fn state(&self) -> AutonomyState {
@@ -184,6 +298,7 @@ impl Autonomy {
         };
         if mode != self.mode {
             self.mode = mode;
+            self.source = GoalSource::None;
             self.follower = None;
             self.previous_goal_m = None;
             self.state = AutonomyState::Idle;
@@ -203,11 +318,19 @@ impl Autonomy {
         global_from_local: Option<Pose2>,
     ) -> Motion {
         let pose = mapping.local_from_robot();
+        let elapsed_ns = self.last_motion_ns.map_or(0, |t| now_ns.saturating_sub(t));
         let dt_s = self
             .last_motion_ns
             .map_or(0.05, |t| now_ns.saturating_sub(t) as f64 * 1e-9)
             .clamp(1e-3, 0.5);
         self.last_motion_ns = Some(now_ns);
+        if self.follower.is_some() {
+            match self.source {
+                GoalSource::MasterAssigned => self.counters.driving_assigned_ns += elapsed_ns,
+                GoalSource::SelfChosen => self.counters.driving_self_ns += elapsed_ns,
+                GoalSource::None => {}
+            }
+        }
         if now_ns < self.back_off_until_ns {
             return Motion::Twist {
                 v_mps: self.options.back_off_mps,
@@ -224,6 +347,11 @@ impl Autonomy {
             self.follower = None;
             self.previous_goal_m = None;
             self.progress_ref = None;
+            if self.source == GoalSource::MasterAssigned {
+                // Do not drive into the same trap again: own split until the next round.
+                self.consumed = self.assigned.map(|a| (a.master, a.round));
+            }
+            self.source = GoalSource::None;
             self.state = AutonomyState::BackingOff;
             self.back_off_until_ns = now_ns + self.options.back_off_ns;
             return Motion::Twist {
@@ -249,6 +377,10 @@ impl Autonomy {
         if c.status == FollowStatus::Arrived {
             self.follower = None;
             self.progress_ref = None;
+            if self.source == GoalSource::MasterAssigned {
+                self.consumed = self.assigned.map(|a| (a.master, a.round));
+            }
+            self.source = GoalSource::None;
             match self.mode {
                 RobotMode::Explore => self.state = AutonomyState::Idle,
                 _ => {
@@ -300,28 +432,59 @@ impl Autonomy {
             (m, _, _) => m,
         };
         let grid = mapping.render(self.options.map_resolution_m);
+        let assigned = if mode == RobotMode::Explore {
+            self.fresh_assignment(now_ns)
+        } else {
+            None
+        };
+        let previous_goal_m = self.previous_goal_m;
+        let options = &self.options;
+        let mut assigned_unreachable = false;
         let planned = NavGrid::from_occupancy(&grid, &ClassifyOptions::default())
-            .and_then(|nav| Costmap::new(nav, &self.options.costmap))
+            .and_then(|nav| Costmap::new(nav, &options.costmap))
             .and_then(|cm| {
-                let frontiers = if mode == RobotMode::Explore {
-                    detect_frontiers(&cm, &self.options.frontier)?
-                } else {
-                    Vec::new()
-                };
-                let me = RobotState {
+                let me = |mode| RobotState {
                     map_from_robot: *pose,
                     mode,
                     home_m: (0.0, 0.0),
-                    previous_goal_m: self.previous_goal_m,
+                    previous_goal_m,
                 };
-                let goals = plan_goals(&cm, &frontiers, &[me], &self.options.plan)?;
-                let goal = goals.into_iter().next();
-                let target_m = goal
-                    .as_ref()
-                    .and_then(|g| g.target)
-                    .map(|c| cm.nav().cell_center_m(c));
-                Ok(goal.map(|g| (g, target_m)))
+                let target_of = |g: &meshslam_slam::explore::Goal| {
+                    g.target.map(|c| cm.nav().cell_center_m(c))
+                };
+                if let Some(a) = assigned {
+                    // The master chose the frontier; the path is ours, on our local map.
+                    let to = RobotMode::GoTo {
+                        x_m: a.goal_m.0,
+                        y_m: a.goal_m.1,
+                    };
+                    let goals = plan_goals(&cm, &[], &[me(to)], &options.plan)?;
+                    match goals.into_iter().next() {
+                        Some(g) if g.kind == GoalKind::GoTo && !g.waypoints_m.is_empty() => {
+                            let target_m = target_of(&g);
+                            return Ok(Some((g, target_m, GoalSource::MasterAssigned)));
+                        }
+                        _ => assigned_unreachable = true,
+                    }
+                }
+                let frontiers = if mode == RobotMode::Explore {
+                    detect_frontiers(&cm, &options.frontier)?
+                } else {
+                    Vec::new()
+                };
+                let goals = plan_goals(&cm, &frontiers, &[me(mode)], &options.plan)?;
+                Ok(goals.into_iter().next().map(|g| {
+                    let target_m = target_of(&g);
+                    (g, target_m, GoalSource::SelfChosen)
+                }))
             });
+        if assigned_unreachable {
+            // Not reachable on our map (yet), or already there: our own split until the
+            // master sends a new round.
+            self.counters.assigned_unreachable += 1;
+            self.consumed = assigned.map(|a| (a.master, a.round));
+            tracing::debug!("assigned goal not plannable on the local map; own split");
+        }
         let goal = match planned {
             Ok(Some(goal)) => goal,
             Ok(None) => return,
@@ -332,10 +495,15 @@ impl Autonomy {
                 return;
             }
         };
-        let (goal, target_m) = goal;
+        let (goal, target_m, source) = goal;
+        self.source = source;
+        if source == GoalSource::MasterAssigned {
+            self.counters.assigned_plans += 1;
+        }
         match goal.kind {
             GoalKind::Frontier { .. } | GoalKind::ReturnHome | GoalKind::GoTo => {
                 if goal.waypoints_m.is_empty() {
+                    self.source = GoalSource::None;
                     self.follower = None;
                     self.state = AutonomyState::Arrived;
                     self.next_plan_ns = now_ns + self.options.min_replan_gap_ns;
@@ -356,11 +524,13 @@ impl Autonomy {
                 self.state = AutonomyState::Following;
             }
             GoalKind::NoReachableFrontier => {
+                self.source = GoalSource::None;
                 self.follower = None;
                 self.state = AutonomyState::Explored;
                 self.next_plan_ns = now_ns + self.options.idle_replan_ns;
             }
             GoalKind::Hold => {
+                self.source = GoalSource::None;
                 self.follower = None;
                 self.state = AutonomyState::Idle;
             }
@@ -373,6 +543,7 @@ impl Autonomy {
     }
 
     fn fail(&mut self, now_ns: u64) {
+        self.source = GoalSource::None;
         self.follower = None;
         self.state = AutonomyState::Failed;
         self.next_plan_ns = now_ns + self.options.min_replan_gap_ns.max(1_000_000_000);

@@ -8,8 +8,9 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use meshslam_slam::options::SlamOptions;
-use meshslam_wire::{MissionId, RobotId, RobotRole, SubmapId};
+use meshslam_wire::{FrontierAssignment, MissionId, RobotId, RobotRole, SubmapId, decode};
 
+use super::autonomy::GoalSource;
 use super::master::MasterOptions;
 use super::replication::ReplicationOptions;
 use super::{NodeOptions, RobotNode, SensorInput};
@@ -50,6 +51,8 @@ struct Mesh {
     component: Vec<u32>,
     now_ns: u64,
     bytes: BTreeMap<super::TrafficClass, u64>,
+    /// Every frontier assignment published, with its sender's index.
+    assignments: Vec<(usize, FrontierAssignment)>,
 }
 
 fn options(robot: u16) -> NodeOptions {
@@ -70,6 +73,7 @@ fn options(robot: u16) -> NodeOptions {
         rates: Rates::default(),
         slam,
         seed: u64::from(robot),
+        master_assignment: true,
     }
 }
 
@@ -101,6 +105,7 @@ impl Mesh {
             component: vec![0; usize::from(n)],
             now_ns: 0,
             bytes: BTreeMap::new(),
+            assignments: Vec::new(),
         };
         mesh.set_components(&vec![0; usize::from(n)]);
         mesh
@@ -161,6 +166,11 @@ impl Mesh {
         }
         for (from, o) in sent {
             *self.bytes.entry(o.class).or_default() += o.bytes.len() as u64;
+            if o.key.ends_with("/map/assignment") {
+                let a = decode::<FrontierAssignment>(&o.bytes)
+                    .unwrap_or_else(|e| panic!("assignment: {e}"));
+                self.assignments.push((from, a.payload));
+            }
             for to in 0..self.robots.len() {
                 if to == from || !self.linked(from, to) {
                     continue;
@@ -338,4 +348,118 @@ fn master_killed_new_master_within_3_s_and_the_version_goes_on() {
         .merger()
         .map_or(0, |m| m.stats().submaps);
     assert!(n1 > n0, "{n0} -> {n1} sub-maps in the new master's merge");
+}
+
+/// Goal sources of the three robots at the current step.
+fn sources(mesh: &Mesh) -> Vec<GoalSource> {
+    mesh.robots
+        .iter()
+        .map(|r| r.node.autonomy().goal_source())
+        .collect()
+}
+
+#[test]
+fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
+    let mut mesh = Mesh::new(3);
+    // Until robot 1, the master, has placed all three robots in its global frame.
+    while mesh.robots[0]
+        .node
+        .global_map()
+        .summary()
+        .is_none_or(|s| s.robots.len() < 3)
+    {
+        assert!(mesh.now_ns < 90_000_000_000, "robots not placed within 90 s");
+        mesh.step();
+    }
+    eprintln!(
+        "assignment test: all placed at {:.1} s",
+        mesh.now_ns as f64 * 1e-9
+    );
+    // Connected: rounds flow from the master and every robot drives to its assigned goal.
+    let start = mesh.assignments.len();
+    let mut followed = [false; 3];
+    let until = mesh.now_ns + 20_000_000_000;
+    while mesh.now_ns < until {
+        mesh.step();
+        for (i, s) in sources(&mesh).iter().enumerate() {
+            followed[i] |= *s == GoalSource::MasterAssigned;
+        }
+    }
+    let rounds = &mesh.assignments[start..];
+    assert!(rounds.len() >= 5, "{} rounds in 20 s", rounds.len());
+    let mut goals_seen = 0;
+    for (from, a) in rounds {
+        assert_eq!((*from, a.master), (0, RobotId(1)), "only the master assigns");
+        assert!(a.unplaced.is_empty(), "{a:?}");
+        // Two robots never get the same frontier: goals, taken back into the global
+        // frame with the master's placements, are apart unless flagged shared (more
+        // robots than reachable frontiers).
+        let master = &mesh.robots[0].node;
+        let global: Vec<(f64, f64, bool)> = a
+            .goals
+            .iter()
+            .map(|g| {
+                let placement = master
+                    .global_map()
+                    .global_from_local(g.robot)
+                    .unwrap_or_else(|| panic!("{:?} not placed", g.robot));
+                let (x, y) = placement.transform_point(f64::from(g.x_m), f64::from(g.y_m));
+                (x, y, g.shared)
+            })
+            .collect();
+        for (k, p) in global.iter().enumerate() {
+            for q in &global[k + 1..] {
+                let apart = (p.0 - q.0).hypot(p.1 - q.1) > 0.2;
+                assert!(apart || (p.2 && q.2), "round {}: {a:?}", a.round);
+            }
+        }
+        goals_seen += a.goals.len();
+    }
+    let n_rounds = rounds.len();
+    assert!(goals_seen >= 2 * n_rounds, "{goals_seen} goals in {n_rounds} rounds");
+    assert_eq!(followed, [true; 3], "every robot drove to an assigned goal");
+    // Robot 3 cut off: it leads its own side alone, ignores robot 1's old round and goes
+    // on exploring with goals of its own.
+    let taken_before = mesh.robots[2].node.autonomy().counters().assignments_in;
+    let plans_before = mesh.robots[2].node.autonomy().counters().plans;
+    mesh.set_components(&[0, 0, 1]);
+    let mut self_chosen = false;
+    let until = mesh.now_ns + 15_000_000_000;
+    while mesh.now_ns < until {
+        mesh.step();
+        let own = mesh.robots[2].node.autonomy().goal_source() == GoalSource::SelfChosen;
+        self_chosen |= own && mesh.now_ns + 5_000_000_000 >= until;
+    }
+    let c = mesh.robots[2].node.autonomy().counters();
+    assert_eq!(mesh.robots[2].node.role(), RobotRole::Master);
+    assert!(self_chosen, "robot 3 chose its own goals while cut off");
+    assert!(c.plans > plans_before + 3, "{plans_before} -> {} plans", c.plans);
+    assert_eq!(c.assignments_in, taken_before, "robot 3 took no assignment alone");
+    assert!(
+        mesh.assignments[start + n_rounds..]
+            .iter()
+            .all(|(from, _)| *from == 0),
+        "a lone master does not assign itself"
+    );
+    // Heal: robot 1 is master again and robot 3 follows its assignments again.
+    mesh.set_components(&[0, 0, 0]);
+    let healed_ns = mesh.now_ns;
+    let mut back = None;
+    while mesh.now_ns < healed_ns + 20_000_000_000 {
+        mesh.step();
+        let r3 = &mesh.robots[2].node;
+        if r3.autonomy().counters().assignments_in > taken_before
+            && r3.autonomy().goal_source() == GoalSource::MasterAssigned
+        {
+            back = Some(mesh.now_ns);
+            break;
+        }
+    }
+    let back = back.unwrap_or_else(|| panic!("robot 3 not back on assignments 20 s after the heal"));
+    eprintln!(
+        "assignment test: {} rounds in 20 s connected; robot 3 back on assignments {:.1} s after the heal; counters {:?}",
+        n_rounds,
+        (back - healed_ns) as f64 * 1e-9,
+        mesh.robots.iter().map(|r| r.node.autonomy().counters()).collect::<Vec<_>>()
+    );
 }

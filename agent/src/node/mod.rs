@@ -8,10 +8,12 @@
 //!   finished sub-maps).
 //! - [`outbox`]: per-key sequence numbers and the one `encode` of everything sent.
 //! - [`autonomy`]: what the robot does when nobody teleoperates it (exploration).
+//! - [`assignment`]: while master, the frontier task split over the global map.
 //!
 //! Replication, master election and the global map plug in here too (see
 //! ARCHITECTURE.md).
 
+pub mod assignment;
 pub mod autonomy;
 pub mod election;
 pub mod mapping;
@@ -27,14 +29,15 @@ use meshslam_slam::options::SlamOptions;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    AnyMessage, CameraBlob, Command, Frame, Gyro, MapVersion, MissionId, Mode, NodeId, Odometry,
-    PoseEstimate, RobotId, RobotRole, Status, WireError, decode_any,
+    AnyMessage, CameraBlob, Command, Frame, FrontierAssignment, Gyro, MapVersion, MissionId, Mode,
+    NodeId, Odometry, PoseEstimate, RobotId, RobotRole, Status, WireError, decode_any,
 };
 
 use crate::command::{CommandState, Rejected, TeleopLimits};
 use crate::config::Rates;
 use crate::drive::{Motion, OdometrySample};
-use autonomy::Autonomy;
+use assignment::{Assigner, AssignmentOptions, Candidate};
+use autonomy::{Autonomy, AutonomyOptions};
 use election::Election;
 use mapping::Mapping;
 use master::{GlobalMap, MasterOptions};
@@ -79,6 +82,9 @@ pub struct NodeOptions {
     pub slam: SlamOptions,
     /// Seed of everything random in the node (the particle filter).
     pub seed: u64,
+    /// Take part in the master's frontier assignment (as master: compute and publish it;
+    /// as follower: follow it while fresh). False: every robot splits the tasks alone.
+    pub master_assignment: bool,
 }
 
 impl NodeOptions {
@@ -102,6 +108,7 @@ impl NodeOptions {
             rates: config.rates,
             slam: SlamOptions::default(),
             seed: config.drive.seed ^ u64::from(config.robot_id).rotate_left(32),
+            master_assignment: config.autonomy.master_assignment,
         })
     }
 }
@@ -182,6 +189,7 @@ pub struct RobotNode {
     replication: Replication,
     election: Election,
     global: GlobalMap,
+    assigner: Assigner,
     /// Own sub-maps' wire seq = base + local SLAM index (base: after what the store held).
     own_seq_base: Option<u32>,
     /// Next local SLAM sub-map index to hand to replication.
@@ -195,7 +203,11 @@ impl RobotNode {
         let me = NodeId::Robot(options.robot);
         Self {
             mapping: Mapping::new(options.slam.clone(), options.seed),
-            autonomy: Autonomy::default(),
+            autonomy: Autonomy::new(AutonomyOptions {
+                master_assignment: options.master_assignment,
+                ..AutonomyOptions::default()
+            }),
+            assigner: Assigner::new(AssignmentOptions::default()),
             objects: Objects::new(options.robot, ObjectOptions::default()),
             outbox: Outbox::new(me),
             schedule: Schedule::new(&options.rates),
@@ -267,6 +279,7 @@ impl RobotNode {
             keys::submap_request(m, self.options.robot),
             keys::global_map(m),
             keys::constraint_decision(m),
+            keys::frontier_assignment(m),
         ];
         if self.options.may_be_master {
             subs.extend([
@@ -397,6 +410,10 @@ impl RobotNode {
                 self.global.on_summary(now_ns, self.election.master(), s);
             }
             (_, AnyMessage::ConstraintDecision(d)) => self.global.on_decision(&d),
+            (_, AnyMessage::FrontierAssignment(a)) if header.sender == NodeId::Robot(a.master) => {
+                self.autonomy.set_master(self.election.master());
+                self.autonomy.on_assignment(now_ns, self.options.robot, &a);
+            }
             (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
@@ -540,6 +557,71 @@ impl RobotNode {
         }
         self.global
             .poll(now_ns, &m, self.replication.held(), &mut self.outbox, out);
+        if let Some(a) = self.assignment_round(now_ns) {
+            self.autonomy.set_master(self.election.master());
+            self.autonomy.on_assignment(now_ns, self.options.robot, &a);
+            self.outbox.push(
+                out,
+                keys::frontier_assignment(&m),
+                now_ns,
+                a,
+                TrafficClass::Control,
+            );
+        }
+    }
+
+    /// While master (and taking part): the frontier assignment round due at `now_ns`.
+    fn assignment_round(&mut self, now_ns: u64) -> Option<FrontierAssignment> {
+        let merger = match self.global.merger() {
+            Some(m) if self.options.master_assignment => m,
+            _ => {
+                self.assigner.stop();
+                return None;
+            }
+        };
+        let version = self.global.version()?;
+        let mut candidates = Vec::new();
+        if self.commands.mode(now_ns) == Mode::Exploring {
+            candidates.push(Candidate {
+                robot: self.options.robot,
+                global_from_local: self.global.global_from_local(self.options.robot),
+                local_from_robot: self.mapping.local_from_robot(),
+            });
+        }
+        for (node, peer) in &self.peers {
+            let (NodeId::Robot(r), true, Some(p)) = (node, peer.alive, peer.last_pose) else {
+                continue;
+            };
+            let exploring = peer
+                .last_status
+                .as_ref()
+                .is_none_or(|s| s.mode == Mode::Exploring);
+            if p.frame != Frame::Local || !exploring {
+                continue;
+            }
+            candidates.push(Candidate {
+                robot: *r,
+                global_from_local: self.global.global_from_local(*r),
+                local_from_robot: Pose2::new(
+                    f64::from(p.x_m),
+                    f64::from(p.y_m),
+                    f64::from(p.theta_rad),
+                ),
+            });
+        }
+        self.assigner.poll(
+            now_ns,
+            self.options.robot,
+            merger,
+            version,
+            &candidates,
+            self.autonomy.options(),
+        )
+    }
+
+    /// The master's frontier assignment rounds (while master).
+    pub fn assigner(&self) -> &Assigner {
+        &self.assigner
     }
 
     /// The robot's pose in its local map frame (local SLAM's estimate).
@@ -553,6 +635,7 @@ impl RobotNode {
         match self.commands.motion(now_ns) {
             Motion::Autonomous => {
                 let global_from_local = self.global_from_local();
+                self.autonomy.set_master(self.election.master());
                 self.autonomy
                     .motion(now_ns, &self.mapping, global_from_local)
             }

@@ -2,6 +2,7 @@
 
 use crate::envelope::{Header, Message, MessageKind, decode, peek_header};
 use crate::error::WireError;
+use crate::msg::assignment::FrontierAssignment;
 use crate::msg::bus::{MotionRequest, SensorFrame};
 use crate::msg::command::Command;
 use crate::msg::link::LinkQuality;
@@ -37,6 +38,7 @@ pub enum AnyMessage {
     SubmapIndex(SubmapIndex),
     SubmapRequest(SubmapRequest),
     ConstraintDecision(ConstraintDecision),
+    FrontierAssignment(FrontierAssignment),
 }
 
 impl AnyMessage {
@@ -61,6 +63,7 @@ impl AnyMessage {
             AnyMessage::SubmapIndex(_) => SubmapIndex::KIND,
             AnyMessage::SubmapRequest(_) => SubmapRequest::KIND,
             AnyMessage::ConstraintDecision(_) => ConstraintDecision::KIND,
+            AnyMessage::FrontierAssignment(_) => FrontierAssignment::KIND,
         }
     }
 }
@@ -94,5 +97,6 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::SubmapIndex => get(bytes, AnyMessage::SubmapIndex),
         MessageKind::SubmapRequest => get(bytes, AnyMessage::SubmapRequest),
         MessageKind::ConstraintDecision => get(bytes, AnyMessage::ConstraintDecision),
+        MessageKind::FrontierAssignment => get(bytes, AnyMessage::FrontierAssignment),
     }
 }

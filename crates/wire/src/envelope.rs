@@ -45,10 +45,12 @@ pub enum MessageKind {
     SubmapIndex = 17,
     SubmapRequest = 18,
     ConstraintDecision = 19,
+    /// The master's frontier split (20-23 are reserved for kinds added elsewhere).
+    FrontierAssignment = 24,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 19] = [
+    pub const ALL: [MessageKind; 20] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,
@@ -68,6 +70,7 @@ impl MessageKind {
         MessageKind::SubmapIndex,
         MessageKind::SubmapRequest,
         MessageKind::ConstraintDecision,
+        MessageKind::FrontierAssignment,
     ];
 
     pub const fn as_u8(self) -> u8 {

@@ -12,6 +12,7 @@
 //! | `meshslam/<mission>/robot/<id>/submap/<seq>` | [`SubmapChunk`](crate::SubmapChunk) |
 //! | `meshslam/<mission>/map/global` | [`GlobalMapSummary`](crate::GlobalMapSummary) |
 //! | `meshslam/<mission>/map/global/tile/<tx>/<ty>` | [`GlobalMapTile`](crate::GlobalMapTile) (signed tile indices) |
+//! | `meshslam/<mission>/map/assignment` | [`FrontierAssignment`](crate::FrontierAssignment) (master to robots) |
 //! | `meshslam/<mission>/map/decision` | [`ConstraintDecision`](crate::ConstraintDecision) (console to master) |
 //! | `meshslam/<mission>/repl/<id>/index` | [`SubmapIndex`](crate::SubmapIndex) (what robot `<id>` holds) |
 //! | `meshslam/<mission>/repl/<id>/request` | [`SubmapRequest`](crate::SubmapRequest) (asks robot `<id>`) |
@@ -153,6 +154,11 @@ pub fn global_map_tiles(mission: &MissionId) -> String {
 /// `meshslam/<mission>/map/global/**`: the summary and every tile.
 pub fn global_map_all(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/map/global/**")
+}
+
+/// `meshslam/<mission>/map/assignment`: the master's frontier assignment.
+pub fn frontier_assignment(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/assignment")
 }
 
 /// `meshslam/<mission>/map/decision`: the operator's constraint decisions.
@@ -297,6 +303,12 @@ pub mod acl {
         format!("{ROOT}/*/map/global/**")
     }
 
+    /// `meshslam/*/map/assignment`: the master's frontier assignment (any robot may be
+    /// master).
+    pub fn frontier_assignments() -> String {
+        format!("{ROOT}/*/map/assignment")
+    }
+
     /// `meshslam/*/repl/<id>/index`: the sub-map index one robot gossips.
     pub fn submap_index_of(robot: RobotId) -> String {
         format!("{ROOT}/*/repl/{robot}/index")
@@ -346,6 +358,9 @@ pub enum ParsedKey {
     ConstraintDecision {
         mission: MissionId,
     },
+    FrontierAssignment {
+        mission: MissionId,
+    },
     SubmapIndex {
         mission: MissionId,
         robot: RobotId,
@@ -391,6 +406,7 @@ impl ParsedKey {
             | ParsedKey::GlobalMapTile { mission, .. }
             | ParsedKey::Mark { mission, .. }
             | ParsedKey::ConstraintDecision { mission }
+            | ParsedKey::FrontierAssignment { mission }
             | ParsedKey::SubmapIndex { mission, .. }
             | ParsedKey::SubmapRequest { mission, .. }
             | ParsedKey::BusSensors { mission, .. }
@@ -415,6 +431,7 @@ impl ParsedKey {
             ParsedKey::GlobalMapTile { .. } => Some(MessageKind::GlobalMapTile),
             ParsedKey::Mark { .. } => Some(MessageKind::MapMark),
             ParsedKey::ConstraintDecision { .. } => Some(MessageKind::ConstraintDecision),
+            ParsedKey::FrontierAssignment { .. } => Some(MessageKind::FrontierAssignment),
             ParsedKey::SubmapIndex { .. } => Some(MessageKind::SubmapIndex),
             ParsedKey::SubmapRequest { .. } => Some(MessageKind::SubmapRequest),
             ParsedKey::BusSensors { .. } => Some(MessageKind::SensorFrame),
@@ -440,6 +457,7 @@ impl ParsedKey {
             ParsedKey::GlobalMapTile { mission, tx, ty } => global_map_tile(mission, *tx, *ty),
             ParsedKey::Mark { mission, id } => mark(mission, *id),
             ParsedKey::ConstraintDecision { mission } => constraint_decision(mission),
+            ParsedKey::FrontierAssignment { mission } => frontier_assignment(mission),
             ParsedKey::SubmapIndex { mission, robot } => submap_index(mission, *robot),
             ParsedKey::SubmapRequest { mission, robot } => submap_request(mission, *robot),
             ParsedKey::BusSensors { mission, robot } => bus_sensors(mission, *robot),
@@ -496,6 +514,7 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
             ty: parse_signed(ty, "tile row").map_err(in_key)?,
         },
         ["map", "decision"] => ParsedKey::ConstraintDecision { mission },
+        ["map", "assignment"] => ParsedKey::FrontierAssignment { mission },
         ["repl", id, "index"] => ParsedKey::SubmapIndex {
             mission,
             robot: id.parse().map_err(in_key)?,
@@ -604,6 +623,7 @@ mod tests {
         assert_eq!(mark(&m, 4), "meshslam/site-7/mark/4");
         assert_eq!(all_marks(&m), "meshslam/site-7/mark/*");
         assert_eq!(constraint_decision(&m), "meshslam/site-7/map/decision");
+        assert_eq!(frontier_assignment(&m), "meshslam/site-7/map/assignment");
         assert_eq!(submap_index(&m, r), "meshslam/site-7/repl/3/index");
         assert_eq!(all_submap_indexes(&m), "meshslam/site-7/repl/*/index");
         assert_eq!(submap_request(&m, r), "meshslam/site-7/repl/3/request");
@@ -647,6 +667,7 @@ mod tests {
         assert_eq!(acl::submap_index_of(RobotId(3)), "meshslam/*/repl/3/index");
         assert_eq!(acl::submap_requests(), "meshslam/*/repl/*/request");
         assert_eq!(acl::constraint_decisions(), "meshslam/*/map/decision");
+        assert_eq!(acl::frontier_assignments(), "meshslam/*/map/assignment");
     }
 
     #[test]
@@ -682,6 +703,7 @@ mod tests {
                 id: 7,
             },
             ParsedKey::ConstraintDecision { mission: m.clone() },
+            ParsedKey::FrontierAssignment { mission: m.clone() },
             ParsedKey::SubmapIndex {
                 mission: m.clone(),
                 robot: RobotId(4),
@@ -741,6 +763,10 @@ mod tests {
             parse("meshslam/site-7/repl/2/request").unwrap().kind(),
             Some(MessageKind::SubmapRequest)
         );
+        assert_eq!(
+            parse("meshslam/site-7/map/assignment").unwrap().kind(),
+            Some(MessageKind::FrontierAssignment)
+        );
         assert_eq!(parse("meshslam/site-7/alive/robot/2").unwrap().kind(), None);
         assert_eq!(
             parse_alive("meshslam/site-7/alive/relay/5").unwrap(),
@@ -772,6 +798,7 @@ mod tests {
             "meshslam/site-7/map/global/tile/1",
             "meshslam/site-7/mark/x",
             "meshslam/site-7/map/decision/1",
+            "meshslam/site-7/map/assignment/3",
             "meshslam/site-7/repl/3/offer",
             "meshslam/site-7/repl/x/index",
             "meshslam/site-7/repl/3",

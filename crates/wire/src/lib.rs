@@ -26,6 +26,7 @@ pub use envelope::{
 };
 pub use error::{ChunkError, WireError};
 pub use ids::{MissionId, NodeId, RobotId, Role};
+pub use msg::assignment::{AssignedGoal, FrontierAssignment};
 pub use msg::bus::{CameraBlob, MotionRequest, SensorFrame};
 pub use msg::command::{Command, MissionCommand};
 pub use msg::link::LinkQuality;

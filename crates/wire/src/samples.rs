@@ -5,6 +5,7 @@ use std::f32::consts::PI;
 
 use crate::chunking::{Submap, quantise_log_odds};
 use crate::ids::{NodeId, RobotId};
+use crate::msg::assignment::{AssignedGoal, FrontierAssignment};
 use crate::msg::bus::{CameraBlob, MotionRequest, SensorFrame};
 use crate::msg::command::{Command, MissionCommand};
 use crate::msg::link::LinkQuality;
@@ -428,5 +429,42 @@ pub fn constraint_decision() -> ConstraintDecision {
             seq: 17,
         },
         reject: true,
+    }
+}
+
+/// Three placed robots: two got a frontier, one found none reachable; a fourth is not
+/// placed yet.
+pub fn frontier_assignment() -> FrontierAssignment {
+    FrontierAssignment {
+        version: MapVersion {
+            version: 12,
+            digest: [0x3c; 32],
+        },
+        master: RobotId(1),
+        round: 41,
+        valid_for_ms: 7_500,
+        frontiers: 5,
+        goals: vec![
+            AssignedGoal {
+                robot: RobotId(1),
+                x_m: 4.25,
+                y_m: -1.5,
+                path_cost_m: 6.1,
+                gain_m2: 11.0,
+                cost: 2.8,
+                shared: false,
+            },
+            AssignedGoal {
+                robot: RobotId(3),
+                x_m: -7.0,
+                y_m: 2.75,
+                path_cost_m: 9.4,
+                gain_m2: 20.5,
+                cost: 3.25,
+                shared: false,
+            },
+        ],
+        unreachable: vec![RobotId(2)],
+        unplaced: vec![RobotId(4)],
     }
 }

@@ -442,6 +442,7 @@ proptest! {
             keys::bus_sensors(&m, r),
             keys::bus_motion(&m, r),
             keys::constraint_decision(&m),
+            keys::frontier_assignment(&m),
             keys::submap_index(&m, r),
             keys::submap_request(&m, r),
         ] {
@@ -507,6 +508,7 @@ fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
             t,
             samples::constraint_decision(),
         )),
+        encode(&Envelope::new(s, 24, t, samples::frontier_assignment())),
     ];
     let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
     MessageKind::ALL.into_iter().zip(out).collect()
@@ -534,6 +536,7 @@ fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
         MessageKind::SubmapIndex => decode::<SubmapIndex>(bytes).map(drop),
         MessageKind::SubmapRequest => decode::<SubmapRequest>(bytes).map(drop),
         MessageKind::ConstraintDecision => decode::<ConstraintDecision>(bytes).map(drop),
+        MessageKind::FrontierAssignment => decode::<FrontierAssignment>(bytes).map(drop),
     }
 }
 
@@ -646,6 +649,7 @@ fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
         AnyMessage::SubmapIndex(p) => enc(h, p),
         AnyMessage::SubmapRequest(p) => enc(h, p),
         AnyMessage::ConstraintDecision(p) => enc(h, p),
+        AnyMessage::FrontierAssignment(p) => enc(h, p),
     }
 }
 
@@ -931,4 +935,134 @@ fn replication_dtos_reject_unsorted_and_inconsistent_fields() {
     let mut d = samples::constraint_decision();
     d.b.robot = d.a.robot;
     assert!(encode(&Envelope::new(s, 0, 0, d)).is_err());
+}
+
+// ---------------------------------------------------------------- frontier assignment
+
+/// Valid assignments: robots drawn distinct, split into goals / unreachable / unplaced.
+fn frontier_assignment() -> impl Strategy<Value = FrontierAssignment> {
+    (
+        any::<u64>(),
+        any::<[u8; 32]>(),
+        any::<u16>(),
+        any::<u64>(),
+        1u32..=msg::assignment::MAX_ASSIGNMENT_VALID_MS,
+        prop::collection::btree_map(
+            any::<u16>(),
+            (0u8..3, finite(), finite(), 0f32..1e4, 0f32..1e4, finite(), any::<bool>()),
+            0..12,
+        ),
+    )
+        .prop_map(|(version, digest, master, round, valid_for_ms, robots)| {
+            let mut a = FrontierAssignment {
+                version: MapVersion { version, digest },
+                master: RobotId(master),
+                round,
+                valid_for_ms,
+                frontiers: 0,
+                goals: Vec::new(),
+                unreachable: Vec::new(),
+                unplaced: Vec::new(),
+            };
+            for (r, (which, x_m, y_m, path_cost_m, gain_m2, cost, shared)) in robots {
+                match which {
+                    0 => a.goals.push(AssignedGoal {
+                        robot: RobotId(r),
+                        x_m,
+                        y_m,
+                        path_cost_m,
+                        gain_m2,
+                        cost,
+                        shared,
+                    }),
+                    1 => a.unreachable.push(RobotId(r)),
+                    _ => a.unplaced.push(RobotId(r)),
+                }
+            }
+            a.frontiers = u32::try_from(a.goals.len()).unwrap();
+            a
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn frontier_assignment_round_trips(
+        s in node_id(), q in any::<u64>(), t in any::<u64>(), p in frontier_assignment()
+    ) {
+        for g in &p.goals {
+            prop_assert_eq!(p.goal_of(g.robot), Some(g));
+        }
+        round_trip(s, q, t, p)?;
+    }
+}
+
+#[test]
+fn frontier_assignment_rejects_bad_fields() {
+    let s = NodeId::Robot(RobotId(1));
+    let enc = |a: FrontierAssignment| encode(&Envelope::new(s, 0, 0, a));
+    assert!(enc(samples::frontier_assignment()).is_ok());
+    let a = samples::frontier_assignment();
+    assert_eq!(a.goal_of(RobotId(3)).map(|g| g.x_m), Some(-7.0));
+    assert!(a.goal_of(RobotId(2)).is_none());
+    let bad: Vec<(&str, Box<dyn Fn(&mut FrontierAssignment)>)> = vec![
+        ("no validity", Box::new(|a| a.valid_for_ms = 0)),
+        (
+            "validity over a minute",
+            Box::new(|a| a.valid_for_ms = msg::assignment::MAX_ASSIGNMENT_VALID_MS + 1),
+        ),
+        ("NaN goal", Box::new(|a| a.goals[0].x_m = f32::NAN)),
+        ("infinite goal", Box::new(|a| a.goals[1].y_m = f32::INFINITY)),
+        ("negative path", Box::new(|a| a.goals[0].path_cost_m = -1.0)),
+        ("negative gain", Box::new(|a| a.goals[0].gain_m2 = -0.5)),
+        ("NaN cost", Box::new(|a| a.goals[0].cost = f32::NAN)),
+        ("unsorted goals", Box::new(|a| a.goals.swap(0, 1))),
+        (
+            "duplicate goal",
+            Box::new(|a| a.goals[1].robot = a.goals[0].robot),
+        ),
+        (
+            "goal and unplaced",
+            Box::new(|a| a.unplaced = vec![RobotId(3)]),
+        ),
+        (
+            "goal and unreachable",
+            Box::new(|a| a.unreachable = vec![RobotId(1), RobotId(2)]),
+        ),
+        (
+            "unsorted unplaced",
+            Box::new(|a| a.unplaced = vec![RobotId(9), RobotId(5)]),
+        ),
+        ("goals without frontiers", Box::new(|a| a.frontiers = 0)),
+        (
+            "too many unplaced",
+            Box::new(|a| {
+                a.unplaced = (100..100 + 1 + msg::map::MAX_PLACED_ROBOTS as u16)
+                    .map(RobotId)
+                    .collect();
+            }),
+        ),
+    ];
+    for (what, edit) in bad {
+        let mut a = samples::frontier_assignment();
+        edit(&mut a);
+        assert!(
+            matches!(enc(a.clone()), Err(WireError::InvalidField { .. })),
+            "{what}: encoded"
+        );
+        // A peer that skips the check is still refused on decode: encode the payload by
+        // hand behind a valid header.
+        let mut bytes = encode(&Envelope::new(s, 0, 0, samples::frontier_assignment())).unwrap();
+        let good_payload = postcard::to_stdvec(&samples::frontier_assignment()).unwrap();
+        bytes.truncate(bytes.len() - good_payload.len());
+        bytes.extend(postcard::to_stdvec(&a).unwrap());
+        assert!(
+            matches!(
+                decode::<FrontierAssignment>(&bytes),
+                Err(WireError::InvalidField { .. })
+            ),
+            "{what}: decoded"
+        );
+    }
 }

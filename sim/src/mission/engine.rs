@@ -64,6 +64,8 @@ pub struct EngineConfig {
     pub net: NetOptions,
     pub slam: SlamOptions,
     pub scenario: Option<Scenario>,
+    /// The agents follow the master's frontier assignment (`autonomy.master_assignment`).
+    pub master_assignment: bool,
 }
 
 pub const MISSION: &str = "sim";
@@ -210,6 +212,7 @@ impl Engine {
                 rates: Rates::default(),
                 slam: config.slam.clone(),
                 seed: config.seed.wrapping_mul(1000).wrapping_add(u64::from(id.0)),
+                master_assignment: config.master_assignment,
             };
             let mut node = RobotNode::new(options.clone());
             node.set_camera(camera_model);

@@ -71,6 +71,10 @@ pub struct MissionArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Robots split the frontiers alone, without the master's assignment (the agents'
+    /// `autonomy.master_assignment = false`; for comparisons).
+    #[arg(long)]
+    pub no_master_assignment: bool,
 }
 
 impl Default for MissionArgs {
@@ -87,6 +91,7 @@ impl Default for MissionArgs {
             out: None,
             tick_ms: 50,
             quiet: false,
+            no_master_assignment: false,
         }
     }
 }
@@ -171,6 +176,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         net: NetOptions::default(),
         slam: meshslam_slam::options::SlamOptions::default(),
         scenario,
+        master_assignment: !args.no_master_assignment,
     })
 }
 

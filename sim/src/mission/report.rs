@@ -58,6 +58,9 @@ pub struct RobotReport {
     pub autonomy: String,
     pub plans: u64,
     pub stuck: u64,
+    /// Share of the mission time this robot drove to a goal the master assigned (the
+    /// rest of its driving was to goals it chose alone); its current agent only.
+    pub master_assigned_share: f64,
     pub restarts: u32,
     pub alive_at_end: bool,
     pub messages_out: u64,
@@ -288,6 +291,11 @@ pub fn build(
             autonomy,
             plans: ac.plans,
             stuck: ac.stuck,
+            master_assigned_share: if engine.now_ns() > 0 {
+                ac.driving_assigned_ns as f64 / engine.now_ns() as f64
+            } else {
+                0.0
+            },
             restarts: r.restarts,
             alive_at_end: r.node.is_some(),
             messages_out: nc.messages_out,

@@ -1,5 +1,6 @@
 //! The payload DTOs. Wire types are versioned data, not the algorithms' structs.
 
+pub mod assignment;
 pub mod bus;
 pub mod command;
 pub mod link;
