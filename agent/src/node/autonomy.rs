@@ -58,8 +58,11 @@ pub struct AutonomyOptions {
     /// An assignment is followed at most this long after it arrived, whatever it claims.
     pub max_assignment_age_ns: u64,
     /// A new assigned goal farther than this from the current one makes the robot plan
-    /// at once.
+    /// at once; one this close to a goal already reached or given up is not taken again.
     pub reassign_radius_m: f64,
+    /// An assigned goal is followed only while a frontier cell of the local map lies
+    /// this close to it.
+    pub stale_radius_m: f64,
 }
 
 impl Default for AutonomyOptions {
@@ -95,6 +98,7 @@ impl Default for AutonomyOptions {
             master_assignment: true,
             max_assignment_age_ns: 7_500_000_000,
             reassign_radius_m: 0.5,
+            stale_radius_m: 1.0,
         }
     }
 }
@@ -140,6 +144,8 @@ pub struct AutonomyCounters {
     /// Assigned goals this robot could not plan to on its local map (it fell back to its
     /// own split).
     pub assigned_unreachable: u64,
+    /// Assigned goals that were no frontier on this robot's (fresher) local map any more.
+    pub assigned_stale: u64,
     /// Time spent driving a path, by goal source.
     pub driving_assigned_ns: u64,
     pub driving_self_ns: u64,
@@ -175,8 +181,8 @@ pub struct Autonomy {
     /// The master the election chose, as the node last said.
     master: Option<RobotId>,
     assigned: Option<Assigned>,
-    /// (master, round) of an assignment already reached or found unreachable.
-    consumed: Option<(RobotId, u64)>,
+    /// (master, round) and goal (local frame) of the assignment last reached or given up.
+    consumed: Option<(RobotId, u64, (f64, f64))>,
     source: GoalSource,
 }
 
@@ -259,8 +265,17 @@ impl Autonomy {
             && self.mode == RobotMode::Explore
             && self.master == Some(a.master)
             && now_ns.saturating_sub(a.received_ns) <= a.valid_for_ns
-            && self.consumed != Some((a.master, a.round));
+            && self.consumed.is_none_or(|(m, round, goal_m)| {
+                (m, round) != (a.master, a.round)
+                    && (goal_m.0 - a.goal_m.0).hypot(goal_m.1 - a.goal_m.1)
+                        > self.options.reassign_radius_m
+            });
         fresh.then_some(a)
+    }
+
+    /// The current assignment is done with (reached, unusable, or a trap).
+    fn consume(&mut self) {
+        self.consumed = self.assigned.map(|a| (a.master, a.round, a.goal_m));
     }
 
     pub fn state(&self) -> AutonomyState {
@@ -348,8 +363,8 @@ impl Autonomy {
             self.previous_goal_m = None;
             self.progress_ref = None;
             if self.source == GoalSource::MasterAssigned {
-                // Do not drive into the same trap again: own split until the next round.
-                self.consumed = self.assigned.map(|a| (a.master, a.round));
+                // Do not drive into the same trap again: own split until another goal.
+                self.consume();
             }
             self.source = GoalSource::None;
             self.state = AutonomyState::BackingOff;
@@ -378,7 +393,7 @@ impl Autonomy {
             self.follower = None;
             self.progress_ref = None;
             if self.source == GoalSource::MasterAssigned {
-                self.consumed = self.assigned.map(|a| (a.master, a.round));
+                self.consume();
             }
             self.source = GoalSource::None;
             match self.mode {
@@ -439,7 +454,8 @@ impl Autonomy {
         };
         let previous_goal_m = self.previous_goal_m;
         let options = &self.options;
-        let mut assigned_unreachable = false;
+        // Some(still a frontier here) when the assigned goal could not be used.
+        let mut assigned_unusable: Option<bool> = None;
         let planned = NavGrid::from_occupancy(&grid, &ClassifyOptions::default())
             .and_then(|nav| Costmap::new(nav, &options.costmap))
             .and_then(|cm| {
@@ -452,38 +468,54 @@ impl Autonomy {
                 let target_of = |g: &meshslam_slam::explore::Goal| {
                     g.target.map(|c| cm.nav().cell_center_m(c))
                 };
-                if let Some(a) = assigned {
-                    // The master chose the frontier; the path is ours, on our local map.
-                    let to = RobotMode::GoTo {
-                        x_m: a.goal_m.0,
-                        y_m: a.goal_m.1,
-                    };
-                    let goals = plan_goals(&cm, &[], &[me(to)], &options.plan)?;
-                    match goals.into_iter().next() {
-                        Some(g) if g.kind == GoalKind::GoTo && !g.waypoints_m.is_empty() => {
-                            let target_m = target_of(&g);
-                            return Ok(Some((g, target_m, GoalSource::MasterAssigned)));
-                        }
-                        _ => assigned_unreachable = true,
-                    }
-                }
                 let frontiers = if mode == RobotMode::Explore {
                     detect_frontiers(&cm, &options.frontier)?
                 } else {
                     Vec::new()
                 };
+                if let Some(a) = assigned {
+                    // The master chose the frontier on a global map that lags our own:
+                    // taken only while it is still a frontier here. The path is ours.
+                    let r2 = options.stale_radius_m * options.stale_radius_m;
+                    let live = frontiers.iter().any(|f| {
+                        f.cells.iter().any(|c| {
+                            let (x, y) = cm.nav().cell_center_m(*c);
+                            (x - a.goal_m.0).powi(2) + (y - a.goal_m.1).powi(2) <= r2
+                        })
+                    });
+                    let to = RobotMode::GoTo {
+                        x_m: a.goal_m.0,
+                        y_m: a.goal_m.1,
+                    };
+                    let goals = if live {
+                        plan_goals(&cm, &[], &[me(to)], &options.plan)?
+                    } else {
+                        Vec::new()
+                    };
+                    match goals.into_iter().next() {
+                        Some(g) if g.kind == GoalKind::GoTo && !g.waypoints_m.is_empty() => {
+                            let target_m = target_of(&g);
+                            return Ok(Some((g, target_m, GoalSource::MasterAssigned)));
+                        }
+                        _ => assigned_unusable = Some(live),
+                    }
+                }
                 let goals = plan_goals(&cm, &frontiers, &[me(mode)], &options.plan)?;
                 Ok(goals.into_iter().next().map(|g| {
                     let target_m = target_of(&g);
                     (g, target_m, GoalSource::SelfChosen)
                 }))
             });
-        if assigned_unreachable {
-            // Not reachable on our map (yet), or already there: our own split until the
-            // master sends a new round.
-            self.counters.assigned_unreachable += 1;
-            self.consumed = assigned.map(|a| (a.master, a.round));
-            tracing::debug!("assigned goal not plannable on the local map; own split");
+        if let Some(live) = assigned_unusable {
+            // Explored already, not reachable on our map (yet), or reached: our own split
+            // until the master sends another goal.
+            if live {
+                self.counters.assigned_unreachable += 1;
+            } else {
+                self.counters.assigned_stale += 1;
+            }
+            self.consume();
+            tracing::debug!(live, "assigned goal not usable on the local map; own split");
         }
         let goal = match planned {
             Ok(Some(goal)) => goal,

@@ -441,21 +441,27 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
             .all(|(from, _)| *from == 0),
         "a lone master does not assign itself"
     );
-    // Heal: robot 1 is master again and robot 3 follows its assignments again.
+    // Heal: robot 1 is master again and robot 3 takes its assignments again.
     mesh.set_components(&[0, 0, 0]);
     let healed_ns = mesh.now_ns;
     let mut back = None;
     while mesh.now_ns < healed_ns + 20_000_000_000 {
         mesh.step();
         let r3 = &mesh.robots[2].node;
-        if r3.autonomy().counters().assignments_in > taken_before
-            && r3.autonomy().goal_source() == GoalSource::MasterAssigned
+        if r3.election().master() == Some(RobotId(1))
+            && r3.autonomy().counters().assignments_in > taken_before
         {
             back = Some(mesh.now_ns);
             break;
         }
     }
-    let back = back.unwrap_or_else(|| panic!("robot 3 not back on assignments 20 s after the heal"));
+    let back = back.unwrap_or_else(|| {
+        panic!(
+            "robot 3 not back on assignments 20 s after the heal: {:?}; last rounds {:?}",
+            mesh.robots[2].node.autonomy().counters(),
+            mesh.assignments.last()
+        )
+    });
     eprintln!(
         "assignment test: {} rounds in 20 s connected; robot 3 back on assignments {:.1} s after the heal; counters {:?}",
         n_rounds,
