@@ -115,10 +115,12 @@ impl Assigner {
             return true;
         }
         since >= self.options.min_gap_ns
-            && placed.iter().any(|(r, p)| match self.goals_global_m.get(r) {
-                None => true,
-                Some(g) => (g.0 - p.x_m).hypot(g.1 - p.y_m) <= self.options.arrived_radius_m,
-            })
+            && placed
+                .iter()
+                .any(|(r, p)| match self.goals_global_m.get(r) {
+                    None => true,
+                    Some(g) => (g.0 - p.x_m).hypot(g.1 - p.y_m) <= self.options.arrived_radius_m,
+                })
     }
 
     /// One round when due: the assignment to publish (and to apply to this node's own
@@ -209,7 +211,11 @@ impl Assigner {
         let Some((_, grid)) = self.rendered.as_ref() else {
             return Ok((0, Vec::new()));
         };
-        tracing::trace!(version = version.version, robots = placed.len(), "assignment round");
+        tracing::trace!(
+            version = version.version,
+            robots = placed.len(),
+            "assignment round"
+        );
         let nav = NavGrid::from_occupancy(grid, &ClassifyOptions::default())?;
         let cm = Costmap::new(nav, &autonomy.costmap)?;
         let frontiers = detect_frontiers(&cm, &autonomy.frontier)?;

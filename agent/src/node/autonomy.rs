@@ -465,9 +465,8 @@ impl Autonomy {
                     home_m: (0.0, 0.0),
                     previous_goal_m,
                 };
-                let target_of = |g: &meshslam_slam::explore::Goal| {
-                    g.target.map(|c| cm.nav().cell_center_m(c))
-                };
+                let target_of =
+                    |g: &meshslam_slam::explore::Goal| g.target.map(|c| cm.nav().cell_center_m(c));
                 let frontiers = if mode == RobotMode::Explore {
                     detect_frontiers(&cm, &options.frontier)?
                 } else {

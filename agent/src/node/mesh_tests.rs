@@ -368,7 +368,10 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
         .summary()
         .is_none_or(|s| s.robots.len() < 3)
     {
-        assert!(mesh.now_ns < 90_000_000_000, "robots not placed within 90 s");
+        assert!(
+            mesh.now_ns < 90_000_000_000,
+            "robots not placed within 90 s"
+        );
         mesh.step();
     }
     eprintln!(
@@ -389,7 +392,11 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
     assert!(rounds.len() >= 5, "{} rounds in 20 s", rounds.len());
     let mut goals_seen = 0;
     for (from, a) in rounds {
-        assert_eq!((*from, a.master), (0, RobotId(1)), "only the master assigns");
+        assert_eq!(
+            (*from, a.master),
+            (0, RobotId(1)),
+            "only the master assigns"
+        );
         assert!(a.unplaced.is_empty(), "{a:?}");
         // Two robots never get the same frontier: goals, taken back into the global
         // frame with the master's placements, are apart unless flagged shared (more
@@ -416,7 +423,10 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
         goals_seen += a.goals.len();
     }
     let n_rounds = rounds.len();
-    assert!(goals_seen >= 2 * n_rounds, "{goals_seen} goals in {n_rounds} rounds");
+    assert!(
+        goals_seen >= 2 * n_rounds,
+        "{goals_seen} goals in {n_rounds} rounds"
+    );
     assert_eq!(followed, [true; 3], "every robot drove to an assigned goal");
     // Robot 3 cut off: it leads its own side alone, ignores robot 1's old round and goes
     // on exploring with goals of its own.
@@ -433,8 +443,15 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
     let c = mesh.robots[2].node.autonomy().counters();
     assert_eq!(mesh.robots[2].node.role(), RobotRole::Master);
     assert!(self_chosen, "robot 3 chose its own goals while cut off");
-    assert!(c.plans > plans_before + 3, "{plans_before} -> {} plans", c.plans);
-    assert_eq!(c.assignments_in, taken_before, "robot 3 took no assignment alone");
+    assert!(
+        c.plans > plans_before + 3,
+        "{plans_before} -> {} plans",
+        c.plans
+    );
+    assert_eq!(
+        c.assignments_in, taken_before,
+        "robot 3 took no assignment alone"
+    );
     assert!(
         mesh.assignments[start + n_rounds..]
             .iter()
@@ -466,6 +483,9 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
         "assignment test: {} rounds in 20 s connected; robot 3 back on assignments {:.1} s after the heal; counters {:?}",
         n_rounds,
         (back - healed_ns) as f64 * 1e-9,
-        mesh.robots.iter().map(|r| r.node.autonomy().counters()).collect::<Vec<_>>()
+        mesh.robots
+            .iter()
+            .map(|r| r.node.autonomy().counters())
+            .collect::<Vec<_>>()
     );
 }

@@ -949,7 +949,15 @@ fn frontier_assignment() -> impl Strategy<Value = FrontierAssignment> {
         1u32..=msg::assignment::MAX_ASSIGNMENT_VALID_MS,
         prop::collection::btree_map(
             any::<u16>(),
-            (0u8..3, finite(), finite(), 0f32..1e4, 0f32..1e4, finite(), any::<bool>()),
+            (
+                0u8..3,
+                finite(),
+                finite(),
+                0f32..1e4,
+                0f32..1e4,
+                finite(),
+                any::<bool>(),
+            ),
             0..12,
         ),
     )
@@ -1013,7 +1021,10 @@ fn frontier_assignment_rejects_bad_fields() {
             Box::new(|a| a.valid_for_ms = msg::assignment::MAX_ASSIGNMENT_VALID_MS + 1),
         ),
         ("NaN goal", Box::new(|a| a.goals[0].x_m = f32::NAN)),
-        ("infinite goal", Box::new(|a| a.goals[1].y_m = f32::INFINITY)),
+        (
+            "infinite goal",
+            Box::new(|a| a.goals[1].y_m = f32::INFINITY),
+        ),
         ("negative path", Box::new(|a| a.goals[0].path_cost_m = -1.0)),
         ("negative gain", Box::new(|a| a.goals[0].gain_m2 = -0.5)),
         ("NaN cost", Box::new(|a| a.goals[0].cost = f32::NAN)),

@@ -68,7 +68,10 @@ impl FrontierAssignment {
     }
 }
 
-fn strictly_sorted(field: &'static str, ids: impl Iterator<Item = RobotId>) -> Result<(), WireError> {
+fn strictly_sorted(
+    field: &'static str,
+    ids: impl Iterator<Item = RobotId>,
+) -> Result<(), WireError> {
     let ids: Vec<RobotId> = ids.collect();
     if ids.windows(2).any(|w| w[0] >= w[1]) {
         return Err(WireError::invalid(
