@@ -2,6 +2,7 @@
 
 use crate::envelope::{Header, Message, MessageKind, decode, peek_header};
 use crate::error::WireError;
+use crate::msg::assignment::FrontierAssignment;
 use crate::msg::bus::{MotionRequest, SensorFrame};
 use crate::msg::command::Command;
 use crate::msg::link::LinkQuality;
@@ -38,6 +39,7 @@ pub enum AnyMessage {
     SubmapRequest(SubmapRequest),
     ConstraintDecision(ConstraintDecision),
     ConstraintList(ConstraintList),
+    FrontierAssignment(FrontierAssignment),
 }
 
 impl AnyMessage {
@@ -63,6 +65,7 @@ impl AnyMessage {
             AnyMessage::SubmapRequest(_) => SubmapRequest::KIND,
             AnyMessage::ConstraintDecision(_) => ConstraintDecision::KIND,
             AnyMessage::ConstraintList(_) => ConstraintList::KIND,
+            AnyMessage::FrontierAssignment(_) => FrontierAssignment::KIND,
         }
     }
 }
@@ -97,5 +100,6 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::SubmapRequest => get(bytes, AnyMessage::SubmapRequest),
         MessageKind::ConstraintDecision => get(bytes, AnyMessage::ConstraintDecision),
         MessageKind::ConstraintList => get(bytes, AnyMessage::ConstraintList),
+        MessageKind::FrontierAssignment => get(bytes, AnyMessage::FrontierAssignment),
     }
 }

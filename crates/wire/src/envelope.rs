@@ -46,6 +46,8 @@ pub enum MessageKind {
     SubmapRequest = 18,
     ConstraintDecision = 19,
     ConstraintList = 20,
+    /// The master's frontier split (20-23 are reserved for kinds added elsewhere).
+    FrontierAssignment = 24,
 }
 
 impl MessageKind {
@@ -70,6 +72,7 @@ impl MessageKind {
         MessageKind::SubmapRequest,
         MessageKind::ConstraintDecision,
         MessageKind::ConstraintList,
+        MessageKind::FrontierAssignment,
     ];
 
     pub const fn as_u8(self) -> u8 {

@@ -13,6 +13,7 @@
 //! | `meshslam/<mission>/map/global` | [`GlobalMapSummary`](crate::GlobalMapSummary) |
 //! | `meshslam/<mission>/map/global/tile/<tx>/<ty>` | [`GlobalMapTile`](crate::GlobalMapTile) (signed tile indices) |
 //! | `meshslam/<mission>/map/constraints` | [`ConstraintList`](crate::ConstraintList) (master to all) |
+//! | `meshslam/<mission>/map/assignment` | [`FrontierAssignment`](crate::FrontierAssignment) (master to robots) |
 //! | `meshslam/<mission>/map/decision` | [`ConstraintDecision`](crate::ConstraintDecision) (console to master) |
 //! | `meshslam/<mission>/repl/<id>/index` | [`SubmapIndex`](crate::SubmapIndex) (what robot `<id>` holds) |
 //! | `meshslam/<mission>/repl/<id>/request` | [`SubmapRequest`](crate::SubmapRequest) (asks robot `<id>`) |
@@ -161,6 +162,11 @@ pub fn constraint_list(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/map/constraints")
 }
 
+/// `meshslam/<mission>/map/assignment`: the master's frontier assignment.
+pub fn frontier_assignment(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/map/assignment")
+}
+
 /// `meshslam/<mission>/map/decision`: the operator's constraint decisions.
 pub fn constraint_decision(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/map/decision")
@@ -303,6 +309,12 @@ pub mod acl {
         format!("{ROOT}/*/map/global/**")
     }
 
+    /// `meshslam/*/map/assignment`: the master's frontier assignment (any robot may be
+    /// master).
+    pub fn frontier_assignments() -> String {
+        format!("{ROOT}/*/map/assignment")
+    }
+
     /// `meshslam/*/repl/<id>/index`: the sub-map index one robot gossips.
     pub fn submap_index_of(robot: RobotId) -> String {
         format!("{ROOT}/*/repl/{robot}/index")
@@ -359,6 +371,7 @@ pub enum ParsedKey {
         mission: MissionId,
     },
     ConstraintList {
+    FrontierAssignment {
         mission: MissionId,
     },
     SubmapIndex {
@@ -407,6 +420,7 @@ impl ParsedKey {
             | ParsedKey::Mark { mission, .. }
             | ParsedKey::ConstraintDecision { mission }
             | ParsedKey::ConstraintList { mission }
+            | ParsedKey::FrontierAssignment { mission }
             | ParsedKey::SubmapIndex { mission, .. }
             | ParsedKey::SubmapRequest { mission, .. }
             | ParsedKey::BusSensors { mission, .. }
@@ -432,6 +446,7 @@ impl ParsedKey {
             ParsedKey::Mark { .. } => Some(MessageKind::MapMark),
             ParsedKey::ConstraintDecision { .. } => Some(MessageKind::ConstraintDecision),
             ParsedKey::ConstraintList { .. } => Some(MessageKind::ConstraintList),
+            ParsedKey::FrontierAssignment { .. } => Some(MessageKind::FrontierAssignment),
             ParsedKey::SubmapIndex { .. } => Some(MessageKind::SubmapIndex),
             ParsedKey::SubmapRequest { .. } => Some(MessageKind::SubmapRequest),
             ParsedKey::BusSensors { .. } => Some(MessageKind::SensorFrame),
@@ -458,6 +473,7 @@ impl ParsedKey {
             ParsedKey::Mark { mission, id } => mark(mission, *id),
             ParsedKey::ConstraintDecision { mission } => constraint_decision(mission),
             ParsedKey::ConstraintList { mission } => constraint_list(mission),
+            ParsedKey::FrontierAssignment { mission } => frontier_assignment(mission),
             ParsedKey::SubmapIndex { mission, robot } => submap_index(mission, *robot),
             ParsedKey::SubmapRequest { mission, robot } => submap_request(mission, *robot),
             ParsedKey::BusSensors { mission, robot } => bus_sensors(mission, *robot),
@@ -515,6 +531,7 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
         },
         ["map", "decision"] => ParsedKey::ConstraintDecision { mission },
         ["map", "constraints"] => ParsedKey::ConstraintList { mission },
+        ["map", "assignment"] => ParsedKey::FrontierAssignment { mission },
         ["repl", id, "index"] => ParsedKey::SubmapIndex {
             mission,
             robot: id.parse().map_err(in_key)?,
@@ -624,6 +641,7 @@ mod tests {
         assert_eq!(all_marks(&m), "meshslam/site-7/mark/*");
         assert_eq!(constraint_decision(&m), "meshslam/site-7/map/decision");
         assert_eq!(constraint_list(&m), "meshslam/site-7/map/constraints");
+        assert_eq!(frontier_assignment(&m), "meshslam/site-7/map/assignment");
         assert_eq!(submap_index(&m, r), "meshslam/site-7/repl/3/index");
         assert_eq!(all_submap_indexes(&m), "meshslam/site-7/repl/*/index");
         assert_eq!(submap_request(&m, r), "meshslam/site-7/repl/3/request");
@@ -668,6 +686,7 @@ mod tests {
         assert_eq!(acl::submap_requests(), "meshslam/*/repl/*/request");
         assert_eq!(acl::constraint_decisions(), "meshslam/*/map/decision");
         assert_eq!(acl::constraint_lists(), "meshslam/*/map/constraints");
+        assert_eq!(acl::frontier_assignments(), "meshslam/*/map/assignment");
     }
 
     #[test]
@@ -704,6 +723,7 @@ mod tests {
             },
             ParsedKey::ConstraintDecision { mission: m.clone() },
             ParsedKey::ConstraintList { mission: m.clone() },
+            ParsedKey::FrontierAssignment { mission: m.clone() },
             ParsedKey::SubmapIndex {
                 mission: m.clone(),
                 robot: RobotId(4),
@@ -763,6 +783,10 @@ mod tests {
             parse("meshslam/site-7/repl/2/request").unwrap().kind(),
             Some(MessageKind::SubmapRequest)
         );
+        assert_eq!(
+            parse("meshslam/site-7/map/assignment").unwrap().kind(),
+            Some(MessageKind::FrontierAssignment)
+        );
         assert_eq!(parse("meshslam/site-7/alive/robot/2").unwrap().kind(), None);
         assert_eq!(
             parse_alive("meshslam/site-7/alive/relay/5").unwrap(),
@@ -795,6 +819,7 @@ mod tests {
             "meshslam/site-7/mark/x",
             "meshslam/site-7/map/decision/1",
             "meshslam/site-7/map/constraints/1",
+            "meshslam/site-7/map/assignment/3",
             "meshslam/site-7/repl/3/offer",
             "meshslam/site-7/repl/x/index",
             "meshslam/site-7/repl/3",

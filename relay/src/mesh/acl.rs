@@ -141,6 +141,7 @@ pub fn access_control(access: &AccessConfig) -> Value {
                 acl::links_from(node),
                 acl::global_map(),
                 acl::constraint_lists(),
+                acl::frontier_assignments(),
                 acl::submap_index_of(id),
                 acl::submap_requests(),
             ],

@@ -68,6 +68,8 @@ pub struct EngineConfig {
     pub scenario: Option<Scenario>,
     /// Relays robot-1 carries and drops, and the planner after the mission.
     pub relays: RelayOptions,
+    /// The agents follow the master's frontier assignment (`autonomy.master_assignment`).
+    pub master_assignment: bool,
 }
 
 pub const MISSION: &str = "sim";
@@ -299,6 +301,7 @@ impl Engine {
                 rates: Rates::default(),
                 slam: config.slam.clone(),
                 seed: config.seed.wrapping_mul(1000).wrapping_add(u64::from(id.0)),
+                master_assignment: config.master_assignment,
             };
             let mut node = RobotNode::new(options.clone());
             node.set_camera(camera_model);

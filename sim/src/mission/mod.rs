@@ -90,6 +90,10 @@ pub struct MissionArgs {
     /// report both side by side.
     #[arg(long)]
     pub compare_no_mesh: bool,
+    /// Robots follow the master's frontier assignment (the agents'
+    /// `autonomy.master_assignment = true`; off by default, see docs/benchmarks.md).
+    #[arg(long)]
+    pub master_assignment: bool,
 }
 
 impl Default for MissionArgs {
@@ -109,6 +113,7 @@ impl Default for MissionArgs {
             quiet: false,
             carry_relays: 2,
             compare_no_mesh: false,
+            master_assignment: false,
         }
     }
 }
@@ -195,6 +200,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
             carried: args.carry_relays,
             ..RelayOptions::default()
         },
+        master_assignment: args.master_assignment,
     })
 }
 
