@@ -14,8 +14,9 @@
 //! where the kernel has it, else nftables drop + tbf (`meshslam_sim::impair::probe`).
 //!
 //! The digest-agreement tests (issue tests 1, 2, 5, 6 and the "nothing lost" half of 3)
-//! are written against the console's map fields and are `#[ignore]`d until the agents
-//! replicate sub-maps and agree on the global map (issue 4).
+//! read the console's map fields and every robot's reported map version. Test 6 (a
+//! 10-minute random schedule) is `#[ignore]`d: it alone would take a quarter of CI's time
+//! budget; run it with `--ignored`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -859,8 +860,7 @@ async fn compose_impairment_cuts_and_degrades_one_robot() {
 
 // ---------------------------------------------------------------------------------------
 // Global-map digest agreement (issue tests 1, 2, 5, 6 and the rest of 3). They need the
-// agents to replicate sub-maps and agree on the global map version (issue 4, in progress);
-// on this branch no agent reports a map version, so they are ignored, not faked.
+// agents to replicate sub-maps and agree on the global map version (issue 4).
 // ---------------------------------------------------------------------------------------
 
 /// The map version every robot reports and the console's (the master's) digest, when they
@@ -1045,7 +1045,7 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
 /// Issue test 6: a seeded random schedule of partitions and heals over 10 minutes; one
 /// digest everywhere at the end.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs global-map replication (issue 4)"]
+#[ignore = "a 10-minute schedule: over the CI time budget; run with `--ignored`"]
 async fn compose_random_partitions_10_min_one_digest() {
     let _serial = SERIAL.lock().await;
     let test = "compose_random_partitions_10_min_one_digest (issue test 6)";
