@@ -491,6 +491,9 @@ fn an_operator_reject_changes_version_and_digest_and_a_restore_returns_to_the_di
             .take(4)
             .map(|b| format!("{b:02x}"))
             .collect::<String>()
+    );
+}
+
 /// Goal sources of the three robots at the current step.
 fn sources(mesh: &Mesh) -> Vec<GoalSource> {
     mesh.robots

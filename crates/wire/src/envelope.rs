@@ -46,12 +46,12 @@ pub enum MessageKind {
     SubmapRequest = 18,
     ConstraintDecision = 19,
     ConstraintList = 20,
-    /// The master's frontier split (20-23 are reserved for kinds added elsewhere).
+    /// The master's frontier split (21-23 are free).
     FrontierAssignment = 24,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 20] = [
+    pub const ALL: [MessageKind; 21] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,

@@ -371,6 +371,8 @@ pub enum ParsedKey {
         mission: MissionId,
     },
     ConstraintList {
+        mission: MissionId,
+    },
     FrontierAssignment {
         mission: MissionId,
     },
