@@ -71,7 +71,10 @@ async fn rogue_messages_are_counted() {
     let relay_port = free_port();
     let _relay = spawn_relay(1, relay_port, &dir);
     wait_listening(relay_port, Duration::from_secs(10)).await;
-    let victim = InProcAgent::start(agent_config(2, vec![], vec![endpoint(relay_port)]));
+    // The attack includes an oversize scan: the victim listens to peers' raw scans.
+    let mut config = agent_config(2, vec![], vec![endpoint(relay_port)]);
+    config.receive_peer_scans = true;
+    let victim = InProcAgent::start(config);
     victim.wait_ready(Duration::from_secs(10)).await;
     let rogue = client(relay_port).await;
     // Attack only once the victim's subscriptions are known on the rogue's side.
