@@ -43,7 +43,7 @@ pub struct AgentConfig {
 }
 
 /// Exploration options of the agent.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AutonomyConfig {
     /// Take part in the master's frontier assignment (the task split over the global
@@ -53,14 +53,6 @@ pub struct AutonomyConfig {
     /// the robots alone (71.5 % vs 75.8 % coverage, seed 1; docs/benchmarks.md): the master's
     /// map lags the robots' own, so assigned frontiers are often explored already.
     pub master_assignment: bool,
-}
-
-impl Default for AutonomyConfig {
-    fn default() -> Self {
-        Self {
-            master_assignment: false,
-        }
-    }
 }
 
 /// The outbound bandwidth budget: a token bucket over encoded message bytes. Control
