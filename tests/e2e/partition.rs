@@ -333,7 +333,7 @@ async fn partition_60_s_then_one_digest_and_every_submap_once() {
                 "robot {r}: a gap in its sub-maps"
             );
         }
-        (s.ever.len(), per_robot, s.summary.clone())
+        (s.ever.len(), per_robot, s.summary)
     };
     let stats = forwarder.stats("robot-3", "relay-1");
     eprintln!(

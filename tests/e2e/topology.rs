@@ -14,9 +14,6 @@ use crate::support::{
     wait_for, wait_listening,
 };
 
-/// 1. A relay and three agents: every agent's pose reaches every other agent and a
-///    listening test client within 2 s (counted from the moment all agents are up).
-
 /// These tests watch raw scans cross the mesh, so the receiving agents subscribe to them
 /// (off by default).
 fn scan_config(robot_id: u16, listen: Vec<String>, connect: Vec<String>) -> AgentConfig {
@@ -25,6 +22,8 @@ fn scan_config(robot_id: u16, listen: Vec<String>, connect: Vec<String>) -> Agen
     c
 }
 
+/// 1. A relay and three agents: every agent's pose reaches every other agent and a
+///    listening test client within 2 s (counted from the moment all agents are up).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn relay_and_three_agents_all_hear_every_pose() {
     let _serial = crate::support::SERIAL.lock().await;

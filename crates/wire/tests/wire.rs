@@ -1039,7 +1039,8 @@ fn frontier_assignment_rejects_bad_fields() {
     let a = samples::frontier_assignment();
     assert_eq!(a.goal_of(RobotId(3)).map(|g| g.x_m), Some(-7.0));
     assert!(a.goal_of(RobotId(2)).is_none());
-    let bad: Vec<(&str, Box<dyn Fn(&mut FrontierAssignment)>)> = vec![
+    type Mutation = Box<dyn Fn(&mut FrontierAssignment)>;
+    let bad: Vec<(&str, Mutation)> = vec![
         ("no validity", Box::new(|a| a.valid_for_ms = 0)),
         (
             "validity over a minute",

@@ -264,7 +264,7 @@ fn run_engine(engine: &mut Engine, args: &MissionArgs, label: &str) -> anyhow::R
     let started = Instant::now();
     while !engine.finished() {
         engine.step()?;
-        if engine.tick % 20 == 0 {
+        if engine.tick.is_multiple_of(20) {
             bar.set_position(engine.tick);
             bar.set_message(format!("t = {:.0} s", engine.now_ns() as f64 * 1e-9));
         }
