@@ -14,6 +14,7 @@ fn short(seed: u64, duration_s: f64) -> MissionArgs {
 
 #[test]
 fn a_short_lockstep_mission_explores_and_talks() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let outcome = simulate(&short(1, 20.0)).unwrap();
     let r = &outcome.report;
     assert_eq!(r.per_robot.len(), 2);
@@ -52,6 +53,7 @@ fn a_short_lockstep_mission_explores_and_talks() {
 
 #[test]
 fn same_seed_same_bytes_other_seed_differs() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let a = to_json(&simulate(&short(7, 6.0)).unwrap().report).unwrap();
     let b = to_json(&simulate(&short(7, 6.0)).unwrap().report).unwrap();
     assert_eq!(a, b, "two runs with the same seed differ");
@@ -61,6 +63,7 @@ fn same_seed_same_bytes_other_seed_differs() {
 
 #[test]
 fn a_scenario_partition_shows_in_the_report() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("cut.toml");
     std::fs::write(
@@ -122,6 +125,7 @@ action = "heal"
 /// master, is within 0.2 m of ground truth under ONE transform for all of them.
 #[test]
 fn three_robots_with_unknown_starts_share_one_global_frame_within_0_2_m() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let args = MissionArgs {
         quiet: true,
         ..MissionArgs::default()

@@ -35,6 +35,7 @@ fn one_robot_engine() -> Engine {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_frames() {
+    let _alone = crate::WALL_CLOCK.write().await;
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let mission = MissionId::new(MISSION).unwrap();
     let robot = RobotId(1);
@@ -155,6 +156,7 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_short_realtime_mission_localises_every_robot() {
+    let _alone = crate::WALL_CLOCK.write().await;
     let args = MissionArgs {
         robots: 2,
         duration_s: 20.0,

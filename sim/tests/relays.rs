@@ -191,6 +191,7 @@ fn walled_mission(duration_s: f64, carried: u32) -> (Engine, MissionReport) {
 
 #[test]
 fn a_mission_carrier_drops_relays_within_count_and_spacing_and_the_plan_is_connected() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let (engine, r) = walled_mission(40.0, 2);
     let names = node_names(2, 3);
     assert_eq!(
@@ -287,6 +288,7 @@ fn a_mission_carrier_drops_relays_within_count_and_spacing_and_the_plan_is_conne
 
 #[test]
 fn without_the_mesh_robots_map_alone_and_the_report_shows_both() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let dir = tempfile::tempdir().unwrap();
     let args = MissionArgs {
         robots: 2,

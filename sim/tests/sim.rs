@@ -18,3 +18,8 @@ mod sensors;
 mod soak;
 mod world_files;
 mod world_generator;
+
+/// The real-time tests pace the simulator by the wall clock, so they run alone (write);
+/// the CPU-heavy lockstep missions take it shared (read) and wait while one runs. On two
+/// cores a lockstep mission beside a real-time one made the latter fall behind.
+pub static WALL_CLOCK: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());

@@ -8,6 +8,7 @@ use meshslam_sim::soak::{SoakArgs, simulate};
 
 #[test]
 fn a_short_soak_loses_no_command_and_no_submap() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
     let r = simulate(&SoakArgs {
         robots: 4,
         relays: 2,

@@ -229,6 +229,18 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
     if let Some(alone) = &alone {
         report.compare_no_mesh = Some(compare::side_by_side(&report, alone));
     }
+    finish(engine, report, &artifacts, wall_s, args)
+}
+
+/// The end of a mission run, lockstep or real time: its timing, the `--out` files, the
+/// outcome.
+pub(crate) fn finish(
+    engine: Engine,
+    report: report::MissionReport,
+    artifacts: &report::Artifacts,
+    wall_s: f64,
+    args: &MissionArgs,
+) -> anyhow::Result<Outcome> {
     let sim_s = engine.now_ns() as f64 * 1e-9;
     let timing = Timing {
         wall_s,
@@ -237,7 +249,7 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
         ticks: engine.tick,
     };
     if let Some(dir) = &args.out {
-        report::write(dir, &engine, &report, &artifacts, &timing)?;
+        report::write(dir, &engine, &report, artifacts, &timing)?;
     }
     Ok(Outcome {
         report,

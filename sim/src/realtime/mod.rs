@@ -38,7 +38,7 @@ use tokio::sync::watch;
 use tracing::{info, warn};
 
 use crate::mission::engine::{Engine, MISSION};
-use crate::mission::{MissionArgs, Outcome, Timing, engine_config, load_world, report};
+use crate::mission::{MissionArgs, Outcome, engine_config, finish, load_world, report};
 use bus::{BusServer, BusStats};
 pub use clock::{MissionClock, MonotonicClock};
 use mesh::{ConsoleSession, MeshWiring};
@@ -339,22 +339,7 @@ pub async fn simulate(
 
     let (mut report, artifacts) = report::build(&engine, None)?;
     report.realtime = Some(realtime);
-    #[allow(clippy::cast_precision_loss)]
-    let sim_s = engine.now_ns() as f64 * 1e-9;
-    let timing = Timing {
-        wall_s,
-        sim_s,
-        real_time_factor: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
-        ticks: engine.tick,
-    };
-    if let Some(dir) = &args.out {
-        report::write(dir, &engine, &report, &artifacts, &timing)?;
-    }
-    Ok(Outcome {
-        report,
-        timing,
-        engine,
-    })
+    finish(engine, report, &artifacts, wall_s, args)
 }
 
 /// `meshslam-sim mission --realtime`: its own multi-threaded runtime, then [`simulate`].
