@@ -30,6 +30,7 @@ use crate::drive::replay::ReplayDrive;
 use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
 use crate::error::AgentError;
 use crate::ingest::{self, Inbound, IngestShared};
+use crate::node::master::MergeExecution;
 use crate::node::objects::CameraModel;
 use crate::node::{InputError, NodeOptions, Outbound, RobotNode, SensorInput, TrafficClass};
 use crate::ratelimit::RateLimiter;
@@ -72,9 +73,11 @@ const LIVELINESS_QUEUE: usize = 256;
 const MAX_PUBLISHERS: usize = 512;
 /// Local SLAM takes scans at this rate at most (the scan stream's rate is separate).
 const SLAM_SCAN_HZ: f64 = 10.0;
-/// One loop step (SLAM on a scan, the master's merge update) longer than this delays
+/// One loop step (local SLAM on a scan; the merge runs on its own thread) longer than this delays
 /// commands and mesh input: worth a warning.
 const SLOW_STEP: Duration = Duration::from_millis(500);
+/// How long a stopping agent waits for a merge update still running (node inspection).
+const SETTLE_MERGE: Duration = Duration::from_secs(30);
 
 async fn make_drive(
     config: &AgentConfig,
@@ -393,6 +396,21 @@ fn take_inbound(shared: &IngestShared, node: &mut RobotNode, msg: &Inbound, now_
     }
 }
 
+/// Local SLAM on the new input and what is due to publish. On a multi-thread runtime the
+/// worker is handed over to tokio meanwhile (`block_in_place`), so tasks queued behind this
+/// agent (its own subscriptions' queues, other agents of an in-process simulation) move to
+/// another worker instead of waiting for the scan to be matched.
+fn compute_step(node: &mut RobotNode, input: &SensorInput, now_ns: u64) -> Vec<Outbound> {
+    let mut step = || {
+        node.on_sensors(input);
+        node.poll(now_ns)
+    };
+    match tokio::runtime::Handle::try_current().map(|h| h.runtime_flavor()) {
+        Ok(tokio::runtime::RuntimeFlavor::MultiThread) => tokio::task::block_in_place(step),
+        _ => step(),
+    }
+}
+
 #[allow(clippy::too_many_arguments, clippy::too_many_lines)]
 async fn serve(
     config: &AgentConfig,
@@ -408,6 +426,8 @@ async fn serve(
     let zerr = |context| move |e: zenoh::Error| AgentError::from(RunError::zenoh(context, e));
     let me = NodeId::Robot(robot);
     let mut node = RobotNode::new(NodeOptions::from_config(config, drive.steerable())?);
+    // A merge update can take seconds: it must not hold up commands and local SLAM.
+    node.set_merge_execution(MergeExecution::Background);
     if let Some(camera) = camera {
         node.set_camera(camera);
     }
@@ -537,13 +557,12 @@ async fn serve(
             }
         }
         let step_started = std::time::Instant::now();
-        node.on_sensors(&input);
-        let polled = node.poll(now_ns);
+        let polled = compute_step(&mut node, &input, now_ns);
         let step = step_started.elapsed();
         if step > SLOW_STEP && slow_log.allow(now_ns) {
             warn!(
                 took_ms = step.as_millis(),
-                "agent step (SLAM + merge) was slow: commands and mesh input waited meanwhile"
+                "agent step (local SLAM) was slow: commands and mesh input waited meanwhile"
             );
         }
         for o in polled {
@@ -571,9 +590,20 @@ async fn serve(
         warn!(%err, "undeclaring the liveliness token failed");
     }
     if let Some(slot) = node_slot {
-        *slot
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(node);
+        // Whoever inspects the node wants its merge, not a job still on the merge thread.
+        let settled = tokio::task::spawn_blocking(move || {
+            node.settle_merge(SETTLE_MERGE);
+            node
+        })
+        .await;
+        match settled {
+            Ok(node) => {
+                *slot
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(node);
+            }
+            Err(err) => error!(%err, "settling the merge failed; the node is not handed back"),
+        }
     }
     Ok(())
 }

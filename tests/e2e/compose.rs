@@ -31,7 +31,7 @@ use meshslam_sim::impair::{
 use serde_json::Value;
 use tokio::process::Command;
 
-use crate::support::{SERIAL, binary, free_port};
+use crate::support::{CONTAINERS, binary, free_port};
 
 /// Image tag the tests build and run (the user's `dev` images stay untouched).
 const TAG: &str = "e2e";
@@ -587,7 +587,7 @@ async fn update_stats(m: &Mission, id: u64, window: Duration) -> (u32, Duration)
 /// client of relay 1) sees every robot's status and pose and both relays.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_mission_console_sees_every_robot() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_mission_console_sees_every_robot";
     if !docker_or_skip(test).await {
         return;
@@ -614,7 +614,7 @@ async fn compose_mission_console_sees_every_robot() {
 /// relay and hears every robot again.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_relay_killed_traffic_goes_through_the_other() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_relay_killed_traffic_goes_through_the_other (issue test 4)";
     if !docker_or_skip(test).await {
         return;
@@ -678,7 +678,7 @@ async fn compose_relay_killed_traffic_goes_through_the_other() {
 /// store volume; it comes back on the mesh under the same id with the same volume.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_agent_restart_with_volume_resumes() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_agent_restart_with_volume_resumes (issue test 3, part)";
     if !docker_or_skip(test).await {
         return;
@@ -750,7 +750,7 @@ async fn compose_agent_restart_with_volume_resumes() {
 /// stop it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_impairment_cuts_and_degrades_one_robot() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_impairment_cuts_and_degrades_one_robot";
     if !docker_or_skip(test).await {
         return;
@@ -903,7 +903,7 @@ async fn cut_nodes(m: &mut Mission, services: &[&str]) -> Box<dyn Impairment> {
 /// 10 s of the heal.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_cut_robot_60s_then_digests_agree() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_cut_robot_60s_then_digests_agree (issue test 1)";
     if !docker_or_skip(test).await {
         return;
@@ -932,7 +932,7 @@ async fn compose_cut_robot_60s_then_digests_agree() {
 /// Issue test 2: kill the master's container; a new master within 5 s; the map goes on.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_master_killed_new_master_within_5s() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_master_killed_new_master_within_5s (issue test 2)";
     if !docker_or_skip(test).await {
         return;
@@ -972,7 +972,7 @@ async fn compose_master_killed_new_master_within_5s() {
 /// Issue test 3, the rest: after the restart every sub-map the robot had is there once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_agent_restart_loses_no_submap() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_agent_restart_loses_no_submap (issue test 3)";
     if !docker_or_skip(test).await {
         return;
@@ -995,7 +995,7 @@ async fn compose_agent_restart_loses_no_submap() {
 /// converges.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_20_percent_loss_everywhere_map_converges() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_20_percent_loss_everywhere_map_converges (issue test 5)";
     if !docker_or_skip(test).await {
         return;
@@ -1047,7 +1047,7 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "a 10-minute schedule: over the CI time budget; run with `--ignored`"]
 async fn compose_random_partitions_10_min_one_digest() {
-    let _serial = SERIAL.lock().await;
+    let _serial = CONTAINERS.lock().await;
     let test = "compose_random_partitions_10_min_one_digest (issue test 6)";
     if !docker_or_skip(test).await {
         return;

@@ -1,14 +1,18 @@
 //! End-to-end tests: one integration-test binary, real processes and real sockets.
 //!
 //! Issue 2's mesh tests 1-7, on 127.0.0.1 with ephemeral ports and multicast scouting off.
-//! Some spawn the real `meshslam-agent` / `meshslam-relay` binaries, which must be built
-//! first in the same profile and target directory (`bash scripts/test.sh` does this:
-//! `cargo build --locked -p meshslam-agent -p meshslam-relay`, then `cargo test`). Tests
-//! run one at a time (a shared lock in `support.rs`) because they measure delivery
+//! Some spawn the real `meshslam-agent` / `meshslam-relay` binaries, which they find next
+//! to their own executable (`cargo test --workspace` builds them in the same run, because
+//! the agent and relay packages have integration tests of their own). The
+//! process tests run one at a time (`support::SERIAL`) because they measure delivery
 //! deadlines on a small machine.
 //!
 //! `compose.rs`: issue 7's tests of the docker-compose mission in real containers (skipped
 //! without Docker, failing instead when CI=true; they need root for the netns impairment).
+//! They run one at a time too (`support::CONTAINERS`), beside the process tests: both
+//! kinds mostly wait on timed schedules (a 60 s cut, 2 minutes of loss), together using
+//! about one of CI's two cores, and their own networks and ports keep them apart. Two
+//! lanes take the suite from ~9.5 to ~6 minutes.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod agent_kill;

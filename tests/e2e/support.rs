@@ -24,8 +24,11 @@ pub fn init_test_log() {
     }
 }
 
-/// One test at a time (see main.rs).
+/// One process test at a time (see main.rs).
 pub static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// One container test at a time, beside the process tests (see main.rs).
+pub static CONTAINERS: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 pub const MISSION: &str = "e2e";
 

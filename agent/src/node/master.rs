@@ -19,29 +19,29 @@
 //! and `global_from_local()` answer from it. A node that becomes master rebuilds the
 //! merge from what it holds; its version numbers continue after the last version it
 //! adopted (the digest, a function of the content, is what nodes agree on).
+//!
+//! The update itself is [`merge_job::compute`], a pure function of what the master holds.
+//! With [`MergeExecution::Inline`] (the default: the simulator's lockstep mission and the
+//! tests, deterministic) it runs inside `poll`; with [`MergeExecution::Background`] (the
+//! agent) it runs on the [`MergeWorker`] thread and its result is published at the first
+//! poll after it finished, so a merge that takes seconds never holds up the robot.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::time::Duration;
 
 use meshslam_slam::Pose2;
-use meshslam_slam::grid::{CellIndex, OccupancyGrid};
-use meshslam_slam::merge::{
-    InterConstraintId, InterStatus, IntraConstraint, MapMerger, MergeError, MergeOptions,
-    MergeSubmap, RobotId as MergeRobot, SubmapKey,
-};
-use meshslam_slam::submap::SubmapIndex as SlamIndex;
-use meshslam_wire::msg::map::{
-    MAX_GLOBAL_TILES, MAX_LISTED_CONSTRAINTS, MAX_PLACED_ROBOTS, TILE_CELLS, UNKNOWN_CELL,
-};
+use meshslam_slam::merge::{InterConstraintId, MapMerger, MergeOptions};
 use meshslam_wire::{
-    ConstraintDecision, ConstraintList, ConstraintStatus, GlobalMapSummary, GlobalMapTile,
-    ListedConstraint, MapVersion, MissionId, RobotId, RobotPlacement, Submap, SubmapId, TileRef,
-    keys,
+    ConstraintDecision, ConstraintList, GlobalMapSummary, MapVersion, MissionId, RobotId, Submap,
+    SubmapId, keys,
 };
 
+use super::Outbound;
+use super::TrafficClass;
+use super::merge_job::{self, MergeDone, MergeJob, MergeState, Outcome};
+use super::merge_worker::{MergeWorker, Taken};
 use super::outbox::Outbox;
-use super::replication::to_slam;
-use super::{Outbound, TrafficClass};
 
 /// How the master paces the merge.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,12 +88,22 @@ pub struct MasterCounters {
     pub constraint_lists_out: u64,
 }
 
+/// Where the master's merge update runs (see the module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum MergeExecution {
+    /// Inside `poll`: deterministic.
+    #[default]
+    Inline,
+    /// On the merge thread; the result is published at a later poll.
+    Background,
+}
+
 #[derive(Debug)]
 struct Merging {
-    merger: MapMerger,
-    fed: BTreeSet<SubmapId>,
-    /// Decisions applied to the merger (pair → reject).
-    applied: BTreeMap<InterConstraintId, bool>,
+    /// The merge, or `None` while an update has it on the merge thread.
+    state: Option<MergeState>,
+    /// This master term (results of older terms are dropped).
+    term: u64,
     published: Option<GlobalMapSummary>,
     published_list: Option<ConstraintList>,
     tile_hashes: BTreeMap<(i32, i32), [u8; 8]>,
@@ -105,8 +115,12 @@ struct Merging {
 #[derive(Debug)]
 pub struct GlobalMap {
     me: RobotId,
-    options: MasterOptions,
+    options: Arc<MasterOptions>,
     merging: Option<Merging>,
+    /// Master terms started so far.
+    terms: u64,
+    /// The merge thread, with [`MergeExecution::Background`].
+    worker: Option<MergeWorker>,
     /// The latest summary of the master this node follows (its own while master).
     adopted: Option<GlobalMapSummary>,
     adopted_ns: Option<u64>,
@@ -116,23 +130,41 @@ pub struct GlobalMap {
     counters: MasterCounters,
 }
 
-fn key(id: SubmapId) -> SubmapKey {
-    SubmapKey {
-        robot: MergeRobot(u32::from(id.robot.0)),
-        index: SlamIndex(id.seq),
-    }
-}
-
 impl GlobalMap {
     pub fn new(me: RobotId, options: MasterOptions) -> Self {
         Self {
             me,
-            options,
+            options: Arc::new(options),
             merging: None,
+            terms: 0,
+            worker: None,
             adopted: None,
             adopted_ns: None,
             decisions: BTreeMap::new(),
             counters: MasterCounters::default(),
+        }
+    }
+
+    /// Chooses where merge updates run. Background needs a thread; when it cannot be
+    /// started the updates stay inline (logged).
+    pub fn set_execution(&mut self, execution: MergeExecution) {
+        self.worker = match execution {
+            MergeExecution::Inline => None,
+            MergeExecution::Background => match MergeWorker::spawn() {
+                Ok(w) => Some(w),
+                Err(err) => {
+                    tracing::warn!(%err, "cannot start the merge thread; merging inline");
+                    None
+                }
+            },
+        };
+    }
+
+    pub fn execution(&self) -> MergeExecution {
+        if self.worker.is_some() {
+            MergeExecution::Background
+        } else {
+            MergeExecution::Inline
         }
     }
 
@@ -165,17 +197,26 @@ impl GlobalMap {
         ))
     }
 
-    /// The merger while master (inspection, the console's constraint list).
+    /// Whether this node is master (merging).
+    pub fn is_master(&self) -> bool {
+        self.merging.is_some()
+    }
+
+    /// The merger while master and not out on the merge thread (inspection, the
+    /// console's constraint list, the frontier assignment).
     pub fn merger(&self) -> Option<&MapMerger> {
-        self.merging.as_ref().map(|m| &m.merger)
+        self.merging
+            .as_ref()
+            .and_then(|m| m.state.as_ref())
+            .map(|s| &s.merger)
     }
 
     /// An operator decision from the mesh.
     pub fn on_decision(&mut self, d: &ConstraintDecision) {
         self.decisions.insert(
             InterConstraintId {
-                a: key(d.a),
-                b: key(d.b),
+                a: merge_job::key(d.a),
+                b: merge_job::key(d.b),
             },
             d.reject,
         );
@@ -193,15 +234,26 @@ impl GlobalMap {
         self.adopted = Some(s);
     }
 
+    /// A fresh merge state (a new term, or the merge thread lost the old one).
+    fn new_state(&self) -> Option<MergeState> {
+        match MapMerger::new(self.options.merge.clone()) {
+            Ok(merger) => Some(MergeState::new(merger)),
+            Err(err) => {
+                tracing::error!(%err, "merge options invalid; cannot act as master");
+                None
+            }
+        }
+    }
+
     /// Becomes master or follower as the election says.
     pub fn set_master(&mut self, is_master: bool) {
         match (is_master, self.merging.is_some()) {
-            (true, false) => match MapMerger::new(self.options.merge.clone()) {
-                Ok(merger) => {
+            (true, false) => {
+                if let Some(state) = self.new_state() {
+                    self.terms += 1;
                     self.merging = Some(Merging {
-                        merger,
-                        fed: BTreeSet::new(),
-                        applied: BTreeMap::new(),
+                        state: Some(state),
+                        term: self.terms,
                         published: None,
                         published_list: None,
                         tile_hashes: BTreeMap::new(),
@@ -209,16 +261,36 @@ impl GlobalMap {
                         next_summary_ns: 0,
                     });
                 }
-                Err(err) => {
-                    tracing::error!(%err, "merge options invalid; cannot act as master");
-                }
-            },
+            }
             (false, true) => self.merging = None,
             _ => {}
         }
     }
 
-    /// While master: feeds new sub-maps, updates the merge at its pace, publishes.
+    /// Waits up to `timeout` for an update on the merge thread and takes its state back
+    /// without publishing (the agent's shutdown: the node is inspected afterwards).
+    pub fn settle(&mut self, timeout: Duration) {
+        let deadline = std::time::Instant::now() + timeout;
+        while let Some(m) = &self.merging
+            && m.state.is_none()
+        {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let Some(worker) = &self.worker else { return };
+            match worker.wait(left) {
+                Taken::Done(done) => {
+                    if let Some(m) = self.merging.as_mut()
+                        && m.term == done.term
+                    {
+                        m.state = Some(done.state);
+                    }
+                }
+                Taken::Pending | Taken::Dead => return,
+            }
+        }
+    }
+
+    /// While master: takes a finished update, starts the next one at its pace, and
+    /// repeats the summary between updates.
     pub fn poll<'a>(
         &mut self,
         now_ns: u64,
@@ -227,11 +299,14 @@ impl GlobalMap {
         outbox: &mut Outbox,
         out: &mut Vec<Outbound>,
     ) {
-        let me = self.me;
+        if self.merging.is_none() {
+            return;
+        }
+        self.take_finished(now_ns, mission, outbox, out);
         let Some(m) = self.merging.as_mut() else {
             return;
         };
-        if now_ns < m.next_update_ns {
+        if now_ns < m.next_update_ns || m.state.is_none() {
             if now_ns >= m.next_summary_ns
                 && let Some(s) = &m.published
             {
@@ -257,49 +332,130 @@ impl GlobalMap {
             }
             return;
         }
+        let Some(state) = m.state.take() else {
+            return;
+        };
         m.next_update_ns = now_ns + self.options.update_period_ns;
         self.counters.updates += 1;
-        let held: BTreeMap<SubmapId, &Arc<Submap>> = held.map(|(id, s)| (*id, s)).collect();
-        if let Err(err) = feed(m, &held, &self.options) {
-            self.counters.merge_errors += 1;
-            tracing::warn!(%err, "a sub-map was refused by the merge");
-        }
-        for (id, reject) in &self.decisions {
-            if m.applied.get(id) == Some(reject) {
-                continue;
-            }
-            let r = if *reject {
-                m.merger.reject(*id)
-            } else {
-                m.merger.unreject(*id)
-            };
-            match r {
-                Ok(()) => {
-                    m.applied.insert(*id, *reject);
+        let job = MergeJob {
+            term: m.term,
+            state,
+            held: held.map(|(id, s)| (*id, Arc::clone(s))).collect(),
+            decisions: self.decisions.clone(),
+            options: Arc::clone(&self.options),
+            me: self.me,
+            last: m
+                .published
+                .as_ref()
+                .or(self.adopted.as_ref())
+                .map(|p| p.version),
+            last_is_own: m.published.is_some(),
+        };
+        let job = match &self.worker {
+            Some(worker) => match worker.submit(Box::new(job)) {
+                Ok(()) => return,
+                // An update of an older term still queued: this one runs inline.
+                Err(job) => *job,
+            },
+            None => job,
+        };
+        let done = merge_job::compute(job);
+        self.apply(done, now_ns, mission, outbox, out);
+    }
+
+    /// Takes what the merge thread finished (results of older terms are dropped).
+    fn take_finished(
+        &mut self,
+        now_ns: u64,
+        mission: &MissionId,
+        outbox: &mut Outbox,
+        out: &mut Vec<Outbound>,
+    ) {
+        loop {
+            let Some(worker) = &self.worker else { return };
+            match worker.try_take() {
+                Taken::Pending => return,
+                Taken::Done(done) => self.apply(*done, now_ns, mission, outbox, out),
+                Taken::Dead => {
+                    tracing::error!(
+                        "the merge thread died; this update is lost, rebuilding the merge inline"
+                    );
+                    self.worker = None;
+                    let state = self.new_state();
+                    if let Some(m) = self.merging.as_mut()
+                        && m.state.is_none()
+                    {
+                        m.state = state;
+                    }
+                    return;
                 }
-                // Not matched (yet): tried again at the next update.
-                Err(MergeError::UnknownConstraint(_)) => {}
-                Err(err) => {
-                    self.counters.merge_errors += 1;
-                    tracing::warn!(%err, "operator decision not applied");
-                }
             }
         }
-        if let Err(err) = m.merger.update(self.options.max_matches) {
-            self.counters.merge_errors += 1;
-            tracing::warn!(%err, "merge update failed; the previous version stands");
+    }
+
+    /// Publishes what an update produced.
+    fn apply(
+        &mut self,
+        done: MergeDone,
+        now_ns: u64,
+        mission: &MissionId,
+        outbox: &mut Outbox,
+        out: &mut Vec<Outbound>,
+    ) {
+        let Some(m) = self.merging.as_mut() else {
+            return;
+        };
+        if done.term != m.term {
             return;
         }
-        let digest = m.merger.version().digest;
-        let unchanged = m
-            .published
-            .as_ref()
-            .or(self.adopted.as_ref())
-            .is_some_and(|p| p.version.digest == digest);
-        if unchanged && let Some(published) = &m.published {
-            // The statuses can change without the digest (a new outlier match).
-            let list = constraint_list(&m.merger, published.version, me);
-            if m.published_list.as_ref() != Some(&list) {
+        m.state = Some(done.state);
+        self.counters.merge_errors += done.errors;
+        match done.outcome {
+            Outcome::Failed => {}
+            Outcome::Unchanged { list } => {
+                if m.published_list.as_ref() != Some(&list) {
+                    self.counters.constraint_lists_out += 1;
+                    m.published_list = Some(list.clone());
+                    outbox.push(
+                        out,
+                        keys::constraint_list(mission),
+                        now_ns,
+                        list,
+                        TrafficClass::Submap,
+                    );
+                }
+            }
+            Outcome::Changed {
+                summary,
+                tiles,
+                list,
+            } => {
+                for tile in tiles {
+                    if m.tile_hashes.get(&(tile.tx, tile.ty)) != Some(&tile.hash) {
+                        m.tile_hashes.insert((tile.tx, tile.ty), tile.hash);
+                        self.counters.tiles_out += 1;
+                        outbox.push(
+                            out,
+                            keys::global_map_tile(mission, tile.tx, tile.ty),
+                            now_ns,
+                            tile,
+                            TrafficClass::Submap,
+                        );
+                    }
+                }
+                self.counters.versions_published += 1;
+                self.counters.summaries_out += 1;
+                m.next_summary_ns = now_ns + self.options.summary_period_ns;
+                m.published = Some(summary.clone());
+                self.adopted_ns = Some(now_ns);
+                self.adopted = Some(summary.clone());
+                outbox.push(
+                    out,
+                    keys::global_map(mission),
+                    now_ns,
+                    summary,
+                    TrafficClass::Submap,
+                );
                 self.counters.constraint_lists_out += 1;
                 m.published_list = Some(list.clone());
                 outbox.push(
@@ -310,266 +466,11 @@ impl GlobalMap {
                     TrafficClass::Submap,
                 );
             }
-            return;
         }
-        let last_number = m
-            .published
-            .as_ref()
-            .or(self.adopted.as_ref())
-            .map_or(0, |p| p.version.version);
-        let number = if unchanged {
-            last_number
-        } else {
-            last_number + 1
-        };
-        let version = MapVersion {
-            version: number,
-            digest,
-        };
-        let grid = m.merger.render_main(self.options.resolution_m);
-        let tiles = cut_tiles(&grid, number, self.options.resolution_m);
-        let mut refs = Vec::with_capacity(tiles.len());
-        for tile in tiles {
-            refs.push(TileRef {
-                tx: tile.tx,
-                ty: tile.ty,
-                hash: tile.hash,
-            });
-            if m.tile_hashes.get(&(tile.tx, tile.ty)) != Some(&tile.hash) {
-                m.tile_hashes.insert((tile.tx, tile.ty), tile.hash);
-                self.counters.tiles_out += 1;
-                outbox.push(
-                    out,
-                    keys::global_map_tile(mission, tile.tx, tile.ty),
-                    now_ns,
-                    tile,
-                    TrafficClass::Submap,
-                );
-            }
-        }
-        let stats = m.merger.stats();
-        let main = m.merger.main_anchor();
-        let mut robots: Vec<RobotPlacement> = held
-            .keys()
-            .map(|id| id.robot)
-            .collect::<BTreeSet<_>>()
-            .into_iter()
-            .filter_map(|r| {
-                let (anchor, pose) = m.merger.world_from_robot(MergeRobot(u32::from(r.0)))?;
-                (Some(anchor) == main).then_some(())?;
-                #[allow(clippy::cast_possible_truncation)]
-                Some(RobotPlacement {
-                    robot: r,
-                    x_m: pose.x_m as f32,
-                    y_m: pose.y_m as f32,
-                    theta_rad: pose.theta_rad as f32,
-                })
-            })
-            .collect();
-        robots.truncate(MAX_PLACED_ROBOTS);
-        let summary = GlobalMapSummary {
-            version,
-            master: me,
-            #[allow(clippy::cast_possible_truncation)]
-            resolution_m: self.options.resolution_m as f32,
-            submap_count: u32::try_from(stats.submaps).unwrap_or(u32::MAX),
-            constraint_count: u32::try_from(stats.accepted).unwrap_or(u32::MAX),
-            tiles: refs,
-            robots,
-        };
-        self.counters.versions_published += 1;
-        self.counters.summaries_out += 1;
-        m.next_summary_ns = now_ns + self.options.summary_period_ns;
-        m.published = Some(summary.clone());
-        self.adopted_ns = Some(now_ns);
-        self.adopted = Some(summary.clone());
-        outbox.push(
-            out,
-            keys::global_map(mission),
-            now_ns,
-            summary,
-            TrafficClass::Submap,
-        );
-        let list = constraint_list(&m.merger, version, me);
-        self.counters.constraint_lists_out += 1;
-        m.published_list = Some(list.clone());
-        outbox.push(
-            out,
-            keys::constraint_list(mission),
-            now_ns,
-            list,
-            TrafficClass::Submap,
-        );
     }
 
     /// The constraint list last published while master.
     pub fn constraint_list(&self) -> Option<&ConstraintList> {
         self.merging.as_ref()?.published_list.as_ref()
     }
-}
-
-fn submap_id(k: SubmapKey) -> Option<SubmapId> {
-    Some(SubmapId {
-        robot: RobotId(u16::try_from(k.robot.0).ok()?),
-        seq: k.index.0,
-    })
-}
-
-fn wire_status(s: InterStatus) -> ConstraintStatus {
-    match s {
-        InterStatus::Accepted => ConstraintStatus::Accepted,
-        InterStatus::RejectedByOperator => ConstraintStatus::RejectedByOperator,
-        InterStatus::RejectedByConsistency => ConstraintStatus::RejectedByConsistency,
-        InterStatus::RejectedByGraph => ConstraintStatus::RejectedByGraph,
-    }
-}
-
-/// The merger's inter-robot constraints as the wire lists them (sorted by id; beyond
-/// [`MAX_LISTED_CONSTRAINTS`], accepted and operator-rejected ones are kept first).
-fn constraint_list(merger: &MapMerger, version: MapVersion, master: RobotId) -> ConstraintList {
-    let all = merger.inter_constraints();
-    let total = u32::try_from(all.len()).unwrap_or(u32::MAX);
-    let mut listed: Vec<ListedConstraint> = all
-        .into_iter()
-        .filter_map(|c| {
-            #[allow(clippy::cast_possible_truncation)]
-            Some(ListedConstraint {
-                a: submap_id(c.id.a)?,
-                b: submap_id(c.id.b)?,
-                x_m: c.a_from_b.x_m as f32,
-                y_m: c.a_from_b.y_m as f32,
-                theta_rad: c.a_from_b.theta_rad as f32,
-                score: (c.score as f32).clamp(0.0, 1.0),
-                status: wire_status(c.status),
-            })
-        })
-        .filter(|c| c.x_m.is_finite() && c.y_m.is_finite() && c.theta_rad.is_finite())
-        .collect();
-    if listed.len() > MAX_LISTED_CONSTRAINTS {
-        // Stable: within a priority, id order stays.
-        listed.sort_by_key(|c| {
-            !matches!(
-                c.status,
-                ConstraintStatus::Accepted | ConstraintStatus::RejectedByOperator
-            )
-        });
-        listed.truncate(MAX_LISTED_CONSTRAINTS);
-        listed.sort_by_key(|c| (c.a, c.b));
-    }
-    ConstraintList {
-        version,
-        master,
-        total: total.max(u32::try_from(listed.len()).unwrap_or(u32::MAX)),
-        constraints: listed,
-    }
-}
-
-fn feed(
-    m: &mut Merging,
-    held: &BTreeMap<SubmapId, &Arc<Submap>>,
-    options: &MasterOptions,
-) -> Result<(), MergeError> {
-    let mut fed_now = 0;
-    for (id, submap) in held {
-        if fed_now >= options.max_new_submaps {
-            break;
-        }
-        if m.fed.contains(id) {
-            continue;
-        }
-        let (slam, robot_from_submap) = to_slam(submap);
-        m.fed.insert(*id);
-        fed_now += 1;
-        m.merger.add_submap(MergeSubmap {
-            key: key(*id),
-            robot_from_submap,
-            submap: slam,
-            content_hash: submap.content_hash(),
-        })?;
-        // Chains to the previous and next seq when both are fed.
-        for (from, to) in [
-            (id.seq.checked_sub(1), Some(id.seq)),
-            (Some(id.seq), id.seq.checked_add(1)),
-        ] {
-            let (Some(from), Some(to)) = (from, to) else {
-                continue;
-            };
-            let f = SubmapId {
-                robot: id.robot,
-                seq: from,
-            };
-            let t = SubmapId {
-                robot: id.robot,
-                seq: to,
-            };
-            if !(m.fed.contains(&f) && m.fed.contains(&t)) {
-                continue;
-            }
-            let (Some(fs), Some(ts)) = (held.get(&f), held.get(&t)) else {
-                continue;
-            };
-            let (pf, pt) = (anchor(fs), anchor(ts));
-            m.merger.add_intra_constraint(IntraConstraint {
-                robot: MergeRobot(u32::from(id.robot.0)),
-                from: SlamIndex(from),
-                to: SlamIndex(to),
-                from_from_to: pf.between(&pt),
-                information: options.chain_information,
-            })?;
-        }
-    }
-    Ok(())
-}
-
-/// `local_from_submap` as the wire carries it.
-fn anchor(s: &Submap) -> Pose2 {
-    let g = s.geometry();
-    Pose2::new(
-        f64::from(g.anchor_x_m),
-        f64::from(g.anchor_y_m),
-        f64::from(g.anchor_theta_rad),
-    )
-}
-
-/// The rendered grid cut into wire tiles (tiles with no known cell are left out), in
-/// (ty, tx) order, at most [`MAX_GLOBAL_TILES`].
-fn cut_tiles(grid: &OccupancyGrid, version: u64, resolution_m: f64) -> Vec<GlobalMapTile> {
-    let b = grid.bounds();
-    if b.is_empty() {
-        return Vec::new();
-    }
-    let side = i32::from(TILE_CELLS);
-    let mut tiles = Vec::new();
-    #[allow(clippy::cast_possible_truncation)]
-    let res = resolution_m as f32;
-    for ty in b.min.y.div_euclid(side)..=b.max.y.div_euclid(side) {
-        for tx in b.min.x.div_euclid(side)..=b.max.x.div_euclid(side) {
-            let mut any = false;
-            let mut cells = Vec::with_capacity((side * side).unsigned_abs() as usize);
-            for row in 0..side {
-                for col in 0..side {
-                    let c = CellIndex::new(tx * side + col, ty * side + row);
-                    if grid.is_known(c) {
-                        any = true;
-                        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                        cells.push((grid.probability(c) * 100.0).round().clamp(0.0, 100.0) as u8);
-                    } else {
-                        cells.push(UNKNOWN_CELL);
-                    }
-                }
-            }
-            if !any {
-                continue;
-            }
-            if tiles.len() >= MAX_GLOBAL_TILES {
-                tracing::warn!("global map larger than {MAX_GLOBAL_TILES} tiles; cut");
-                return tiles;
-            }
-            match GlobalMapTile::new(version, tx, ty, res, &cells) {
-                Ok(t) => tiles.push(t),
-                Err(err) => tracing::error!(%err, "a global map tile cannot be built; left out"),
-            }
-        }
-    }
-    tiles
 }

@@ -11,7 +11,7 @@ use meshslam_slam::options::SlamOptions;
 use meshslam_wire::{FrontierAssignment, MissionId, RobotId, RobotRole, SubmapId, decode};
 
 use super::autonomy::GoalSource;
-use super::master::MasterOptions;
+use super::master::{MasterOptions, MergeExecution};
 use super::replication::ReplicationOptions;
 use super::{NodeOptions, RobotNode, SensorInput};
 use crate::command::TeleopLimits;
@@ -82,9 +82,14 @@ fn options(robot: u16) -> NodeOptions {
 
 impl Mesh {
     fn new(n: u16) -> Self {
+        Self::with_execution(n, MergeExecution::Inline)
+    }
+
+    fn with_execution(n: u16, execution: MergeExecution) -> Self {
         let robots = (1..=n)
             .map(|r| {
                 let mut node = RobotNode::new(options(r));
+                node.set_merge_execution(execution);
                 let master = MasterOptions {
                     max_matches: 64,
                     ..MasterOptions::default()
@@ -374,6 +379,48 @@ fn agreed(mesh: &Mesh) -> Option<meshslam_wire::MapVersion> {
         .iter()
         .all(|r| r.node.map_version().is_some_and(|w| w.digest == v.digest))
         .then_some(v)
+}
+
+/// Maps for `seconds`, stops mapping, then steps until the master has fed every held
+/// sub-map, tried every pair and everyone holds its digest (at most `wall` of wall-clock
+/// time: with the merge on its thread, simulated time runs ahead of the merge).
+fn settled_digest(mut mesh: Mesh, seconds: u64, wall: std::time::Duration) -> [u8; 32] {
+    mesh.run_s(seconds);
+    for r in &mut mesh.robots {
+        r.mapping = false;
+    }
+    let deadline = std::time::Instant::now() + wall;
+    while std::time::Instant::now() < deadline {
+        mesh.step();
+        let held = mesh.held(0).len();
+        let merged = mesh.robots[0]
+            .node
+            .global_map()
+            .merger()
+            .is_some_and(|g| g.pending_pairs() == 0 && g.stats().submaps == held);
+        if let (true, Some(v)) = (merged, agreed(&mesh))
+            && mesh.robots[0]
+                .node
+                .global_map()
+                .merger()
+                .is_some_and(|g| g.version().digest == v.digest)
+        {
+            return v.digest;
+        }
+    }
+    panic!("the global map did not settle within {wall:?}");
+}
+
+#[test]
+fn a_merge_on_its_own_thread_reaches_the_digest_of_the_inline_merge() {
+    let wall = std::time::Duration::from_secs(300);
+    let inline = settled_digest(Mesh::with_execution(3, MergeExecution::Inline), 20, wall);
+    let background = settled_digest(
+        Mesh::with_execution(3, MergeExecution::Background),
+        20,
+        wall,
+    );
+    assert_eq!(inline, background);
 }
 
 #[test]

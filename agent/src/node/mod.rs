@@ -18,6 +18,8 @@ pub mod autonomy;
 pub mod election;
 pub mod mapping;
 pub mod master;
+pub mod merge_job;
+pub mod merge_worker;
 pub mod objects;
 pub mod outbox;
 pub mod replication;
@@ -484,7 +486,21 @@ impl RobotNode {
     /// [`MasterOptions`]). Call before the first input.
     pub fn set_global_options(&mut self, replication: ReplicationOptions, master: MasterOptions) {
         self.replication = Replication::new(self.options.robot, replication);
+        let execution = self.global.execution();
         self.global = GlobalMap::new(self.options.robot, master);
+        self.global.set_execution(execution);
+    }
+
+    /// Where the master's merge updates run (default inline; the agent runs them on
+    /// their own thread, see [`master::MergeExecution`]).
+    pub fn set_merge_execution(&mut self, execution: master::MergeExecution) {
+        self.global.set_execution(execution);
+    }
+
+    /// Waits up to `timeout` for a merge update still running on the merge thread (so
+    /// the node can be inspected after a run).
+    pub fn settle_merge(&mut self, timeout: std::time::Duration) {
+        self.global.settle(timeout);
     }
 
     /// A sub-map read back from the store at start (own or received): held, not
@@ -588,13 +604,12 @@ impl RobotNode {
 
     /// While master (and taking part): the frontier assignment round due at `now_ns`.
     fn assignment_round(&mut self, now_ns: u64) -> Option<FrontierAssignment> {
-        let merger = match self.global.merger() {
-            Some(m) if self.options.master_assignment => m,
-            _ => {
-                self.assigner.stop();
-                return None;
-            }
-        };
+        if !(self.options.master_assignment && self.global.is_master()) {
+            self.assigner.stop();
+            return None;
+        }
+        // Out on the merge thread: this round waits for it.
+        let merger = self.global.merger()?;
         let version = self.global.version()?;
         let mut candidates = Vec::new();
         if self.commands.mode(now_ns) == Mode::Exploring {
