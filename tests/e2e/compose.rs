@@ -14,12 +14,16 @@
 //! where the kernel has it, else nftables drop + tbf (`meshslam_sim::impair::probe`).
 //!
 //! The digest-agreement tests (issue tests 1, 2, 5, 6 and the "nothing lost" half of 3)
-//! read the console's map fields and every robot's reported map version. Test 6 (a
-//! 10-minute random schedule) is `#[ignore]`d: it alone would take a quarter of CI's time
-//! budget; run it with `--ignored`.
+//! read the console's map fields and every robot's reported map version. Tests 1-5 and the
+//! connectivity checks are scenarios of one test, `compose_scenarios` (run one alone with
+//! `MESHSLAM_COMPOSE_SCENARIO=name`), so they take one test thread beside the process
+//! tests. Test 6 (a 10-minute random schedule) is `#[ignore]`d: it alone would take a
+//! quarter of CI's time budget; run it with `--ignored`.
 
 use std::collections::BTreeMap;
+use std::future::Future;
 use std::path::{Path, PathBuf};
+use std::pin::Pin;
 use std::process::Stdio;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
@@ -583,11 +587,75 @@ async fn update_stats(m: &Mission, id: u64, window: Duration) -> (u32, Duration)
     (updates, max_gap.max(last_change.elapsed()))
 }
 
+/// A container scenario: its name and how to start it.
+type Scenario = (
+    &'static str,
+    fn() -> Pin<Box<dyn Future<Output = ()> + Send>>,
+);
+
+/// Every container scenario (issue tests 1-5 and the connectivity checks), one after
+/// another in one test. As one test it runs on one of libtest's threads while the process
+/// tests run on the other; as eight tests they took both threads and the process tests
+/// queued behind them. Each scenario runs in its own task: a failing one is reported
+/// (with its containers' logs, by its drop guard) and the others still run.
+/// `MESHSLAM_COMPOSE_SCENARIO=SUBSTRING` runs only the scenarios whose name contains it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn compose_scenarios() {
+    let _lane = CONTAINERS.lock().await;
+    if !docker_or_skip("compose_scenarios").await {
+        return;
+    }
+    let scenarios: [Scenario; 8] = [
+        ("compose_mission_console_sees_every_robot", || {
+            Box::pin(compose_mission_console_sees_every_robot())
+        }),
+        (
+            "compose_relay_killed_traffic_goes_through_the_other",
+            || Box::pin(compose_relay_killed_traffic_goes_through_the_other()),
+        ),
+        ("compose_agent_restart_with_volume_resumes", || {
+            Box::pin(compose_agent_restart_with_volume_resumes())
+        }),
+        ("compose_impairment_cuts_and_degrades_one_robot", || {
+            Box::pin(compose_impairment_cuts_and_degrades_one_robot())
+        }),
+        ("compose_cut_robot_60s_then_digests_agree", || {
+            Box::pin(compose_cut_robot_60s_then_digests_agree())
+        }),
+        ("compose_master_killed_new_master_within_5s", || {
+            Box::pin(compose_master_killed_new_master_within_5s())
+        }),
+        ("compose_agent_restart_loses_no_submap", || {
+            Box::pin(compose_agent_restart_loses_no_submap())
+        }),
+        ("compose_20_percent_loss_everywhere_map_converges", || {
+            Box::pin(compose_20_percent_loss_everywhere_map_converges())
+        }),
+    ];
+    let only = std::env::var("MESHSLAM_COMPOSE_SCENARIO").ok();
+    let mut failed = Vec::new();
+    for (name, scenario) in scenarios {
+        if only.as_deref().is_some_and(|o| !name.contains(o)) {
+            continue;
+        }
+        let started = Instant::now();
+        match tokio::spawn(scenario()).await {
+            Ok(()) => eprintln!("container scenario {name}: ok in {:.1?}", started.elapsed()),
+            Err(err) => {
+                eprintln!(
+                    "container scenario {name}: FAILED after {:.1?}: {err}",
+                    started.elapsed()
+                );
+                failed.push(name);
+            }
+        }
+    }
+    assert!(failed.is_empty(), "container scenarios failed: {failed:?}");
+}
+
 /// Mesh connectivity through the relays: all six containers healthy, and the console (a
 /// client of relay 1) sees every robot's status and pose and both relays.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_mission_console_sees_every_robot() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_mission_console_sees_every_robot";
     if !docker_or_skip(test).await {
         return;
@@ -612,9 +680,7 @@ async fn compose_mission_console_sees_every_robot() {
 
 /// Issue test 4: kill the relay the console is attached to; the console moves to the other
 /// relay and hears every robot again.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_relay_killed_traffic_goes_through_the_other() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_relay_killed_traffic_goes_through_the_other (issue test 4)";
     if !docker_or_skip(test).await {
         return;
@@ -676,9 +742,7 @@ async fn compose_relay_killed_traffic_goes_through_the_other() {
 
 /// Issue test 3 (the part today's agents can show): restart an agent container with its
 /// store volume; it comes back on the mesh under the same id with the same volume.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_agent_restart_with_volume_resumes() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_agent_restart_with_volume_resumes (issue test 3, part)";
     if !docker_or_skip(test).await {
         return;
@@ -748,9 +812,7 @@ async fn compose_agent_restart_with_volume_resumes() {
 /// Kernel impairment on one container's mesh interface: a cut silences robot 1 at the
 /// console while the others go on, a heal brings it back, 30 % loss degrades but does not
 /// stop it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_impairment_cuts_and_degrades_one_robot() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_impairment_cuts_and_degrades_one_robot";
     if !docker_or_skip(test).await {
         return;
@@ -901,9 +963,7 @@ async fn cut_nodes(m: &mut Mission, services: &[&str]) -> Box<dyn Impairment> {
 
 /// Issue test 1: cut robot 3 off for 60 s while it maps, heal; one digest everywhere within
 /// 10 s of the heal.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_cut_robot_60s_then_digests_agree() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_cut_robot_60s_then_digests_agree (issue test 1)";
     if !docker_or_skip(test).await {
         return;
@@ -930,9 +990,7 @@ async fn compose_cut_robot_60s_then_digests_agree() {
 }
 
 /// Issue test 2: kill the master's container; a new master within 5 s; the map goes on.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_master_killed_new_master_within_5s() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_master_killed_new_master_within_5s (issue test 2)";
     if !docker_or_skip(test).await {
         return;
@@ -970,9 +1028,7 @@ async fn compose_master_killed_new_master_within_5s() {
 }
 
 /// Issue test 3, the rest: after the restart every sub-map the robot had is there once.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_agent_restart_loses_no_submap() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_agent_restart_loses_no_submap (issue test 3)";
     if !docker_or_skip(test).await {
         return;
@@ -993,9 +1049,7 @@ async fn compose_agent_restart_loses_no_submap() {
 
 /// Issue test 5: 20 % loss on every mesh link for 2 minutes; the mission goes on and the map
 /// converges.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compose_20_percent_loss_everywhere_map_converges() {
-    let _serial = CONTAINERS.lock().await;
     let test = "compose_20_percent_loss_everywhere_map_converges (issue test 5)";
     if !docker_or_skip(test).await {
         return;

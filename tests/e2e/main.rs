@@ -9,10 +9,10 @@
 //!
 //! `compose.rs`: issue 7's tests of the docker-compose mission in real containers (skipped
 //! without Docker, failing instead when CI=true; they need root for the netns impairment).
-//! They run one at a time too (`support::CONTAINERS`), beside the process tests: both
+//! They are the scenarios of one test (`compose::compose_scenarios`), so they occupy one
+//! of libtest's two threads while the process tests run one by one on the other: both
 //! kinds mostly wait on timed schedules (a 60 s cut, 2 minutes of loss), together using
-//! about one of CI's two cores, and their own networks and ports keep them apart. Two
-//! lanes take the suite from ~9.5 to ~6 minutes.
+//! about one of CI's two cores, and their own networks and ports keep them apart.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod agent_kill;
