@@ -176,6 +176,22 @@ impl Replication {
         self.held.is_empty()
     }
 
+    /// Heap bytes of the held sub-maps: cells and cut chunks (an estimate from sizes).
+    pub fn held_bytes(&self) -> u64 {
+        self.held
+            .values()
+            .map(|h| {
+                let chunks: usize = h
+                    .chunks
+                    .iter()
+                    .flatten()
+                    .map(|c| c.cells.capacity() + std::mem::size_of::<SubmapChunk>())
+                    .sum();
+                (h.submap.log_odds().len() + chunks) as u64
+            })
+            .sum()
+    }
+
     /// The highest seq of `robot`'s sub-maps held, if any.
     pub fn last_seq_of(&self, robot: RobotId) -> Option<u32> {
         self.held

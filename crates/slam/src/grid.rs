@@ -107,18 +107,34 @@ impl CellBounds {
 /// the scan endpoints that fell into it (offset from the cell centre, metres, and a weight).
 /// The mean keeps the sub-cell position of walls, which the occupancy value alone loses: it
 /// is what makes GMapping's matcher accurate at 5 cm cells, and our refinement uses it too.
+///
+/// The endpoint means are allocated with the tile's first endpoint: most tiles of a
+/// sub-map see only free space (rays crossing them), and grids rebuilt from the wire form
+/// have no endpoints at all, so they cost a quarter of the bytes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tile {
     log_odds: [f32; TILE_CELLS],
-    hit_mean: [[f32; 3]; TILE_CELLS],
+    hit_mean: Option<Box<[[f32; 3]; TILE_CELLS]>>,
 }
 
 impl Default for Tile {
     fn default() -> Self {
         Self {
             log_odds: [0.0; TILE_CELLS],
-            hit_mean: [[0.0; 3]; TILE_CELLS],
+            hit_mean: None,
         }
+    }
+}
+
+impl Tile {
+    /// Heap bytes of the tile (its endpoint means included when allocated).
+    #[must_use]
+    pub fn heap_bytes(&self) -> usize {
+        std::mem::size_of::<Self>()
+            + self
+                .hit_mean
+                .as_ref()
+                .map_or(0, |_| std::mem::size_of::<[[f32; 3]; TILE_CELLS]>())
     }
 }
 
@@ -196,6 +212,32 @@ impl OccupancyGrid {
             CellBounds { min, max }
         } else {
             CellBounds::EMPTY
+        }
+    }
+
+    /// Heap bytes of the allocated tiles and the tile-pointer array (a tile shared with
+    /// another grid is counted in both).
+    #[must_use]
+    pub fn heap_bytes(&self) -> usize {
+        self.tiles
+            .iter()
+            .flatten()
+            .map(|t| t.heap_bytes())
+            .sum::<usize>()
+            + self.tiles_array_bytes()
+    }
+
+    /// Heap bytes of the tile-pointer array alone.
+    #[must_use]
+    pub fn tiles_array_bytes(&self) -> usize {
+        self.tiles.capacity() * std::mem::size_of::<Option<Arc<Tile>>>()
+    }
+
+    /// Calls `f` with the address of every allocated tile and the tile (to count tiles
+    /// shared between grids once).
+    pub fn for_each_tile(&self, mut f: impl FnMut(usize, &Tile)) {
+        for t in self.tiles.iter().flatten() {
+            f(Arc::as_ptr(t) as usize, t);
         }
     }
 
@@ -320,7 +362,10 @@ impl OccupancyGrid {
         let Some(tile) = self.tile_mut(cell) else {
             return;
         };
-        let m = &mut tile.hit_mean[cell_offset(cell)];
+        let means = tile
+            .hit_mean
+            .get_or_insert_with(|| Box::new([[0.0; 3]; TILE_CELLS]));
+        let m = &mut means[cell_offset(cell)];
         if m[2] >= HIT_MEAN_MAX_WEIGHT {
             let k = (HIT_MEAN_MAX_WEIGHT - 1.0) / m[2];
             m[0] *= k;
@@ -339,7 +384,7 @@ impl OccupancyGrid {
     pub fn hit_mean_m(&self, cell: CellIndex) -> Option<(f64, f64)> {
         let tile = self.tile(cell)?;
         let i = cell_offset(cell);
-        let m = tile.hit_mean[i];
+        let m = tile.hit_mean.as_ref()?[i];
         if tile.log_odds[i] <= 0.0 || m[2] <= 0.0 {
             return None;
         }
@@ -476,6 +521,25 @@ pub(crate) fn to_cell(v: f64) -> i32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endpoint_means_are_allocated_only_in_tiles_with_hits() {
+        let mut g = OccupancyGrid::new(0.05);
+        // Free space only (as rays crossing a tile, or a grid rebuilt from the wire form).
+        g.update_log_odds(CellIndex::new(1, 1), -0.2, -2.0, 2.0);
+        let free_tile = std::mem::size_of::<Tile>();
+        assert_eq!(g.heap_bytes() - g.tiles_array_bytes(), free_tile);
+        assert_eq!(g.hit_mean_m(CellIndex::new(1, 1)), None);
+        // An endpoint in another tile allocates that tile's means only.
+        g.update_log_odds(CellIndex::new(100, 1), 0.5, -2.0, 2.0);
+        g.add_hit_point(100.5 * 0.05 + 0.01, 1.5 * 0.05);
+        assert_eq!(
+            g.heap_bytes() - g.tiles_array_bytes(),
+            2 * free_tile + std::mem::size_of::<[[f32; 3]; TILE_CELLS]>()
+        );
+        let (x, _) = g.hit_mean_m(CellIndex::new(100, 1)).unwrap_or_default();
+        assert!((x - (100.5 * 0.05 + 0.01)).abs() < 1e-6, "{x}");
+    }
 
     #[test]
     fn unknown_cells_read_as_unknown() {

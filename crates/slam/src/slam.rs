@@ -42,6 +42,20 @@ pub struct SlamStats {
     pub matcher_bytes: u64,
 }
 
+/// Heap bytes held by one robot's SLAM, by part (see [`Slam::memory`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SlamMemory {
+    pub finished_submaps: u64,
+    /// Grid tiles and tile arrays of the finished sub-maps.
+    pub finished_grid_bytes: u64,
+    /// The loop-closure matchers' precomputed grids.
+    pub matcher_bytes: u64,
+    /// Distinct grid tiles of the particles' active sub-maps.
+    pub active_grid_bytes: u64,
+    /// Trajectory records, pose-graph vertices and constraints.
+    pub trajectory_bytes: u64,
+}
+
 #[derive(Debug, Clone)]
 struct NodeRecord {
     stamp_ns: u64,
@@ -52,10 +66,22 @@ struct NodeRecord {
     anchor: Option<usize>,
 }
 
+/// Most loop-closure matchers kept built at once. A matcher (the sub-map's precomputed
+/// max grids, ~1 MiB for a 30 m-range sub-map) is a pure function of the finished
+/// sub-map, so it is built when a search first needs it and dropped when it has not been
+/// used for longest: the result of every search is the same as with all matchers kept,
+/// but memory no longer grows with the number of finished sub-maps. Each search round
+/// needs at most `max_submaps_per_node` per sampled node, all near the robot.
+pub const MAX_CACHED_MATCHERS: usize = 24;
+
 #[derive(Debug)]
 struct SubmapRecord {
-    matcher: SubmapMatcher,
+    submap: Arc<Submap>,
     vertex: VertexId,
+    /// Built on demand, see [`MAX_CACHED_MATCHERS`].
+    matcher: Option<SubmapMatcher>,
+    /// The search round that last used the matcher.
+    used_round: u64,
 }
 
 /// The SLAM engine (see the module docs).
@@ -74,6 +100,8 @@ pub struct Slam {
     world_from_local: Pose2,
     nodes_since_optimization: u32,
     loop_closures_since_optimization: u32,
+    /// Loop-closure search rounds so far (the matcher cache's clock).
+    search_rounds: u64,
     stats: SlamStats,
 }
 
@@ -94,6 +122,7 @@ impl Slam {
             world_from_local: Pose2::IDENTITY,
             nodes_since_optimization: 0,
             loop_closures_since_optimization: 0,
+            search_rounds: 0,
             stats: SlamStats::default(),
         }
     }
@@ -160,7 +189,7 @@ impl Slam {
             .values()
             .map(|r| {
                 (
-                    Arc::clone(&r.matcher.submap),
+                    Arc::clone(&r.submap),
                     self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY),
                 )
             })
@@ -187,9 +216,42 @@ impl Slam {
         s.matcher_bytes = self
             .submaps
             .values()
-            .map(|r| r.matcher.memory_bytes() as u64)
+            .filter_map(|r| r.matcher.as_ref().map(|m| m.memory_bytes() as u64))
             .sum();
         s
+    }
+
+    /// What this SLAM holds in RAM, by part (an estimate from sizes, for soak runs).
+    #[must_use]
+    pub fn memory(&self) -> SlamMemory {
+        let mut tiles = std::collections::BTreeMap::new();
+        let mut arrays = 0usize;
+        for p in self.local.particles() {
+            for s in &p.submaps {
+                s.grid.for_each_tile(|ptr, t| {
+                    tiles.insert(ptr, t.heap_bytes());
+                });
+                arrays += s.grid.tiles_array_bytes();
+            }
+        }
+        let constraint = std::mem::size_of::<Constraint>();
+        SlamMemory {
+            finished_submaps: self.submaps.len() as u64,
+            finished_grid_bytes: self
+                .submaps
+                .values()
+                .map(|r| r.submap.grid.heap_bytes() as u64)
+                .sum(),
+            matcher_bytes: self
+                .submaps
+                .values()
+                .filter_map(|r| r.matcher.as_ref().map(|m| m.memory_bytes() as u64))
+                .sum(),
+            active_grid_bytes: (tiles.values().sum::<usize>() + arrays) as u64,
+            trajectory_bytes: (self.nodes.capacity() * std::mem::size_of::<NodeRecord>()
+                + self.graph.num_vertices() * 64
+                + self.graph.constraints().len() * constraint) as u64,
+        }
     }
 
     fn world_from_node(&self, node: &NodeRecord) -> Pose2 {
@@ -303,8 +365,15 @@ impl Slam {
         let world_from_submap = self.world_from_local * submap.local_from_submap;
         let vertex = self.graph.add_vertex(world_from_submap, false);
         let id = submap.id;
-        let matcher = SubmapMatcher::new(submap, &self.options.global.loop_closure);
-        self.submaps.insert(id, SubmapRecord { matcher, vertex });
+        self.submaps.insert(
+            id,
+            SubmapRecord {
+                submap,
+                vertex,
+                matcher: None,
+                used_round: 0,
+            },
+        );
         self.stats.finished_submaps += 1;
     }
 
@@ -333,7 +402,6 @@ impl Slam {
                 from: record.vertex,
                 to: node_vertex,
                 from_from_to: record
-                    .matcher
                     .submap
                     .local_from_submap
                     .between(&node.local_from_robot),
@@ -418,12 +486,14 @@ impl Slam {
         if jobs.is_empty() {
             return;
         }
+        self.prepare_matchers(jobs.iter().map(|j| j.1));
+        let lc = &self.options.global.loop_closure;
         let submaps = &self.submaps;
         let results: Vec<Option<(usize, SubmapIndex, Pose2)>> = jobs
             .par_iter()
             .map(|&(k, id, initial, window, min_score)| {
                 let record = submaps.get(&id)?;
-                let m = record.matcher.match_in_window(
+                let m = record.matcher.as_ref()?.match_in_window(
                     &initial,
                     &new_nodes[k].points,
                     &window,
@@ -467,6 +537,41 @@ impl Slam {
         self.loop_closures_since_optimization += constraints.len() as u32;
         for c in constraints {
             self.add_constraint(c);
+        }
+    }
+
+    /// Builds the matchers this round needs, then drops the least recently used beyond
+    /// [`MAX_CACHED_MATCHERS`] (never one this round uses). Deterministic: the order
+    /// depends on the rounds and sub-map ids only.
+    fn prepare_matchers(&mut self, needed: impl Iterator<Item = SubmapIndex>) {
+        self.search_rounds += 1;
+        let round = self.search_rounds;
+        let lc = &self.options.global.loop_closure;
+        for id in needed {
+            if let Some(r) = self.submaps.get_mut(&id) {
+                if r.matcher.is_none() {
+                    r.matcher = Some(SubmapMatcher::new(Arc::clone(&r.submap), lc));
+                }
+                r.used_round = round;
+            }
+        }
+        let mut built: Vec<(u64, SubmapIndex)> = self
+            .submaps
+            .iter()
+            .filter(|(_, r)| r.matcher.is_some() && r.used_round < round)
+            .map(|(id, r)| (r.used_round, *id))
+            .collect();
+        let in_use = self
+            .submaps
+            .values()
+            .filter(|r| r.matcher.is_some() && r.used_round == round)
+            .count();
+        let excess = (built.len() + in_use).saturating_sub(MAX_CACHED_MATCHERS);
+        built.sort_unstable();
+        for (_, id) in built.into_iter().take(excess) {
+            if let Some(r) = self.submaps.get_mut(&id) {
+                r.matcher = None;
+            }
         }
     }
 

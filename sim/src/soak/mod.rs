@@ -84,6 +84,60 @@ pub struct RssSample {
     pub rss_mib: f64,
     /// Sub-map copies held over all robots at that moment.
     pub submap_copies: u64,
+    /// What the robots hold, by part, summed over all robots (sizes, not the allocator).
+    pub parts: MemoryParts,
+}
+
+/// Heap bytes by owner, summed over all robots, MiB (estimates from data sizes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct MemoryParts {
+    /// Local SLAM's finished sub-maps: grid tiles.
+    pub slam_finished_grids_mib: f64,
+    /// Local SLAM's loop-closure matchers (precomputed max grids).
+    pub slam_matchers_mib: f64,
+    /// The particles' active sub-maps (distinct tiles).
+    pub slam_active_mib: f64,
+    /// Trajectory records and the pose graph.
+    pub slam_trajectory_mib: f64,
+    /// Replication's held wire sub-maps (cells and cut chunks).
+    pub replication_mib: f64,
+    /// The master's merge: sub-map grids.
+    pub merge_grids_mib: f64,
+    /// The master's merge: prepared matchers.
+    pub merge_matchers_mib: f64,
+}
+
+impl MemoryParts {
+    #[must_use]
+    pub fn total_mib(&self) -> f64 {
+        self.slam_finished_grids_mib
+            + self.slam_matchers_mib
+            + self.slam_active_mib
+            + self.slam_trajectory_mib
+            + self.replication_mib
+            + self.merge_grids_mib
+            + self.merge_matchers_mib
+    }
+}
+
+#[allow(clippy::cast_precision_loss)]
+fn parts(engine: &Engine) -> MemoryParts {
+    let b = |x: u64| x as f64 / (1024.0 * 1024.0);
+    let mut p = MemoryParts::default();
+    for n in engine.robots.iter().filter_map(|r| r.node.as_ref()) {
+        let m = n.mapping().slam().memory();
+        p.slam_finished_grids_mib += b(m.finished_grid_bytes);
+        p.slam_matchers_mib += b(m.matcher_bytes);
+        p.slam_active_mib += b(m.active_grid_bytes);
+        p.slam_trajectory_mib += b(m.trajectory_bytes);
+        p.replication_mib += b(n.replication().held_bytes());
+        if let Some(merger) = n.global_map().merger() {
+            let s = merger.stats();
+            p.merge_grids_mib += b(s.grid_bytes as u64);
+            p.merge_matchers_mib += b(s.matcher_bytes as u64);
+        }
+    }
+    p
 }
 
 /// What the run measured.
@@ -158,6 +212,7 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
                     wall_s: started.elapsed().as_secs_f64(),
                     rss_mib: mib(now_kib),
                     submap_copies: copies(&engine),
+                    parts: parts(&engine),
                 });
             }
         }
@@ -174,6 +229,7 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
             wall_s,
             rss_mib: mib(now_kib),
             submap_copies: copies(&engine),
+            parts: parts(&engine),
         });
     }
     let peak_rss_mib = rss::rss_kib().map_or(0.0, |(_, peak)| mib(peak));
@@ -234,13 +290,36 @@ pub fn print_summary(r: &SoakReport) {
         }
     );
     println!(
-        "{:>8} {:>8} {:>9} {:>14}",
-        "sim s", "wall s", "RSS MiB", "sub-map copies"
+        "{:>7} {:>7} {:>8} {:>7} | {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+        "sim s",
+        "wall s",
+        "RSS MiB",
+        "copies",
+        "fin.grd",
+        "lc.mat",
+        "active",
+        "traj",
+        "repl",
+        "mrg.grd",
+        "mrg.mat",
+        "sum"
     );
     for s in &r.rss {
+        let p = &s.parts;
         println!(
-            "{:>8.0} {:>8.1} {:>9.1} {:>14}",
-            s.sim_s, s.wall_s, s.rss_mib, s.submap_copies
+            "{:>7.0} {:>7.1} {:>8.1} {:>7} | {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1}",
+            s.sim_s,
+            s.wall_s,
+            s.rss_mib,
+            s.submap_copies,
+            p.slam_finished_grids_mib,
+            p.slam_matchers_mib,
+            p.slam_active_mib,
+            p.slam_trajectory_mib,
+            p.replication_mib,
+            p.merge_grids_mib,
+            p.merge_matchers_mib,
+            p.total_mib()
         );
     }
     println!("peak RSS {:.1} MiB", r.peak_rss_mib);

@@ -91,6 +91,8 @@ pub struct MergeStats {
     pub solves: u64,
     /// Heap bytes of the matching data (coarse max grids and point clouds).
     pub matcher_bytes: usize,
+    /// Heap bytes of the sub-maps' grids (tiles and tile arrays).
+    pub grid_bytes: usize,
 }
 
 /// The multi-robot merge (see the module docs).
@@ -382,6 +384,11 @@ impl MapMerger {
             .submaps
             .values()
             .filter_map(|e| e.prepared.as_ref().map(PreparedSubmap::memory_bytes))
+            .sum();
+        s.grid_bytes = self
+            .submaps
+            .values()
+            .map(|e| e.submap.submap.grid.heap_bytes())
             .sum();
         s
     }
