@@ -234,7 +234,6 @@ impl Slam {
                 arrays += s.grid.tiles_array_bytes();
             }
         }
-        let constraint = std::mem::size_of::<Constraint>();
         SlamMemory {
             finished_submaps: self.submaps.len() as u64,
             finished_grid_bytes: self
@@ -250,7 +249,8 @@ impl Slam {
             active_grid_bytes: (tiles.values().sum::<usize>() + arrays) as u64,
             trajectory_bytes: (self.nodes.capacity() * std::mem::size_of::<NodeRecord>()
                 + self.graph.num_vertices() * 64
-                + self.graph.constraints().len() * constraint) as u64,
+                + std::mem::size_of_val(self.graph.constraints()))
+                as u64,
         }
     }
 
