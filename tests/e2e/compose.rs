@@ -605,32 +605,21 @@ async fn compose_scenarios() {
     if !docker_or_skip("compose_scenarios").await {
         return;
     }
+    // `stringify!` keeps each name the function's own.
+    macro_rules! scenario {
+        ($f:ident) => {
+            (stringify!($f), || Box::pin($f()))
+        };
+    }
     let scenarios: [Scenario; 8] = [
-        ("compose_mission_console_sees_every_robot", || {
-            Box::pin(compose_mission_console_sees_every_robot())
-        }),
-        (
-            "compose_relay_killed_traffic_goes_through_the_other",
-            || Box::pin(compose_relay_killed_traffic_goes_through_the_other()),
-        ),
-        ("compose_agent_restart_with_volume_resumes", || {
-            Box::pin(compose_agent_restart_with_volume_resumes())
-        }),
-        ("compose_impairment_cuts_and_degrades_one_robot", || {
-            Box::pin(compose_impairment_cuts_and_degrades_one_robot())
-        }),
-        ("compose_cut_robot_60s_then_digests_agree", || {
-            Box::pin(compose_cut_robot_60s_then_digests_agree())
-        }),
-        ("compose_master_killed_new_master_within_5s", || {
-            Box::pin(compose_master_killed_new_master_within_5s())
-        }),
-        ("compose_agent_restart_loses_no_submap", || {
-            Box::pin(compose_agent_restart_loses_no_submap())
-        }),
-        ("compose_20_percent_loss_everywhere_map_converges", || {
-            Box::pin(compose_20_percent_loss_everywhere_map_converges())
-        }),
+        scenario!(compose_mission_console_sees_every_robot),
+        scenario!(compose_relay_killed_traffic_goes_through_the_other),
+        scenario!(compose_agent_restart_with_volume_resumes),
+        scenario!(compose_impairment_cuts_and_degrades_one_robot),
+        scenario!(compose_cut_robot_60s_then_digests_agree),
+        scenario!(compose_master_killed_new_master_within_5s),
+        scenario!(compose_agent_restart_loses_no_submap),
+        scenario!(compose_20_percent_loss_everywhere_map_converges),
     ];
     let only = std::env::var("MESHSLAM_COMPOSE_SCENARIO").ok();
     let mut failed = Vec::new();

@@ -33,8 +33,8 @@ use std::time::Duration;
 use meshslam_slam::Pose2;
 use meshslam_slam::merge::{InterConstraintId, MapMerger, MergeOptions};
 use meshslam_wire::{
-    ConstraintDecision, ConstraintList, GlobalMapSummary, MapVersion, MissionId, RobotId, Submap,
-    SubmapId, keys,
+    ConstraintDecision, ConstraintList, GlobalMapSummary, GlobalMapTile, MapVersion, MissionId,
+    RobotId, Submap, SubmapId, keys,
 };
 
 use super::Outbound;
@@ -302,7 +302,13 @@ impl GlobalMap {
         if self.merging.is_none() {
             return;
         }
-        self.take_finished(now_ns, mission, outbox, out);
+        let mut publish = Publish {
+            mission,
+            now_ns,
+            outbox,
+            out,
+        };
+        self.take_finished(&mut publish);
         let Some(m) = self.merging.as_mut() else {
             return;
         };
@@ -311,23 +317,9 @@ impl GlobalMap {
                 && let Some(s) = &m.published
             {
                 m.next_summary_ns = now_ns + self.options.summary_period_ns;
-                self.counters.summaries_out += 1;
-                outbox.push(
-                    out,
-                    keys::global_map(mission),
-                    now_ns,
-                    s.clone(),
-                    TrafficClass::Submap,
-                );
+                publish.summary(&mut self.counters, s.clone());
                 if let Some(list) = &m.published_list {
-                    self.counters.constraint_lists_out += 1;
-                    outbox.push(
-                        out,
-                        keys::constraint_list(mission),
-                        now_ns,
-                        list.clone(),
-                        TrafficClass::Submap,
-                    );
+                    publish.list(&mut self.counters, list.clone());
                 }
             }
             return;
@@ -360,22 +352,16 @@ impl GlobalMap {
             None => job,
         };
         let done = merge_job::compute(job);
-        self.apply(done, now_ns, mission, outbox, out);
+        self.apply(done, &mut publish);
     }
 
     /// Takes what the merge thread finished (results of older terms are dropped).
-    fn take_finished(
-        &mut self,
-        now_ns: u64,
-        mission: &MissionId,
-        outbox: &mut Outbox,
-        out: &mut Vec<Outbound>,
-    ) {
+    fn take_finished(&mut self, publish: &mut Publish<'_>) {
         loop {
             let Some(worker) = &self.worker else { return };
             match worker.try_take() {
                 Taken::Pending => return,
-                Taken::Done(done) => self.apply(*done, now_ns, mission, outbox, out),
+                Taken::Done(done) => self.apply(*done, publish),
                 Taken::Dead => {
                     tracing::error!(
                         "the merge thread died; this update is lost, rebuilding the merge inline"
@@ -394,14 +380,7 @@ impl GlobalMap {
     }
 
     /// Publishes what an update produced.
-    fn apply(
-        &mut self,
-        done: MergeDone,
-        now_ns: u64,
-        mission: &MissionId,
-        outbox: &mut Outbox,
-        out: &mut Vec<Outbound>,
-    ) {
+    fn apply(&mut self, done: MergeDone, publish: &mut Publish<'_>) {
         let Some(m) = self.merging.as_mut() else {
             return;
         };
@@ -414,15 +393,8 @@ impl GlobalMap {
             Outcome::Failed => {}
             Outcome::Unchanged { list } => {
                 if m.published_list.as_ref() != Some(&list) {
-                    self.counters.constraint_lists_out += 1;
                     m.published_list = Some(list.clone());
-                    outbox.push(
-                        out,
-                        keys::constraint_list(mission),
-                        now_ns,
-                        list,
-                        TrafficClass::Submap,
-                    );
+                    publish.list(&mut self.counters, list);
                 }
             }
             Outcome::Changed {
@@ -433,38 +405,17 @@ impl GlobalMap {
                 for tile in tiles {
                     if m.tile_hashes.get(&(tile.tx, tile.ty)) != Some(&tile.hash) {
                         m.tile_hashes.insert((tile.tx, tile.ty), tile.hash);
-                        self.counters.tiles_out += 1;
-                        outbox.push(
-                            out,
-                            keys::global_map_tile(mission, tile.tx, tile.ty),
-                            now_ns,
-                            tile,
-                            TrafficClass::Submap,
-                        );
+                        publish.tile(&mut self.counters, tile);
                     }
                 }
                 self.counters.versions_published += 1;
-                self.counters.summaries_out += 1;
-                m.next_summary_ns = now_ns + self.options.summary_period_ns;
+                m.next_summary_ns = publish.now_ns + self.options.summary_period_ns;
                 m.published = Some(summary.clone());
-                self.adopted_ns = Some(now_ns);
+                self.adopted_ns = Some(publish.now_ns);
                 self.adopted = Some(summary.clone());
-                outbox.push(
-                    out,
-                    keys::global_map(mission),
-                    now_ns,
-                    summary,
-                    TrafficClass::Submap,
-                );
-                self.counters.constraint_lists_out += 1;
+                publish.summary(&mut self.counters, summary);
                 m.published_list = Some(list.clone());
-                outbox.push(
-                    out,
-                    keys::constraint_list(mission),
-                    now_ns,
-                    list,
-                    TrafficClass::Submap,
-                );
+                publish.list(&mut self.counters, list);
             }
         }
     }
@@ -472,5 +423,36 @@ impl GlobalMap {
     /// The constraint list last published while master.
     pub fn constraint_list(&self) -> Option<&ConstraintList> {
         self.merging.as_ref()?.published_list.as_ref()
+    }
+}
+
+/// Where one poll's global-map messages go, each counted as it is queued.
+struct Publish<'a> {
+    mission: &'a MissionId,
+    now_ns: u64,
+    outbox: &'a mut Outbox,
+    out: &'a mut Vec<Outbound>,
+}
+
+impl Publish<'_> {
+    fn summary(&mut self, counters: &mut MasterCounters, summary: GlobalMapSummary) {
+        counters.summaries_out += 1;
+        let key = keys::global_map(self.mission);
+        self.outbox
+            .push(self.out, key, self.now_ns, summary, TrafficClass::Submap);
+    }
+
+    fn list(&mut self, counters: &mut MasterCounters, list: ConstraintList) {
+        counters.constraint_lists_out += 1;
+        let key = keys::constraint_list(self.mission);
+        self.outbox
+            .push(self.out, key, self.now_ns, list, TrafficClass::Submap);
+    }
+
+    fn tile(&mut self, counters: &mut MasterCounters, tile: GlobalMapTile) {
+        counters.tiles_out += 1;
+        let key = keys::global_map_tile(self.mission, tile.tx, tile.ty);
+        self.outbox
+            .push(self.out, key, self.now_ns, tile, TrafficClass::Submap);
     }
 }
