@@ -142,3 +142,63 @@ fn three_robots_with_unknown_starts_share_one_global_frame_within_0_2_m() {
         assert!(p.ate.rmse_m < 0.2, "{}: {fit:?}", p.name);
     }
 }
+
+/// Issues 5 and 6: the console marks the site's danger zones at the start; the robots get
+/// them over the simulated mesh and plan around them. A zone is put where robot-1 drove in
+/// a run without marks (so that run entered it, by construction); with the marks no robot
+/// enters it.
+#[test]
+fn robots_keep_out_of_the_danger_zones_the_console_marks() {
+    use meshslam_sim::mission::engine::Engine;
+    use meshslam_sim::mission::{engine_config, load_world, report};
+    use meshslam_sim::world::DangerZone;
+
+    let _shared = crate::WALL_CLOCK.blocking_read();
+    let run = |args: &MissionArgs, zones: Vec<DangerZone>| {
+        let mut site = load_world(&args.world).unwrap();
+        site.marks.danger_zones = zones;
+        let mut engine = Engine::new(engine_config(args).unwrap(), site).unwrap();
+        while !engine.finished() {
+            engine.step().unwrap();
+        }
+        engine
+    };
+    let unmarked = MissionArgs {
+        no_danger_marks: true,
+        ..short(1, 16.0)
+    };
+    let blind = run(&unmarked, Vec::new());
+    let home = blind.site.marks.home;
+    let on_the_way = blind.robots[0]
+        .truth
+        .iter()
+        .map(|t| t.pose)
+        .find(|p| (p.x_m - home.x_m).hypot(p.y_m - home.y_m) >= 2.5)
+        .expect("robot-1 drove 2.5 m from home");
+    let zone = DangerZone {
+        label: "test".into(),
+        min_x_m: on_the_way.x_m - 0.4,
+        min_y_m: on_the_way.y_m - 0.4,
+        max_x_m: on_the_way.x_m + 0.4,
+        max_y_m: on_the_way.y_m + 0.4,
+    };
+    let without = report::build(&run(&unmarked, vec![zone.clone()]), None)
+        .unwrap()
+        .0;
+    assert!(without.danger.entries >= 1, "{:?}", without.danger);
+    assert_eq!(without.danger.marks, 0);
+    let with = report::build(&run(&short(1, 16.0), vec![zone]), None)
+        .unwrap()
+        .0;
+    assert!(with.danger.marks >= 1 && with.danger.mark_messages >= 2);
+    for p in &with.per_robot {
+        assert_eq!(p.danger_entries, 0, "{}: {:?}", p.name, with.danger);
+        assert_eq!(
+            p.danger_marks_applied, with.danger.marks as u64,
+            "{}",
+            p.name
+        );
+        assert!(p.driven_m > 1.0, "{}: drove {} m", p.name, p.driven_m);
+        assert_eq!(p.messages_rejected, 0, "{}", p.name);
+    }
+}

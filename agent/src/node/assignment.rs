@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 
 use meshslam_slam::Pose2;
 use meshslam_slam::explore::{
-    ClassifyOptions, Costmap, ExploreError, GoalKind, NavGrid, RobotMode, RobotState,
+    ClassifyOptions, Costmap, ExploreError, GoalKind, KeepOutDisc, NavGrid, RobotMode, RobotState,
     detect_frontiers, plan_goals,
 };
 use meshslam_slam::grid::OccupancyGrid;
@@ -124,7 +124,9 @@ impl Assigner {
     }
 
     /// One round when due: the assignment to publish (and to apply to this node's own
-    /// autonomy), computed on `merger`'s main component, which `version` describes.
+    /// autonomy), computed on `merger`'s main component, which `version` describes, with
+    /// the danger zones as keep-out discs (`keep_out`, global frame).
+    #[allow(clippy::too_many_arguments)]
     pub fn poll(
         &mut self,
         now_ns: u64,
@@ -133,6 +135,7 @@ impl Assigner {
         version: MapVersion,
         candidates: &[Candidate],
         autonomy: &AutonomyOptions,
+        keep_out: &[KeepOutDisc],
     ) -> Option<FrontierAssignment> {
         let mut placed: Vec<(RobotId, Pose2)> = Vec::new();
         let mut unplaced = Vec::new();
@@ -151,7 +154,7 @@ impl Assigner {
         self.last_round_ns = Some(now_ns);
         self.round += 1;
         self.counters.rounds += 1;
-        match self.split(version, &placed, merger, autonomy) {
+        match self.split(version, &placed, merger, autonomy, keep_out) {
             Ok((frontiers, goals_global)) => {
                 let mut a = FrontierAssignment {
                     version,
@@ -203,6 +206,7 @@ impl Assigner {
         placed: &[(RobotId, Pose2)],
         merger: &MapMerger,
         autonomy: &AutonomyOptions,
+        keep_out: &[KeepOutDisc],
     ) -> Result<(usize, Vec<(RobotId, Option<((f64, f64), AssignedGoal)>)>), ExploreError> {
         let digest = merger.version().digest;
         if self.rendered.as_ref().is_none_or(|(d, _)| *d != digest) {
@@ -217,7 +221,7 @@ impl Assigner {
             "assignment round"
         );
         let nav = NavGrid::from_occupancy(grid, &ClassifyOptions::default())?;
-        let cm = Costmap::new(nav, &autonomy.costmap)?;
+        let cm = Costmap::with_keep_out(nav, &autonomy.costmap, keep_out)?;
         let frontiers = detect_frontiers(&cm, &autonomy.frontier)?;
         let states: Vec<RobotState> = placed
             .iter()

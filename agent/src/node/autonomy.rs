@@ -21,9 +21,9 @@
 
 use meshslam_slam::Pose2;
 use meshslam_slam::explore::{
-    ClassifyOptions, Costmap, CostmapOptions, FollowStatus, FrontierOptions, GoalKind, NavGrid,
-    PathFollower, PlanOptions, PurePursuitOptions, RobotMode, RobotState, detect_frontiers,
-    plan_goals,
+    ClassifyOptions, Costmap, CostmapOptions, FollowStatus, FrontierOptions, GoalKind, KeepOutDisc,
+    NavGrid, PathFollower, PlanOptions, PurePursuitOptions, RobotMode, RobotState,
+    detect_frontiers, plan_goals,
 };
 use meshslam_wire::{Command, FrontierAssignment, MissionCommand, RobotId};
 
@@ -184,6 +184,20 @@ pub struct Autonomy {
     /// (master, round) and goal (local frame) of the assignment last reached or given up.
     consumed: Option<(RobotId, u64, (f64, f64))>,
     source: GoalSource,
+    /// The keep-out discs (local frame) the current plan was made with.
+    planned_keep_out: Vec<KeepOutDisc>,
+}
+
+/// Keep-out discs that moved or grew by more than this make the robot plan again at once.
+const KEEP_OUT_REPLAN_M: f64 = 0.1;
+
+/// Whether two lists of keep-out discs differ enough to plan again.
+fn keep_out_changed(a: &[KeepOutDisc], b: &[KeepOutDisc]) -> bool {
+    a.len() != b.len()
+        || a.iter().zip(b).any(|(p, q)| {
+            (p.x_m - q.x_m).hypot(p.y_m - q.y_m) > KEEP_OUT_REPLAN_M
+                || (p.radius_m - q.radius_m).abs() > KEEP_OUT_REPLAN_M
+        })
 }
 
 impl Default for Autonomy {
@@ -211,6 +225,7 @@ impl Autonomy {
             assigned: None,
             consumed: None,
             source: GoalSource::None,
+            planned_keep_out: Vec::new(),
         }
     }
 
@@ -286,6 +301,11 @@ impl Autonomy {
         self.counters
     }
 
+    /// The keep-out discs (local frame, the operator's danger zones) of the latest plan.
+    pub fn keep_out(&self) -> &[KeepOutDisc] {
+        &self.planned_keep_out
+    }
+
     /// The current path (local map frame), if any.
     pub fn path_m(&self) -> Option<&[(f64, f64)]> {
         self.follower.as_ref().map(PathFollower::path)
@@ -325,12 +345,15 @@ impl Autonomy {
 
     /// The wheel command for autonomous driving at `now_ns` on `mapping`'s local map.
     /// `global_from_local` (once a master merged this robot) resolves go-to points given
-    /// in the global frame; without it they are taken as local coordinates.
+    /// in the global frame; without it they are taken as local coordinates. No path or
+    /// frontier goal enters a `keep_out` disc (local frame; the operator's danger zones);
+    /// when they change the robot plans again at once.
     pub fn motion(
         &mut self,
         now_ns: u64,
         mapping: &Mapping,
         global_from_local: Option<Pose2>,
+        keep_out: &[KeepOutDisc],
     ) -> Motion {
         let pose = mapping.local_from_robot();
         let elapsed_ns = self.last_motion_ns.map_or(0, |t| now_ns.saturating_sub(t));
@@ -374,6 +397,16 @@ impl Autonomy {
                 omega_radps: 0.0,
             };
         }
+        if keep_out_changed(keep_out, &self.planned_keep_out) {
+            self.next_plan_ns = self.next_plan_ns.min(now_ns);
+            if matches!(
+                self.state,
+                AutonomyState::Arrived | AutonomyState::Explored | AutonomyState::Failed
+            ) {
+                // Settled robots look again too (one may stand in a new zone).
+                self.state = AutonomyState::Idle;
+            }
+        }
         let gap_ok = self
             .last_plan_ns
             .is_none_or(|t| now_ns.saturating_sub(t) >= self.options.min_replan_gap_ns);
@@ -383,7 +416,7 @@ impl Autonomy {
             AutonomyState::Arrived | AutonomyState::Explored | AutonomyState::Failed
         );
         if wants_plan && gap_ok && !(settled && now_ns < self.next_plan_ns) {
-            self.plan(now_ns, mapping, &pose, global_from_local);
+            self.plan(now_ns, mapping, &pose, global_from_local, keep_out);
         }
         let Some(follower) = self.follower.as_mut() else {
             return Motion::Stop;
@@ -435,8 +468,10 @@ impl Autonomy {
         mapping: &Mapping,
         pose: &Pose2,
         global_from_local: Option<Pose2>,
+        keep_out: &[KeepOutDisc],
     ) {
         self.counters.plans += 1;
+        self.planned_keep_out = keep_out.to_vec();
         self.last_plan_ns = Some(now_ns);
         self.next_plan_ns = now_ns + self.options.replan_period_ns;
         let mode = match (self.mode, self.goto_global_m, global_from_local) {
@@ -457,7 +492,7 @@ impl Autonomy {
         // Some(still a frontier here) when the assigned goal could not be used.
         let mut assigned_unusable: Option<bool> = None;
         let planned = NavGrid::from_occupancy(&grid, &ClassifyOptions::default())
-            .and_then(|nav| Costmap::new(nav, &options.costmap))
+            .and_then(|nav| Costmap::with_keep_out(nav, &options.costmap, keep_out))
             .and_then(|cm| {
                 let me = |mode| RobotState {
                     map_from_robot: *pose,
@@ -532,7 +567,10 @@ impl Autonomy {
             self.counters.assigned_plans += 1;
         }
         match goal.kind {
-            GoalKind::Frontier { .. } | GoalKind::ReturnHome | GoalKind::GoTo => {
+            GoalKind::Frontier { .. }
+            | GoalKind::ReturnHome
+            | GoalKind::GoTo
+            | GoalKind::LeaveKeepOut => {
                 if goal.waypoints_m.is_empty() {
                     self.source = GoalSource::None;
                     self.follower = None;

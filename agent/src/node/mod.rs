@@ -9,6 +9,7 @@
 //! - [`outbox`]: per-key sequence numbers and the one `encode` of everything sent.
 //! - [`autonomy`]: what the robot does when nobody teleoperates it (exploration).
 //! - [`assignment`]: while master, the frontier task split over the global map.
+//! - [`marks`]: the operator's map marks; danger zones become the planner's keep-out discs.
 //!
 //! Replication, master election and the global map plug in here too (see
 //! ARCHITECTURE.md).
@@ -17,6 +18,7 @@ pub mod assignment;
 pub mod autonomy;
 pub mod election;
 pub mod mapping;
+pub mod marks;
 pub mod master;
 pub mod merge_job;
 pub mod merge_worker;
@@ -42,6 +44,7 @@ use assignment::{Assigner, AssignmentOptions, Candidate};
 use autonomy::{Autonomy, AutonomyOptions};
 use election::Election;
 use mapping::Mapping;
+use marks::{MarkOptions, MarkRejected, Marks};
 use master::{GlobalMap, MasterOptions};
 use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
@@ -151,6 +154,12 @@ pub enum InputError {
     OtherMission { key: String },
     #[error("{key}: our own message came back")]
     Own { key: String },
+    #[error("{key}: {why}")]
+    Mark {
+        key: String,
+        #[source]
+        why: MarkRejected,
+    },
 }
 
 /// What the node knows of another node.
@@ -183,6 +192,7 @@ pub struct RobotNode {
     mapping: Mapping,
     autonomy: Autonomy,
     objects: Objects,
+    marks: Marks,
     outbox: Outbox,
     schedule: Schedule,
     peers: BTreeMap<NodeId, PeerInfo>,
@@ -214,6 +224,7 @@ impl RobotNode {
             }),
             assigner: Assigner::new(AssignmentOptions::default()),
             objects: Objects::new(options.robot, ObjectOptions::default()),
+            marks: Marks::new(MarkOptions::default()),
             outbox: Outbox::new(me),
             schedule: Schedule::new(&options.rates),
             commands,
@@ -259,6 +270,11 @@ impl RobotNode {
         &self.objects
     }
 
+    /// The operator's map marks this robot holds (danger zones, goals, docks, home).
+    pub fn marks(&self) -> &Marks {
+        &self.marks
+    }
+
     /// The camera that produces [`SensorInput::blobs`]; without one blobs are ignored.
     pub fn set_camera(&mut self, camera: CameraModel) {
         self.objects.set_camera(camera);
@@ -285,6 +301,7 @@ impl RobotNode {
             keys::global_map(m),
             keys::constraint_decision(m),
             keys::frontier_assignment(m),
+            keys::all_marks(m),
         ];
         if self.options.may_be_master {
             subs.push(keys::all_ooi(m));
@@ -423,6 +440,13 @@ impl RobotNode {
                 self.autonomy.on_assignment(now_ns, self.options.robot, &a);
             }
             (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
+            (ParsedKey::Mark { id, .. }, AnyMessage::MapMark(mark)) => self
+                .marks
+                .on_mark(id, header.sender, mark)
+                .map_err(|why| InputError::Mark {
+                    key: key.to_owned(),
+                    why,
+                })?,
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
         }
@@ -640,6 +664,9 @@ impl RobotNode {
                 ),
             });
         }
+        let keep_out = self
+            .marks
+            .keep_out_global(self.global.global_from_local(self.options.robot));
         self.assigner.poll(
             now_ns,
             self.options.robot,
@@ -647,6 +674,7 @@ impl RobotNode {
             version,
             &candidates,
             self.autonomy.options(),
+            &keep_out,
         )
     }
 
@@ -661,14 +689,16 @@ impl RobotNode {
     }
 
     /// The wheel command at `now_ns`: e-stop and deadman first, then teleop, then the
-    /// autonomy's own plan when the mission mode lets it drive.
+    /// autonomy's own plan when the mission mode lets it drive (avoiding the danger zones
+    /// of the operator's marks that can be placed in the local frame).
     pub fn motion(&mut self, now_ns: u64) -> Motion {
         match self.commands.motion(now_ns) {
             Motion::Autonomous => {
                 let global_from_local = self.global_from_local();
+                let keep_out = self.marks.keep_out_local(global_from_local);
                 self.autonomy.set_master(self.election.master());
                 self.autonomy
-                    .motion(now_ns, &self.mapping, global_from_local)
+                    .motion(now_ns, &self.mapping, global_from_local, &keep_out)
             }
             other => other,
         }

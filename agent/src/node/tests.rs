@@ -146,3 +146,56 @@ fn poll_publishes_status_and_pose_at_their_rates_with_sequence_numbers() {
     assert!((got - 10.0 * hz).abs() <= 1.0, "{got} statuses at {hz} Hz");
     assert!(n.counters().bytes_out > 0);
 }
+
+fn mark_bytes(mark: &meshslam_wire::MapMark) -> Vec<u8> {
+    encode(&Envelope::new(NodeId::Console(0), 0, 1, mark.clone())).unwrap()
+}
+
+#[test]
+fn a_received_danger_mark_is_applied_and_a_removal_lifts_it() {
+    let mut n = node(1);
+    let m = n.options().mission.clone();
+    assert!(n.subscriptions().contains(&keys::all_marks(&m)));
+    let mut zone = meshslam_wire::samples::map_mark();
+    zone.frame = Frame::Local;
+    let key = keys::mark(&m, zone.id);
+    n.on_message(1, &key, &mark_bytes(&zone)).unwrap();
+    // A danger zone in the global frame cannot be placed before a master merged us.
+    let mut global = zone.clone();
+    global.id = 4;
+    global.frame = Frame::Global;
+    n.on_message(1, &keys::mark(&m, 4), &mark_bytes(&global))
+        .unwrap();
+    assert!(matches!(n.motion(10), Motion::Autonomous | Motion::Stop));
+    let applied = n.autonomy().keep_out().to_vec();
+    assert_eq!(applied.len(), 1, "{applied:?}");
+    assert!((applied[0].x_m - 12.5).abs() < 1e-6 && (applied[0].radius_m - 2.0).abs() < 1e-6);
+    let c = n.marks().counters();
+    assert_eq!((c.danger_zones_applied, c.pending_global), (1, 1));
+    // Bad marks are rejected whole and counted: garbage, a robot as sender, wrong id.
+    assert!(n.on_message(2, &key, &[0xff, 1]).is_err());
+    let from_robot = encode(&Envelope::new(
+        NodeId::Robot(RobotId(2)),
+        0,
+        1,
+        zone.clone(),
+    ))
+    .unwrap();
+    assert!(matches!(
+        n.on_message(2, &key, &from_robot),
+        Err(InputError::Mark { .. })
+    ));
+    assert!(
+        n.on_message(2, &keys::mark(&m, 99), &mark_bytes(&zone))
+            .is_err()
+    );
+    assert_eq!(n.counters().messages_rejected, 3);
+    // The removal lifts it at the next plan.
+    let mut gone = zone.clone();
+    gone.removed = true;
+    n.on_message(3, &key, &mark_bytes(&gone)).unwrap();
+    n.motion(2_000_000_000);
+    assert!(n.autonomy().keep_out().is_empty());
+    assert_eq!(n.marks().live().len(), 1, "the global one is still held");
+    assert_eq!(n.marks().counters().removed, 1);
+}

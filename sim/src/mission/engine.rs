@@ -11,8 +11,9 @@
 //! 4. the relay carrier's breadcrumb policy may drop a relay here (`super::relays`);
 //!    the radio model and the scenario give this tick's links and topology; liveliness
 //!    changes go to the agents (`on_liveliness`);
-//! 5. each agent's `poll` goes into the mesh; whatever the mesh delivers by now goes to
-//!    its receivers (`on_message`), the console's included.
+//! 5. each agent's `poll` goes into the mesh, and the console's map marks when due
+//!    (`super::marks`: the site's danger zones, at the start and every 5 s); whatever the
+//!    mesh delivers by now goes to its receivers (`on_message`), the console's included.
 //!
 //! Nothing reads a clock or an unseeded RNG: the same arguments give the same bytes.
 
@@ -33,6 +34,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use zenoh::key_expr::OwnedKeyExpr;
 
+use super::marks::{DangerTally, MarkPublisher, briefed_marks};
 use super::net::{NetNode, NetOptions, SimNet};
 use super::relays::{Breadcrumbs, Carrier, RadioLink, RelayOptions};
 use crate::metrics::ate::StampedPose;
@@ -70,6 +72,8 @@ pub struct EngineConfig {
     pub relays: RelayOptions,
     /// The agents follow the master's frontier assignment (`autonomy.master_assignment`).
     pub master_assignment: bool,
+    /// The console marks the site's danger zones at the start (`super::marks`).
+    pub danger_marks: bool,
 }
 
 pub const MISSION: &str = "sim";
@@ -121,6 +125,10 @@ pub struct Engine {
     pub events_applied: Vec<(u64, String)>,
     /// The relay carrier's drops (robot-1; `None` when it carries none).
     pub breadcrumbs: Option<Breadcrumbs>,
+    /// The console's map marks (the site's danger zones when `config.danger_marks`).
+    pub marks: MarkPublisher,
+    /// Per robot: ground truth against the site's danger zones (over restarts too).
+    pub danger: Vec<DangerTally>,
 }
 
 /// Names of the mesh nodes in index order: robots, relays (standing, then carried), the
@@ -263,6 +271,18 @@ impl Engine {
         let starts = start_poses(&site, n, config.drive.radius_m)?;
         let mission = MissionId::new(MISSION).context("mission id")?;
         let home = site.marks.home;
+        let start_spread_m = starts
+            .iter()
+            .map(|p| (p.x_m - home.x_m).hypot(p.y_m - home.y_m))
+            .fold(0.0, f64::max);
+        let marks = MarkPublisher::new(
+            mission.clone(),
+            if config.danger_marks {
+                briefed_marks(&site.marks.danger_zones, &home, start_spread_m)
+            } else {
+                Vec::new()
+            },
+        );
         let docks = &site.marks.docks;
         let relays_m: Vec<[f64; 2]> = (0..relays)
             .map(|i| docks.get(i % docks.len().max(1)).copied().unwrap_or(home))
@@ -380,6 +400,8 @@ impl Engine {
             tick: 0,
             events_applied: Vec::new(),
             breadcrumbs,
+            marks,
+            danger: vec![DangerTally::default(); n],
         })
     }
 
@@ -476,6 +498,7 @@ impl Engine {
                 node.on_sensors(&input);
             }
         }
+        self.tally_danger();
         let positions = self.positions_m();
         if let Some(crumbs) = self.breadcrumbs.as_mut() {
             let link = RadioLink {
@@ -526,6 +549,9 @@ impl Engine {
                 self.net.publish(now_ns, i, &o);
             }
         }
+        for o in self.marks.due(now_ns)? {
+            self.net.publish(now_ns, names - 1, &o);
+        }
         for d in self.net.due(now_ns) {
             if d.to < n {
                 if let Some(node) = self.robots[d.to].node.as_mut()
@@ -539,6 +565,19 @@ impl Engine {
         }
         self.tick += 1;
         Ok(())
+    }
+
+    /// Every robot's tick against the site's danger zones (ground truth).
+    fn tally_danger(&mut self) {
+        let zones = &self.site.marks.danger_zones;
+        for (r, t) in self.robots.iter().zip(&mut self.danger) {
+            t.tick(
+                zones,
+                &r.drive.pose(),
+                self.config.drive.radius_m,
+                self.config.tick_ns,
+            );
+        }
     }
 
     /// This tick's links and topology from the radio model (and the scenario).
@@ -579,6 +618,7 @@ impl Engine {
                 inputs.push(input);
             }
         }
+        self.tally_danger();
         self.update_radio(now_ns)?;
         self.tick += 1;
         Ok(inputs)

@@ -69,6 +69,7 @@ fn write_all(s: &mut String, r: &MissionReport) -> std::fmt::Result {
         )?;
     }
     writeln!(s)?;
+    danger(s, r)?;
     let o = &r.objects;
     writeln!(s, "## Objects of interest")?;
     writeln!(s)?;
@@ -124,6 +125,36 @@ fn write_all(s: &mut String, r: &MissionReport) -> std::fmt::Result {
         }
         writeln!(s)?;
     }
+    Ok(())
+}
+
+fn danger(s: &mut String, r: &MissionReport) -> std::fmt::Result {
+    let d = &r.danger;
+    writeln!(s, "## Danger zones")?;
+    writeln!(s)?;
+    writeln!(
+        s,
+        "{} zone(s) on the site; the console marked them with {} disc(s) ({} mark messages). Ground truth: robots' footprints over a zone {:.1} s in all, {} entries.",
+        d.zones, d.marks, d.mark_messages, d.inside_s, d.entries
+    )?;
+    writeln!(s)?;
+    writeln!(
+        s,
+        "| robot | time inside s | entries | marks applied | marks pending (global) |"
+    )?;
+    writeln!(s, "|---|---:|---:|---:|---:|")?;
+    for p in &r.per_robot {
+        writeln!(
+            s,
+            "| {} | {:.1} | {} | {} | {} |",
+            p.name,
+            p.danger_inside_s,
+            p.danger_entries,
+            p.danger_marks_applied,
+            p.danger_marks_pending
+        )?;
+    }
+    writeln!(s)?;
     Ok(())
 }
 

@@ -7,7 +7,9 @@
 //! tick ([`net`]). Robot 1 carries relays and drops them where its predicted link to the
 //! mesh fades ([`relays`]). A scenario script can cut links, partition, kill and restart
 //! nodes, move the relay and add loss. At the end: ATE, coverage, KQ, objects found, mesh
-//! traffic, relay drops and the planner's proposal ([`report`]), optionally the same
+//! traffic, relay drops, the planner's proposal and time spent in danger zones
+//! ([`report`]; the console marks the site's danger zones at the start, [`marks`]),
+//! optionally the same
 //! mission without the mesh side by side ([`compare`]), written to a directory with
 //! maps and trajectories.
 //!
@@ -20,6 +22,7 @@
 pub mod compare;
 pub mod engine;
 pub mod markdown;
+pub mod marks;
 pub mod net;
 pub mod relays;
 pub mod report;
@@ -94,6 +97,9 @@ pub struct MissionArgs {
     /// `autonomy.master_assignment = true`; off by default, see docs/benchmarks.md).
     #[arg(long)]
     pub master_assignment: bool,
+    /// The console does not mark the site's danger zones (the robots do not know them).
+    #[arg(long)]
+    pub no_danger_marks: bool,
 }
 
 impl Default for MissionArgs {
@@ -114,6 +120,7 @@ impl Default for MissionArgs {
             carry_relays: 2,
             compare_no_mesh: false,
             master_assignment: false,
+            no_danger_marks: false,
         }
     }
 }
@@ -201,6 +208,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
             ..RelayOptions::default()
         },
         master_assignment: args.master_assignment,
+        danger_marks: !args.no_danger_marks,
     })
 }
 
@@ -396,6 +404,18 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
             s.overflow
         );
     }
+    let d = &r.danger;
+    println!(
+        "danger zones: {} on the site, {} disc mark(s) from the console; time inside {}; entries {}",
+        d.zones,
+        d.marks,
+        r.per_robot
+            .iter()
+            .map(|p| format!("{} {:.1} s", p.name, p.danger_inside_s))
+            .collect::<Vec<_>>()
+            .join(", "),
+        d.entries
+    );
     println!(
         "mesh: {} partition change(s); last: {:?}",
         r.partitions.len().saturating_sub(1),

@@ -12,6 +12,9 @@
 //! - Objects of interest: what reached the console, placed in the world the same way and
 //!   de-duplicated; precision and recall against the site's objects (match: same kind,
 //!   within [`OOI_MATCH_M`]).
+//! - Danger zones (ground truth): per robot, the time its footprint was over one of the
+//!   site's zones and how often it entered; what the console marked and what each robot
+//!   applied ([`super::marks`]).
 //! - Mesh traffic per class, partitions over time, scenario events and relay drops.
 //! - Relays: standing and dropped ones, what they forwarded, and the planner's proposal
 //!   on the explored map ([`super::relays`]); with `--compare-no-mesh`, the same mission
@@ -78,6 +81,27 @@ pub struct RobotReport {
     pub objects_seen_by_camera: usize,
     /// Peers this robot sees alive at the end.
     pub peers_alive: Vec<String>,
+    /// Ground truth: time with the footprint over a site danger zone, and entries.
+    pub danger_inside_s: f64,
+    pub danger_entries: u64,
+    /// Danger-zone marks its planner avoided at the end, and those it held in the global
+    /// frame without a `global_from_local` to place them.
+    pub danger_marks_applied: u64,
+    pub danger_marks_pending: u64,
+}
+
+/// The site's danger zones, what the console marked and what the robots did.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DangerReport {
+    /// Danger zones of the site (rectangles).
+    pub zones: usize,
+    /// Disc marks the console placed for them (0 with `--no-danger-marks`).
+    pub marks: usize,
+    /// Mark messages the console published (at the start and every 5 s).
+    pub mark_messages: u64,
+    /// All robots together: time over a zone, entries.
+    pub inside_s: f64,
+    pub entries: u64,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -133,6 +157,7 @@ pub struct MissionReport {
     pub console_statuses: BTreeMap<u16, u64>,
     pub partitions: Vec<PartitionChange>,
     pub events: Vec<(f64, String)>,
+    pub danger: DangerReport,
     /// The real-time mission only (host-dependent: tick lag, bus and forwarder counters);
     /// absent from lockstep reports, which stay byte-identical per seed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -320,6 +345,12 @@ pub fn build(
             None => (None, None, 0, 0, None, "killed".into(), Vec::new()),
         };
         let (nc, ac, oc) = counters.unwrap_or_default();
+        let mc = r
+            .node
+            .as_ref()
+            .map(|n| n.marks().counters())
+            .unwrap_or_default();
+        let tally = engine.danger.get(i).copied().unwrap_or_default();
         per_robot.push(RobotReport {
             name: r.name.clone(),
             start: [r.start.x_m, r.start.y_m, r.start.theta_rad],
@@ -347,6 +378,10 @@ pub fn build(
             objects_located: oc.located,
             objects_seen_by_camera: r.seen_objects.len(),
             peers_alive: peers,
+            danger_inside_s: tally.inside_ns as f64 * 1e-9,
+            danger_entries: tally.entries,
+            danger_marks_applied: mc.danger_zones_applied,
+            danger_marks_pending: mc.pending_global,
         });
     }
 
@@ -467,6 +502,17 @@ pub fn build(
             .iter()
             .map(|(t, e)| (*t as f64 * 1e-9, e.clone()))
             .collect(),
+        danger: DangerReport {
+            zones: engine.site.marks.danger_zones.len(),
+            marks: engine.marks.marks().len(),
+            mark_messages: engine.marks.published,
+            inside_s: engine
+                .danger
+                .iter()
+                .map(|t| t.inside_ns as f64 * 1e-9)
+                .sum(),
+            entries: engine.danger.iter().map(|t| t.entries).sum(),
+        },
         realtime: None,
         relays,
         compare_no_mesh: None,

@@ -1,7 +1,9 @@
 //! The planning costmap: obstacles inflated by the robot radius with an exact Euclidean
 //! distance transform (Felzenszwalb & Huttenlocher 2012, two 1-D passes), plus a traversal
-//! cost that rises towards walls so paths keep clear of them when they can.
+//! cost that rises towards walls so paths keep clear of them when they can. Keep-out discs
+//! (danger zones, [`super::keep_out`]) are lethal here too, the one place they are applied.
 
+use super::keep_out::{KeepOutDisc, depth_field};
 use super::navgrid::{CellClass, NavGrid};
 use super::{ExploreError, non_negative, positive};
 use crate::grid::CellIndex;
@@ -66,15 +68,35 @@ pub struct Costmap {
     /// Distance from each cell's centre to the nearest occupied cell's centre, metres
     /// (infinite when the grid has no obstacle).
     clearance_m: Vec<f32>,
-    /// Step multiplier (≥ 1), or f32::INFINITY for lethal cells.
+    /// Step multiplier (≥ 1), or f32::INFINITY for lethal cells (keep-out discs included).
     multiplier: Vec<f32>,
     options: CostmapOptions,
+    keep_out: Vec<KeepOutDisc>,
+    /// With keep-out discs: how deep each cell's centre is inside them (grown by the robot
+    /// radius; 0 outside) and the multiplier the cell would have without them. Empty
+    /// without discs.
+    keep_out_depth_m: Vec<f32>,
+    base_multiplier: Vec<f32>,
 }
 
 impl Costmap {
     /// Builds the costmap of `nav` (the grid is kept: the costmap answers map questions too).
     pub fn new(nav: NavGrid, options: &CostmapOptions) -> Result<Self, ExploreError> {
+        Self::with_keep_out(nav, options, &[])
+    }
+
+    /// [`Self::new`] with keep-out discs (in the grid's frame): every cell whose centre is
+    /// closer than `radius_m + robot_radius_m` to a disc's centre is lethal, so no path,
+    /// shortcut or frontier goal enters a disc (see [`super::keep_out`]).
+    pub fn with_keep_out(
+        nav: NavGrid,
+        options: &CostmapOptions,
+        keep_out: &[KeepOutDisc],
+    ) -> Result<Self, ExploreError> {
         options.validate()?;
+        for d in keep_out {
+            d.validate()?;
+        }
         let res = nav.resolution_m();
         let d2 = squared_distance_transform(&nav);
         let clearance_m: Vec<f32> = d2
@@ -88,7 +110,7 @@ impl Costmap {
             })
             .collect();
         let span = (options.inflation_radius_m - options.robot_radius_m).max(1e-9);
-        let multiplier = nav
+        let multiplier: Vec<f32> = nav
             .cells()
             .iter()
             .zip(&clearance_m)
@@ -108,12 +130,58 @@ impl Costmap {
                 m as f32
             })
             .collect();
+        let (multiplier, keep_out_depth_m, base_multiplier) = if keep_out.is_empty() {
+            (multiplier, Vec::new(), Vec::new())
+        } else {
+            let depth = depth_field(&nav, keep_out, options.robot_radius_m);
+            let effective = multiplier
+                .iter()
+                .zip(&depth)
+                .map(|(&m, &d)| if d > 0.0 { f32::INFINITY } else { m })
+                .collect();
+            (effective, depth, multiplier)
+        };
         Ok(Self {
             nav,
             clearance_m,
             multiplier,
             options: options.clone(),
+            keep_out: keep_out.to_vec(),
+            keep_out_depth_m,
+            base_multiplier,
         })
+    }
+
+    /// The keep-out discs this costmap applies.
+    #[must_use]
+    pub fn keep_out(&self) -> &[KeepOutDisc] {
+        &self.keep_out
+    }
+
+    /// How deep the cell with this linear index lies inside the keep-out discs (grown by
+    /// the robot radius), metres; 0 outside them.
+    #[must_use]
+    #[inline]
+    pub fn keep_out_depth_at(&self, index: usize) -> f32 {
+        self.keep_out_depth_m.get(index).copied().unwrap_or(0.0)
+    }
+
+    /// True when the cell is inside a keep-out disc (grown by the robot radius).
+    #[must_use]
+    pub fn in_keep_out(&self, cell: CellIndex) -> bool {
+        self.nav
+            .index_of(cell)
+            .is_some_and(|i| self.keep_out_depth_at(i) > 0.0)
+    }
+
+    /// The step multiplier the cell would have without keep-out discs.
+    #[must_use]
+    #[inline]
+    pub fn base_multiplier_at(&self, index: usize) -> f32 {
+        self.base_multiplier
+            .get(index)
+            .copied()
+            .unwrap_or(self.multiplier[index])
     }
 
     #[must_use]

@@ -93,7 +93,7 @@ pub fn is_frontier_cell(nav: &NavGrid, cell: CellIndex) -> bool {
 
 /// Finds the frontier clusters of `costmap`'s grid. Representatives are chosen among
 /// traversable cells; clusters with no traversable cell nearby are dropped (no robot can
-/// stand there to look).
+/// stand there to look). Frontier cells inside the costmap's keep-out discs are left out.
 pub fn detect_frontiers(
     costmap: &Costmap,
     options: &FrontierOptions,
@@ -107,7 +107,8 @@ pub fn detect_frontiers(
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;
-            if cells[i] != CellClass::Free {
+            // A frontier inside a keep-out disc is no goal and no part of a cluster.
+            if cells[i] != CellClass::Free || costmap.keep_out_depth_at(i) > 0.0 {
                 continue;
             }
             mask[i] = N4.iter().any(|&(dx, dy)| {

@@ -2,11 +2,13 @@
 //! The master calls [`plan_goals`] with every robot it reaches; a robot cut off from the
 //! master calls it with itself alone, which is the per-robot fallback (its best frontier by
 //! the same cost). Robots in return-home or go-to-point mode are planned to their point and
-//! take no part in the task split.
+//! take no part in the task split. A robot standing inside a keep-out disc of the costmap
+//! is planned from the disc's nearest exit, its way out first ([`escape_path`]).
 
 use super::assign::{TaskWeights, split_tasks};
 use super::costmap::Costmap;
 use super::frontier::Frontier;
+use super::keep_out::escape_path;
 use super::search::{DistanceField, PlanError, astar, distance_field};
 use super::smooth::{DEFAULT_SHORTCUT_WINDOW, shortcut_path};
 use super::{ExploreError, non_negative};
@@ -106,6 +108,9 @@ pub enum GoalKind {
     NoReachableFrontier,
     /// The robot's point goal (or its own cell) cannot be planned.
     Failed(PlanError),
+    /// The robot stands inside a keep-out disc and has no other goal (nothing reachable
+    /// to explore, or its point cannot be planned): the waypoints lead out of the disc.
+    LeaveKeepOut,
 }
 
 /// A robot's goal for this cycle.
@@ -144,13 +149,29 @@ pub fn plan_goals(
     let nav = costmap.nav();
     let mut goals: Vec<Option<Goal>> = vec![None; robots.len()];
     let mut starts = Vec::with_capacity(robots.len());
+    // Per robot: the way out of a keep-out disc it stands in (empty when it does not).
+    let mut escapes: Vec<Vec<CellIndex>> = Vec::with_capacity(robots.len());
     for r in robots {
         let cell = nav.cell_of(r.map_from_robot.x_m, r.map_from_robot.y_m);
-        starts.push(
-            costmap
-                .nearest_traversable(cell, options.escape_radius_m)
-                .ok_or(PlanError::StartBlocked(cell)),
-        );
+        let escape = if costmap.in_keep_out(cell) {
+            escape_path(costmap, cell, options.max_expansions)
+        } else {
+            None
+        };
+        match escape {
+            Some(cells) => {
+                starts.push(cells.last().copied().ok_or(PlanError::StartBlocked(cell)));
+                escapes.push(cells);
+            }
+            None => {
+                starts.push(
+                    costmap
+                        .nearest_traversable(cell, options.escape_radius_m)
+                        .ok_or(PlanError::StartBlocked(cell)),
+                );
+                escapes.push(Vec::new());
+            }
+        }
     }
     // Point goals.
     for (i, r) in robots.iter().enumerate() {
@@ -235,8 +256,52 @@ pub fn plan_goals(
     }
     Ok(goals
         .into_iter()
-        .map(|g| g.unwrap_or_else(|| Goal::idle(GoalKind::Hold)))
+        .zip(&escapes)
+        .map(|(g, escape)| {
+            out_first(
+                costmap,
+                g.unwrap_or_else(|| Goal::idle(GoalKind::Hold)),
+                escape,
+            )
+        })
         .collect())
+}
+
+/// A goal planned from the exit of a keep-out disc, with the way out in front of it (the
+/// escape's cell centres up to the exit, where the planned waypoints start). A robot told
+/// to hold stays; one with nowhere to drive gets the way out alone
+/// ([`GoalKind::LeaveKeepOut`]).
+fn out_first(costmap: &Costmap, mut goal: Goal, escape: &[CellIndex]) -> Goal {
+    if escape.len() < 2 || goal.kind == GoalKind::Hold {
+        return goal;
+    }
+    let nav = costmap.nav();
+    if goal.waypoints_m.is_empty() {
+        // Nowhere else to go: at least out of the disc.
+        goal = Goal {
+            kind: GoalKind::LeaveKeepOut,
+            target: escape.last().copied(),
+            waypoints_m: escape
+                .last()
+                .map(|&c| nav.cell_center_m(c))
+                .into_iter()
+                .collect(),
+            path_cost: 0.0,
+        };
+    }
+    let mut waypoints: Vec<(f64, f64)> = escape[..escape.len() - 1]
+        .iter()
+        .map(|&c| nav.cell_center_m(c))
+        .collect();
+    let escape_m: f64 = escape
+        .windows(2)
+        .map(|w| f64::from(w[1].x - w[0].x).hypot(f64::from(w[1].y - w[0].y)))
+        .sum::<f64>()
+        * nav.resolution_m();
+    waypoints.append(&mut goal.waypoints_m);
+    goal.waypoints_m = waypoints;
+    goal.path_cost += escape_m;
+    goal
 }
 
 fn point_goal(

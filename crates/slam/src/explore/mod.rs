@@ -14,6 +14,9 @@
 //! NavGrid + link model --relay planner--> relay positions; breadcrumb policy --> drop / keep
 //! ```
 //!
+//! Danger zones enter as keep-out discs of the costmap ([`keep_out`]): lethal for paths
+//! and frontier goals; a robot inside one is planned out of it first.
+//!
 //! Frames: everything is in the frame of the grid it was computed from (the robot's local
 //! map frame on a robot, the global map frame on the master); positions are metres in that
 //! frame, cells are that grid's [`CellIndex`](crate::grid::CellIndex). See docs/exploration.md.
@@ -23,6 +26,7 @@ pub mod costmap;
 pub mod follow;
 pub mod frontier;
 pub mod goal;
+pub mod keep_out;
 pub mod metrics;
 pub mod navgrid;
 pub mod relay;
@@ -36,6 +40,7 @@ pub use costmap::{Costmap, CostmapOptions};
 pub use follow::{FollowCommand, FollowStatus, PathFollower, PurePursuitOptions};
 pub use frontier::{Frontier, FrontierOptions, detect_frontiers};
 pub use goal::{Goal, GoalKind, PlanOptions, RobotMode, RobotState, plan_goals};
+pub use keep_out::{KeepOutDisc, escape_path};
 pub use metrics::{Coverage, coverage_index_kq, coverage_of_map, coverage_with};
 pub use navgrid::{CellClass, ClassifyOptions, NavGrid};
 pub use relay::{
