@@ -44,7 +44,7 @@ pub fn briefed_marks(zones: &[DangerZone], home: &Pose2, start_spread_m: f64) ->
         let (long, short) = if w >= h { (w, h) } else { (h, w) };
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let pieces = if short > 0.0 {
-            ((long / short).ceil() as usize).clamp(1, MAX_DISCS_PER_ZONE)
+            ((long / short - 1e-9).ceil() as usize).clamp(1, MAX_DISCS_PER_ZONE)
         } else {
             1
         };
