@@ -23,7 +23,7 @@ use meshslam_slam::Pose2;
 use meshslam_slam::explore::{
     ClassifyOptions, Costmap, CostmapOptions, FollowStatus, FrontierOptions, GoalKind, KeepOutDisc,
     NavGrid, PathFollower, PlanOptions, PurePursuitOptions, RobotMode, RobotState,
-    detect_frontiers, plan_goals,
+    detect_frontiers, path_enters, plan_goals,
 };
 use meshslam_wire::{Command, FrontierAssignment, MissionCommand, RobotId};
 
@@ -347,7 +347,8 @@ impl Autonomy {
     /// `global_from_local` (once a master merged this robot) resolves go-to points given
     /// in the global frame; without it they are taken as local coordinates. No path or
     /// frontier goal enters a `keep_out` disc (local frame; the operator's danger zones);
-    /// when they change the robot plans again at once.
+    /// when they change and the robot stands in one or its path enters one, it plans
+    /// again at once.
     pub fn motion(
         &mut self,
         now_ns: u64,
@@ -398,13 +399,23 @@ impl Autonomy {
             };
         }
         if keep_out_changed(keep_out, &self.planned_keep_out) {
-            self.next_plan_ns = self.next_plan_ns.min(now_ns);
-            if matches!(
-                self.state,
-                AutonomyState::Arrived | AutonomyState::Explored | AutonomyState::Failed
-            ) {
-                // Settled robots look again too (one may stand in a new zone).
-                self.state = AutonomyState::Idle;
+            // New or moved zones: plan at once when the robot stands in one or its path
+            // enters one; otherwise they count from the next regular plan.
+            let margin_m = self.options.costmap.robot_radius_m;
+            let here = [(pose.x_m, pose.y_m)];
+            let affected = path_enters(&here, keep_out, margin_m)
+                || self
+                    .follower
+                    .as_ref()
+                    .is_some_and(|f| path_enters(f.path(), keep_out, margin_m));
+            if affected {
+                self.next_plan_ns = self.next_plan_ns.min(now_ns);
+                if matches!(
+                    self.state,
+                    AutonomyState::Arrived | AutonomyState::Explored | AutonomyState::Failed
+                ) {
+                    self.state = AutonomyState::Idle;
+                }
             }
         }
         let gap_ok = self

@@ -74,6 +74,9 @@ pub struct EngineConfig {
     pub master_assignment: bool,
     /// The console marks the site's danger zones at the start (`super::marks`).
     pub danger_marks: bool,
+    /// How much each danger-zone disc is grown (None: the farthest a robot starts from
+    /// home).
+    pub danger_margin_m: Option<f64>,
 }
 
 pub const MISSION: &str = "sim";
@@ -271,14 +274,16 @@ impl Engine {
         let starts = start_poses(&site, n, config.drive.radius_m)?;
         let mission = MissionId::new(MISSION).context("mission id")?;
         let home = site.marks.home;
-        let start_spread_m = starts
-            .iter()
-            .map(|p| (p.x_m - home.x_m).hypot(p.y_m - home.y_m))
-            .fold(0.0, f64::max);
+        let margin_m = config.danger_margin_m.unwrap_or_else(|| {
+            starts
+                .iter()
+                .map(|p| (p.x_m - home.x_m).hypot(p.y_m - home.y_m))
+                .fold(0.0, f64::max)
+        });
         let marks = MarkPublisher::new(
             mission.clone(),
             if config.danger_marks {
-                briefed_marks(&site.marks.danger_zones, &home, start_spread_m)
+                briefed_marks(&site.marks.danger_zones, &home, margin_m)
             } else {
                 Vec::new()
             },

@@ -30,10 +30,10 @@ pub const MARK_REPUBLISH_NS: u64 = 5_000_000_000;
 /// Most discs one rectangle is cut into.
 const MAX_DISCS_PER_ZONE: usize = 16;
 
-/// The danger zones as disc marks in home's frame (see the module docs), ids from 1.
-/// `start_spread_m` is the farthest any robot starts from home.
+/// The danger zones as disc marks in home's frame (see the module docs), ids from 1, each
+/// disc grown by `margin_m` (by default the farthest any robot starts from home).
 #[must_use]
-pub fn briefed_marks(zones: &[DangerZone], home: &Pose2, start_spread_m: f64) -> Vec<MapMark> {
+pub fn briefed_marks(zones: &[DangerZone], home: &Pose2, margin_m: f64) -> Vec<MapMark> {
     let home_from_world = home.inverse();
     let mut out = Vec::new();
     for z in zones {
@@ -49,7 +49,7 @@ pub fn briefed_marks(zones: &[DangerZone], home: &Pose2, start_spread_m: f64) ->
             1
         };
         let piece = long / pieces as f64;
-        let radius_m = 0.5 * piece.hypot(short) + start_spread_m;
+        let radius_m = 0.5 * piece.hypot(short) + margin_m;
         for k in 0..pieces {
             let along = (k as f64 + 0.5) * piece;
             let (x, y) = if w >= h {

@@ -100,6 +100,10 @@ pub struct MissionArgs {
     /// The console does not mark the site's danger zones (the robots do not know them).
     #[arg(long)]
     pub no_danger_marks: bool,
+    /// How much the console grows each danger-zone disc for the offset between the
+    /// robots' local frames and home (default: the farthest a robot starts from home).
+    #[arg(long = "danger-margin-m", value_name = "METRES")]
+    pub danger_margin_m: Option<f64>,
 }
 
 impl Default for MissionArgs {
@@ -121,6 +125,7 @@ impl Default for MissionArgs {
             compare_no_mesh: false,
             master_assignment: false,
             no_danger_marks: false,
+            danger_margin_m: None,
         }
     }
 }
@@ -174,6 +179,11 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         n.max(1)
     };
     anyhow::ensure!(args.carry_relays <= 64, "--carry-relays must be 0..=64");
+    anyhow::ensure!(
+        args.danger_margin_m
+            .is_none_or(|m| m.is_finite() && (0.0..=100.0).contains(&m)),
+        "--danger-margin-m must be 0..=100"
+    );
     let names = node_names(args.robots, 1 + args.carry_relays as usize);
     let scenario = args
         .scenario
@@ -209,6 +219,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         },
         master_assignment: args.master_assignment,
         danger_marks: !args.no_danger_marks,
+        danger_margin_m: args.danger_margin_m,
     })
 }
 

@@ -44,6 +44,27 @@ impl KeepOutDisc {
     }
 }
 
+/// True when some segment of `path` (metres) passes closer than `radius_m + margin_m` to
+/// a disc's centre (a single point: when that point does).
+#[must_use]
+pub fn path_enters(path: &[(f64, f64)], discs: &[KeepOutDisc], margin_m: f64) -> bool {
+    let near = |d: &KeepOutDisc, a: (f64, f64), b: (f64, f64)| {
+        let (vx, vy) = (b.0 - a.0, b.1 - a.1);
+        let len2 = vx * vx + vy * vy;
+        let t = if len2 > 0.0 {
+            (((d.x_m - a.0) * vx + (d.y_m - a.1) * vy) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        d.depth_m(a.0 + t * vx, a.1 + t * vy, margin_m) > 0.0
+    };
+    discs.iter().any(|d| match path {
+        [] => false,
+        [p] => near(d, *p, *p),
+        _ => path.windows(2).any(|w| near(d, w[0], w[1])),
+    })
+}
+
 /// Per cell of a grid: how deep its centre lies inside the discs grown by `margin_m`
 /// (the deepest disc; 0 outside every disc).
 pub(crate) fn depth_field(
@@ -288,6 +309,8 @@ mod tests {
         // half-cell of discretisation).
         let closest = closest_approach_m(&around.waypoints_m, &disc);
         assert!(closest >= 0.6 + ROBOT_RADIUS_M - 0.05, "closest {closest}");
+        assert!(path_enters(&straight.waypoints_m, &[disc], ROBOT_RADIUS_M));
+        assert!(!path_enters(&around.waypoints_m, &[disc], 0.0));
         assert!(around.path_cost > straight.path_cost);
     }
 

@@ -40,7 +40,7 @@ pub use costmap::{Costmap, CostmapOptions};
 pub use follow::{FollowCommand, FollowStatus, PathFollower, PurePursuitOptions};
 pub use frontier::{Frontier, FrontierOptions, detect_frontiers};
 pub use goal::{Goal, GoalKind, PlanOptions, RobotMode, RobotState, plan_goals};
-pub use keep_out::{KeepOutDisc, escape_path};
+pub use keep_out::{KeepOutDisc, escape_path, path_enters};
 pub use metrics::{Coverage, coverage_index_kq, coverage_of_map, coverage_with};
 pub use navgrid::{CellClass, ClassifyOptions, NavGrid};
 pub use relay::{
