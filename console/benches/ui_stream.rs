@@ -1,6 +1,8 @@
 //! Console → browser traffic and latency, measured over real sockets:
 //! `cargo bench --workspace --bench ui_stream` (add `-- 3 10 20` for other robot counts;
-//! each count is measured for 10 s).
+//! each count is measured for 10 s). `--link-kbps K` puts the browser behind the
+//! simulator's userspace forwarder limited to K kbit/s (20 ms delay), `--budget B` sets
+//! `ui.stream_budget_bytes_per_s` (0: unpaced; default: the console's default).
 //!
 //! A relay and the console run in-process on 127.0.0.1; N robot sessions publish what a
 //! real agent does (scan 10 Hz with 181 beams, pose 10 Hz, status 1 Hz); one SSE client
@@ -17,6 +19,9 @@ use meshslam_console::config::ConsoleConfig;
 use meshslam_console::{RunOptions, start};
 use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
 use meshslam_relay::{RelayConfig, run as run_relay};
+use meshslam_sim::impair::{
+    Forwarder, ForwarderConfig, Impairment, LinkImpairment, Target, Transport,
+};
 use meshslam_wire::keys::{self, Topic};
 use meshslam_wire::{
     Envelope, Frame, LaserScan, MissionId, Mode, NodeId, PoseEstimate, RobotId, RobotRole, Status,
@@ -31,7 +36,13 @@ fn free_port() -> u16 {
         .port()
 }
 
-async fn measure(robots: u16, seconds: u64) -> (f64, Vec<f64>) {
+#[derive(Debug, Clone, Copy)]
+struct Setup {
+    link_kbps: Option<f64>,
+    budget: Option<u64>,
+}
+
+async fn measure(robots: u16, seconds: u64, setup: Setup) -> (f64, Vec<f64>) {
     let name = format!("bench-ui-{robots}");
     let mission = MissionId::new(&name).unwrap();
     let relay_port = free_port();
@@ -64,8 +75,35 @@ async fn measure(robots: u16, seconds: u64) -> (f64, Vec<f64>) {
         },
         ..ConsoleConfig::default()
     };
+    let mut config = config;
+    if let Some(budget) = setup.budget {
+        config.ui.stream_budget_bytes_per_s = budget;
+    }
     let console = start(config, RunOptions::default()).await.unwrap();
-    let url = format!("http://{}/api/events", console.http_addr);
+    // Optionally through a rate-limited TCP proxy, as a browser on a thin link.
+    let forwarder = Forwarder::new(ForwarderConfig::default());
+    let http_addr = match setup.link_kbps {
+        None => console.http_addr,
+        Some(kbps) => {
+            let link = forwarder
+                .add_link("browser", "console", Transport::Tcp, console.http_addr)
+                .await
+                .unwrap();
+            forwarder
+                .apply(
+                    &Target::link("browser", "console"),
+                    &LinkImpairment {
+                        delay_ms: 20.0,
+                        rate_kbps: Some(kbps),
+                        loss: 0.0,
+                        cut: false,
+                    },
+                )
+                .unwrap();
+            link.listen_addr
+        }
+    };
+    let url = format!("http://{http_addr}/api/events");
 
     // Publish times of poses, keyed by (robot, y in mm) — y carries the sequence number.
     let sent: Arc<Mutex<HashMap<(u16, i64), Instant>>> = Arc::default();
@@ -180,9 +218,25 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn main() {
-    let counts: Vec<u16> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value_of = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+            .map(|v| {
+                v.parse::<f64>()
+                    .unwrap_or_else(|_| panic!("{flag} {v}: not a number"))
+            })
+    };
+    let setup = Setup {
+        link_kbps: value_of("--link-kbps"),
+        budget: value_of("--budget").map(|b| b as u64),
+    };
+    let counts: Vec<u16> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i == 0 || !args[i - 1].starts_with("--"))
+        .filter_map(|(_, a)| a.parse().ok())
         .collect();
     let counts = if counts.is_empty() {
         vec![3, 10]
@@ -193,12 +247,13 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
+    println!("{setup:?}");
     println!(
         "| robots | console → browser | pose → browser latency p50 / p95 / max | poses seen |"
     );
     println!("|---|---|---|---|");
     for n in counts {
-        let (rate, mut lat) = runtime.block_on(measure(n, 10));
+        let (rate, mut lat) = runtime.block_on(measure(n, 10, setup));
         lat.sort_by(f64::total_cmp);
         println!(
             "| {n} | {:.1} kB/s ({:.0} kbit/s) | {:.0} / {:.0} / {:.0} ms | {} |",

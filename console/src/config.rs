@@ -10,6 +10,10 @@ use meshslam_relay::layers;
 use meshslam_relay::mesh::MeshConfig;
 use serde::{Deserialize, Serialize};
 
+/// The smallest browser stream budget accepted (one full update of a few robots must fit
+/// in a few seconds).
+pub const MIN_STREAM_BUDGET_BYTES_PER_S: u64 = 1_000;
+
 /// At this scan rate or more the console stays subscribed to every scan.
 pub const CONTINUOUS_SCAN_HZ: f64 = 5.0;
 
@@ -118,6 +122,12 @@ pub struct UiConfig {
     /// The site's free floor area, m², for the coverage %; 0: unknown (the UI shows the
     /// mapped area instead).
     pub site_area_m2: f64,
+    /// Bytes per second each browser's update stream may use (0: unpaced). Below the
+    /// link's rate, so updates never queue on a thin link to the operator's laptop: a
+    /// slower stream sends fewer, fuller updates (see `console/src/pacing.rs`). The
+    /// default, 8000 B/s (64 kbit/s), leaves a 100 kbit/s link room for commands, page
+    /// loads and TCP/IP overhead.
+    pub stream_budget_bytes_per_s: u64,
 }
 
 impl Default for UiConfig {
@@ -129,6 +139,7 @@ impl Default for UiConfig {
             trajectory_spacing_m: 0.1,
             scan_display_beams: 90,
             site_area_m2: 0.0,
+            stream_budget_bytes_per_s: 8_000,
         }
     }
 }
@@ -240,6 +251,14 @@ impl ConsoleConfig {
         )?;
         check_range("ui.scan_display_beams", u.scan_display_beams, 0, 4096)?;
         check_range("ui.site_area_m2", u.site_area_m2, 0.0, 1e9)?;
+        if u.stream_budget_bytes_per_s != 0 {
+            check_range(
+                "ui.stream_budget_bytes_per_s",
+                u.stream_budget_bytes_per_s,
+                MIN_STREAM_BUDGET_BYTES_PER_S,
+                1_000_000_000,
+            )?;
+        }
         check_range("ingest_queue", self.ingest_queue, 1, 65_536)?;
         check_range("scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0)?;
         self.mesh.validate("mesh")

@@ -26,7 +26,7 @@
 use std::convert::Infallible;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use axum::Json;
 use axum::Router;
@@ -48,6 +48,7 @@ use crate::auth::{AccessError, Auth, CSRF_HEADER, LoginError, SESSION_COOKIE};
 use crate::config::ConsoleTeleopConfig;
 use crate::export;
 use crate::mesh::CommandSender;
+use crate::pacing::Pacer;
 use crate::scans::ScanDemand;
 use crate::state::{Cursor, MissionState, parse_constraint_id};
 use crate::web;
@@ -65,6 +66,8 @@ pub struct App {
     pub state_clock: Arc<dyn Clock>,
     pub teleop: ConsoleTeleopConfig,
     pub update_period: Duration,
+    /// Each event stream's byte budget (`ui.stream_budget_bytes_per_s`, 0: unpaced).
+    pub stream_budget_bytes_per_s: u64,
     /// The recording being replayed (`None`: live on the mesh).
     pub replay_of: Option<String>,
     pub mission: String,
@@ -80,9 +83,18 @@ pub struct App {
 /// The console's router.
 pub fn router(app: Arc<App>) -> Router {
     Router::new()
-        .route("/", get(|| async { static_file("index.html") }))
-        .route("/app.js", get(|| async { static_file("app.js") }))
-        .route("/style.css", get(|| async { static_file("style.css") }))
+        .route(
+            "/",
+            get(|h: HeaderMap| async move { static_file("index.html", &h) }),
+        )
+        .route(
+            "/app.js",
+            get(|h: HeaderMap| async move { static_file("app.js", &h) }),
+        )
+        .route(
+            "/style.css",
+            get(|h: HeaderMap| async move { static_file("style.css", &h) }),
+        )
         .route("/api/session", get(session_info))
         .route("/api/login", post(login))
         .route("/api/logout", post(logout))
@@ -106,18 +118,34 @@ pub fn router(app: Arc<App>) -> Router {
         .with_state(app)
 }
 
-fn static_file(name: &str) -> Response {
-    match web::file(name) {
-        Some((body, content_type)) => (
-            [
-                (header::CONTENT_TYPE, content_type),
-                (header::CACHE_CONTROL, "no-cache"),
-                (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
-            ],
-            body,
-        )
-            .into_response(),
-        None => StatusCode::NOT_FOUND.into_response(),
+/// A UI file, gzip-compressed when the browser accepts it.
+fn static_file(name: &str, request: &HeaderMap) -> Response {
+    let Some(file) = web::file(name) else {
+        return StatusCode::NOT_FOUND.into_response();
+    };
+    let headers = [
+        (header::CONTENT_TYPE, file.content_type),
+        (header::CACHE_CONTROL, "no-cache"),
+        (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
+        (header::VARY, "accept-encoding"),
+    ];
+    let accepts_gzip = request
+        .get_all(header::ACCEPT_ENCODING)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|coding| {
+            let mut parts = coding.split(';');
+            let name = parts.next().unwrap_or("").trim();
+            // "gzip;q=0" refuses it.
+            let refused = parts.any(|p| p.trim().replace(' ', "") == "q=0");
+            name.eq_ignore_ascii_case("gzip") && !refused
+        });
+    match file.gzipped() {
+        Some(gz) if accepts_gzip => {
+            (headers, [(header::CONTENT_ENCODING, "gzip")], gz).into_response()
+        }
+        _ => (headers, file.body).into_response(),
     }
 }
 
@@ -331,16 +359,21 @@ async fn events(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
         .into_response()
 }
 
-/// One SSE event per update period in which something changed.
+/// One SSE event per update period in which something changed, paced to the stream's
+/// byte budget ([`Pacer`]: while the budget is spent the stream waits, and the next event
+/// carries everything that changed meanwhile).
 fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> {
     let mut interval = tokio::time::interval(app.update_period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let shutdown = app.shutdown.clone();
     // The live view shows scans: the console takes them from the mesh while it is open.
     let viewer = app.scan_demand.viewer();
+    // One second of budget as the burst: a snapshot may overdraw it, then the stream
+    // waits until the debt is paid.
+    let pacer = Pacer::new(app.stream_budget_bytes_per_s, app.stream_budget_bytes_per_s);
     futures_util::stream::unfold(
-        (app, Cursor::default(), interval, shutdown, viewer),
-        |(app, mut cursor, mut interval, mut shutdown, viewer)| async move {
+        (app, Cursor::default(), interval, shutdown, viewer, pacer),
+        |(app, mut cursor, mut interval, mut shutdown, viewer, mut pacer)| async move {
             loop {
                 if *shutdown.borrow() {
                     return None;
@@ -350,21 +383,31 @@ fn delta_stream(app: Arc<App>) -> impl Stream<Item = Result<Event, Infallible>> 
                     // A closed sender also means the console is going away.
                     _ = shutdown.changed() => return None,
                 }
+                let wait = pacer.wait(Instant::now());
+                if !wait.is_zero() {
+                    tokio::select! {
+                        _ = tokio::time::sleep(wait) => {}
+                        _ = shutdown.changed() => return None,
+                    }
+                }
                 let now = app.state_clock.now_ns();
                 let json = {
                     let Ok(state) = app.state.lock() else {
                         return None;
                     };
-                    if cursor.rev != 0 && state.revision() == cursor.rev {
+                    if !state.has_news_for(&cursor) {
                         continue;
                     }
-                    serde_json::to_string(&state.delta_since(&mut cursor, now))
+                    // Scans get what the budget holds beyond a reserve for the rest.
+                    let scan_bytes = pacer.spare_bytes(Instant::now());
+                    serde_json::to_string(&state.delta_within(&mut cursor, now, scan_bytes))
                 };
                 match json {
                     Ok(data) => {
+                        pacer.paid(Instant::now(), data.len());
                         return Some((
                             Ok(Event::default().event("delta").data(data)),
-                            (app, cursor, interval, shutdown, viewer),
+                            (app, cursor, interval, shutdown, viewer, pacer),
                         ));
                     }
                     Err(err) => {

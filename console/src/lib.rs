@@ -18,6 +18,7 @@ pub mod foxglove_bridge;
 pub mod http;
 pub mod map;
 pub mod mesh;
+pub mod pacing;
 pub mod record;
 mod runner;
 pub mod scans;

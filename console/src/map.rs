@@ -45,6 +45,8 @@ struct Tile {
     cells: Vec<u8>,
     resolution_m: f64,
     changed_rev: u64,
+    /// The tile as the browser draws it ([`tile_png`]), base64, made once per tile.
+    png_b64: String,
     /// Cells drawn free and cells known (free, occupied or in between), counted once.
     free_cells: usize,
     known_cells: usize,
@@ -76,12 +78,52 @@ pub struct MapHeader {
     pub tiles: Vec<[i32; 2]>,
 }
 
-/// One tile for the browser: map_server pixels (top row first), base64.
+/// One tile for the browser: a PNG ([`tile_png`]), base64.
 #[derive(Debug, Clone, Serialize)]
 pub struct TileView {
     pub tx: i32,
     pub ty: i32,
-    pub pixels_b64: String,
+    pub png_b64: String,
+}
+
+/// The browser's colours (dark theme): free cells dark grey, occupied light grey, unknown
+/// transparent, in palette order free, occupied, unknown.
+const TILE_PALETTE_RGB: [u8; 9] = [40, 40, 40, 230, 230, 230, 0, 0, 0];
+const TILE_PALETTE_ALPHA: [u8; 3] = [255, 255, 0];
+
+/// A tile as a 2-bit indexed PNG (palette [`TILE_PALETTE_RGB`], unknown transparent), top
+/// row first: a 64 x 64 tile is 4 kB of cells but typically 100-600 bytes of PNG, which the
+/// browser decodes natively. Raw pixels in base64 (5.5 kB a tile) were most of a map
+/// update on a thin link.
+pub fn tile_png(cells: &[u8], side: usize) -> Result<Vec<u8>, String> {
+    let side_u32 = u32::try_from(side).map_err(|_| format!("tile side {side}"))?;
+    let row_bytes = side.div_ceil(4);
+    let mut packed = vec![0u8; row_bytes * side];
+    for (out_row, row) in (0..side).rev().enumerate() {
+        for (col, &cell) in cells[row * side..(row + 1) * side].iter().enumerate() {
+            let index = match pixel(cell) {
+                PIXEL_FREE => 0u8,
+                PIXEL_OCCUPIED => 1,
+                _ => 2,
+            };
+            packed[out_row * row_bytes + col / 4] |= index << (6 - 2 * (col % 4));
+        }
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, side_u32, side_u32);
+        enc.set_color(png::ColorType::Indexed);
+        enc.set_depth(png::BitDepth::Two);
+        enc.set_palette(&TILE_PALETTE_RGB[..]);
+        enc.set_trns(&TILE_PALETTE_ALPHA[..]);
+        enc.set_compression(png::Compression::High);
+        let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+        writer
+            .write_image_data(&packed)
+            .map_err(|e| e.to_string())?;
+        writer.finish().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
 }
 
 /// The tiled global map.
@@ -167,6 +209,13 @@ impl GlobalMap {
         }
     }
 
+    /// Whether tile (`tx`, `ty`) is held with exactly these cells at this resolution.
+    pub fn holds(&self, tx: i32, ty: i32, resolution_m: f64, cells: &[u8]) -> bool {
+        self.tiles
+            .get(&(tx, ty))
+            .is_some_and(|t| t.resolution_m == resolution_m && t.cells == cells)
+    }
+
     /// Replaces tile (`tx`, `ty`) with `cells` (`side²` values, row 0 at the smallest y).
     /// A tile may come before its version's summary. Errors say why a tile was refused.
     pub fn set_tile(
@@ -189,12 +238,14 @@ impl GlobalMap {
         }
         let free_cells = cells.iter().filter(|&&c| pixel(c) == PIXEL_FREE).count();
         let known_cells = cells.iter().filter(|&&c| c <= 100).count();
+        let png_b64 = base64(&tile_png(&cells, self.side)?);
         self.tiles.insert(
             (tx, ty),
             Tile {
                 cells,
                 resolution_m,
                 changed_rev: rev,
+                png_b64,
                 free_cells,
                 known_cells,
             },
@@ -236,24 +287,13 @@ impl GlobalMap {
         let Some(h) = &self.header else {
             return Vec::new();
         };
-        let side = self.side;
         self.tiles
             .iter()
             .filter(|(_, t)| t.changed_rev > rev && t.resolution_m == h.resolution_m)
-            .map(|(&(tx, ty), t)| {
-                let mut pixels = Vec::with_capacity(side * side);
-                for row in (0..side).rev() {
-                    pixels.extend(
-                        t.cells[row * side..(row + 1) * side]
-                            .iter()
-                            .map(|&c| pixel(c)),
-                    );
-                }
-                TileView {
-                    tx,
-                    ty,
-                    pixels_b64: base64(&pixels),
-                }
+            .map(|(&(tx, ty), t)| TileView {
+                tx,
+                ty,
+                png_b64: t.png_b64.clone(),
             })
             .collect()
     }
@@ -369,6 +409,44 @@ mod tests {
             submap_count: 4,
             constraint_count: 1,
             tiles: vec![[0, 0], [1, 1], [5, 5]],
+        }
+    }
+
+    #[test]
+    fn a_tile_png_decodes_to_its_cells_top_row_first_and_is_small() {
+        let side = 64;
+        // Unknown everywhere, a free room, one occupied wall row at y = 10, and one cell
+        // in between the thresholds (drawn unknown, as map_server does).
+        let mut cells = vec![CELL_UNKNOWN; side * side];
+        for y in 5..40 {
+            for x in 3..50 {
+                cells[y * side + x] = 5;
+            }
+        }
+        for x in 0..side {
+            cells[10 * side + x] = 90;
+        }
+        cells[20 * side + 20] = 40;
+        let png_bytes = tile_png(&cells, side).unwrap();
+        assert!(png_bytes.len() < 400, "{} bytes", png_bytes.len());
+        let mut decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
+        decoder.set_transformations(png::Transformations::EXPAND);
+        let mut reader = decoder.read_info().unwrap();
+        let mut rgba = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut rgba).unwrap();
+        assert_eq!((info.width, info.height), (64, 64));
+        assert_eq!(info.color_type, png::ColorType::Rgba);
+        for y in 0..side {
+            for x in 0..side {
+                // Image row 0 is the top: the largest y.
+                let px = &rgba[4 * ((side - 1 - y) * side + x)..][..4];
+                let want: [u8; 4] = match pixel(cells[y * side + x]) {
+                    PIXEL_FREE => [40, 40, 40, 255],
+                    PIXEL_OCCUPIED => [230, 230, 230, 255],
+                    _ => [0, 0, 0, 0],
+                };
+                assert_eq!(px, want, "cell ({x}, {y})");
+            }
         }
     }
 

@@ -327,6 +327,7 @@ async fn start_with(
         state_clock,
         teleop: config.teleop,
         update_period: Duration::from_millis(config.ui.update_period_ms),
+        stream_budget_bytes_per_s: config.ui.stream_budget_bytes_per_s,
         replay_of,
         mission: config.mission.clone(),
         shutdown: shutdown_rx,

@@ -33,7 +33,8 @@ const MAX_MARKS: usize = 10_000;
 #[derive(Debug, Clone, Serialize)]
 pub struct RobotView {
     pub id: u16,
-    /// `map_from_robot`: x, y, θ, in `frame`.
+    /// `map_from_robot`: x, y, θ, in `frame` (sent to browsers to 1 cm and 1 mrad).
+    #[serde(serialize_with = "ser_pose")]
     pub pose: Option<[f32; 3]>,
     pub frame: Option<&'static str>,
     pub battery_pct: Option<f32>,
@@ -48,7 +49,8 @@ pub struct RobotView {
     pub alive: bool,
     pub lost: bool,
     /// Distance driven, metres (sum of pose-to-pose steps in one frame; see
-    /// [`MAX_POSE_STEP_M`]).
+    /// [`MAX_POSE_STEP_M`]). Sent to browsers to 1 cm.
+    #[serde(serialize_with = "ser_cm")]
     pub driven_m: f64,
     /// The latest scan's hit points in the robot frame (downsampled), metres. Sent to
     /// browsers in [`Delta::scans`] only when a new scan arrived.
@@ -56,13 +58,26 @@ pub struct RobotView {
     pub scan_robot_m: Vec<[f32; 2]>,
     #[serde(skip)]
     pub trajectory_map_m: Vec<[f32; 2]>,
+    /// Revision of the last change other than pose or scan (status, liveliness, lost).
     #[serde(skip)]
     changed_rev: u64,
+    /// Revision of the last pose (sent alone, compactly, in [`Delta::poses`]).
+    #[serde(skip)]
+    pose_rev: u64,
     #[serde(skip)]
     scan_rev: u64,
     /// The previous pose (x, y, frame) the driven distance is counted from.
     #[serde(skip)]
     last_pose: Option<(f32, f32, Frame)>,
+}
+
+/// What of a robot a message changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Part {
+    /// Status, liveliness: the whole view goes to browsers again.
+    View,
+    Pose,
+    Scan,
 }
 
 /// A pose step longer than this is a jump (a frame correction, a restart), not driving.
@@ -87,6 +102,7 @@ impl RobotView {
             scan_robot_m: Vec::new(),
             trajectory_map_m: Vec::new(),
             changed_rev: 0,
+            pose_rev: 0,
             scan_rev: 0,
             last_pose: None,
         }
@@ -271,8 +287,15 @@ pub struct Delta {
     pub full: bool,
     pub master: Option<u16>,
     pub map: Option<MapView>,
+    /// Robots whose view changed (status, liveliness, lost, first sight), in full.
     pub robots: Vec<RobotView>,
-    /// The latest scan points (robot frame, m) of robots that sent a new scan.
+    /// Robots of which only the pose changed: `map_from_robot` x, y (1 cm), θ (1 mrad),
+    /// in the frame their view names. The browser takes the event's `now_ns` as their
+    /// last-seen time.
+    pub poses: BTreeMap<u16, [f32; 3]>,
+    /// The latest scan points (robot frame, m) of robots that sent a new scan, as many as
+    /// the stream's budget allows (the rest follow in later events, oldest first; a newer
+    /// scan replaces one not sent yet).
     pub scans: BTreeMap<u16, Vec<[f32; 2]>>,
     /// New trajectory points per robot id: (index of the first point, points).
     pub trajectories: BTreeMap<u16, (usize, Vec<[f32; 2]>)>,
@@ -311,6 +334,13 @@ fn digest_hex(v: &MapVersion) -> MapView {
 pub struct Cursor {
     pub rev: u64,
     pub trajectory_len: BTreeMap<u16, usize>,
+    /// Per robot, the scan revision last sent.
+    pub scan_sent: BTreeMap<u16, u64>,
+}
+
+/// About how many JSON bytes a scan of `points` points takes (`[-12.34,5.67],`).
+fn scan_json_bytes(points: usize) -> usize {
+    16 + points * 14
 }
 
 /// The live mission picture.
@@ -340,6 +370,21 @@ pub struct MissionState {
 /// Rounded to the centimetre.
 fn cm(v: f32) -> f32 {
     (v * 100.0).round() / 100.0
+}
+
+// Browsers get positions to the centimetre and angles to the milliradian: the display
+// needs no more, and a full-precision f32 is twice the JSON (the stream's bytes are what a
+// thin link to the operator pays for).
+fn display_pose([x, y, theta]: [f32; 3]) -> [f32; 3] {
+    [cm(x), cm(y), (theta * 1000.0).round() / 1000.0]
+}
+
+fn ser_pose<S: serde::Serializer>(pose: &Option<[f32; 3]>, s: S) -> Result<S::Ok, S::Error> {
+    pose.map(display_pose).serialize(s)
+}
+
+fn ser_cm<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    ((v * 100.0).round() / 100.0).serialize(s)
 }
 
 /// An `f32` as the `f64` of its shortest decimal form (0.1f32 is 0.1, not
@@ -470,8 +515,11 @@ impl MissionState {
     }
 
     /// The robot's entry, created on first sight (`None` when the table is full).
-    fn robot_mut(&mut self, id: u16, now_ns: u64) -> Option<&mut RobotView> {
-        if !self.robots.contains_key(&id) {
+    /// Robot `id` (created on first sight), seen at `now_ns`; `part` says what changed. A
+    /// pose or a scan alone does not resend the robot's whole view to browsers.
+    fn robot_mut(&mut self, id: u16, now_ns: u64, part: Part) -> Option<&mut RobotView> {
+        let joined = !self.robots.contains_key(&id);
+        if joined {
             if self.robots.len() >= MAX_ROBOTS {
                 return None;
             }
@@ -480,17 +528,22 @@ impl MissionState {
         }
         let rev = self.bump();
         let robot = self.robots.get_mut(&id)?;
-        robot.changed_rev = rev;
-        if robot.lost {
-            robot.lost = false;
+        if joined || robot.lost || part == Part::View {
+            robot.changed_rev = rev;
         }
+        match part {
+            Part::View => {}
+            Part::Pose => robot.pose_rev = rev,
+            Part::Scan => robot.scan_rev = rev,
+        }
+        robot.lost = false;
         robot.last_seen_ns = now_ns;
         Some(robot)
     }
 
     pub fn on_status(&mut self, id: u16, status: &Status, now_ns: u64) {
         let was_lost = self.robots.get(&id).is_some_and(|r| r.lost);
-        let Some(r) = self.robot_mut(id, now_ns) else {
+        let Some(r) = self.robot_mut(id, now_ns, Part::View) else {
             return;
         };
         r.battery_pct = Some(status.battery_pct);
@@ -541,7 +594,7 @@ impl MissionState {
     pub fn on_pose(&mut self, id: u16, pose: &PoseEstimate, now_ns: u64) {
         let spacing = self.ui.trajectory_spacing_m as f32;
         let max_points = self.ui.max_trajectory_points;
-        let Some(r) = self.robot_mut(id, now_ns) else {
+        let Some(r) = self.robot_mut(id, now_ns, Part::Pose) else {
             return;
         };
         r.pose = Some([pose.x_m, pose.y_m, pose.theta_rad]);
@@ -554,10 +607,15 @@ impl MissionState {
             }
         }
         r.last_pose = Some((pose.x_m, pose.y_m, pose.frame));
-        r.frame = Some(match pose.frame {
+        let frame = Some(match pose.frame {
             Frame::Local => "local",
             Frame::Global => "global",
         });
+        if r.frame != frame {
+            // The whole view goes again when the frame changes (its name is in it).
+            r.frame = frame;
+            r.changed_rev = r.pose_rev;
+        }
         let far_enough = r.trajectory_map_m.last().is_none_or(|p| {
             let (dx, dy) = (p[0] - pose.x_m, p[1] - pose.y_m);
             dx * dx + dy * dy >= spacing * spacing
@@ -575,10 +633,9 @@ impl MissionState {
 
     pub fn on_scan(&mut self, id: u16, scan: &LaserScan, now_ns: u64) {
         let beams = self.ui.scan_display_beams;
-        let Some(r) = self.robot_mut(id, now_ns) else {
+        let Some(r) = self.robot_mut(id, now_ns, Part::Scan) else {
             return;
         };
-        r.scan_rev = r.changed_rev;
         let step = scan.len().div_ceil(beams.max(1)).max(1);
         r.scan_robot_m = scan
             .beams()
@@ -720,11 +777,17 @@ impl MissionState {
     }
 
     /// One global map tile (cells inflated and hash-checked by the decoder).
+    /// A tile of the global map; a repeat of the tile the console holds changes nothing
+    /// (so browsers are not sent it again).
     pub fn on_map_tile(&mut self, tile: &GlobalMapTile, cells: Vec<u8>, _now_ns: u64) {
+        let resolution_m = decimal(tile.resolution_m);
+        if self.global.holds(tile.tx, tile.ty, resolution_m, &cells) {
+            return;
+        }
         let rev = self.bump();
-        if let Err(why) =
-            self.global
-                .set_tile(tile.tx, tile.ty, decimal(tile.resolution_m), cells, rev)
+        if let Err(why) = self
+            .global
+            .set_tile(tile.tx, tile.ty, resolution_m, cells, rev)
         {
             self.malformed += 1;
             tracing::debug!(%why, "map tile refused");
@@ -789,7 +852,7 @@ impl MissionState {
     pub fn on_alive(&mut self, node: NodeId, alive: bool, now_ns: u64) {
         match node {
             NodeId::Robot(id) => {
-                let Some(r) = self.robot_mut(id.0, now_ns) else {
+                let Some(r) = self.robot_mut(id.0, now_ns, Part::View) else {
                     return;
                 };
                 r.alive = alive;
@@ -855,8 +918,50 @@ impl MissionState {
         }
     }
 
+    /// Robots with a scan newer than the one `cursor` last got.
+    fn scans_waiting<'a>(&'a self, cursor: &'a Cursor) -> impl Iterator<Item = &'a RobotView> {
+        self.robots
+            .values()
+            .filter(move |r| r.scan_rev > cursor.scan_sent.get(&r.id).copied().unwrap_or(0))
+    }
+
+    /// Whether `cursor` is behind: something changed, or a scan is still waiting.
+    pub fn has_news_for(&self, cursor: &Cursor) -> bool {
+        cursor.rev == 0 || self.rev != cursor.rev || self.scans_waiting(cursor).next().is_some()
+    }
+
+    /// The waiting scans that fit in about `budget` bytes, longest-waiting first.
+    fn scans_within(&self, cursor: &mut Cursor, budget: usize) -> BTreeMap<u16, Vec<[f32; 2]>> {
+        let mut waiting: Vec<(u64, u16)> = self
+            .scans_waiting(cursor)
+            .map(|r| (cursor.scan_sent.get(&r.id).copied().unwrap_or(0), r.id))
+            .collect();
+        waiting.sort_unstable();
+        let mut left = budget;
+        let mut out = BTreeMap::new();
+        for (_, id) in waiting {
+            let Some(r) = self.robots.get(&id) else {
+                continue;
+            };
+            let cost = scan_json_bytes(r.scan_robot_m.len());
+            if cost > left {
+                break;
+            }
+            left -= cost;
+            cursor.scan_sent.insert(id, r.scan_rev);
+            out.insert(id, r.scan_robot_m.clone());
+        }
+        out
+    }
+
     /// Everything changed after `cursor`, advancing it. A fresh cursor gets everything.
     pub fn delta_since(&self, cursor: &mut Cursor, now_ns: u64) -> Delta {
+        self.delta_within(cursor, now_ns, usize::MAX)
+    }
+
+    /// As [`Self::delta_since`], but with at most about `scan_bytes` of scans (the
+    /// lowest-priority part: robots whose new scan was waiting longest go first).
+    pub fn delta_within(&self, cursor: &mut Cursor, now_ns: u64, scan_bytes: usize) -> Delta {
         let since = cursor.rev;
         let full = since == 0;
         let mut trajectories = BTreeMap::new();
@@ -866,7 +971,11 @@ impl MissionState {
             // A halved (shortened) trajectory is re-sent whole.
             let from = if len < sent { 0 } else { sent };
             if len > from || (len < sent) {
-                trajectories.insert(*id, (from, r.trajectory_map_m[from..].to_vec()));
+                let points = r.trajectory_map_m[from..]
+                    .iter()
+                    .map(|&[x, y]| [cm(x), cm(y)])
+                    .collect();
+                trajectories.insert(*id, (from, points));
             }
             cursor.trajectory_len.insert(*id, len);
         }
@@ -883,15 +992,16 @@ impl MissionState {
             robots: self
                 .robots
                 .values()
-                .filter(|r| r.changed_rev > since)
+                .filter(|r| full || r.changed_rev > since)
                 .cloned()
                 .collect(),
-            scans: self
+            poses: self
                 .robots
                 .values()
-                .filter(|r| r.scan_rev > since)
-                .map(|r| (r.id, r.scan_robot_m.clone()))
+                .filter(|r| !full && r.changed_rev <= since && r.pose_rev > since)
+                .filter_map(|r| r.pose.map(|p| (r.id, display_pose(p))))
                 .collect(),
+            scans: self.scans_within(cursor, scan_bytes),
             trajectories,
             links: self
                 .links
@@ -994,6 +1104,44 @@ mod tests {
         let one = s.delta_since(&mut cursor, 5);
         assert_eq!(one.robots.iter().map(|r| r.id).collect::<Vec<_>>(), vec![2]);
         assert_eq!(one.trajectories[&2], (0, vec![[1.0, 0.0]]));
+        // The first pose named the frame, so the whole view went; later poses go alone,
+        // rounded for display.
+        s.on_pose(2, &pose(1.23456), 6);
+        let two = s.delta_since(&mut cursor, 7);
+        assert!(two.robots.is_empty(), "{:?}", two.robots);
+        assert_eq!(two.poses[&2], [1.23, 0.0, 0.0]);
+        // A status sends the whole view again (with the pose in it), not a pose entry.
+        s.on_status(2, &status(RobotRole::Follower), 8);
+        s.on_pose(2, &pose(2.0), 8);
+        let three = s.delta_since(&mut cursor, 9);
+        assert_eq!(three.robots.len(), 1);
+        assert!(three.poses.is_empty());
+        assert_eq!(three.robots[0].pose, Some([2.0, 0.0, 0.0]));
+    }
+
+    #[test]
+    fn scans_wait_for_the_budget_and_go_longest_waiting_first() {
+        let mut s = MissionState::new(UiConfig::default());
+        let scan = LaserScan::from_ranges_m(-1.0, 0.1, 30.0, &[2.0; 21]).unwrap();
+        for id in 1..=3 {
+            s.on_scan(id, &scan, 1);
+        }
+        let one_scan = scan_json_bytes(s.robot(1).unwrap().scan_robot_m.len());
+        let mut cursor = Cursor::default();
+        // Room for two scans: robots 1 and 2 (all waited equally; by id).
+        let d = s.delta_within(&mut cursor, 2, 2 * one_scan + 1);
+        assert_eq!(d.scans.keys().copied().collect::<Vec<_>>(), vec![1, 2]);
+        // Nothing else changed, but robot 3's scan still waits.
+        assert!(s.has_news_for(&cursor));
+        let d = s.delta_within(&mut cursor, 3, 0);
+        assert!(d.scans.is_empty());
+        // Robot 1 sends a new scan; robot 3 has waited longest and goes first.
+        s.on_scan(1, &scan, 4);
+        let d = s.delta_within(&mut cursor, 5, one_scan);
+        assert_eq!(d.scans.keys().copied().collect::<Vec<_>>(), vec![3]);
+        let d = s.delta_within(&mut cursor, 6, usize::MAX);
+        assert_eq!(d.scans.keys().copied().collect::<Vec<_>>(), vec![1]);
+        assert!(!s.has_news_for(&cursor));
     }
 
     #[test]

@@ -28,7 +28,7 @@ fn find_program(names: &[&str]) -> Option<String> {
 }
 
 /// chromedriver on a free port, killed on drop.
-struct Driver {
+pub(crate) struct Driver {
     child: tokio::process::Child,
     url: String,
 }
@@ -64,71 +64,58 @@ async fn start_driver(chromedriver: &str) -> Driver {
     Driver { child, url }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard() {
-    let (Some(chromium), Some(chromedriver)) = (
-        find_program(&["chromium", "chromium-browser", "google-chrome"]),
-        find_program(&["chromedriver"]),
-    ) else {
-        let msg = "chromium and chromedriver are not installed (Debian: chromium chromium-driver; scripts/test.sh installs them)";
-        if std::env::var("CI").is_ok_and(|v| v == "true") {
-            panic!("{msg}");
-        }
-        eprintln!("SKIPPED browser test: {msg}");
-        return;
-    };
-    let rig = Rig::new("console-browser").await;
-    let robots = [
-        rig.robot_session(1).await,
-        rig.robot_session(2).await,
-        rig.robot_session(3).await,
-    ];
-    let (tx, mut rx) = mpsc::channel::<Envelope<Command>>(256);
-    let _sub = robots[0]
-        .declare_subscriber(keys::robot(&rig.mission, RobotId(1), Topic::Cmd))
-        .callback(move |sample| {
-            if let Ok(env) = decode::<Command>(&sample.payload().to_bytes()) {
-                let _ = tx.try_send(env);
+/// Chromium and chromedriver, found on PATH.
+pub(crate) struct Browser {
+    chromium: String,
+    chromedriver: String,
+}
+
+impl Browser {
+    /// `None` (and a SKIPPED line) when they are not installed — except under CI
+    /// (`CI=true`), where that fails the test.
+    pub(crate) fn find() -> Option<Browser> {
+        let (Some(chromium), Some(chromedriver)) = (
+            find_program(&["chromium", "chromium-browser", "google-chrome"]),
+            find_program(&["chromedriver"]),
+        ) else {
+            let msg = "chromium and chromedriver are not installed (Debian: chromium chromium-driver; scripts/test.sh installs them)";
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("{msg}");
             }
+            eprintln!("SKIPPED browser test: {msg}");
+            return None;
+        };
+        Some(Browser {
+            chromium,
+            chromedriver,
         })
+    }
+
+    /// A headless browser session (and its chromedriver, killed on drop).
+    pub(crate) async fn open(&self) -> (fantoccini::Client, Driver) {
+        let driver = start_driver(&self.chromedriver).await;
+        let mut caps = serde_json::Map::new();
+        caps.insert(
+            "goog:chromeOptions".to_owned(),
+            serde_json::json!({
+                "binary": self.chromium,
+                "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1400,1000"]
+            }),
+        );
+        let client = within(
+            "browser session",
+            ClientBuilder::new(HttpConnector::new())
+                .capabilities(caps)
+                .connect(&driver.url),
+        )
         .await
         .unwrap();
-    // The robots keep reporting in the background, as real ones do.
-    let publisher = {
-        let mission = rig.mission.clone();
-        let sessions: Vec<zenoh::Session> = robots.to_vec();
-        tokio::spawn(async move {
-            let mut seq = 0;
-            let mut tick = tokio::time::interval(Duration::from_millis(100));
-            loop {
-                tick.tick().await;
-                seq += 1;
-                for (i, s) in sessions.iter().enumerate() {
-                    publish_robot(s, &mission, i as u16 + 1, seq).await;
-                }
-            }
-        })
-    };
+        (client, driver)
+    }
+}
 
-    let driver = start_driver(&chromedriver).await;
-    let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".to_owned(),
-        serde_json::json!({
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1400,1000"]
-        }),
-    );
-    let client = within(
-        "browser session",
-        ClientBuilder::new(HttpConnector::new())
-            .capabilities(caps)
-            .connect(&driver.url),
-    )
-    .await
-    .unwrap();
-    client.goto(&rig.base).await.unwrap();
-    let started = Instant::now();
+/// Types the password into the login panel of the loaded page and logs in.
+pub(crate) async fn log_in(client: &fantoccini::Client) {
     client
         .wait()
         .at_most(Duration::from_secs(5))
@@ -145,24 +132,38 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         .click()
         .await
         .unwrap();
-    // Three robots within 5 s of logging in.
-    client
-        .wait()
-        .at_most(Duration::from_secs(5))
-        .for_element(Locator::Css("#robots tbody tr:nth-child(3)"))
-        .await
-        .unwrap();
-    let rows = client
-        .find_all(Locator::Css("#robots tbody tr"))
-        .await
-        .unwrap();
-    assert_eq!(rows.len(), 3);
-    eprintln!(
-        "browser: login to 3 robots shown in {:?}",
-        started.elapsed()
-    );
+}
 
-    // Focus the map, hold W: robot 1 (selected by default) receives forward twists.
+/// The commands robot `id` receives on the mesh.
+pub(crate) async fn commands_to(
+    session: &zenoh::Session,
+    mission: &meshslam_wire::MissionId,
+    id: u16,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    mpsc::Receiver<Envelope<Command>>,
+) {
+    let (tx, rx) = mpsc::channel::<Envelope<Command>>(256);
+    let sub = session
+        .declare_subscriber(keys::robot(mission, RobotId(id), Topic::Cmd))
+        .callback(move |sample| {
+            if let Ok(env) = decode::<Command>(&sample.payload().to_bytes()) {
+                let _ = tx.try_send(env);
+            }
+        })
+        .await
+        .unwrap();
+    (sub, rx)
+}
+
+/// Focuses the map and holds W: the selected robot (robot 1 by default) must receive
+/// forward twists; after the key is released the commands stop and the last one expires
+/// within the console's 500 ms deadman. Returns the time from key-down to the first
+/// twist on the mesh.
+pub(crate) async fn drive_with_w(
+    client: &fantoccini::Client,
+    rx: &mut mpsc::Receiver<Envelope<Command>>,
+) -> Duration {
     client
         .find(Locator::Css("#map"))
         .await
@@ -175,6 +176,7 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         .perform_actions(KeyActions::new("kbd".to_owned()).then(KeyAction::Down { value: 'w' }))
         .await
         .unwrap();
+    let pressed = Instant::now();
     let first = within("a teleop command from the browser", async {
         loop {
             let env = rx.recv().await.unwrap();
@@ -184,6 +186,7 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         }
     })
     .await;
+    let first_after = pressed.elapsed();
     assert!(first.1 > 0.0, "W drives forward, got {} m/s", first.1);
     client
         .perform_actions(KeyActions::new("kbd".to_owned()).then(KeyAction::Up { value: 'w' }))
@@ -204,6 +207,61 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         let ttl = env.payload.ttl_ns(env.stamp_ns).unwrap();
         assert!(ttl <= 500_000_000, "ttl {ttl} ns");
     }
+
+    first_after
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard() {
+    let Some(browser) = Browser::find() else {
+        return;
+    };
+    let rig = Rig::new("console-browser").await;
+    let robots = [
+        rig.robot_session(1).await,
+        rig.robot_session(2).await,
+        rig.robot_session(3).await,
+    ];
+    let (_sub, mut rx) = commands_to(&robots[0], &rig.mission, 1).await;
+    // The robots keep reporting in the background, as real ones do.
+    let publisher = {
+        let mission = rig.mission.clone();
+        let sessions: Vec<zenoh::Session> = robots.to_vec();
+        tokio::spawn(async move {
+            let mut seq = 0;
+            let mut tick = tokio::time::interval(Duration::from_millis(100));
+            loop {
+                tick.tick().await;
+                seq += 1;
+                for (i, s) in sessions.iter().enumerate() {
+                    publish_robot(s, &mission, i as u16 + 1, seq).await;
+                }
+            }
+        })
+    };
+
+    let (client, driver) = browser.open().await;
+    client.goto(&rig.base).await.unwrap();
+    let started = Instant::now();
+    log_in(&client).await;
+    // Three robots within 5 s of logging in.
+    client
+        .wait()
+        .at_most(Duration::from_secs(5))
+        .for_element(Locator::Css("#robots tbody tr:nth-child(3)"))
+        .await
+        .unwrap();
+    let rows = client
+        .find_all(Locator::Css("#robots tbody tr"))
+        .await
+        .unwrap();
+    assert_eq!(rows.len(), 3);
+    eprintln!(
+        "browser: login to 3 robots shown in {:?}",
+        started.elapsed()
+    );
+
+    drive_with_w(&client, &mut rx).await;
 
     // A global map appears on the canvas, and the export links download it with the
     // browser's session: a binary PGM and the map_server YAML naming it.

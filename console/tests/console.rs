@@ -9,6 +9,7 @@ mod foxglove;
 mod map;
 mod merge_review;
 mod record;
+mod thin_link;
 
 use std::future::Future;
 use std::time::Duration;

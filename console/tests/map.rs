@@ -39,11 +39,27 @@ pub(crate) async fn publish_map(
     mission: &meshslam_wire::MissionId,
     seq: u64,
 ) {
-    let me = NodeId::Robot(RobotId(1));
     let cells = tile_cells();
-    let tiles = [(0, 0), (-1, 1)]
-        .into_iter()
-        .map(|(tx, ty)| GlobalMapTile::new(7, tx, ty, 0.1, &cells).unwrap())
+    publish_map_of(
+        session,
+        mission,
+        seq,
+        &[((0, 0), &cells), ((-1, 1), &cells)],
+    )
+    .await;
+}
+
+/// A master's map version 7 (robot 1) made of `tiles` (`(tx, ty)` and its cells).
+pub(crate) async fn publish_map_of(
+    session: &zenoh::Session,
+    mission: &meshslam_wire::MissionId,
+    seq: u64,
+    tiles: &[((i32, i32), &[u8])],
+) {
+    let me = NodeId::Robot(RobotId(1));
+    let tiles = tiles
+        .iter()
+        .map(|&((tx, ty), cells)| GlobalMapTile::new(7, tx, ty, 0.1, cells).unwrap())
         .collect::<Vec<_>>();
     let summary = GlobalMapSummary {
         version: MapVersion {
@@ -71,6 +87,27 @@ pub(crate) async fn publish_map(
         let bytes = encode(&Envelope::new(me, seq, 1, t)).unwrap();
         session.put(key, bytes).await.unwrap();
     }
+}
+
+/// Tile (`tx`, `ty`) of a made-up building: free floor, walls every 4 m in x and 3 m in y
+/// with 1 m doorways, and scattered rubble cells (a fixed pseudo-random pattern).
+pub(crate) fn site_tile_cells(tx: i32, ty: i32) -> Vec<u8> {
+    let side = SIDE as i32;
+    let mut state = (tx as u32).wrapping_mul(73_856_093) ^ (ty as u32).wrapping_mul(19_349_663);
+    (0..SIDE * SIDE)
+        .map(|i| {
+            let (row, col) = ((i / SIDE) as i32, (i % SIDE) as i32);
+            let (x, y) = (tx * side + col, ty * side + row);
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let wall_x = x.rem_euclid(40) == 0 && y.rem_euclid(30) >= 10;
+            let wall_y = y.rem_euclid(30) == 0 && x.rem_euclid(40) >= 10;
+            if wall_x || wall_y || state >> 24 < 3 {
+                100
+            } else {
+                0
+            }
+        })
+        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -10,7 +10,7 @@ const S = {
   oois: new Map(),
   marks: new Map(),       // id -> mark view
   mapImage: null,         // global map geometry (resolution, tile list)
-  tiles: new Map(),       // "tx,ty" -> offscreen canvas of map_server pixels
+  tiles: new Map(),       // "tx,ty" -> the tile's decoded PNG image
   alerts: [],
   scans: new Map(),       // id -> latest scan points, robot frame
   constraints: null,      // the master's inter-robot constraints (merge review)
@@ -81,12 +81,17 @@ function apply(d) {
     const keep = new Set(d.map_image.tiles.map(([tx, ty]) => `${tx},${ty}`));
     for (const k of [...S.tiles.keys()]) if (!keep.has(k)) S.tiles.delete(k);
   }
-  for (const t of d.tiles) S.tiles.set(`${t.tx},${t.ty}`, tileCanvas(t.pixels_b64));
+  for (const t of d.tiles) S.tiles.set(`${t.tx},${t.ty}`, tileImage(t.png_b64));
   for (const m of d.marks) { if (m.removed) S.marks.delete(m.id); else S.marks.set(m.id, m); }
   S.nowNs = d.now_ns;
   S.master = d.master;
   if (d.map) S.map = d.map;
   for (const r of d.robots) S.robots.set(r.id, r);
+  // Pose-only updates: the robot was heard when the console sent this event.
+  for (const [id, p] of Object.entries(d.poses)) {
+    const r = S.robots.get(Number(id));
+    if (r) { r.pose = p; r.last_seen_ns = d.now_ns; }
+  }
   for (const [id, [from, pts]] of Object.entries(d.trajectories)) {
     const t = from === 0 ? [] : (S.traj.get(Number(id)) || []).slice(0, from);
     S.traj.set(Number(id), t.concat(pts));
@@ -100,18 +105,13 @@ function apply(d) {
   draw();
 }
 
-// One tile's map_server pixels (top row first) as a greyscale canvas.
-function tileCanvas(b64) {
-  const px = atob(b64), side = Math.round(Math.sqrt(px.length));
-  const c = document.createElement("canvas"); c.width = side; c.height = side;
-  const cx = c.getContext("2d"), img = cx.createImageData(side, side);
-  for (let i = 0; i < px.length; i++) {
-    const v = px.charCodeAt(i);
-    img.data[4 * i] = v === 254 ? 40 : v === 0 ? 230 : 0; img.data[4 * i + 1] = img.data[4 * i]; img.data[4 * i + 2] = img.data[4 * i];
-    img.data[4 * i + 3] = v === 205 ? 0 : 255;
-  }
-  cx.putImageData(img, 0, 0);
-  return c;
+// One tile: a 2-bit indexed PNG from the console (free dark, occupied light, unknown
+// transparent, top row first), decoded by the browser; the map is redrawn once it is.
+function tileImage(b64) {
+  const img = new Image();
+  img.onload = () => { renderTables(); draw(); };
+  img.src = "data:image/png;base64," + b64;
+  return img;
 }
 
 function ago(ns) { return ns ? `${Math.max(0, (S.nowNs - ns) / 1e9).toFixed(1)} s` : "–"; }
@@ -136,7 +136,7 @@ function renderTables() {
   $("marks").tBodies[0].innerHTML = [...S.marks.values()].map((m) =>
     `<tr><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
     `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join("");
-  $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${S.tiles.size}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
+  $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${[...S.tiles.values()].filter((i) => i.naturalWidth > 0).length}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
   renderCoverage();
   renderConstraints();
   $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
@@ -197,6 +197,7 @@ function draw() {
     const res = S.mapImage.resolution_m, side = S.mapImage.tile_side, span = side * res;
     ctx.imageSmoothingEnabled = false;
     for (const [k, c] of S.tiles) {
+      if (!c.complete || c.naturalWidth === 0) continue; // not decoded (yet)
       const [tx, ty] = k.split(",").map(Number);
       const [px, py] = toPx(tx * span, (ty + 1) * span);
       ctx.drawImage(c, px, py, span * S.view.scale, span * S.view.scale);
