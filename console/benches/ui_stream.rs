@@ -188,8 +188,19 @@ async fn measure(robots: u16, seconds: u64, setup: Setup) -> (f64, Vec<f64>) {
                 continue;
             };
             let delta: serde_json::Value = serde_json::from_str(data).unwrap();
-            for r in delta["robots"].as_array().into_iter().flatten() {
-                let (Some(id), Some(y)) = (r["id"].as_u64(), r["pose"][1].as_f64()) else {
+            // Whole robot views, and pose-only updates (`poses`: id -> [x, y, θ]).
+            let views = delta["robots"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|r| (r["id"].as_u64(), r["pose"][1].as_f64()));
+            let poses = delta["poses"]
+                .as_object()
+                .into_iter()
+                .flatten()
+                .map(|(id, p)| (id.parse::<u64>().ok(), p[1].as_f64()));
+            for (id, y) in views.chain(poses) {
+                let (Some(id), Some(y)) = (id, y) else {
                     continue;
                 };
                 let key = (id as u16, (y * 1000.0).round() as i64);

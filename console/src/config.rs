@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 /// in a few seconds).
 pub const MIN_STREAM_BUDGET_BYTES_PER_S: u64 = 1_000;
 
-/// At this scan rate or more the console stays subscribed to every scan.
+/// At this scan (or pose) rate or more the console stays subscribed to every sample.
 pub const CONTINUOUS_SCAN_HZ: f64 = 5.0;
 
 /// Effective console configuration.
@@ -38,6 +38,11 @@ pub struct ConsoleConfig {
     /// recording (`record`), the console stays subscribed and gets every scan. Raw scans
     /// are most of what a thin link to the console carries.
     pub scan_rate_hz: f64,
+    /// Robot poses taken from the mesh per second (one per robot per subscription window,
+    /// like scans; the robots publish at 10 Hz). At [`CONTINUOUS_SCAN_HZ`] or more, or
+    /// while recording, every pose. Ten robots' poses at 10 Hz alone fill a 100 kbit/s link
+    /// to the console; at 2 Hz they take a fifth of that.
+    pub pose_rate_hz: f64,
     /// Foxglove WebSocket server address, e.g. `127.0.0.1:8765` (port 0: any free port).
     /// Empty (the default): no Foxglove server. It has no login: keep it on a trusted
     /// network.
@@ -155,6 +160,7 @@ impl Default for ConsoleConfig {
             ui: UiConfig::default(),
             ingest_queue: 1024,
             scan_rate_hz: 1.0,
+            pose_rate_hz: 2.0,
             foxglove_listen: String::new(),
             record: String::new(),
             mesh: MeshConfig {
@@ -261,6 +267,7 @@ impl ConsoleConfig {
         }
         check_range("ingest_queue", self.ingest_queue, 1, 65_536)?;
         check_range("scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0)?;
+        check_range("pose_rate_hz", self.pose_rate_hz, 0.1, 1000.0)?;
         self.mesh.validate("mesh")
     }
 }

@@ -49,7 +49,7 @@ use crate::config::ConsoleTeleopConfig;
 use crate::export;
 use crate::mesh::CommandSender;
 use crate::pacing::Pacer;
-use crate::scans::ScanDemand;
+use crate::sampling::ScanDemand;
 use crate::state::{Cursor, MissionState, parse_constraint_id};
 use crate::web;
 
@@ -76,7 +76,7 @@ pub struct App {
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     /// Numbers this console's marks: `console_id << 20 | n`.
     pub mark_seq: std::sync::atomic::AtomicU32,
-    /// Open live views want raw scans (see [`crate::scans`]).
+    /// Open live views want raw scans (see [`crate::sampling`]).
     pub scan_demand: Arc<ScanDemand>,
 }
 

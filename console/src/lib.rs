@@ -2,7 +2,7 @@
 //!
 //! The console joins the mesh (as a client of a relay, by default), keeps a live picture of
 //! the mission ([`state`]) fed by the robots' status, pose, scan, link, relay and object
-//! streams ([`mesh`]; raw scans only on demand and decimated, [`scans`]), and serves the operator's web UI and its JSON/SSE API ([`http`]).
+//! streams ([`mesh`]; raw scans only on demand, scans and poses sampled, [`sampling`]), and serves the operator's web UI and its JSON/SSE API ([`http`]).
 //! Anything that moves a robot needs an operator login ([`auth`]); commands carry a short
 //! expiry so a robot stops when commands stop (deadman), and are rate limited.
 //! `--record` writes what arrives from the mesh into MCAP ([`record`]); `replay` feeds such
@@ -21,7 +21,7 @@ pub mod mesh;
 pub mod pacing;
 pub mod record;
 mod runner;
-pub mod scans;
+pub mod sampling;
 pub mod state;
 mod web;
 

@@ -77,18 +77,15 @@ pub(crate) fn forward_sample(
     }
 }
 
-/// Declares every subscription of the console but the scans' (see [`crate::scans`]); the
-/// returned handles keep them alive.
+/// Declares every subscription of the console but the scans' and poses' (sampled, see
+/// [`crate::sampling`]); the returned handles keep them alive.
 pub(crate) async fn subscribe(
     session: &Session,
     mission: &MissionId,
     tx: &mpsc::Sender<Inbound>,
     counters: &Arc<IngestCounters>,
 ) -> Result<Subscriptions, RunError> {
-    let mut exprs: Vec<String> = [Topic::Status, Topic::Pose]
-        .into_iter()
-        .map(|t| keys::all_robots(mission, t))
-        .collect();
+    let mut exprs: Vec<String> = vec![keys::all_robots(mission, Topic::Status)];
     exprs.push(keys::all_links(mission));
     exprs.push(keys::all_relay_telemetry(mission));
     exprs.push(keys::all_ooi(mission));

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use meshslam_agent::clock::{Clock, SystemClock};
 use meshslam_relay::error::{ConfigError, RunError};
 use meshslam_relay::mesh::{MeshMode, open_session};
+use meshslam_wire::keys::Topic;
 use meshslam_wire::{MapMark, MissionId, NodeId, keys};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
@@ -24,7 +25,7 @@ use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
 use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
-use crate::scans::{self, ScanDemand, ScanPacing};
+use crate::sampling::{self, Sampled, ScanDemand, ScanPacing};
 use crate::state::MissionState;
 
 /// How often this console's live map marks are published again.
@@ -103,8 +104,8 @@ struct Feed {
     token: Option<zenoh::liveliness::LivelinessToken>,
     subscriptions: Option<mesh::Subscriptions>,
     ingest: JoinHandle<Result<(), ConsoleError>>,
-    /// The scan subscription's task and its stop signal (live only).
-    scans: Option<(JoinHandle<()>, tokio::sync::watch::Sender<bool>)>,
+    /// The sampled subscriptions' tasks (scans, poses) and their stop signal (live only).
+    sampled: Option<(Vec<JoinHandle<()>>, tokio::sync::watch::Sender<bool>)>,
     /// The clock the state's times are in.
     state_clock: Arc<dyn Clock>,
 }
@@ -186,7 +187,7 @@ async fn start_with(
         token,
         subscriptions,
         ingest,
-        scans: scan_task,
+        sampled,
         state_clock,
     } = match source {
         Source::Mesh => {
@@ -208,17 +209,39 @@ async fn start_with(
                 .map_err(|e| RunError::zenoh("declare liveliness token", e))?;
             let (tx, rx) = mpsc::channel(config.ingest_queue);
             let subscriptions = mesh::subscribe(&session, &mission, &tx, &counters).await?;
-            let (scan_stop, scan_stopped) = tokio::sync::watch::channel(false);
-            let scan_task = tokio::spawn(scans::scan_task(
-                session.clone(),
-                mission.clone(),
-                tx.clone(),
-                counters.clone(),
-                state.clone(),
-                scan_demand.clone(),
-                ScanPacing::new(config.scan_rate_hz, recording),
-                scan_stopped,
-            ));
+            let (sampled_stop, sampled_stopped) = tokio::sync::watch::channel(false);
+            // Scans while someone wants them, poses always; each at its own rate.
+            let sampled_tasks = [
+                (
+                    Sampled {
+                        key: keys::all_robots(&mission, Topic::Scan),
+                        is_scan: true,
+                        pacing: ScanPacing::new(config.scan_rate_hz, recording),
+                    },
+                    scan_demand.clone(),
+                ),
+                (
+                    Sampled {
+                        key: keys::all_robots(&mission, Topic::Pose),
+                        is_scan: false,
+                        pacing: ScanPacing::new(config.pose_rate_hz, recording),
+                    },
+                    Arc::new(ScanDemand::new(true)),
+                ),
+            ]
+            .into_iter()
+            .map(|(what, demand)| {
+                tokio::spawn(sampling::sampled_task(
+                    session.clone(),
+                    what,
+                    tx.clone(),
+                    counters.clone(),
+                    state.clone(),
+                    demand,
+                    sampled_stopped.clone(),
+                ))
+            })
+            .collect();
             drop(tx);
             let (stop_tx, stop_rx) = oneshot::channel();
             ingest_stop = Some(stop_tx);
@@ -238,7 +261,7 @@ async fn start_with(
                 token: Some(token),
                 subscriptions: Some(subscriptions),
                 ingest,
-                scans: Some((scan_task, scan_stop)),
+                sampled: Some((sampled_tasks, sampled_stop)),
                 state_clock: options.clock.clone(),
             }
         }
@@ -264,7 +287,7 @@ async fn start_with(
                 token: None,
                 subscriptions: None,
                 ingest,
-                scans: None,
+                sampled: None,
                 state_clock: clock,
             }
         }
@@ -356,13 +379,15 @@ async fn start_with(
             task.abort();
         }
         drop(subscriptions);
-        if let Some((task, stop)) = scan_task {
+        if let Some((tasks, stop)) = sampled {
             let _ = stop.send(true);
-            if tokio::time::timeout(Duration::from_secs(5), task)
-                .await
-                .is_err()
-            {
-                warn!("the scan subscription task did not stop within 5 s");
+            for task in tasks {
+                if tokio::time::timeout(Duration::from_secs(5), task)
+                    .await
+                    .is_err()
+                {
+                    warn!("a sampled subscription task did not stop within 5 s");
+                }
             }
         }
         // The ingest task applies what is queued, finishes the recording and returns.

@@ -70,6 +70,24 @@ impl Rig {
 
     /// A rig whose console config is adjusted by `tweak` before the console starts.
     async fn with(name: &str, tweak: impl FnOnce(&mut ConsoleConfig)) -> Rig {
+        Rig::build(name, tweak, None).await
+    }
+
+    /// A rig whose console reaches the relay only through `forwarder` (link
+    /// "console"-"relay"; impair it with the forwarder).
+    async fn behind(
+        name: &str,
+        tweak: impl FnOnce(&mut ConsoleConfig),
+        forwarder: &meshslam_sim::impair::Forwarder,
+    ) -> Rig {
+        Rig::build(name, tweak, Some(forwarder)).await
+    }
+
+    async fn build(
+        name: &str,
+        tweak: impl FnOnce(&mut ConsoleConfig),
+        forwarder: Option<&meshslam_sim::impair::Forwarder>,
+    ) -> Rig {
         let mission = MissionId::new(name).unwrap();
         let relay_port = free_port();
         let relay_config = RelayConfig {
@@ -89,14 +107,32 @@ impl Rig {
             .await
             .unwrap();
         });
+        let console_port = match forwarder {
+            None => relay_port,
+            Some(f) => {
+                let relay_addr = std::net::SocketAddr::from(([127, 0, 0, 1], relay_port));
+                f.add_link(
+                    "console",
+                    "relay",
+                    meshslam_sim::impair::Transport::Tcp,
+                    relay_addr,
+                )
+                .await
+                .unwrap()
+                .listen_addr
+                .port()
+            }
+        };
         let mut config = ConsoleConfig {
             mission: name.to_owned(),
             http_listen: "127.0.0.1:0".to_owned(),
-            mesh: mesh_to(relay_port),
+            mesh: mesh_to(console_port),
             ..ConsoleConfig::default()
         };
         config.auth.password_hash = meshslam_console::auth::hash_password(PASSWORD).unwrap();
         config.ui.update_period_ms = 50;
+        // Every pose (the tests publish few); the thin-link test goes back to the default.
+        config.pose_rate_hz = 10.0;
         // The relay may still be binding: the console retries within its connect timeout.
         config.mesh.connect_timeout_ms = 5_000;
         tweak(&mut config);

@@ -1,7 +1,7 @@
-//! The UI on a thin link: a real Chromium reaches the console only through the
-//! simulator's userspace forwarder (a real TCP proxy) limited to 100 kbit/s each way with
-//! 20 ms of delay, while ten robots report at 10 Hz with scans and the master publishes a
-//! 30-tile global map. The operator must still log in and see every robot quickly, see
+//! The console on thin links: its mesh link (console - relay) and the operator's browser
+//! (a real Chromium) each go through the simulator's userspace forwarder (a real TCP
+//! proxy) limited to 100 kbit/s each way with 20 ms of delay, while ten robots report at
+//! 10 Hz with scans and the master publishes a 30-tile global map. The operator must still log in and see every robot quickly, see
 //! poses that stay fresh (no queue building up on the link), see the whole map, and drive
 //! a robot with the keyboard.
 
@@ -29,6 +29,13 @@ const LINK_KBPS: f64 = 100.0;
 async fn report(session: zenoh::Session, mission: MissionId, id: u16, t0: Instant) {
     let me = NodeId::Robot(RobotId(id));
     let robot = RobotId(id);
+    // Alive on the mesh, as an agent is (the console's scan windows close as soon as every
+    // live robot delivered a scan).
+    let _token = session
+        .liveliness()
+        .declare_token(keys::alive(&mission, me))
+        .await
+        .unwrap();
     let ranges: Vec<f32> = (0..181)
         .map(|i| 2.0 + (i as f32 * 0.05 + f32::from(id)).sin())
         .collect();
@@ -90,12 +97,29 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
     let Some(browser) = Browser::find() else {
         return;
     };
-    // The console's defaults (250 ms updates, the stream budget), not the tests' fast ones.
-    let rig = Rig::with("console-thin", |c| {
-        c.ui.update_period_ms = 250;
-    })
-    .await;
+    // Both of the console's links are thin: the mesh (console - relay) and the
+    // operator's browser (browser - console), 100 kbit/s each way, 20 ms.
     let forwarder = Arc::new(Forwarder::new(ForwarderConfig::default()));
+    let thin = LinkImpairment {
+        delay_ms: 20.0,
+        rate_kbps: Some(LINK_KBPS),
+        loss: 0.0,
+        cut: false,
+    };
+    // The console's defaults (250 ms updates, the stream budget), not the tests' fast ones.
+    let rig = Rig::behind(
+        "console-thin",
+        |c| {
+            let defaults = meshslam_console::ConsoleConfig::default();
+            c.ui.update_period_ms = defaults.ui.update_period_ms;
+            c.pose_rate_hz = defaults.pose_rate_hz;
+        },
+        &forwarder,
+    )
+    .await;
+    forwarder
+        .apply(&Target::link("console", "relay"), &thin)
+        .unwrap();
     let link = forwarder
         .add_link(
             "browser",
@@ -106,15 +130,7 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
         .await
         .unwrap();
     forwarder
-        .apply(
-            &Target::link("browser", "console"),
-            &LinkImpairment {
-                delay_ms: 20.0,
-                rate_kbps: Some(LINK_KBPS),
-                loss: 0.0,
-                cut: false,
-            },
-        )
+        .apply(&Target::link("browser", "console"), &thin)
         .unwrap();
     let t0 = Instant::now();
     let mut sessions = Vec::new();
@@ -133,7 +149,8 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
         .await
         .unwrap();
     log_in(&client).await;
-    let last_row = format!("#robots tbody tr:nth-child({ROBOTS})");
+    let n = ROBOTS;
+    let last_row = format!("#robots tbody tr:nth-child({n})");
     client
         .wait()
         .at_most(Duration::from_secs(5))
@@ -141,7 +158,7 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
         .await
         .unwrap();
     let robots_shown = started.elapsed();
-    eprintln!("thin link: page, login and {ROBOTS} robots in {robots_shown:?}");
+    eprintln!("thin link: page, login and {n} robots in {robots_shown:?}");
 
     // A 6 x 5-tile global map (30 tiles of 64 x 64 cells at 10 cm: 38 m x 32 m).
     let cells: Vec<((i32, i32), Vec<u8>)> = (0..6)
@@ -150,8 +167,13 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
     let tiles: Vec<((i32, i32), &[u8])> = cells.iter().map(|(k, c)| (*k, c.as_slice())).collect();
     let map_published = Instant::now();
     let map_shown = within("30 tiles drawn in the browser", async {
+        // Published once, and again every 3 s as a master repeats itself.
+        let mut published: Option<Instant> = None;
         loop {
-            publish_map_of(&sessions[0], &rig.mission, 1, &tiles).await;
+            if published.is_none_or(|t| t.elapsed() > Duration::from_secs(3)) {
+                publish_map_of(&sessions[0], &rig.mission, 1, &tiles).await;
+                published = Some(Instant::now());
+            }
             let stats = client
                 .find(fantoccini::Locator::Css("#map-stats"))
                 .await
@@ -170,6 +192,7 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
 
     // How old the poses the page holds are, sampled every 250 ms for 15 s.
     let measure_from = forwarder.stats("browser", "console").unwrap();
+    let mesh_from = forwarder.stats("console", "relay").unwrap();
     let window = Instant::now();
     let mut ages_s = Vec::new();
     while window.elapsed() < Duration::from_secs(15) {
@@ -191,6 +214,8 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
     let measured_s = window.elapsed().as_secs_f64();
     let to_browser_bytes =
         forwarder.stats("browser", "console").unwrap().reverse_bytes - measure_from.reverse_bytes;
+    let into_console_bytes =
+        forwarder.stats("console", "relay").unwrap().reverse_bytes - mesh_from.reverse_bytes;
     let last_third = ages_s.len() - ages_s.len() / 3;
     let late_mean_s = ages_s[last_third..].iter().sum::<f64>() / (ages_s.len() / 3) as f64;
     ages_s.sort_by(f64::total_cmp);
@@ -200,7 +225,8 @@ async fn the_ui_stays_usable_through_a_100_kbit_link_with_ten_robots() {
         percentile(&ages_s, 1.0),
     );
     eprintln!(
-        "thin link: console -> browser {:.1} kB/s; pose age in the page p50 {p50:.2} s, p95 {p95:.2} s, max {max:.2} s, mean over the last 5 s {late_mean_s:.2} s",
+        "thin link: mesh -> console {:.1} kB/s, console -> browser {:.1} kB/s; pose age in the page p50 {p50:.2} s, p95 {p95:.2} s, max {max:.2} s, mean over the last 5 s {late_mean_s:.2} s",
+        into_console_bytes as f64 / measured_s / 1000.0,
         to_browser_bytes as f64 / measured_s / 1000.0
     );
     // Fresh: the operator sees where the robots are now, not where they were; and the

@@ -1,11 +1,12 @@
-//! Raw scans on a thin link: the console subscribes to `robot/*/scan` only while someone
-//! wants scans (a browser with the live view open, the Foxglove server, a recording), and
-//! then at `scan_rate_hz`: each period it declares the subscription, keeps it until every
-//! live robot delivered one scan (or a window ends), and undeclares it, so the robots'
-//! scans cross the link to the console about once a period instead of at their full rate
-//! (raw scans were most of the console's inbound traffic). At
-//! [`CONTINUOUS_SCAN_HZ`](crate::config::CONTINUOUS_SCAN_HZ) or more, or while recording,
-//! it stays subscribed.
+//! Sampled subscriptions on a thin link: raw scans and poses are what robots send most
+//! often, so the console takes them in windows instead of at the robots' full rate. Each
+//! period (1/`scan_rate_hz` for scans, 1/`pose_rate_hz` for poses) it declares the
+//! subscription, keeps it until every live robot delivered one sample (or the window, at
+//! most half a period and at most 500 ms, ends), and undeclares it, so one sample per robot
+//! crosses the link to the console about once a period. Scans are taken only while someone
+//! wants them (a browser with the live view open, the Foxglove server, a recording; see
+//! [`ScanDemand`]); poses always. At [`CONTINUOUS_SCAN_HZ`] or more, or while recording, the
+//! subscription stays declared and gets every sample.
 
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -13,8 +14,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use meshslam_relay::error::RunError;
-use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{MissionId, RobotId};
+use meshslam_wire::RobotId;
+use meshslam_wire::keys;
 use tokio::sync::{Notify, mpsc, watch};
 use tracing::warn;
 use zenoh::Session;
@@ -113,9 +114,19 @@ fn expected(state: &Mutex<MissionState>) -> BTreeSet<u16> {
     )
 }
 
+/// What one sampled subscription takes.
+#[derive(Debug, Clone)]
+pub(crate) struct Sampled {
+    /// Its key expression (every robot's scans, or poses).
+    pub key: String,
+    /// Counted as scan bytes in the ingest counters.
+    pub is_scan: bool,
+    pub pacing: ScanPacing,
+}
+
 async fn declare(
     session: &Session,
-    mission: &MissionId,
+    what: &Sampled,
     tx: &mpsc::Sender<Inbound>,
     counters: &Arc<IngestCounters>,
     window: Option<&Arc<Window>>,
@@ -123,13 +134,14 @@ async fn declare(
     let tx = tx.clone();
     let counters = counters.clone();
     let window = window.cloned();
+    let is_scan = what.is_scan;
     session
-        .declare_subscriber(keys::all_robots(mission, Topic::Scan))
+        .declare_subscriber(what.key.clone())
         .callback(move |sample| {
-            // One scan per robot a window: later ones (sent before the undeclare reached
+            // One sample per robot a window: later ones (sent before the undeclare reached
             // the robot) crossed the link but are not passed on.
             let Some(window) = &window else {
-                forward_sample(&sample, &tx, &counters, true);
+                forward_sample(&sample, &tx, &counters, is_scan);
                 return;
             };
             let first = match keys::parse(sample.key_expr().as_str()) {
@@ -143,27 +155,26 @@ async fn declare(
             };
             if first {
                 window.more.notify_one();
-                forward_sample(&sample, &tx, &counters, true);
+                forward_sample(&sample, &tx, &counters, is_scan);
             } else {
-                count_sample(&sample, &counters, true);
+                count_sample(&sample, &counters, is_scan);
             }
         })
         .await
-        .map_err(|e| RunError::zenoh("declare scan subscriber", e))
+        .map_err(|e| RunError::zenoh("declare sampled subscriber", e))
 }
 
-/// Runs the scan subscription as [`ScanPacing`] and [`ScanDemand`] say until `stop`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) async fn scan_task(
+/// Runs one sampled subscription as its [`ScanPacing`] and `demand` say until `stop`.
+pub(crate) async fn sampled_task(
     session: Session,
-    mission: MissionId,
+    what: Sampled,
     tx: mpsc::Sender<Inbound>,
     counters: Arc<IngestCounters>,
     state: Arc<Mutex<MissionState>>,
     demand: Arc<ScanDemand>,
-    pacing: ScanPacing,
     mut stop: watch::Receiver<bool>,
 ) {
+    let pacing = what.pacing;
     let mut held: Option<zenoh::pubsub::Subscriber<()>> = None;
     loop {
         if *stop.borrow() {
@@ -183,12 +194,12 @@ pub(crate) async fn scan_task(
             ScanPacing::Never => {}
             ScanPacing::Continuous => {
                 if held.is_none() {
-                    match declare(&session, &mission, &tx, &counters, None).await {
+                    match declare(&session, &what, &tx, &counters, None).await {
                         Ok(sub) => {
                             demand.windows.fetch_add(1, Ordering::Relaxed);
                             held = Some(sub);
                         }
-                        Err(err) => warn!(%err, "cannot subscribe to scans; retrying"),
+                        Err(err) => warn!(%err, key = %what.key, "cannot subscribe; retrying"),
                     }
                 }
                 if wait_or_stop(&mut stop, IDLE_POLL).await {
@@ -199,7 +210,7 @@ pub(crate) async fn scan_task(
                 let started = tokio::time::Instant::now();
                 let window = Arc::new(Window::default());
                 let want = expected(&state);
-                match declare(&session, &mission, &tx, &counters, Some(&window)).await {
+                match declare(&session, &what, &tx, &counters, Some(&window)).await {
                     Ok(sub) => {
                         demand.windows.fetch_add(1, Ordering::Relaxed);
                         let close_at = started + (period / 2).min(MAX_WINDOW);
@@ -219,7 +230,7 @@ pub(crate) async fn scan_task(
                         }
                         undeclare(sub).await;
                     }
-                    Err(err) => warn!(%err, "cannot subscribe to scans; retrying"),
+                    Err(err) => warn!(%err, key = %what.key, "cannot subscribe; retrying"),
                 }
                 let rest = period.saturating_sub(started.elapsed());
                 if wait_or_stop(&mut stop, rest).await {
@@ -235,7 +246,7 @@ pub(crate) async fn scan_task(
 
 async fn undeclare(sub: zenoh::pubsub::Subscriber<()>) {
     if let Err(err) = sub.undeclare().await {
-        warn!(%err, "undeclaring the scan subscriber failed");
+        warn!(%err, "undeclaring a sampled subscriber failed");
     }
 }
 
