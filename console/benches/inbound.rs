@@ -6,9 +6,9 @@
 //! with its own Zenoh session over real sockets. Each scenario starts afresh; after a 5 s
 //! warm-up the console's ingest counters (payload bytes of every sample it received, and
 //! of raw scans) and the bytes of one SSE stream (a browser's live view) are read for the
-//! given time. Scenarios: every scan (`scan_rate_hz` at or above the continuous rate: what
-//! the console did before scans were paced), the default `scan_rate_hz = 1` with a browser
-//! open, and the default with no browser open.
+//! given time. Scenarios: every scan and pose (`scan_rate_hz`, `pose_rate_hz` at or above
+//! the continuous rate: what the console did before sampling), scans sampled but every
+//! pose, and the defaults (scans 1 Hz, poses 2 Hz) with and without a browser open.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -36,7 +36,12 @@ struct Figures {
     windows: u64,
 }
 
-async fn measure(name: &str, scan_rate_hz: f64, browser: bool, seconds: u64) -> Figures {
+async fn measure(
+    name: &str,
+    (scan_rate_hz, pose_rate_hz): (f64, f64),
+    browser: bool,
+    seconds: u64,
+) -> Figures {
     let relay_port = free_port();
     let relay_config = RelayConfig {
         mission: name.to_owned(),
@@ -78,6 +83,7 @@ async fn measure(name: &str, scan_rate_hz: f64, browser: bool, seconds: u64) -> 
         http_listen: "127.0.0.1:0".to_owned(),
         mesh: mesh.clone(),
         scan_rate_hz,
+        pose_rate_hz,
         auth: meshslam_console::config::AuthConfig {
             read_only_view: true,
             ..Default::default()
@@ -160,17 +166,22 @@ fn main() {
         "| scenario (3 agents, {seconds} s) | mesh → console | of which scans | console → browser | scan windows |"
     );
     println!("|---|---|---|---|---|");
-    for (i, (label, rate, browser)) in [
-        ("every scan (before)", 1000.0, true),
-        ("scan_rate_hz = 1, browser open", 1.0, true),
-        ("scan_rate_hz = 1, no browser", 1.0, false),
+    for (i, (label, rates, browser)) in [
+        ("every scan and pose (session 3)", (1000.0, 1000.0), true),
+        ("scans 1 Hz, every pose (session 4)", (1.0, 1000.0), true),
+        (
+            "defaults: scans 1 Hz, poses 2 Hz, browser open",
+            (1.0, 2.0),
+            true,
+        ),
+        ("defaults, no browser", (1.0, 2.0), false),
     ]
     .into_iter()
     .enumerate()
     {
         let f = runtime.block_on(measure(
             &format!("bench-inbound-{i}"),
-            rate,
+            rates,
             browser,
             seconds,
         ));
