@@ -24,6 +24,7 @@ mod partition;
 mod relay_restart;
 mod rogue;
 mod security;
+mod seen;
 mod store_repair;
 mod support;
 mod topology;

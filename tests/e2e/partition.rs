@@ -11,7 +11,7 @@
 //! a forwarder proxy (and has gossip scouting off, so the proxy is its only way in).
 //! Cutting the proxy partitions the mesh exactly there.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -20,86 +20,14 @@ use meshslam_sim::impair::{
     CutMode, Forwarder, ForwarderConfig, Impairment, LinkImpairment, Target, Transport,
 };
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{
-    AnyMessage, Command, Envelope, MapVersion, MissionId, NodeId, RobotId, SubmapIndex, decode_any,
-    encode,
-};
+use meshslam_wire::{Command, Envelope, MissionId, NodeId, RobotId, encode};
 use zenoh::qos::{CongestionControl, Priority};
 
+use crate::seen::{Seen, observe, producers, wait_seen};
 use crate::support::{
     InProcAgent, MISSION, agent_config, client, endpoint, free_port, spawn_relay_with_lease,
     tempdir, wait_for, wait_listening,
 };
-
-/// What the observer saw on the mesh.
-#[derive(Debug, Default)]
-struct Seen {
-    /// Latest index per robot.
-    index: BTreeMap<u16, SubmapIndex>,
-    /// Every (producer, seq) any index ever listed.
-    ever: BTreeSet<(u16, u32)>,
-    /// Latest map version each robot's status reports.
-    status_map: BTreeMap<u16, Option<MapVersion>>,
-    /// Latest global-map summary: (master, version, sub-map count).
-    summary: Option<(u16, MapVersion, u32)>,
-    /// When each robot's status was last heard.
-    heard: BTreeMap<u16, Instant>,
-}
-
-fn listed(index: &SubmapIndex) -> BTreeSet<(u16, u32)> {
-    index
-        .held
-        .iter()
-        .flat_map(|h| {
-            h.ranges
-                .iter()
-                .flat_map(move |r| (r.first..=r.last).map(move |seq| (h.robot.0, seq)))
-        })
-        .collect()
-}
-
-impl Seen {
-    /// One line per robot for a failure message.
-    fn describe(&self) -> String {
-        let mut out = format!(
-            "summary {:?}; ever {} sub-maps",
-            self.summary,
-            self.ever.len()
-        );
-        for (r, i) in &self.index {
-            out += &format!(
-                "\n robot {r}: lists {} (count {}), master {:?}, status map {:?}",
-                listed(i).len(),
-                i.count,
-                i.master,
-                self.status_map.get(r)
-            );
-        }
-        out
-    }
-
-    /// Every robot's latest index lists exactly what was ever listed.
-    fn sets_complete(&self) -> bool {
-        self.index.len() == 3
-            && self
-                .index
-                .values()
-                .all(|i| listed(i) == self.ever && i.count as usize == self.ever.len())
-    }
-
-    /// Every robot reports the summary's version, and the summary covers every sub-map.
-    fn digests_agree(&self) -> bool {
-        let Some((_, version, count)) = &self.summary else {
-            return false;
-        };
-        self.status_map.len() == 3
-            && self
-                .status_map
-                .values()
-                .all(|m| m.as_ref() == Some(version))
-            && *count as usize == self.ever.len()
-    }
-}
 
 /// A relay process, robots 1 and 2 on it directly, robot 3 on it through the forwarder,
 /// and an observer client on the relay.
@@ -151,43 +79,7 @@ impl Rig {
 
         let observer = client(relay_port).await;
         let mission = MissionId::new(MISSION).unwrap();
-        let seen: Arc<Mutex<Seen>> = Arc::default();
-        let mut subs = Vec::new();
-        for key in [
-            keys::all_robots(&mission, Topic::Status),
-            keys::global_map(&mission),
-            keys::all_submap_indexes(&mission),
-        ] {
-            let seen_cb = seen.clone();
-            subs.push(
-                observer
-                    .declare_subscriber(key)
-                    .callback(move |sample| {
-                        let bytes = sample.payload().to_bytes();
-                        let Ok((h, msg)) = decode_any(&bytes) else {
-                            return;
-                        };
-                        let mut s = seen_cb.lock().unwrap();
-                        match (h.sender, msg) {
-                            (NodeId::Robot(r), AnyMessage::Status(st)) => {
-                                s.status_map.insert(r.0, st.map);
-                                s.heard.insert(r.0, Instant::now());
-                            }
-                            (NodeId::Robot(r), AnyMessage::SubmapIndex(i)) => {
-                                let l = listed(&i);
-                                s.ever.extend(l);
-                                s.index.insert(r.0, i);
-                            }
-                            (_, AnyMessage::GlobalMapSummary(g)) => {
-                                s.summary = Some((g.master.0, g.version, g.submap_count));
-                            }
-                            _ => {}
-                        }
-                    })
-                    .await
-                    .unwrap(),
-            );
-        }
+        let (seen, subs) = observe(&observer, &mission).await;
 
         let mut agents = Vec::new();
         for id in 1..=3u16 {
@@ -222,36 +114,19 @@ impl Rig {
         self.wait_seen(
             "a first agreed map holding sub-maps of all three robots",
             within,
-            |s| {
-                let producers: BTreeSet<u16> = s.ever.iter().map(|(r, _)| *r).collect();
-                producers.len() == 3 && s.sets_complete() && s.digests_agree()
-            },
+            |s| producers(s).len() == 3 && s.sets_complete() && s.digests_agree(),
         )
         .await
     }
 
-    /// Polls `check` on what was seen every 20 ms; panics with the picture after `within`.
+    /// Polls `check` on what was seen; panics with the picture after `within`.
     async fn wait_seen(
         &self,
         what: &str,
         within: Duration,
         check: impl Fn(&Seen) -> bool,
     ) -> Duration {
-        let start = Instant::now();
-        loop {
-            {
-                let s = self.seen.lock().unwrap();
-                if check(&s) {
-                    return start.elapsed();
-                }
-                assert!(
-                    start.elapsed() < within,
-                    "timed out after {within:?} waiting for: {what}\n{}",
-                    s.describe()
-                );
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
+        wait_seen(&self.seen, what, within, check).await
     }
 
     async fn down(self) {

@@ -18,6 +18,7 @@ use meshslam_wire::{
 use zenoh::qos::CongestionControl;
 
 use crate::liveliness::agent_args;
+use crate::seen::{observe, producers, wait_seen};
 use crate::support::{
     InProcAgent, MISSION, Proc, TestPki, agent_config, free_port, secure_mesh, secure_session,
     spawn_secure_relay, tempdir, tls_args, tls_endpoint, wait_for, wait_listening, wait_subscribed,
@@ -420,6 +421,24 @@ async fn relay_and_agents_work_in_secure_mode() {
     )
     .await;
     eprintln!("secure topology: all poses everywhere {took:?} after the agents were up");
+    // Replication and the global map under the access rules: every robot's sub-maps reach
+    // every node and all agree on the master's digest.
+    let (seen, _seen_subs) = observe(&observer, &mission()).await;
+    let agreed = wait_seen(
+        &seen,
+        "sub-maps of all three robots everywhere and one global map digest, in secure mode",
+        Duration::from_secs(120),
+        |s| producers(s).len() == 3 && s.sets_complete() && s.digests_agree(),
+    )
+    .await;
+    {
+        let s = seen.lock().unwrap();
+        eprintln!(
+            "secure replication: {} sub-maps of 3 robots on every node, one digest (v{}), {agreed:?} after the poses",
+            s.ever.len(),
+            s.summary.map_or(0, |(_, v, _)| v.version)
+        );
+    }
     assert!(process.is_running(), "agent 3 died: {}", process.log_text());
     for a in agents {
         let s = a.stop().await;
