@@ -238,11 +238,16 @@ function draw() {
   }
   for (const o of S.oois.values()) {
     const [px, py] = toPx(o.x_m, o.y_m);
-    // 2-sigma ellipse radius from the larger covariance eigenvalue (approximation for display)
+    // The 2-sigma uncertainty ellipse: semi-axes 2*sqrt(eigenvalues) of the position
+    // covariance, the major axis along the first eigenvector (screen y points down).
     const [xx, xy, yy] = o.covariance; const tr = xx + yy, det = xx * yy - xy * xy;
-    const l1 = tr / 2 + Math.sqrt(Math.max(0, tr * tr / 4 - det));
+    const disc = Math.sqrt(Math.max(0, tr * tr / 4 - det));
+    const l1 = tr / 2 + disc, l2 = Math.max(0, tr / 2 - disc);
+    const major = Math.atan2(l1 - xx, xy); // the eigenvector (xy, l1 - xx); 0 for a circle
     ctx.strokeStyle = o.status === "resolved" ? "#6f6" : "#f44";
-    ctx.beginPath(); ctx.arc(px, py, Math.max(4, 2 * Math.sqrt(l1) * S.view.scale), 0, 2 * Math.PI); ctx.stroke();
+    ctx.beginPath();
+    ctx.ellipse(px, py, Math.max(4, 2 * Math.sqrt(l1) * S.view.scale), Math.max(4, 2 * Math.sqrt(l2) * S.view.scale), -major, 0, 2 * Math.PI);
+    ctx.stroke();
     ctx.fillStyle = "#f44"; ctx.fillText(o.kind, px + 6, py + 12);
   }
 }
