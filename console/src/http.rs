@@ -68,7 +68,8 @@ pub struct App {
     pub update_period: Duration,
     /// Each event stream's byte budget (`ui.stream_budget_bytes_per_s`, 0: unpaced).
     pub stream_budget_bytes_per_s: u64,
-    /// The recording being replayed (`None`: live on the mesh).
+    /// The recording being replayed, or the simulation feeding the console (`None`: live
+    /// on the mesh).
     pub replay_of: Option<String>,
     pub mission: String,
     /// Becomes `true` when the console stops: open event streams end, so the server's
@@ -238,7 +239,8 @@ struct SessionInfo {
     operator: Option<String>,
     csrf_token: Option<String>,
     read_only_view: bool,
-    /// The recording being replayed (commands are refused), or null when live.
+    /// The recording being replayed or the simulation shown (commands are refused), or
+    /// null when live.
     replay_of: Option<String>,
 }
 

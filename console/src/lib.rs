@@ -27,4 +27,4 @@ mod web;
 
 pub use config::{ConsoleArgs, ConsoleConfig};
 pub use error::ConsoleError;
-pub use runner::{RunOptions, Running, replay, run, start, start_replay};
+pub use runner::{Feeder, RunOptions, Running, replay, run, start, start_fed, start_replay};

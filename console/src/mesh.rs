@@ -477,7 +477,9 @@ impl CommandSender {
     /// Publishes a map mark (reliably: robots must get it).
     pub async fn send_mark(&self, mark: &MapMark) -> Result<(), String> {
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         let envelope = Envelope::new(
             self.me,
@@ -498,7 +500,9 @@ impl CommandSender {
     /// every robot keeps the decisions (a new master applies them too).
     pub async fn send_decision(&self, decision: ConstraintDecision) -> Result<(), String> {
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         let envelope = Envelope::new(
             self.me,
@@ -546,7 +550,9 @@ impl CommandSender {
             Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
         };
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         session
             .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)

@@ -23,7 +23,7 @@ use crate::config::ConsoleConfig;
 use crate::error::ConsoleError;
 use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
-use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
+use crate::mesh::{self, CommandSender, Inbound, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
 use crate::sampling::{self, Sampled, ScanDemand, ScanPacing};
 use crate::state::MissionState;
@@ -95,7 +95,65 @@ impl Clock for ReplayClock {
 /// Where the console's picture comes from.
 enum Source {
     Mesh,
-    Replay { recording: Recording, speed: f64 },
+    Replay {
+        recording: Recording,
+        speed: f64,
+    },
+    /// Mesh samples handed over by the embedding program ([`start_fed`]).
+    Fed {
+        what: String,
+        rx: mpsc::Receiver<Inbound>,
+    },
+}
+
+/// Hands mesh samples (key expression and encoded envelope, as Zenoh would deliver them)
+/// to a console started with [`start_fed`]. Never blocks: when the console's bounded
+/// ingest queue is full the sample is dropped and counted, as on the mesh.
+#[derive(Debug, Clone)]
+pub struct Feeder {
+    tx: mpsc::Sender<Inbound>,
+    counters: Arc<IngestCounters>,
+}
+
+impl Feeder {
+    /// Offers one sample; false when it was dropped (queue full, or the console stopped).
+    pub fn offer(&self, key: &str, bytes: &[u8]) -> bool {
+        let inbound = Inbound::Data {
+            key: key.to_owned(),
+            bytes: bytes.to_vec(),
+        };
+        let ok = self.tx.try_send(inbound).is_ok();
+        if !ok {
+            self.counters
+                .dropped_queue_full
+                .fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+}
+
+/// A console that is not on the mesh and shows what the embedding program feeds it: the
+/// simulator's lockstep mission serves the operator's UI this way while it runs. `what`
+/// names the source in the UI and in the answer to commands, which it cannot send.
+pub async fn start_fed(
+    config: ConsoleConfig,
+    options: RunOptions,
+    what: String,
+) -> Result<(Running, Feeder), ConsoleError> {
+    if !config.record.is_empty() {
+        return Err(ConfigError::invalid(
+            "record",
+            "a fed console does not record (record the mesh with a live console)",
+        )
+        .into());
+    }
+    let (tx, rx) = mpsc::channel(config.ingest_queue);
+    let running = start_with(config, options, Source::Fed { what, rx }).await?;
+    let feeder = Feeder {
+        tx,
+        counters: running.counters.clone(),
+    };
+    Ok((running, feeder))
 }
 
 /// What feeds the state: the mesh session and its ingest task, or a replay task.
@@ -291,6 +349,30 @@ async fn start_with(
                 state_clock: clock,
             }
         }
+        Source::Fed { what, rx } => {
+            replay_of = Some(what);
+            let (stop_tx, stop_rx) = oneshot::channel();
+            ingest_stop = Some(stop_tx);
+            let ingest = tokio::spawn(mesh::ingest_task(
+                rx,
+                state.clone(),
+                options.clock.clone(),
+                counters.clone(),
+                IngestSinks {
+                    recorder: None,
+                    foxglove: foxglove.clone(),
+                },
+                stop_rx,
+            ));
+            Feed {
+                session: None,
+                token: None,
+                subscriptions: None,
+                ingest,
+                sampled: None,
+                state_clock: options.clock.clone(),
+            }
+        }
     };
 
     let ticker_state = state.clone();
@@ -357,7 +439,8 @@ async fn start_with(
         mark_seq: std::sync::atomic::AtomicU32::new(0),
         scan_demand: scan_demand.clone(),
     });
-    if config.auth.password_hash.is_empty() {
+    // (A replay or a fed console cannot command anyway.)
+    if config.auth.password_hash.is_empty() && app.replay_of.is_none() {
         warn!(
             "auth.password_hash is empty: nobody can log in, so this console cannot command robots"
         );

@@ -1,6 +1,24 @@
 //! The main job, shortened: lockstep missions on the small shipped world.
 
-use meshslam_sim::mission::{MissionArgs, report::to_json, simulate};
+use std::io::{Read, Write};
+
+use meshslam_sim::mission::{MissionArgs, report::to_json, serve, simulate, simulate_with};
+
+/// `GET path` on the console's web server (plain HTTP/1.1, the whole answer).
+fn http_get(addr: std::net::SocketAddr, path: &str) -> String {
+    let mut stream = std::net::TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(
+        stream,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut answer = String::new();
+    stream.read_to_string(&mut answer).unwrap();
+    answer
+}
 
 fn short(seed: u64, duration_s: f64) -> MissionArgs {
     MissionArgs {
@@ -15,7 +33,19 @@ fn short(seed: u64, duration_s: f64) -> MissionArgs {
 #[test]
 fn a_short_lockstep_mission_explores_and_talks() {
     let _shared = crate::WALL_CLOCK.blocking_read();
-    let outcome = simulate(&short(1, 20.0)).unwrap();
+    // The operator's console served while it runs (as the main job does), fed what
+    // reaches the simulated console.
+    let console = serve::serve("127.0.0.1:0", "test mission".into()).unwrap();
+    let outcome = simulate_with(&short(1, 20.0), Some(console.tap())).unwrap();
+    let state = http_get(console.http_addr(), "/api/state");
+    let teleop = http_get(console.http_addr(), "/api/robots/1/teleop");
+    console.stop().unwrap();
+    let body = state.split("\r\n\r\n").nth(1).unwrap_or("");
+    let snapshot: serde_json::Value = serde_json::from_str(body).expect("the console's state");
+    let shown = snapshot["robots"].as_array().unwrap();
+    assert_eq!(shown.len(), 2, "{snapshot}");
+    assert!(shown.iter().all(|r| !r["pose"].is_null()), "{snapshot}");
+    assert!(!teleop.contains(" 200 "), "a view-only console: {teleop}");
     let r = &outcome.report;
     assert_eq!(r.per_robot.len(), 2);
     for p in &r.per_robot {

@@ -121,6 +121,20 @@ pub struct Engine {
     pub events_applied: Vec<(u64, String)>,
     /// The relay carrier's drops (robot-1; `None` when it carries none).
     pub breadcrumbs: Option<Breadcrumbs>,
+    /// Where the messages that reach the console also go (the served web UI).
+    pub console_tap: Option<ConsoleTap>,
+}
+
+/// Receives every message that reaches the console node (key, encoded envelope): the
+/// mission hands them to a real `meshslam-console` serving the operator's UI. It must not
+/// block, and nothing it does feeds back into the simulation (the report stays a function
+/// of the seed).
+pub struct ConsoleTap(pub Box<dyn FnMut(&str, &[u8]) + Send>);
+
+impl std::fmt::Debug for ConsoleTap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ConsoleTap")
+    }
 }
 
 /// Names of the mesh nodes in index order: robots, relays (standing, then carried), the
@@ -339,10 +353,14 @@ impl Engine {
         net_nodes.push(NetNode {
             name: "console-0".into(),
             router: false,
+            // What a real console takes from the mesh (scans aside): the report's figures
+            // and the served UI's picture.
             subscriptions: subscriptions(&[
                 keys::all_ooi(&mission),
                 keys::all_robots(&mission, Topic::Pose),
                 keys::all_robots(&mission, Topic::Status),
+                keys::global_map_all(&mission),
+                keys::constraint_list(&mission),
             ])?,
         });
         let mut net = SimNet::new(net_nodes, config.radio.clone(), config.net, config.seed)
@@ -380,6 +398,7 @@ impl Engine {
             tick: 0,
             events_applied: Vec::new(),
             breadcrumbs,
+            console_tap: None,
         })
     }
 
@@ -535,6 +554,9 @@ impl Engine {
                 }
             } else if d.to + 1 == names {
                 self.console_receive(&d.bytes);
+                if let Some(tap) = &mut self.console_tap {
+                    (tap.0)(&d.key, &d.bytes);
+                }
             }
         }
         self.tick += 1;

@@ -23,6 +23,7 @@ pub mod markdown;
 pub mod net;
 pub mod relays;
 pub mod report;
+pub mod serve;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -37,7 +38,7 @@ use crate::scenario::Scenario;
 use crate::sensors::{CameraParams, GyroParams, LaserParams, OdometryParams, SonarParams};
 use crate::world::generate::{WorldKind, generate};
 use crate::world::{Site, load_site};
-use engine::{Engine, EngineConfig, node_names};
+use engine::{ConsoleTap, Engine, EngineConfig, node_names};
 use net::NetOptions;
 use relays::RelayOptions;
 pub use report::MissionReport;
@@ -94,7 +95,15 @@ pub struct MissionArgs {
     /// `autonomy.master_assignment = true`; off by default, see docs/benchmarks.md).
     #[arg(long)]
     pub master_assignment: bool,
+    /// Serve the operator's console (web UI, view only) here while a lockstep mission
+    /// runs, fed what reaches the simulated console node; `off` to not serve it. A busy
+    /// port only warns.
+    #[arg(long, value_name = "ADDR|off", default_value = DEFAULT_CONSOLE)]
+    pub console: String,
 }
+
+/// Where the main job serves its console.
+pub const DEFAULT_CONSOLE: &str = "127.0.0.1:8080";
 
 impl Default for MissionArgs {
     fn default() -> Self {
@@ -114,6 +123,7 @@ impl Default for MissionArgs {
             carry_relays: 2,
             compare_no_mesh: false,
             master_assignment: false,
+            console: DEFAULT_CONSOLE.into(),
         }
     }
 }
@@ -208,6 +218,11 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
 /// `--compare-no-mesh` the same mission runs again with the mesh disabled first, and the
 /// report holds both side by side (the timing is the mission's own).
 pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
+    simulate_with(args, None)
+}
+
+/// [`simulate`], the mission's console messages also going to `tap` (lockstep only).
+pub fn simulate_with(args: &MissionArgs, tap: Option<ConsoleTap>) -> anyhow::Result<Outcome> {
     if args.realtime {
         return crate::realtime::run_blocking(args);
     }
@@ -224,7 +239,9 @@ pub fn simulate(args: &MissionArgs) -> anyhow::Result<Outcome> {
         None
     };
     let mut engine = Engine::new(config, site)?;
+    engine.console_tap = tap;
     let wall_s = run_engine(&mut engine, args, "mission")?;
+    engine.console_tap = None;
     let (mut report, artifacts) = report::build(&engine, scenario_name)?;
     if let Some(alone) = &alone {
         report.compare_no_mesh = Some(compare::side_by_side(&report, alone));
@@ -293,7 +310,33 @@ fn run_engine(engine: &mut Engine, args: &MissionArgs, label: &str) -> anyhow::R
 
 /// Runs the mission and prints the summary.
 pub fn run(args: &MissionArgs) -> anyhow::Result<()> {
-    let outcome = simulate(args)?;
+    let served = if args.realtime || args.console == "off" {
+        None
+    } else {
+        match serve::serve(
+            &args.console,
+            format!("simulated mission, seed {}", args.seed),
+        ) {
+            Ok(c) => {
+                eprintln!(
+                    "console: {} (view only, while the mission runs; --console off to skip)",
+                    c.url()
+                );
+                Some(c)
+            }
+            Err(err) => {
+                tracing::warn!("the console is not served: {err:#}");
+                None
+            }
+        }
+    };
+    let outcome = simulate_with(args, served.as_ref().map(serve::ServedConsole::tap));
+    if let Some(c) = served
+        && let Err(err) = c.stop()
+    {
+        tracing::warn!("{err:#}");
+    }
+    let outcome = outcome?;
     print_summary(&outcome.report, &outcome.timing);
     if let Some(dir) = &args.out {
         println!("written to {}", dir.display());
