@@ -10,7 +10,11 @@ use meshslam_relay::layers;
 use meshslam_relay::mesh::MeshConfig;
 use serde::{Deserialize, Serialize};
 
-/// At this scan rate or more the console stays subscribed to every scan.
+/// The smallest browser stream budget accepted (one full update of a few robots must fit
+/// in a few seconds).
+pub const MIN_STREAM_BUDGET_BYTES_PER_S: u64 = 1_000;
+
+/// At this scan (or pose) rate or more the console stays subscribed to every sample.
 pub const CONTINUOUS_SCAN_HZ: f64 = 5.0;
 
 /// Effective console configuration.
@@ -34,6 +38,11 @@ pub struct ConsoleConfig {
     /// recording (`record`), the console stays subscribed and gets every scan. Raw scans
     /// are most of what a thin link to the console carries.
     pub scan_rate_hz: f64,
+    /// Robot poses taken from the mesh per second (one per robot per subscription window,
+    /// like scans; the robots publish at 10 Hz). At [`CONTINUOUS_SCAN_HZ`] or more, or
+    /// while recording, every pose. Ten robots' poses at 10 Hz alone fill a 100 kbit/s link
+    /// to the console; at 2 Hz they take a fifth of that.
+    pub pose_rate_hz: f64,
     /// Foxglove WebSocket server address, e.g. `127.0.0.1:8765` (port 0: any free port).
     /// Empty (the default): no Foxglove server. It has no login: keep it on a trusted
     /// network.
@@ -118,6 +127,12 @@ pub struct UiConfig {
     /// The site's free floor area, m², for the coverage %; 0: unknown (the UI shows the
     /// mapped area instead).
     pub site_area_m2: f64,
+    /// Bytes per second each browser's update stream may use (0: unpaced). Below the
+    /// link's rate, so updates never queue on a thin link to the operator's laptop: a
+    /// slower stream sends fewer, fuller updates (see `console/src/pacing.rs`). The
+    /// default, 8000 B/s (64 kbit/s), leaves a 100 kbit/s link room for commands, page
+    /// loads and TCP/IP overhead.
+    pub stream_budget_bytes_per_s: u64,
 }
 
 impl Default for UiConfig {
@@ -129,6 +144,7 @@ impl Default for UiConfig {
             trajectory_spacing_m: 0.1,
             scan_display_beams: 90,
             site_area_m2: 0.0,
+            stream_budget_bytes_per_s: 8_000,
         }
     }
 }
@@ -144,6 +160,7 @@ impl Default for ConsoleConfig {
             ui: UiConfig::default(),
             ingest_queue: 1024,
             scan_rate_hz: 1.0,
+            pose_rate_hz: 2.0,
             foxglove_listen: String::new(),
             record: String::new(),
             mesh: MeshConfig {
@@ -240,8 +257,17 @@ impl ConsoleConfig {
         )?;
         check_range("ui.scan_display_beams", u.scan_display_beams, 0, 4096)?;
         check_range("ui.site_area_m2", u.site_area_m2, 0.0, 1e9)?;
+        if u.stream_budget_bytes_per_s != 0 {
+            check_range(
+                "ui.stream_budget_bytes_per_s",
+                u.stream_budget_bytes_per_s,
+                MIN_STREAM_BUDGET_BYTES_PER_S,
+                1_000_000_000,
+            )?;
+        }
         check_range("ingest_queue", self.ingest_queue, 1, 65_536)?;
         check_range("scan_rate_hz", self.scan_rate_hz, 0.0, 1000.0)?;
+        check_range("pose_rate_hz", self.pose_rate_hz, 0.1, 1000.0)?;
         self.mesh.validate("mesh")
     }
 }

@@ -77,18 +77,15 @@ pub(crate) fn forward_sample(
     }
 }
 
-/// Declares every subscription of the console but the scans' (see [`crate::scans`]); the
-/// returned handles keep them alive.
+/// Declares every subscription of the console but the scans' and poses' (sampled, see
+/// [`crate::sampling`]); the returned handles keep them alive.
 pub(crate) async fn subscribe(
     session: &Session,
     mission: &MissionId,
     tx: &mpsc::Sender<Inbound>,
     counters: &Arc<IngestCounters>,
 ) -> Result<Subscriptions, RunError> {
-    let mut exprs: Vec<String> = [Topic::Status, Topic::Pose]
-        .into_iter()
-        .map(|t| keys::all_robots(mission, t))
-        .collect();
+    let mut exprs: Vec<String> = vec![keys::all_robots(mission, Topic::Status)];
     exprs.push(keys::all_links(mission));
     exprs.push(keys::all_relay_telemetry(mission));
     exprs.push(keys::all_ooi(mission));
@@ -480,7 +477,9 @@ impl CommandSender {
     /// Publishes a map mark (reliably: robots must get it).
     pub async fn send_mark(&self, mark: &MapMark) -> Result<(), String> {
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         let envelope = Envelope::new(
             self.me,
@@ -501,7 +500,9 @@ impl CommandSender {
     /// every robot keeps the decisions (a new master applies them too).
     pub async fn send_decision(&self, decision: ConstraintDecision) -> Result<(), String> {
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         let envelope = Envelope::new(
             self.me,
@@ -549,7 +550,9 @@ impl CommandSender {
             Command::Mission(_) => (CongestionControl::Block, Priority::InteractiveHigh),
         };
         let Some(session) = &self.session else {
-            return Err("this console is replaying a recording and is not on the mesh".to_owned());
+            return Err(
+                "this console is not on the mesh (it shows a recording or a simulation)".to_owned(),
+            );
         };
         session
             .put(keys::robot(&self.mission, robot, Topic::Cmd), bytes)

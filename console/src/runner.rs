@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use meshslam_agent::clock::{Clock, SystemClock};
 use meshslam_relay::error::{ConfigError, RunError};
 use meshslam_relay::mesh::{MeshMode, open_session};
+use meshslam_wire::keys::Topic;
 use meshslam_wire::{MapMark, MissionId, NodeId, keys};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
@@ -22,9 +23,9 @@ use crate::config::ConsoleConfig;
 use crate::error::ConsoleError;
 use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
-use crate::mesh::{self, CommandSender, IngestCounters, IngestSinks};
+use crate::mesh::{self, CommandSender, Inbound, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
-use crate::scans::{self, ScanDemand, ScanPacing};
+use crate::sampling::{self, Sampled, ScanDemand, ScanPacing};
 use crate::state::MissionState;
 
 /// How often this console's live map marks are published again.
@@ -94,7 +95,65 @@ impl Clock for ReplayClock {
 /// Where the console's picture comes from.
 enum Source {
     Mesh,
-    Replay { recording: Recording, speed: f64 },
+    Replay {
+        recording: Recording,
+        speed: f64,
+    },
+    /// Mesh samples handed over by the embedding program ([`start_fed`]).
+    Fed {
+        what: String,
+        rx: mpsc::Receiver<Inbound>,
+    },
+}
+
+/// Hands mesh samples (key expression and encoded envelope, as Zenoh would deliver them)
+/// to a console started with [`start_fed`]. Never blocks: when the console's bounded
+/// ingest queue is full the sample is dropped and counted, as on the mesh.
+#[derive(Debug, Clone)]
+pub struct Feeder {
+    tx: mpsc::Sender<Inbound>,
+    counters: Arc<IngestCounters>,
+}
+
+impl Feeder {
+    /// Offers one sample; false when it was dropped (queue full, or the console stopped).
+    pub fn offer(&self, key: &str, bytes: &[u8]) -> bool {
+        let inbound = Inbound::Data {
+            key: key.to_owned(),
+            bytes: bytes.to_vec(),
+        };
+        let ok = self.tx.try_send(inbound).is_ok();
+        if !ok {
+            self.counters
+                .dropped_queue_full
+                .fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+}
+
+/// A console that is not on the mesh and shows what the embedding program feeds it: the
+/// simulator's lockstep mission serves the operator's UI this way while it runs. `what`
+/// names the source in the UI and in the answer to commands, which it cannot send.
+pub async fn start_fed(
+    config: ConsoleConfig,
+    options: RunOptions,
+    what: String,
+) -> Result<(Running, Feeder), ConsoleError> {
+    if !config.record.is_empty() {
+        return Err(ConfigError::invalid(
+            "record",
+            "a fed console does not record (record the mesh with a live console)",
+        )
+        .into());
+    }
+    let (tx, rx) = mpsc::channel(config.ingest_queue);
+    let running = start_with(config, options, Source::Fed { what, rx }).await?;
+    let feeder = Feeder {
+        tx,
+        counters: running.counters.clone(),
+    };
+    Ok((running, feeder))
 }
 
 /// What feeds the state: the mesh session and its ingest task, or a replay task.
@@ -103,8 +162,8 @@ struct Feed {
     token: Option<zenoh::liveliness::LivelinessToken>,
     subscriptions: Option<mesh::Subscriptions>,
     ingest: JoinHandle<Result<(), ConsoleError>>,
-    /// The scan subscription's task and its stop signal (live only).
-    scans: Option<(JoinHandle<()>, tokio::sync::watch::Sender<bool>)>,
+    /// The sampled subscriptions' tasks (scans, poses) and their stop signal (live only).
+    sampled: Option<(Vec<JoinHandle<()>>, tokio::sync::watch::Sender<bool>)>,
     /// The clock the state's times are in.
     state_clock: Arc<dyn Clock>,
 }
@@ -186,7 +245,7 @@ async fn start_with(
         token,
         subscriptions,
         ingest,
-        scans: scan_task,
+        sampled,
         state_clock,
     } = match source {
         Source::Mesh => {
@@ -208,17 +267,39 @@ async fn start_with(
                 .map_err(|e| RunError::zenoh("declare liveliness token", e))?;
             let (tx, rx) = mpsc::channel(config.ingest_queue);
             let subscriptions = mesh::subscribe(&session, &mission, &tx, &counters).await?;
-            let (scan_stop, scan_stopped) = tokio::sync::watch::channel(false);
-            let scan_task = tokio::spawn(scans::scan_task(
-                session.clone(),
-                mission.clone(),
-                tx.clone(),
-                counters.clone(),
-                state.clone(),
-                scan_demand.clone(),
-                ScanPacing::new(config.scan_rate_hz, recording),
-                scan_stopped,
-            ));
+            let (sampled_stop, sampled_stopped) = tokio::sync::watch::channel(false);
+            // Scans while someone wants them, poses always; each at its own rate.
+            let sampled_tasks = [
+                (
+                    Sampled {
+                        key: keys::all_robots(&mission, Topic::Scan),
+                        is_scan: true,
+                        pacing: ScanPacing::new(config.scan_rate_hz, recording),
+                    },
+                    scan_demand.clone(),
+                ),
+                (
+                    Sampled {
+                        key: keys::all_robots(&mission, Topic::Pose),
+                        is_scan: false,
+                        pacing: ScanPacing::new(config.pose_rate_hz, recording),
+                    },
+                    Arc::new(ScanDemand::new(true)),
+                ),
+            ]
+            .into_iter()
+            .map(|(what, demand)| {
+                tokio::spawn(sampling::sampled_task(
+                    session.clone(),
+                    what,
+                    tx.clone(),
+                    counters.clone(),
+                    state.clone(),
+                    demand,
+                    sampled_stopped.clone(),
+                ))
+            })
+            .collect();
             drop(tx);
             let (stop_tx, stop_rx) = oneshot::channel();
             ingest_stop = Some(stop_tx);
@@ -238,7 +319,7 @@ async fn start_with(
                 token: Some(token),
                 subscriptions: Some(subscriptions),
                 ingest,
-                scans: Some((scan_task, scan_stop)),
+                sampled: Some((sampled_tasks, sampled_stop)),
                 state_clock: options.clock.clone(),
             }
         }
@@ -264,8 +345,32 @@ async fn start_with(
                 token: None,
                 subscriptions: None,
                 ingest,
-                scans: None,
+                sampled: None,
                 state_clock: clock,
+            }
+        }
+        Source::Fed { what, rx } => {
+            replay_of = Some(what);
+            let (stop_tx, stop_rx) = oneshot::channel();
+            ingest_stop = Some(stop_tx);
+            let ingest = tokio::spawn(mesh::ingest_task(
+                rx,
+                state.clone(),
+                options.clock.clone(),
+                counters.clone(),
+                IngestSinks {
+                    recorder: None,
+                    foxglove: foxglove.clone(),
+                },
+                stop_rx,
+            ));
+            Feed {
+                session: None,
+                token: None,
+                subscriptions: None,
+                ingest,
+                sampled: None,
+                state_clock: options.clock.clone(),
             }
         }
     };
@@ -327,13 +432,15 @@ async fn start_with(
         state_clock,
         teleop: config.teleop,
         update_period: Duration::from_millis(config.ui.update_period_ms),
+        stream_budget_bytes_per_s: config.ui.stream_budget_bytes_per_s,
         replay_of,
         mission: config.mission.clone(),
         shutdown: shutdown_rx,
         mark_seq: std::sync::atomic::AtomicU32::new(0),
         scan_demand: scan_demand.clone(),
     });
-    if config.auth.password_hash.is_empty() {
+    // (A replay or a fed console cannot command anyway.)
+    if config.auth.password_hash.is_empty() && app.replay_of.is_none() {
         warn!(
             "auth.password_hash is empty: nobody can log in, so this console cannot command robots"
         );
@@ -355,13 +462,15 @@ async fn start_with(
             task.abort();
         }
         drop(subscriptions);
-        if let Some((task, stop)) = scan_task {
+        if let Some((tasks, stop)) = sampled {
             let _ = stop.send(true);
-            if tokio::time::timeout(Duration::from_secs(5), task)
-                .await
-                .is_err()
-            {
-                warn!("the scan subscription task did not stop within 5 s");
+            for task in tasks {
+                if tokio::time::timeout(Duration::from_secs(5), task)
+                    .await
+                    .is_err()
+                {
+                    warn!("a sampled subscription task did not stop within 5 s");
+                }
             }
         }
         // The ingest task applies what is queued, finishes the recording and returns.

@@ -132,6 +132,20 @@ pub struct Engine {
     pub marks: MarkPublisher,
     /// Per robot: ground truth against the site's danger zones (over restarts too).
     pub danger: Vec<DangerTally>,
+    /// Where the messages that reach the console also go (the served web UI).
+    pub console_tap: Option<ConsoleTap>,
+}
+
+/// Receives every message that reaches the console node (key, encoded envelope): the
+/// mission hands them to a real `meshslam-console` serving the operator's UI. It must not
+/// block, and nothing it does feeds back into the simulation (the report stays a function
+/// of the seed).
+pub struct ConsoleTap(pub Box<dyn FnMut(&str, &[u8]) + Send>);
+
+impl std::fmt::Debug for ConsoleTap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ConsoleTap")
+    }
 }
 
 /// Names of the mesh nodes in index order: robots, relays (standing, then carried), the
@@ -364,10 +378,14 @@ impl Engine {
         net_nodes.push(NetNode {
             name: "console-0".into(),
             router: false,
+            // What a real console takes from the mesh (scans aside): the report's figures
+            // and the served UI's picture.
             subscriptions: subscriptions(&[
                 keys::all_ooi(&mission),
                 keys::all_robots(&mission, Topic::Pose),
                 keys::all_robots(&mission, Topic::Status),
+                keys::global_map_all(&mission),
+                keys::constraint_list(&mission),
             ])?,
         });
         let mut net = SimNet::new(net_nodes, config.radio.clone(), config.net, config.seed)
@@ -407,6 +425,7 @@ impl Engine {
             breadcrumbs,
             marks,
             danger: vec![DangerTally::default(); n],
+            console_tap: None,
         })
     }
 
@@ -566,6 +585,9 @@ impl Engine {
                 }
             } else if d.to + 1 == names {
                 self.console_receive(&d.bytes);
+                if let Some(tap) = &mut self.console_tap {
+                    (tap.0)(&d.key, &d.bytes);
+                }
             }
         }
         self.tick += 1;
