@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use meshslam_sim::robot::Scene;
 use meshslam_sim::sensors::{LaserParams, SonarParams, laser_scan, sonar_ring};
 use meshslam_sim::world::generate::{WorldKind, generate};
 use meshslam_slam::Pose2;
@@ -31,7 +32,13 @@ fn bench(c: &mut Criterion) {
             let mut i = 0;
             b.iter(|| {
                 i = (i + 1) % poses.len();
-                black_box(laser_scan(&site.world, &poses[i], &laser, 0, &mut rng))
+                black_box(laser_scan(
+                    &Scene::world_only(&site.world),
+                    &poses[i],
+                    &laser,
+                    0,
+                    &mut rng,
+                ))
             });
         });
         let sonar = SonarParams::default();
@@ -39,7 +46,13 @@ fn bench(c: &mut Criterion) {
             let mut i = 0;
             b.iter(|| {
                 i = (i + 1) % poses.len();
-                black_box(sonar_ring(&site.world, &poses[i], &sonar, 0, &mut rng))
+                black_box(sonar_ring(
+                    &Scene::world_only(&site.world),
+                    &poses[i],
+                    &sonar,
+                    0,
+                    &mut rng,
+                ))
             });
         });
         c.bench_function(&format!("{name}/walls_crossed_home_to_objects"), |b| {

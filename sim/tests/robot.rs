@@ -1,6 +1,6 @@
 //! Differential-drive kinematics with collisions.
 
-use meshslam_sim::robot::{CollisionResponse, DiffDrive, DiffDriveParams, VelocityCommand};
+use meshslam_sim::robot::{CollisionResponse, DiffDrive, DiffDriveParams, Scene, VelocityCommand};
 use meshslam_sim::world::Cell;
 use meshslam_sim::world::World;
 use meshslam_sim::world::generate::{WorldKind, generate};
@@ -25,7 +25,7 @@ fn driving_into_a_wall_stops_at_the_body_radius() {
     for _ in 0..200 {
         collided |= r
             .step(
-                &w,
+                &Scene::world_only(&w),
                 VelocityCommand {
                     v_mps: 1.0,
                     omega_radps: 0.0,
@@ -50,7 +50,7 @@ fn sliding_keeps_the_free_part_of_the_motion() {
     let mut r = DiffDrive::new(DiffDriveParams::default(), Pose2::new(9.6, 5.0, 0.5));
     for _ in 0..40 {
         r.step(
-            &w,
+            &Scene::world_only(&w),
             VelocityCommand {
                 v_mps: 1.0,
                 omega_radps: 0.0,
@@ -78,7 +78,7 @@ fn random_driving_never_overlaps_an_obstacle() {
                 omega_radps: rng.random_range(-1.5..1.5),
             };
         }
-        r.step(&site.world, cmd, 0.05);
+        r.step(&Scene::world_only(&site.world), cmd, 0.05);
         let p = r.pose();
         assert!(
             site.world.disc_is_free(p.x_m, p.y_m, params.radius_m),

@@ -1,5 +1,6 @@
 //! Sensor models against analytic cases and their noise statistics.
 
+use meshslam_sim::robot::Scene;
 use meshslam_sim::sensors::{
     CameraParams, Gyro, GyroParams, LaserParams, Odometry, OdometryParams, SonarParams,
     camera_detections, laser_scan, sonar_ring,
@@ -53,7 +54,7 @@ fn laser_in_a_box_gives_the_box_ranges() {
         ..LaserParams::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let scan = laser_scan(&w, &robot, &p, 42, &mut rng);
+    let scan = laser_scan(&Scene::world_only(&w), &robot, &p, 42, &mut rng);
     assert_eq!(scan.stamp_ns, 42);
     assert_eq!(scan.ranges_m.len(), 181);
     assert!((scan.angle_min_rad + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
@@ -71,7 +72,13 @@ fn laser_in_a_box_gives_the_box_ranges() {
         range_max_m: 2.0,
         ..p
     };
-    let scan = laser_scan(&w, &Pose2::new(5.0, 5.0, 0.0), &short, 0, &mut rng);
+    let scan = laser_scan(
+        &Scene::world_only(&w),
+        &Pose2::new(5.0, 5.0, 0.0),
+        &short,
+        0,
+        &mut rng,
+    );
     assert!(scan.ranges_m.iter().all(|&r| r == 2.0));
 }
 
@@ -90,10 +97,10 @@ fn laser_noise_and_dropouts_have_the_configured_statistics() {
         ..p
     };
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let truth = laser_scan(&w, &robot, &clean, 0, &mut rng).ranges_m;
+    let truth = laser_scan(&Scene::world_only(&w), &robot, &clean, 0, &mut rng).ranges_m;
     let (mut errors, mut dropouts, mut total) = (Vec::new(), 0usize, 0usize);
     for k in 0..60 {
-        let scan = laser_scan(&w, &robot, &p, k, &mut rng);
+        let scan = laser_scan(&Scene::world_only(&w), &robot, &p, k, &mut rng);
         for (r, t) in scan.ranges_m.iter().zip(&truth) {
             total += 1;
             if r.is_nan() {
@@ -121,7 +128,13 @@ fn sonar_ring_reports_the_nearest_echo_in_each_cone() {
         ..SonarParams::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let s = sonar_ring(&w, &Pose2::new(5.0, 6.5, 0.0), &p, 7, &mut rng);
+    let s = sonar_ring(
+        &Scene::world_only(&w),
+        &Pose2::new(5.0, 6.5, 0.0),
+        &p,
+        7,
+        &mut rng,
+    );
     assert_eq!(s.readings.len(), 16);
     // Transducer 0 looks along +x from x = 5.2: the wall is 4.75 m away, the cone's
     // slanted rays are longer, so the echo is the perpendicular distance.
@@ -284,7 +297,7 @@ fn camera_sees_objects_in_view_with_line_of_sight_and_they_locate_back() {
     };
     let robot = Pose2::new(2.0, 5.0, 0.0);
     let mut rng = ChaCha8Rng::seed_from_u64(6);
-    let seen = camera_detections(&w, &robot, &objects, &p, 99, &mut rng);
+    let seen = camera_detections(&Scene::world_only(&w), &robot, &objects, &p, 99, &mut rng);
     assert_eq!(
         seen.len(),
         1,
@@ -317,5 +330,7 @@ fn camera_sees_objects_in_view_with_line_of_sight_and_they_locate_back() {
     assert!(d2 < 13.8, "truth at Mahalanobis² {d2} (99.9 % gate 13.8)");
     // A wall between robot and victim hides it.
     w.fill_cells(80, 1, 82, 199, Cell::Wall);
-    assert!(camera_detections(&w, &robot, &objects, &p, 100, &mut rng).is_empty());
+    assert!(
+        camera_detections(&Scene::world_only(&w), &robot, &objects, &p, 100, &mut rng).is_empty()
+    );
 }

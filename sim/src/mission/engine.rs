@@ -4,10 +4,13 @@
 //! Per tick `k` (simulated time `k · tick`):
 //! 1. scenario events due now (kills stop a robot's agent, restarts start a fresh one,
 //!    moves put a relay elsewhere);
-//! 2. each live robot's agent gives its wheel command (`RobotNode::motion`), the
-//!    differential drive moves the robot with collisions;
-//! 3. its sensors read the world at the new pose (odometry and gyro every tick, laser,
-//!    sonar and camera at their rates) → `RobotNode::on_sensors`;
+//! 2. each live robot's agent gives its wheel command (`RobotNode::motion`; a killed
+//!    robot stands still); the differential drives move the robots with collisions
+//!    against the walls and each other, one after the other in robot-id order
+//!    (`crate::robot::step_robots`);
+//! 3. each live robot's sensors read the world and the other robots' bodies at the new
+//!    poses (odometry and gyro every tick, laser, sonar and camera at their rates) →
+//!    `RobotNode::on_sensors`;
 //! 4. the relay carrier's breadcrumb policy may drop a relay here (`super::relays`);
 //!    the radio model and the scenario give this tick's links and topology; liveliness
 //!    changes go to the agents (`on_liveliness`);
@@ -37,12 +40,13 @@ use super::net::{NetNode, NetOptions, SimNet};
 use super::relays::{Breadcrumbs, Carrier, RadioLink, RelayOptions};
 use crate::metrics::ate::StampedPose;
 use crate::radio::RadioConfig;
-use crate::robot::{DiffDrive, DiffDriveParams, VelocityCommand};
+use crate::robot::{DiffDrive, DiffDriveParams, Scene, VelocityCommand, step_robots};
 use crate::scenario::{Action, Scenario, ScenarioPlayer};
 use crate::sensors::{
     CameraParams, Gyro, GyroParams, LaserParams, Odometry, OdometryParams, SonarParams,
     camera_detections, laser_scan, sonar_ring,
 };
+use crate::world::ObjectOfInterest as TrueObject;
 use crate::world::{ObjectKind, Site};
 
 /// Everything the engine needs besides the site.
@@ -182,28 +186,50 @@ fn blob_of(kind: ObjectKind, points: &[[f64; 2]], width_m: f64) -> CameraBlob {
     }
 }
 
-/// Moves robot `r` under `cmd` for one tick `k` (recording ground truth) and, when
-/// `sense`, reads its sensors at the new pose: odometry and gyro every tick, laser, sonar
-/// and camera at their rates (in that order: the robot's RNG stream depends on it).
+/// Moves every robot one tick `k` under its command (`commands[i]` for `robots[i]`),
+/// among the grid and each other ([`step_robots`]: one after the other in robot-id
+/// order), records the ground truth, then reads the sensors of each robot `i` with
+/// `sense[i]` at its new pose, seeing the others where they ended: odometry and gyro every
+/// tick, laser, sonar and camera at their rates (in that order: the robot's RNG stream
+/// depends on it). The one place where robots move, for the lockstep and the real-time
+/// mission.
 fn move_and_sense(
-    r: &mut SimRobot,
+    robots: &mut [SimRobot],
     site: &Site,
     cfg: &EngineConfig,
     k: u64,
-    cmd: VelocityCommand,
-    sense: bool,
-) -> Option<SensorInput> {
+    commands: &[VelocityCommand],
+    sense: &[bool],
+) -> Vec<Option<SensorInput>> {
+    let dt_s = cfg.tick_ns as f64 * 1e-9;
+    let mut drives: Vec<&mut DiffDrive> = robots.iter_mut().map(|r| &mut r.drive).collect();
+    let bodies = step_robots(&site.world, &mut drives, commands, dt_s);
+    robots
+        .iter_mut()
+        .zip(sense)
+        .enumerate()
+        .map(|(i, (r, &sense))| {
+            r.truth.push(StampedPose {
+                stamp_ns: k * cfg.tick_ns,
+                pose: r.drive.pose(),
+            });
+            let scene = Scene::new(&site.world, &bodies, i);
+            sense.then(|| sense_one(r, &scene, &site.marks.objects, cfg, k))
+        })
+        .collect()
+}
+
+/// Robot `r`'s sensors at tick `k` at its true pose in `scene`.
+fn sense_one(
+    r: &mut SimRobot,
+    scene: &Scene<'_>,
+    objects: &[TrueObject],
+    cfg: &EngineConfig,
+    k: u64,
+) -> SensorInput {
     let now_ns = k * cfg.tick_ns;
     let dt_s = cfg.tick_ns as f64 * 1e-9;
-    r.drive.step(&site.world, cmd, dt_s);
     let pose = r.drive.pose();
-    r.truth.push(StampedPose {
-        stamp_ns: now_ns,
-        pose,
-    });
-    if !sense {
-        return None;
-    }
     let odom = r.odometry.read(&pose, now_ns, &mut r.rng);
     let gyro = r.gyro.read(r.drive.omega_radps(), dt_s, now_ns, &mut r.rng);
     let mut input = SensorInput {
@@ -216,28 +242,15 @@ fn move_and_sense(
         ..SensorInput::default()
     };
     if k.is_multiple_of(cfg.laser_every.max(1)) {
-        input.scan = Some(laser_scan(
-            &site.world,
-            &pose,
-            &cfg.laser,
-            now_ns,
-            &mut r.rng,
-        ));
+        input.scan = Some(laser_scan(scene, &pose, &cfg.laser, now_ns, &mut r.rng));
     }
     if let Some(sonar) = &cfg.sonar
         && k.is_multiple_of(cfg.sonar_every.max(1))
     {
-        input.sonar = Some(sonar_ring(&site.world, &pose, sonar, now_ns, &mut r.rng));
+        input.sonar = Some(sonar_ring(scene, &pose, sonar, now_ns, &mut r.rng));
     }
     if k.is_multiple_of(cfg.camera_every.max(1)) {
-        let seen = camera_detections(
-            &site.world,
-            &pose,
-            &site.marks.objects,
-            &cfg.camera,
-            now_ns,
-            &mut r.rng,
-        );
+        let seen = camera_detections(scene, &pose, objects, &cfg.camera, now_ns, &mut r.rng);
         for d in &seen {
             *r.seen_objects.entry(d.truth_id).or_insert(0) += 1;
         }
@@ -246,7 +259,7 @@ fn move_and_sense(
             .map(|d| blob_of(d.kind, &d.edge_points_px, d.object_width_m))
             .collect();
     }
-    Some(input)
+    input
 }
 
 impl Engine {
@@ -464,14 +477,27 @@ impl Engine {
         let now_ns = self.now_ns();
         self.apply_events(now_ns);
         let k = self.tick;
-        for r in &mut self.robots {
-            let motion = r.node.as_mut().map_or(Motion::Stop, |n| n.motion(now_ns));
-            let cmd = match motion {
-                Motion::Twist { v_mps, omega_radps } => VelocityCommand { v_mps, omega_radps },
-                Motion::Stop | Motion::Autonomous => VelocityCommand::default(),
-            };
-            let sense = r.node.is_some();
-            let input = move_and_sense(r, &self.site, &self.config, k, cmd, sense);
+        let commands: Vec<VelocityCommand> = self
+            .robots
+            .iter_mut()
+            .map(
+                |r| match r.node.as_mut().map_or(Motion::Stop, |n| n.motion(now_ns)) {
+                    Motion::Twist { v_mps, omega_radps } => VelocityCommand { v_mps, omega_radps },
+                    Motion::Stop | Motion::Autonomous => VelocityCommand::default(),
+                },
+            )
+            .collect();
+        // A killed robot's body still stands in the way; it senses nothing.
+        let sense: Vec<bool> = self.robots.iter().map(|r| r.node.is_some()).collect();
+        let inputs = move_and_sense(
+            &mut self.robots,
+            &self.site,
+            &self.config,
+            k,
+            &commands,
+            &sense,
+        );
+        for (r, input) in self.robots.iter_mut().zip(inputs) {
             if let (Some(node), Some(input)) = (r.node.as_mut(), input) {
                 node.on_sensors(&input);
             }
@@ -573,12 +599,18 @@ impl Engine {
         );
         let now_ns = self.now_ns();
         let k = self.tick;
-        let mut inputs = Vec::with_capacity(self.robots.len());
-        for (r, cmd) in self.robots.iter_mut().zip(commands) {
-            if let Some(input) = move_and_sense(r, &self.site, &self.config, k, *cmd, true) {
-                inputs.push(input);
-            }
-        }
+        let sense = vec![true; self.robots.len()];
+        let inputs = move_and_sense(
+            &mut self.robots,
+            &self.site,
+            &self.config,
+            k,
+            commands,
+            &sense,
+        )
+        .into_iter()
+        .flatten()
+        .collect();
         self.update_radio(now_ns)?;
         self.tick += 1;
         Ok(inputs)

@@ -50,17 +50,18 @@ fn write_all(s: &mut String, r: &MissionReport) -> std::fmt::Result {
     writeln!(s)?;
     writeln!(
         s,
-        "| robot | driven m | scans | collisions | coverage | ATE local m | ATE global m | objects located | autonomy |"
+        "| robot | driven m | scans | collisions walls / robots | coverage | ATE local m | ATE global m | objects located | autonomy |"
     )?;
     writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|---|")?;
     for p in &r.per_robot {
         writeln!(
             s,
-            "| {} | {:.1} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {:.1} | {} | {} / {} | {} | {} | {} | {} | {} |",
             p.name,
             p.driven_m,
             p.scans,
             p.collisions,
+            p.robot_collisions,
             pct(p.coverage),
             opt(p.ate_local.map(|a| a.start_aligned.rmse_m), 3),
             opt(p.ate_global.map(|a| a.best_fit.rmse_m), 3),

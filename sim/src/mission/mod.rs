@@ -327,16 +327,16 @@ pub fn print_summary(r: &MissionReport, t: &Timing) {
         opt(r.kq_m2_per_m, "")
     );
     println!(
-        "{:<9} {:>8} {:>6} {:>6} {:>8} {:>12} {:>12} {:>6}  autonomy",
-        "robot", "driven m", "scans", "coll.", "cover %", "ATE local m", "ATE glob. m", "OOIs"
+        "{:<9} {:>8} {:>6} {:>9} {:>8} {:>12} {:>12} {:>6}  autonomy",
+        "robot", "driven m", "scans", "coll. w/r", "cover %", "ATE local m", "ATE glob. m", "OOIs"
     );
     for p in &r.per_robot {
         println!(
-            "{:<9} {:>8.1} {:>6} {:>6} {:>8.1} {:>12} {:>12} {:>6}  {}{}",
+            "{:<9} {:>8.1} {:>6} {:>9} {:>8.1} {:>12} {:>12} {:>6}  {}{}",
             p.name,
             p.driven_m,
             p.scans,
-            p.collisions,
+            format!("{}/{}", p.collisions, p.robot_collisions),
             100.0 * p.coverage,
             opt(p.ate_local.map(|a| a.start_aligned.rmse_m), ""),
             opt(p.ate_global.map(|a| a.best_fit.rmse_m), ""),

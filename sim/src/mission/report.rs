@@ -53,7 +53,10 @@ pub struct RobotReport {
     pub name: String,
     pub start: [f64; 3],
     pub driven_m: f64,
+    /// Ticks in which the walls (the grid) stopped or deflected it.
     pub collisions: u64,
+    /// Ticks in which another robot's body stopped or deflected it.
+    pub robot_collisions: u64,
     pub scans: u64,
     pub submaps: usize,
     /// Local frame against ground truth.
@@ -325,6 +328,7 @@ pub fn build(
             start: [r.start.x_m, r.start.y_m, r.start.theta_rad],
             driven_m: r.drive.distance_m(),
             collisions: r.drive.collisions(),
+            robot_collisions: r.drive.robot_collisions(),
             scans,
             submaps,
             ate_local,

@@ -1,5 +1,6 @@
 //! A camera that sees objects of interest: within its field of view and range, with a clear
-//! line of sight from the lens to the object's centre, each object appears as an upright
+//! line of sight from the lens to the object's centre (neither the grid nor another
+//! robot's body in between, [`Scene::line_of_sight`]), each object appears as an upright
 //! elliptical blob (pinhole projection of its width and height) of which the camera reports
 //! the edge points, with Gaussian pixel noise, clipped to the image. What a real pipeline
 //! would get from segmentation; the agent fits the ellipse
@@ -11,7 +12,8 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::gaussian;
-use crate::world::{ObjectOfInterest, World};
+use crate::robot::Scene;
+use crate::world::ObjectOfInterest;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -70,10 +72,10 @@ pub struct CameraDetection {
     pub truth_id: u32,
 }
 
-/// What the camera on the robot at `world_from_robot` sees of `objects`, in the order of
-/// `objects`.
+/// What the camera on the robot at `world_from_robot` in `scene` sees of `objects`, in
+/// the order of `objects`.
 pub fn camera_detections(
-    world: &World,
+    scene: &Scene<'_>,
     world_from_robot: &Pose2,
     objects: &[ObjectOfInterest],
     params: &CameraParams,
@@ -92,7 +94,7 @@ pub fn camera_detections(
         if x <= 0.0 || range < params.min_range_m || range > params.max_range_m {
             continue;
         }
-        if y.atan2(x).abs() > params.hfov_rad / 2.0 || !world.line_of_sight(lens, [o.x_m, o.y_m]) {
+        if y.atan2(x).abs() > params.hfov_rad / 2.0 || !scene.line_of_sight(lens, [o.x_m, o.y_m]) {
             continue;
         }
         let u = k.cx_px - k.focal_px * y / x;

@@ -1,4 +1,5 @@
-//! Simulated sensors. Each reads the ground truth (world and robot pose), adds noise drawn
+//! Simulated sensors. Each reads the ground truth (a [`crate::robot::Scene`]: the grid and
+//! the other robots' bodies; and the robot's pose), adds noise drawn
 //! from an injected seeded RNG, and produces the SLAM crate's input types stamped with the
 //! `stamp_ns` it is given (the camera produces [`CameraDetection`]s).
 

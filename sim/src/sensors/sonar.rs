@@ -1,5 +1,6 @@
 //! A sonar ring: transducers evenly spaced around the body, each reporting the nearest echo
-//! within its cone (sampled by a few rays across it) with Gaussian noise; no echo within
+//! within its cone (sampled by a few rays across it, each stopped by the grid or another
+//! robot's body: [`Scene::cast`]) with Gaussian noise; no echo within
 //! range is reported as infinity.
 
 use meshslam_slam::{Pose2, SonarInput};
@@ -7,7 +8,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::gaussian;
-use crate::world::World;
+use crate::robot::Scene;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -36,9 +37,9 @@ impl Default for SonarParams {
     }
 }
 
-/// One reading of the whole ring.
+/// One reading of the whole ring in `scene` (which excludes the robot's own body).
 pub fn sonar_ring(
-    world: &World,
+    scene: &Scene<'_>,
     world_from_robot: &Pose2,
     params: &SonarParams,
     stamp_ns: u64,
@@ -61,9 +62,8 @@ pub fn sonar_ring(
                     } else {
                         params.beam_width_rad * (j as f64 / (rays - 1) as f64 - 0.5)
                     };
-                    world.cast([ws.x_m, ws.y_m], ws.theta_rad + off, params.range_max_m)
+                    scene.cast([ws.x_m, ws.y_m], ws.theta_rad + off, params.range_max_m)
                 })
-                .map(|h| h.range_m)
                 .fold(f64::INFINITY, f64::min);
             let noise = gaussian(rng, params.range_noise_std_m);
             let range = if nearest.is_finite() {
