@@ -123,3 +123,52 @@ pub fn camera_detections(
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::robot::Disc;
+    use crate::world::{Cell, World};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn another_robot_hides_an_object_and_the_observer_does_not() {
+        let w = World::new(0.05, 0.0, 0.0, 200, 200, Cell::Free).unwrap();
+        let victim = ObjectOfInterest {
+            id: 7,
+            kind: ObjectKind::Victim,
+            x_m: 6.0,
+            y_m: 5.0,
+            radius_m: 0.25,
+            height_m: 0.3,
+        };
+        let me = Pose2::new(2.0, 5.0, 0.0);
+        let body = |x: f64| Disc {
+            centre_m: [x, 5.0],
+            radius_m: 0.25,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let p = CameraParams::default();
+        let objects = [victim];
+        let seen = |bodies: &[Disc], rng: &mut ChaCha8Rng| {
+            camera_detections(&Scene::new(&w, bodies, 0), &me, &objects, &p, 0, rng).len()
+        };
+        assert_eq!(
+            seen(&[body(2.0)], &mut rng),
+            1,
+            "its own body hides nothing"
+        );
+        assert_eq!(
+            seen(&[body(2.0), body(4.0)], &mut rng),
+            0,
+            "robot 1 in between"
+        );
+        assert_eq!(
+            seen(&[body(2.0), body(7.0)], &mut rng),
+            1,
+            "robot 1 behind it"
+        );
+    }
+}
