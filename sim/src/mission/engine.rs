@@ -47,7 +47,7 @@ use crate::sensors::{
     camera_detections, laser_scan, sonar_ring,
 };
 use crate::world::ObjectOfInterest as TrueObject;
-use crate::world::{ObjectKind, Site};
+use crate::world::{ObjectKind, Site, StartRule, deploy};
 
 /// Everything the engine needs besides the site.
 #[derive(Debug, Clone)]
@@ -136,33 +136,19 @@ pub fn node_names(robots: u16, relays: usize) -> Vec<String> {
     names
 }
 
-/// Free start poses near home, at least 0.8 m apart, all facing the same way.
+/// Start poses by the deployment rule (`crate::world::starts`: the site's explicit starts,
+/// else abreast at home facing into the site); a robot moved off its slot is logged.
 fn start_poses(site: &Site, n: usize, radius_m: f64) -> anyhow::Result<Vec<Pose2>> {
-    let home = site.marks.home;
-    let mut out: Vec<Pose2> = Vec::new();
-    let step = 0.2;
-    'ring: for ring in 0..40 {
-        let r = f64::from(ring) * step;
-        let around = if ring == 0 { 1 } else { 8 * ring };
-        for k in 0..around {
-            let a = f64::from(k) / f64::from(around) * std::f64::consts::TAU;
-            let (x, y) = (home.x_m + r * a.cos(), home.y_m + r * a.sin());
-            let clear = site.world.disc_is_free(x, y, radius_m + 0.15)
-                && out.iter().all(|p| (p.x_m - x).hypot(p.y_m - y) >= 0.8);
-            if clear {
-                out.push(Pose2::new(x, y, home.theta_rad));
-                if out.len() == n {
-                    break 'ring;
-                }
-            }
-        }
+    let d = deploy(&site.world, &site.marks, n, radius_m, StartRule::default())
+        .with_context(|| format!("start poses on {}", site.name))?;
+    for &(i, moved_m) in &d.shifted {
+        tracing::warn!(
+            robot = i + 1,
+            moved_m,
+            "start slot blocked: moved along the line or to a row behind"
+        );
     }
-    anyhow::ensure!(
-        out.len() == n,
-        "only {} free start poses near home for {n} robots",
-        out.len()
-    );
-    Ok(out)
+    Ok(d.poses)
 }
 
 fn subscriptions(keys: &[String]) -> anyhow::Result<Vec<OwnedKeyExpr>> {
@@ -263,7 +249,7 @@ fn sense_one(
 }
 
 impl Engine {
-    /// Builds the mission: robots at free poses near home, one relay at the first dock
+    /// Builds the mission: robots abreast at home facing into the site ([`deploy`]), one relay at the first dock
     /// (or home), the relays robot-1 carries (inactive until dropped), the console at home.
     pub fn new(config: EngineConfig, site: Site) -> anyhow::Result<Self> {
         Self::with_relays(config, site, 1)

@@ -141,6 +141,14 @@ fn validate_marks(world: &World, marks: &Marks) -> Result<(), String> {
             ));
         }
     }
+    for (i, p) in marks.starts.iter().enumerate() {
+        if !inside(p.x_m, p.y_m) {
+            return Err(format!(
+                "marks.starts[{i}] ({}, {}) is outside the map",
+                p.x_m, p.y_m
+            ));
+        }
+    }
     let mut ids = std::collections::BTreeSet::new();
     for (i, o) in marks.objects.iter().enumerate() {
         if !inside(o.x_m, o.y_m) {

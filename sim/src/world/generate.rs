@@ -765,6 +765,7 @@ impl Gen<'_> {
         }
         Ok(Marks {
             home: home_pose,
+            starts: Vec::new(),
             docks,
             objects,
             danger_zones,

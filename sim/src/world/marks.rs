@@ -4,11 +4,15 @@
 use meshslam_slam::Pose2;
 use serde::{Deserialize, Serialize};
 
-/// The marks of a world. `home` is where robots start and return to.
+/// The marks of a world. `home` is where robots start and return to; `starts`, when
+/// given, are the first robots' start poses (else `super::starts::deploy` puts them
+/// abreast at home).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Marks {
     pub home: Pose2,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub starts: Vec<Pose2>,
     #[serde(default)]
     pub docks: Vec<Pose2>,
     #[serde(default)]
@@ -23,6 +27,7 @@ impl Marks {
     pub fn home_only(home: Pose2) -> Self {
         Self {
             home,
+            starts: Vec::new(),
             docks: Vec::new(),
             objects: Vec::new(),
             danger_zones: Vec::new(),

@@ -13,12 +13,14 @@ pub mod map_server;
 pub mod marks;
 pub mod raycast;
 pub mod reach;
+pub mod starts;
 mod yaml;
 
 pub use files::{Generated, Site, SiteError, load_site, save_site, sidecar_text, site_paths};
 pub use marks::{DangerZone, Marks, ObjectKind, ObjectOfInterest};
 pub use raycast::RayHit;
 pub use reach::Reachability;
+pub use starts::{Deployment, StartError, StartRule, deploy};
 
 /// What one world cell holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
