@@ -5,6 +5,7 @@
 mod carmen_reader;
 mod datasets;
 mod end_to_end;
+mod head_on;
 mod hostile;
 mod impair;
 mod landmark;
