@@ -157,12 +157,9 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_short_realtime_mission_localises_every_robot() {
     let _alone = crate::WALL_CLOCK.write().await;
-    // 30 s: a robot must finish a sub-map (90 processed scans) to have a trajectory to
-    // score, and since the robots see and block each other, robot 1 (robot 2 stands
-    // 0.8 m in front of it at the start) may wait some seconds before it drives.
     let args = MissionArgs {
         robots: 2,
-        duration_s: 30.0,
+        duration_s: 20.0,
         realtime: true,
         quiet: true,
         ..MissionArgs::default()
