@@ -198,7 +198,7 @@ pub fn deploy(
 }
 
 fn row_centre(row: usize, rule: StartRule) -> f64 {
-    if row % 2 == 0 {
+    if row.is_multiple_of(2) {
         0.0
     } else {
         0.5 * rule.spacing_m
