@@ -50,8 +50,8 @@ pub struct Deployment {
     pub poses: Vec<Pose2>,
     /// The heading of the rule (away from the home wall).
     pub heading_rad: f64,
-    /// Robots the rule could not put in their slot: (robot index, metres moved along the
-    /// line; rows beyond the first count as moved by their depth).
+    /// Robots the rule could not put in their slot: (robot index, metres moved: along the
+    /// line, plus the depth of a row behind; for a ring pose its distance from home).
     pub shifted: Vec<(usize, f64)>,
 }
 
