@@ -144,7 +144,10 @@ pub struct Engine {
 /// mission hands them to a real `meshslam-console` serving the operator's UI. It must not
 /// block, and nothing it does feeds back into the simulation (the report stays a function
 /// of the seed).
-pub struct ConsoleTap(pub Box<dyn FnMut(&str, &[u8]) + Send>);
+pub struct ConsoleTap(pub Box<TapFn>);
+
+/// The tap's function: key expression, encoded envelope.
+pub type TapFn = dyn FnMut(&str, &[u8]) + Send;
 
 impl std::fmt::Debug for ConsoleTap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
