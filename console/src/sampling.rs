@@ -101,16 +101,15 @@ struct Window {
     more: Notify,
 }
 
-/// Robots expected in a window: alive and not lost.
+/// Robots expected in a window: every robot the console knows and has not judged lost
+/// (heard within `ui.robot_lost_after_ms`, token not gone). Not only those whose liveliness
+/// token arrived: on a saturated thin link the token can lag the data, and a window that
+/// waits for nobody stays open its whole length, taking several samples per robot and
+/// keeping the link saturated.
 fn expected(state: &Mutex<MissionState>) -> BTreeSet<u16> {
     state.lock().map_or_else(
         |_| BTreeSet::new(),
-        |s| {
-            s.robots()
-                .filter(|r| r.alive && !r.lost)
-                .map(|r| r.id)
-                .collect()
-        },
+        |s| s.robots().filter(|r| !r.lost).map(|r| r.id).collect(),
     )
 }
 
