@@ -7,7 +7,6 @@
 //! counted from the moment it arrived here on our clock, capped by `max_horizon_ns`.
 
 use meshslam_wire::{Command, MissionCommand, Mode};
-use tracing::warn;
 
 use crate::drive::Motion;
 
@@ -109,14 +108,9 @@ impl CommandState {
                 self.mission_mode = match mission {
                     MissionCommand::Explore => Mode::Exploring,
                     MissionCommand::Pause => Mode::Paused,
-                    MissionCommand::ReturnHome => {
-                        warn!("return-home has no path planner yet: the robot stops");
-                        Mode::ReturningHome
-                    }
-                    MissionCommand::GoTo { x_m, y_m } => {
-                        warn!(x_m, y_m, "go-to has no path planner yet: the robot stops");
-                        Mode::GoingTo
-                    }
+                    // The node's autonomy plans the way (docs/exploration.md).
+                    MissionCommand::ReturnHome => Mode::ReturningHome,
+                    MissionCommand::GoTo { .. } => Mode::GoingTo,
                     MissionCommand::EStop | MissionCommand::ClearEStop => self.mission_mode,
                 };
                 Ok(())
@@ -140,7 +134,9 @@ impl CommandState {
             };
         }
         match self.mission_mode {
-            Mode::Exploring => Motion::Autonomous,
+            // The node's autonomy drives: exploring, or planning its way home or to the
+            // operator's point (it stops there by itself).
+            Mode::Exploring | Mode::ReturningHome | Mode::GoingTo => Motion::Autonomous,
             _ => Motion::Stop,
         }
     }

@@ -232,3 +232,59 @@ fn robots_keep_out_of_the_danger_zones_the_console_marks() {
         assert_eq!(p.messages_rejected, 0, "{}", p.name);
     }
 }
+
+/// The console's return-home command, as the mesh delivers it to a robot: the robot's own
+/// autonomy plans the way back to its local origin (where it was set down) and drives it.
+#[test]
+fn a_robot_told_to_return_home_drives_back_to_where_it_started() {
+    use meshslam_sim::mission::engine::{Engine, MISSION};
+    use meshslam_sim::mission::{engine_config, load_world};
+    use meshslam_wire::keys::{self, Topic};
+    use meshslam_wire::{Command, Envelope, MissionCommand, MissionId, NodeId, RobotId, encode};
+
+    let _shared = crate::WALL_CLOCK.blocking_read();
+    let args = short(1, 80.0);
+    let mut engine = Engine::new(
+        engine_config(&args).unwrap(),
+        load_world(&args.world).unwrap(),
+    )
+    .unwrap();
+    let distance =
+        |a: &meshslam_slam::Pose2, b: &meshslam_slam::Pose2| (a.x_m - b.x_m).hypot(a.y_m - b.y_m);
+    while engine.now_ns() < 30_000_000_000 {
+        engine.step().unwrap();
+    }
+    let start = engine.robots[0].truth[0].pose;
+    let away = engine.robots[0].truth.last().unwrap().pose;
+    assert!(
+        distance(&start, &away) > 2.0,
+        "robot 1 explored away from its start: {away:?} vs {start:?}"
+    );
+    let now_ns = engine.now_ns();
+    let command = Envelope::new(
+        NodeId::Console(0),
+        1,
+        now_ns,
+        Command::Mission(MissionCommand::ReturnHome),
+    );
+    let key = keys::robot(&MissionId::new(MISSION).unwrap(), RobotId(1), Topic::Cmd);
+    engine.robots[0]
+        .node
+        .as_mut()
+        .unwrap()
+        .on_message(now_ns, &key, &encode(&command).unwrap())
+        .unwrap();
+    while !engine.finished() {
+        engine.step().unwrap();
+    }
+    let end = engine.robots[0].truth.last().unwrap().pose;
+    eprintln!(
+        "return home: {:.2} m from the start after 30 s exploring, {:.2} m after 50 s of return-home",
+        distance(&start, &away),
+        distance(&start, &end)
+    );
+    assert!(
+        distance(&start, &end) < 1.0,
+        "robot 1 ended {end:?}, its start was {start:?}"
+    );
+}
