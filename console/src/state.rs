@@ -6,13 +6,13 @@
 //! revision `r` is sent only what changed after `r` plus the new trajectory points
 //! ([`MissionState::delta_since`]). That keeps the console usable over a thin link.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use meshslam_wire::msg::map::TILE_CELLS;
 use meshslam_wire::{
     ConstraintList, ConstraintStatus, Frame, GlobalMapSummary, GlobalMapTile, LaserScan,
-    LinkQuality, MapMark, MapVersion, MarkKind, Mode, NodeId, ObjectOfInterest, OoiStatus,
-    PoseEstimate, RelayTelemetry, RobotId, RobotRole, Status, SubmapId,
+    LinkQuality, LinkSummary, MapMark, MapVersion, MarkKind, Mode, NodeId, ObjectOfInterest,
+    OoiStatus, PoseEstimate, RelayTelemetry, RobotId, RobotRole, Status, SubmapId,
 };
 use serde::Serialize;
 
@@ -313,6 +313,8 @@ pub struct Delta {
     pub constraints: Option<ConstraintsView>,
     /// Coverage and KQ, when they changed (or in a snapshot).
     pub coverage: Option<CoverageView>,
+    /// The mesh's connected parts, when they changed (or in a snapshot).
+    pub partitions: Option<Vec<Vec<String>>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -363,6 +365,9 @@ pub struct MissionState {
     constraints_rev: u64,
     coverage: Option<CoverageView>,
     coverage_rev: u64,
+    /// Connected parts of the mesh, from the links the robots' radios report.
+    partitions: Vec<Vec<String>>,
+    partitions_rev: u64,
     /// Messages rejected at decode (shown in the UI's footer).
     pub malformed: u64,
 }
@@ -412,6 +417,8 @@ impl MissionState {
             ui,
             rev: 0,
             robots: BTreeMap::new(),
+            partitions: Vec::new(),
+            partitions_rev: 0,
             links: BTreeMap::new(),
             relays: BTreeMap::new(),
             oois: BTreeMap::new(),
@@ -563,6 +570,7 @@ impl MissionState {
         if was_lost {
             self.alert(now_ns, "robot-back", format!("robot {id} is back"));
         }
+        self.on_link_summary(NodeId::Robot(RobotId(id)), &status.link_summary, now_ns);
         if status.role == RobotRole::Master && self.master != Some(id) {
             let before = self.master.replace(id);
             self.master_rev = self.bump();
@@ -685,6 +693,127 @@ impl MissionState {
             }
             _ => {}
         }
+    }
+
+    /// The links robot `me`'s radio reports (its status): each becomes or refreshes a link
+    /// view (latency and rate unknown), a link of `me` it no longer reports is down, and
+    /// the mesh's connected parts are recomputed. No alert per link (radio links at the
+    /// edge of range flap); a change in the number of parts raises one.
+    fn on_link_summary(&mut self, me: NodeId, links: &[LinkSummary], now_ns: u64) {
+        let reported: BTreeSet<NodeId> = links.iter().map(|l| l.peer).collect();
+        for l in links.iter().filter(|l| l.peer != me) {
+            let key = (me.min(l.peer), me.max(l.peer));
+            if !self.links.contains_key(&key) && self.links.len() >= MAX_LINKS {
+                continue;
+            }
+            let rev = self.bump();
+            let view = self.links.entry(key).or_insert_with(|| LinkView {
+                a: key.0.to_string(),
+                b: key.1.to_string(),
+                rssi_dbm: l.rssi_dbm,
+                loss: l.loss,
+                latency_ms: f32::NAN,
+                rate_kbps: f32::NAN,
+                up: l.up,
+                last_seen_ns: now_ns,
+                changed_rev: rev,
+            });
+            view.rssi_dbm = l.rssi_dbm;
+            view.loss = l.loss;
+            view.up = l.up;
+            view.last_seen_ns = now_ns;
+            view.changed_rev = rev;
+        }
+        let gone: Vec<(NodeId, NodeId)> = self
+            .links
+            .iter()
+            .filter(|(k, v)| {
+                v.up && (k.0 == me || k.1 == me) && {
+                    let other = if k.0 == me { k.1 } else { k.0 };
+                    !reported.contains(&other)
+                }
+            })
+            .map(|(k, _)| *k)
+            .collect();
+        for key in gone {
+            let rev = self.bump();
+            if let Some(v) = self.links.get_mut(&key) {
+                v.up = false;
+                v.changed_rev = rev;
+            }
+        }
+        self.update_partitions(now_ns);
+    }
+
+    /// The connected parts of the mesh over the up links heard from within
+    /// `ui.robot_lost_after_ms`; a change in their number raises a "partition" alert.
+    fn update_partitions(&mut self, now_ns: u64) {
+        let fresh_ns = self.ui.robot_lost_after_ms.saturating_mul(1_000_000);
+        let mut parent: BTreeMap<NodeId, NodeId> = BTreeMap::new();
+        fn root(parent: &mut BTreeMap<NodeId, NodeId>, n: NodeId) -> NodeId {
+            let mut r = n;
+            while let Some(&p) = parent.get(&r) {
+                if p == r {
+                    break;
+                }
+                r = p;
+            }
+            parent.insert(n, r);
+            r
+        }
+        for ((a, b), v) in &self.links {
+            if now_ns.saturating_sub(v.last_seen_ns) > fresh_ns {
+                continue;
+            }
+            parent.entry(*a).or_insert(*a);
+            parent.entry(*b).or_insert(*b);
+            if v.up {
+                let (ra, rb) = (root(&mut parent, *a), root(&mut parent, *b));
+                if ra != rb {
+                    parent.insert(ra.max(rb), ra.min(rb));
+                }
+            }
+        }
+        let nodes: Vec<NodeId> = parent.keys().copied().collect();
+        let mut parts: BTreeMap<NodeId, Vec<String>> = BTreeMap::new();
+        for n in nodes {
+            let r = root(&mut parent, n);
+            parts.entry(r).or_default().push(n.to_string());
+        }
+        let parts: Vec<Vec<String>> = parts.into_values().collect();
+        if parts == self.partitions {
+            return;
+        }
+        let (before, after) = (self.partitions.len(), parts.len());
+        self.partitions = parts;
+        self.partitions_rev = self.bump();
+        // No alert when link reports start or all go stale (no picture is not a change).
+        if before > 0 && after > 0 && after != before {
+            let text = self
+                .partitions
+                .iter()
+                .map(|p| p.join(", "))
+                .collect::<Vec<_>>()
+                .join(" | ");
+            if after > before {
+                self.alert(
+                    now_ns,
+                    "partition",
+                    format!("mesh split into {after} parts: {text}"),
+                );
+            } else {
+                self.alert(
+                    now_ns,
+                    "partition",
+                    format!("mesh parts joined ({after} now): {text}"),
+                );
+            }
+        }
+    }
+
+    /// The mesh's connected parts (node names), from the robots' reported links.
+    pub fn partitions(&self) -> &[Vec<String>] {
+        &self.partitions
     }
 
     pub fn on_relay(&mut self, id: u16, telemetry: &RelayTelemetry, now_ns: u64) {
@@ -897,6 +1026,8 @@ impl MissionState {
             self.coverage = Some(view);
             self.coverage_rev = self.bump();
         }
+        // Links not heard from for a while leave the mesh's picture.
+        self.update_partitions(now_ns);
         let limit_ns = self.ui.robot_lost_after_ms * 1_000_000;
         let newly_lost: Vec<u16> = self
             .robots
@@ -1049,6 +1180,11 @@ impl MissionState {
             } else {
                 None
             },
+            partitions: if full || self.partitions_rev > since {
+                Some(self.partitions.clone())
+            } else {
+                None
+            },
         };
         cursor.rev = self.rev;
         delta
@@ -1142,6 +1278,41 @@ mod tests {
         let d = s.delta_within(&mut cursor, 6, usize::MAX);
         assert_eq!(d.scans.keys().copied().collect::<Vec<_>>(), vec![1]);
         assert!(!s.has_news_for(&cursor));
+    }
+
+    #[test]
+    fn reported_radio_links_give_the_mesh_parts_and_a_split_raises_an_alert() {
+        let mut s = MissionState::new(UiConfig::default());
+        let link = |peer: NodeId| LinkSummary {
+            peer,
+            rssi_dbm: -60.0,
+            loss: 0.0,
+            up: true,
+        };
+        let with_links = |links: Vec<LinkSummary>| Status {
+            link_summary: links,
+            ..status(RobotRole::Follower)
+        };
+        let r = |id| NodeId::Robot(RobotId(id));
+        // 1 - relay 1 - 2 and 3 - 2: one part.
+        s.on_status(1, &with_links(vec![link(NodeId::Relay(1))]), 1);
+        s.on_status(2, &with_links(vec![link(NodeId::Relay(1)), link(r(3))]), 1);
+        s.on_status(3, &with_links(vec![link(r(2))]), 1);
+        assert_eq!(s.partitions().len(), 1, "{:?}", s.partitions());
+        assert_eq!(s.partitions()[0].len(), 4);
+        assert_eq!(s.links().filter(|l| l.up).count(), 3);
+        // Robot 3 loses robot 2 (both say so): two parts, and an alert.
+        s.on_status(2, &with_links(vec![link(NodeId::Relay(1))]), 2);
+        s.on_status(3, &with_links(vec![]), 2);
+        assert_eq!(s.partitions().len(), 2, "{:?}", s.partitions());
+        let split = s.alerts().filter(|a| a.kind == "partition").count();
+        assert_eq!(split, 1);
+        let d = s.delta_since(&mut Cursor::default(), 3);
+        assert_eq!(d.partitions.map(|p| p.len()), Some(2));
+        // Healed.
+        s.on_status(3, &with_links(vec![link(r(2))]), 4);
+        assert_eq!(s.partitions().len(), 1);
+        assert_eq!(s.alerts().filter(|a| a.kind == "partition").count(), 2);
     }
 
     #[test]

@@ -45,6 +45,18 @@ fn a_short_lockstep_mission_explores_and_talks() {
     let shown = snapshot["robots"].as_array().unwrap();
     assert_eq!(shown.len(), 2, "{snapshot}");
     assert!(shown.iter().all(|r| !r["pose"].is_null()), "{snapshot}");
+    // The robots' radios reported their links: the console shows them and the mesh as
+    // one connected part (nothing cuts it in this mission).
+    let links = snapshot["links"].as_array().unwrap();
+    assert!(
+        links.iter().any(|l| l["up"] == true),
+        "links from the robots' status: {snapshot}"
+    );
+    assert_eq!(
+        snapshot["partitions"].as_array().map(Vec::len),
+        Some(1),
+        "{snapshot}"
+    );
     assert!(!teleop.contains(" 200 "), "a view-only console: {teleop}");
     let r = &outcome.report;
     assert_eq!(r.per_robot.len(), 2);

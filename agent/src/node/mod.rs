@@ -32,9 +32,11 @@ use meshslam_slam::Pose2;
 use meshslam_slam::options::SlamOptions;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
 use meshslam_wire::keys::{self, ParsedKey, Topic};
+use meshslam_wire::msg::status::MAX_LINK_SUMMARIES;
 use meshslam_wire::{
-    AnyMessage, CameraBlob, Command, Frame, FrontierAssignment, Gyro, MapVersion, MissionId, Mode,
-    NodeId, Odometry, PoseEstimate, RobotId, RobotRole, Status, WireError, decode_any,
+    AnyMessage, CameraBlob, Command, Frame, FrontierAssignment, Gyro, LinkSummary, MapVersion,
+    MissionId, Mode, NodeId, Odometry, PoseEstimate, RobotId, RobotRole, Status, WireError,
+    decode_any,
 };
 
 use crate::command::{CommandState, Rejected, TeleopLimits};
@@ -200,6 +202,8 @@ pub struct RobotNode {
     latest_gyro: Option<GyroInput>,
     pending_scan: Option<LaserScanInput>,
     battery_pct: f32,
+    /// The radio's current neighbours, as its driver (or the simulator) reports them.
+    radio_links: Vec<LinkSummary>,
     counters: NodeCounters,
     replication: Replication,
     election: Election,
@@ -234,6 +238,7 @@ impl RobotNode {
             latest_gyro: None,
             pending_scan: None,
             battery_pct: 100.0,
+            radio_links: Vec::new(),
             counters: NodeCounters::default(),
             replication: Replication::new(options.robot, ReplicationOptions::default()),
             election: Election::new(options.robot, options.may_be_master),
@@ -313,6 +318,19 @@ impl RobotNode {
             ]);
         }
         subs
+    }
+
+    /// What the robot's radio reports of its links (peer, RSSI, loss, up): sent in the
+    /// next `Status` (at most [`MAX_LINK_SUMMARIES`], strongest first), so the console can
+    /// show the mesh topology. Links whose numbers are not finite are left out.
+    pub fn set_radio_links(&mut self, mut links: Vec<LinkSummary>) {
+        links.retain(|l| l.rssi_dbm.is_finite() && l.loss.is_finite());
+        for l in &mut links {
+            l.loss = l.loss.clamp(0.0, 1.0);
+        }
+        links.sort_by(|a, b| b.rssi_dbm.total_cmp(&a.rssi_dbm));
+        links.truncate(MAX_LINK_SUMMARIES);
+        self.radio_links = links;
     }
 
     /// Feeds what the sensors produced. Scans go through local SLAM.
@@ -776,7 +794,7 @@ impl RobotNode {
                 role: self.role(),
                 carries_relay: self.options.carries_relay,
                 map: self.map_version(),
-                link_summary: Vec::new(),
+                link_summary: self.radio_links.clone(),
             };
             self.outbox.push(
                 &mut out,

@@ -15,6 +15,7 @@ const S = {
   scans: new Map(),       // id -> latest scan points, robot frame
   constraints: null,      // the master's inter-robot constraints (merge review)
   coverage: null,
+  partitions: [],         // the mesh's connected parts (node names), from reported links
   master: null,
   map: null,
   session: { logged_in: false, csrf_token: null, read_only_view: false },
@@ -70,11 +71,12 @@ function connectEvents() {
 function apply(d) {
   if (d.full) {
     S.robots.clear(); S.traj.clear(); S.links.clear(); S.relays.clear(); S.oois.clear(); S.alerts = [];
-    S.marks.clear(); S.tiles.clear(); S.mapImage = null; S.scans.clear(); S.constraints = null; S.coverage = null;
+    S.marks.clear(); S.tiles.clear(); S.mapImage = null; S.scans.clear(); S.constraints = null; S.coverage = null; S.partitions = [];
   }
   for (const [id, pts] of Object.entries(d.scans)) S.scans.set(Number(id), pts);
   if (d.constraints) S.constraints = d.constraints;
   if (d.coverage) S.coverage = d.coverage;
+  if (d.partitions) S.partitions = d.partitions;
   if (d.map_image) {
     if (S.mapImage && S.mapImage.resolution_m !== d.map_image.resolution_m) S.tiles.clear();
     S.mapImage = d.map_image;
@@ -130,6 +132,9 @@ function renderTables() {
   $("links").tBodies[0].innerHTML = [...S.links.values()].map((l) =>
     `<tr><td>${esc(l.a)} – ${esc(l.b)}</td><td>${l.rssi_dbm.toFixed(0)} dBm</td><td>${(l.loss * 100).toFixed(0)} %</td>` +
     `<td class="${l.up ? "good" : "bad"}">${l.up ? "up" : "DOWN"}</td></tr>`).join("");
+  const parts = S.partitions || [];
+  $("partitions").textContent = parts.length === 0 ? "" : parts.length === 1 ? `mesh: one part (${parts[0].length} nodes)` : `MESH SPLIT into ${parts.length} parts: ${parts.map((p) => p.join(", ")).join(" | ")}`;
+  $("partitions").className = parts.length > 1 ? "bad" : "good";
   $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
   $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
     `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");

@@ -31,7 +31,9 @@ use meshslam_agent::node::{NodeOptions, RobotNode, SensorInput};
 use meshslam_slam::Pose2;
 use meshslam_slam::options::SlamOptions;
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{AnyMessage, CameraBlob, MissionId, NodeId, ObjectOfInterest, RobotId};
+use meshslam_wire::{
+    AnyMessage, CameraBlob, LinkSummary, MissionId, NodeId, ObjectOfInterest, RobotId,
+};
 use meshslam_wire::{OoiKind, decode_any};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -572,6 +574,7 @@ impl Engine {
             }
         };
         let n = self.robots.len();
+        self.report_radio_links(n, &node_id);
         for (observer, subject, alive) in self.net.liveliness_changes() {
             if observer < n
                 && let Some(node) = self.robots[observer].node.as_mut()
@@ -623,6 +626,34 @@ impl Engine {
                 self.config.drive.radius_m,
                 self.config.tick_ns,
             );
+        }
+    }
+
+    /// Every robot's radio reports its current neighbours (the up links of this tick's
+    /// link table to active nodes) to its agent, which sends them in its status: what a
+    /// mesh radio's driver tells a real robot (`RobotNode::set_radio_links`).
+    fn report_radio_links(&mut self, robots: usize, node_id: &dyn Fn(usize, usize) -> NodeId) {
+        let Some(table) = self.net.links() else {
+            return;
+        };
+        let nodes = table.node_count();
+        for i in 0..robots.min(nodes) {
+            let links: Vec<LinkSummary> = (0..nodes)
+                .filter(|&j| j != i && self.net.is_active(j))
+                .filter_map(|j| {
+                    let l = table.get(i, j)?;
+                    #[allow(clippy::cast_possible_truncation)]
+                    l.up.then(|| LinkSummary {
+                        peer: node_id(j, robots),
+                        rssi_dbm: l.rssi_dbm as f32,
+                        loss: l.loss.clamp(0.0, 1.0) as f32,
+                        up: true,
+                    })
+                })
+                .collect();
+            if let Some(node) = self.robots[i].node.as_mut() {
+                node.set_radio_links(links);
+            }
         }
     }
 
