@@ -315,6 +315,9 @@ pub struct Delta {
     pub coverage: Option<CoverageView>,
     /// The mesh's connected parts, when they changed (or in a snapshot).
     pub partitions: Option<Vec<Vec<String>>>,
+    /// Each merged robot's `global_from_local` (x, y, θ), when they changed (or in a
+    /// snapshot).
+    pub placements: Option<BTreeMap<u16, [f32; 3]>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -368,6 +371,11 @@ pub struct MissionState {
     /// Connected parts of the mesh, from the links the robots' radios report.
     partitions: Vec<Vec<String>>,
     partitions_rev: u64,
+    /// Where each merged robot's local frame sits in the global map (`global_from_local`
+    /// x, y, θ), from the master's summary: the browser draws local poses, trajectories
+    /// and scans through it on the global map.
+    placements: BTreeMap<u16, [f32; 3]>,
+    placements_rev: u64,
     /// Messages rejected at decode (shown in the UI's footer).
     pub malformed: u64,
 }
@@ -417,6 +425,8 @@ impl MissionState {
             ui,
             rev: 0,
             robots: BTreeMap::new(),
+            placements: BTreeMap::new(),
+            placements_rev: 0,
             partitions: Vec::new(),
             partitions_rev: 0,
             links: BTreeMap::new(),
@@ -746,7 +756,8 @@ impl MissionState {
     }
 
     /// The connected parts of the mesh over the up links heard from within
-    /// `ui.robot_lost_after_ms`; a change in their number raises a "partition" alert.
+    /// `ui.robot_lost_after_ms` (robots, and the relays and consoles some robot hears); a
+    /// change in their number raises a "partition" alert.
     fn update_partitions(&mut self, now_ns: u64) {
         let fresh_ns = self.ui.robot_lost_after_ms.saturating_mul(1_000_000);
         let mut parent: BTreeMap<NodeId, NodeId> = BTreeMap::new();
@@ -765,8 +776,14 @@ impl MissionState {
             if now_ns.saturating_sub(v.last_seen_ns) > fresh_ns {
                 continue;
             }
-            parent.entry(*a).or_insert(*a);
-            parent.entry(*b).or_insert(*b);
+            // A robot is in the picture with its reports (alone when all its links are
+            // down); a relay or the console only through an up link, since they report
+            // nothing themselves (a relay no robot hears is not a split).
+            for n in [*a, *b] {
+                if v.up || matches!(n, NodeId::Robot(_)) {
+                    parent.entry(n).or_insert(n);
+                }
+            }
             if v.up {
                 let (ra, rb) = (root(&mut parent, *a), root(&mut parent, *b));
                 if ra != rb {
@@ -903,6 +920,20 @@ impl MissionState {
             self.map = Some(summary.version);
             self.map_rev = rev;
         }
+        let placements: BTreeMap<u16, [f32; 3]> = summary
+            .robots
+            .iter()
+            .map(|p| (p.robot.0, [p.x_m, p.y_m, p.theta_rad]))
+            .collect();
+        if placements != self.placements {
+            self.placements = placements;
+            self.placements_rev = rev;
+        }
+    }
+
+    /// `global_from_local` of each merged robot (x, y, θ), from the master's summary.
+    pub fn placements(&self) -> &BTreeMap<u16, [f32; 3]> {
+        &self.placements
     }
 
     /// One global map tile (cells inflated and hash-checked by the decoder).
@@ -1185,6 +1216,11 @@ impl MissionState {
             } else {
                 None
             },
+            placements: if full || self.placements_rev > since {
+                Some(self.placements.clone())
+            } else {
+                None
+            },
         };
         cursor.rev = self.rev;
         delta
@@ -1313,6 +1349,45 @@ mod tests {
         s.on_status(3, &with_links(vec![link(r(2))]), 4);
         assert_eq!(s.partitions().len(), 1);
         assert_eq!(s.alerts().filter(|a| a.kind == "partition").count(), 2);
+        // A relay no robot hears any more is not a part of its own (relays report nothing).
+        s.on_status(1, &with_links(vec![link(r(2))]), 5);
+        s.on_status(2, &with_links(vec![link(r(1)), link(r(3))]), 5);
+        assert_eq!(s.partitions().len(), 1, "{:?}", s.partitions());
+        assert!(!s.partitions()[0].contains(&"relay-1".to_owned()));
+    }
+
+    #[test]
+    fn the_masters_placements_go_to_browsers_when_they_change() {
+        let mut s = MissionState::new(UiConfig::default());
+        let summary = |theta_rad: f32| GlobalMapSummary {
+            version: MapVersion {
+                version: 3,
+                digest: [1; 32],
+            },
+            master: RobotId(1),
+            resolution_m: 0.05,
+            submap_count: 2,
+            constraint_count: 1,
+            tiles: Vec::new(),
+            robots: vec![meshslam_wire::RobotPlacement {
+                robot: RobotId(2),
+                x_m: 4.0,
+                y_m: -1.0,
+                theta_rad,
+            }],
+        };
+        s.on_map_summary(&summary(0.5), 1);
+        let mut cursor = Cursor::default();
+        let d = s.delta_since(&mut cursor, 2);
+        assert_eq!(d.placements.unwrap()[&2], [4.0, -1.0, 0.5]);
+        // A repeat changes nothing; a new placement is sent.
+        s.on_map_summary(&summary(0.5), 3);
+        assert!(s.delta_since(&mut cursor, 4).placements.is_none());
+        s.on_map_summary(&summary(0.7), 5);
+        assert_eq!(
+            s.delta_since(&mut cursor, 6).placements.unwrap()[&2],
+            [4.0, -1.0, 0.7]
+        );
     }
 
     #[test]

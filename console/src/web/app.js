@@ -16,6 +16,7 @@ const S = {
   constraints: null,      // the master's inter-robot constraints (merge review)
   coverage: null,
   partitions: [],         // the mesh's connected parts (node names), from reported links
+  placements: {},         // robot id -> global_from_local [x, y, θ] (the master's summary)
   master: null,
   map: null,
   session: { logged_in: false, csrf_token: null, read_only_view: false },
@@ -71,12 +72,13 @@ function connectEvents() {
 function apply(d) {
   if (d.full) {
     S.robots.clear(); S.traj.clear(); S.links.clear(); S.relays.clear(); S.oois.clear(); S.alerts = [];
-    S.marks.clear(); S.tiles.clear(); S.mapImage = null; S.scans.clear(); S.constraints = null; S.coverage = null; S.partitions = [];
+    S.marks.clear(); S.tiles.clear(); S.mapImage = null; S.scans.clear(); S.constraints = null; S.coverage = null; S.partitions = []; S.placements = {};
   }
   for (const [id, pts] of Object.entries(d.scans)) S.scans.set(Number(id), pts);
   if (d.constraints) S.constraints = d.constraints;
   if (d.coverage) S.coverage = d.coverage;
   if (d.partitions) S.partitions = d.partitions;
+  if (d.placements) S.placements = d.placements;
   if (d.map_image) {
     if (S.mapImage && S.mapImage.resolution_m !== d.map_image.resolution_m) S.tiles.clear();
     S.mapImage = d.map_image;
@@ -189,6 +191,16 @@ $("robots").addEventListener("click", (e) => {
 const canvas = $("map");
 const ctx = canvas.getContext("2d");
 const COLORS = ["#4cf", "#fc4", "#f6c", "#6f6", "#f84", "#c9f", "#9ff", "#ff9"];
+// A robot's local-frame point on the global map: through the master's placement of its
+// local frame (global_from_local) once it is merged; as it is otherwise.
+function placed(r, x, y, th = 0) {
+  const p = r.frame === "local" ? S.placements[r.id] : undefined;
+  if (!p) return [x, y, th];
+  const [px, py, pt] = p, c = Math.cos(pt), s = Math.sin(pt);
+  return [px + c * x - s * y, py + s * x + c * y, th + pt];
+}
+const onGlobalMap = (r) => r.frame === "global" || (r.frame === "local" && S.placements[r.id] !== undefined);
+
 function toPx(x, y) { return [canvas.width / 2 + (x - S.view.cx) * S.view.scale, canvas.height / 2 - (y - S.view.cy) * S.view.scale]; }
 function toMap(px, py) { return [S.view.cx + (px - canvas.width / 2) / S.view.scale, S.view.cy - (py - canvas.height / 2) / S.view.scale]; }
 
@@ -212,14 +224,26 @@ function draw() {
     for (let x = Math.floor(x0); x <= x1; x++) { const [px] = toPx(x, 0); ctx.beginPath(); ctx.moveTo(px, 0); ctx.lineTo(px, canvas.height); ctx.stroke(); }
     for (let y = Math.floor(y0); y <= y1; y++) { const [, py] = toPx(0, y); ctx.beginPath(); ctx.moveTo(0, py); ctx.lineTo(canvas.width, py); ctx.stroke(); }
   }
+  // Radio links between robots placed in the global frame (each local frame is the
+  // robot's own), coloured by RSSI (green strong, amber fair, red weak; dashed when down).
+  for (const l of S.links.values()) {
+    const ra = /^robot-(\d+)$/.exec(l.a), rb = /^robot-(\d+)$/.exec(l.b);
+    const a = ra && S.robots.get(Number(ra[1])), b = rb && S.robots.get(Number(rb[1]));
+    if (!a || !b || !a.pose || !b.pose || !onGlobalMap(a) || !onGlobalMap(b)) continue;
+    const [ax, ay] = toPx(...placed(a, a.pose[0], a.pose[1])), [bx, by] = toPx(...placed(b, b.pose[0], b.pose[1]));
+    ctx.strokeStyle = l.rssi_dbm > -70 ? "#3c3" : l.rssi_dbm > -85 ? "#db3" : "#d33";
+    ctx.setLineDash(l.up ? [] : [4, 4]); ctx.globalAlpha = 0.5;
+    ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
+    ctx.setLineDash([]); ctx.globalAlpha = 1;
+  }
   for (const [id, r] of S.robots) {
     const color = COLORS[id % COLORS.length];
     const t = S.traj.get(id) || [];
     ctx.strokeStyle = color; ctx.globalAlpha = 0.6; ctx.beginPath();
-    t.forEach(([x, y], i) => { const [px, py] = toPx(x, y); if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py); });
+    t.forEach(([tx, ty], i) => { const [gx, gy] = placed(r, tx, ty); const [px, py] = toPx(gx, gy); if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py); });
     ctx.stroke(); ctx.globalAlpha = 1;
     if (!r.pose) continue;
-    const [x, y, th] = r.pose;
+    const [x, y, th] = placed(r, r.pose[0], r.pose[1], r.pose[2]);
     // latest scan, robot frame -> map frame
     ctx.fillStyle = color;
     for (const [sx, sy] of S.scans.get(id) || []) {
