@@ -8,7 +8,9 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use meshslam_wire::{AnyMessage, MissionId, NodeId, RobotId, SubmapIndex, decode_any, keys};
+use meshslam_wire::{AnyMessage, MissionId, NodeId, RobotId, SubmapIndex, keys};
+
+use crate::seen::observe_with;
 
 use crate::support::{
     MISSION, Proc, client, endpoint, free_port, spawn_relay, tempdir, wait_for, wait_listening,
@@ -73,36 +75,23 @@ async fn sigkilled_agent_resumes_from_its_store_nothing_lost_nothing_twice() {
     let mission = MissionId::new(MISSION).unwrap();
     let robot = RobotId(1);
     let seen: Arc<Mutex<Seen>> = Arc::default();
-    let mut subs = Vec::new();
-    for key in [
+    let keys = [
         keys::submap_index(&mission, robot),
         keys::submaps_of(&mission, robot),
-    ] {
-        let seen_cb = seen.clone();
-        subs.push(
-            observer
-                .declare_subscriber(key)
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let Ok((h, msg)) = decode_any(&bytes) else {
-                        return;
-                    };
-                    if h.sender != NodeId::Robot(robot) {
-                        return;
-                    }
-                    let mut s = seen_cb.lock().unwrap();
-                    match msg {
-                        AnyMessage::SubmapIndex(i) => s.own_listed = own_seqs(&i, robot),
-                        AnyMessage::SubmapChunk(c) => {
-                            *s.chunks.entry(c.submap.seq).or_default() += 1;
-                        }
-                        _ => {}
-                    }
-                })
-                .await
-                .unwrap(),
-        );
-    }
+    ];
+    let subs = observe_with(&observer, keys, &seen, move |s: &mut Seen, h, msg| {
+        if h.sender != NodeId::Robot(robot) {
+            return;
+        }
+        match msg {
+            AnyMessage::SubmapIndex(i) => s.own_listed = own_seqs(&i, robot),
+            AnyMessage::SubmapChunk(c) => {
+                *s.chunks.entry(c.submap.seq).or_default() += 1;
+            }
+            _ => {}
+        }
+    })
+    .await;
 
     let mut agent = spawn_agent(&config, &dir, "agent-1-first.log");
     let s = seen.clone();

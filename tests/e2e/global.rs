@@ -6,7 +6,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{AnyMessage, MissionId, NodeId, RobotRole, decode_any};
+use meshslam_wire::{AnyMessage, MissionId, NodeId, RobotRole};
+
+use crate::seen::observe_with;
 
 use crate::support::{
     InProcAgent, MISSION, agent_config, client, endpoint, free_port, spawn_relay, tempdir,
@@ -34,35 +36,22 @@ async fn lowest_robot_is_master_and_the_next_takes_over_within_3_s() {
     let observer = client(relay_port).await;
     let mission = MissionId::new(MISSION).unwrap();
     let seen: Arc<Mutex<Seen>> = Arc::default();
-    let mut subs = Vec::new();
-    for key in [
+    let keys = [
         keys::all_robots(&mission, Topic::Status),
         keys::global_map(&mission),
-    ] {
-        let seen_cb = seen.clone();
-        subs.push(
-            observer
-                .declare_subscriber(key)
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let Ok((h, msg)) = decode_any(&bytes) else {
-                        return;
-                    };
-                    let mut s = seen_cb.lock().unwrap();
-                    match (h.sender, msg) {
-                        (NodeId::Robot(r), AnyMessage::Status(st)) => {
-                            s.role.insert(r.0, st.role);
-                        }
-                        (_, AnyMessage::GlobalMapSummary(g)) => {
-                            s.summaries.insert(g.master.0, Instant::now());
-                        }
-                        _ => {}
-                    }
-                })
-                .await
-                .unwrap(),
-        );
-    }
+    ];
+    let subs = observe_with(&observer, keys, &seen, |s: &mut Seen, h, msg| {
+        match (h.sender, msg) {
+            (NodeId::Robot(r), AnyMessage::Status(st)) => {
+                s.role.insert(r.0, st.role);
+            }
+            (_, AnyMessage::GlobalMapSummary(g)) => {
+                s.summaries.insert(g.master.0, Instant::now());
+            }
+            _ => {}
+        }
+    })
+    .await;
     let mut c1 = agent_config(1, vec![], vec![endpoint(relay_port)]);
     c1.rates.status_hz = 5.0;
     let mut c2 = agent_config(2, vec![], vec![endpoint(relay_port)]);

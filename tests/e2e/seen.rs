@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{AnyMessage, MapVersion, MissionId, NodeId, SubmapIndex, decode_any};
+use meshslam_wire::{AnyMessage, Header, MapVersion, MissionId, NodeId, SubmapIndex, decode_any};
 
 /// What the observer saw on the mesh.
 #[derive(Debug, Default)]
@@ -79,6 +79,34 @@ impl Seen {
     }
 }
 
+/// Subscribes `observer` to `keys`; every sample that decodes goes to `on` with the
+/// locked state (samples that do not decode are ignored). The subscribers must be kept.
+pub async fn observe_with<T: Send + 'static>(
+    observer: &zenoh::Session,
+    keys: impl IntoIterator<Item = String>,
+    state: &Arc<Mutex<T>>,
+    on: impl Fn(&mut T, Header, AnyMessage) + Clone + Send + Sync + 'static,
+) -> Vec<zenoh::pubsub::Subscriber<()>> {
+    let mut subs = Vec::new();
+    for key in keys {
+        let state = state.clone();
+        let on = on.clone();
+        subs.push(
+            observer
+                .declare_subscriber(key)
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    if let Ok((h, msg)) = decode_any(&bytes) {
+                        on(&mut state.lock().unwrap(), h, msg);
+                    }
+                })
+                .await
+                .unwrap(),
+        );
+    }
+    subs
+}
+
 /// Subscribes `observer` to every robot's status and sub-map index and to the global map
 /// summary; the subscribers must be kept.
 pub async fn observe(
@@ -86,42 +114,29 @@ pub async fn observe(
     mission: &MissionId,
 ) -> (Arc<Mutex<Seen>>, Vec<zenoh::pubsub::Subscriber<()>>) {
     let seen: Arc<Mutex<Seen>> = Arc::default();
-    let mut subs = Vec::new();
-    for key in [
+    let keys = [
         keys::all_robots(mission, Topic::Status),
         keys::global_map(mission),
         keys::all_submap_indexes(mission),
-    ] {
-        let seen_cb = seen.clone();
-        subs.push(
-            observer
-                .declare_subscriber(key)
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let Ok((h, msg)) = decode_any(&bytes) else {
-                        return;
-                    };
-                    let mut s = seen_cb.lock().unwrap();
-                    match (h.sender, msg) {
-                        (NodeId::Robot(r), AnyMessage::Status(st)) => {
-                            s.status_map.insert(r.0, st.map);
-                            s.heard.insert(r.0, Instant::now());
-                        }
-                        (NodeId::Robot(r), AnyMessage::SubmapIndex(i)) => {
-                            let l = listed(&i);
-                            s.ever.extend(l);
-                            s.index.insert(r.0, i);
-                        }
-                        (_, AnyMessage::GlobalMapSummary(g)) => {
-                            s.summary = Some((g.master.0, g.version, g.submap_count));
-                        }
-                        _ => {}
-                    }
-                })
-                .await
-                .unwrap(),
-        );
-    }
+    ];
+    let subs = observe_with(observer, keys, &seen, |s: &mut Seen, h, msg| {
+        match (h.sender, msg) {
+            (NodeId::Robot(r), AnyMessage::Status(st)) => {
+                s.status_map.insert(r.0, st.map);
+                s.heard.insert(r.0, Instant::now());
+            }
+            (NodeId::Robot(r), AnyMessage::SubmapIndex(i)) => {
+                let l = listed(&i);
+                s.ever.extend(l);
+                s.index.insert(r.0, i);
+            }
+            (_, AnyMessage::GlobalMapSummary(g)) => {
+                s.summary = Some((g.master.0, g.version, g.submap_count));
+            }
+            _ => {}
+        }
+    })
+    .await;
     (seen, subs)
 }
 
