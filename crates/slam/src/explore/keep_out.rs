@@ -9,11 +9,11 @@
 //! moved) plans its way out with [`escape_path`]: the cheapest path to the nearest
 //! traversable cell that never goes deeper into the discs than where it starts.
 
-use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use super::costmap::Costmap;
 use super::navgrid::CellClass;
+use super::search::{NEIGHBOURS, Open};
 use super::{ExploreError, non_negative};
 use crate::grid::CellIndex;
 use serde::{Deserialize, Serialize};
@@ -124,11 +124,12 @@ pub fn escape_path(
     let mut heap = BinaryHeap::new();
     cost[s] = 0.0;
     heap.push(Open {
-        cost: 0.0,
+        f: 0.0,
+        h: 0.0,
         index: s,
     });
     let mut expanded = 0usize;
-    while let Some(Open { cost: c, index: i }) = heap.pop() {
+    while let Some(Open { f: c, index: i, .. }) = heap.pop() {
         if c > cost[i] {
             continue;
         }
@@ -147,16 +148,7 @@ pub fn escape_path(
             return None;
         }
         let (x, y) = (i as i64 % w, i as i64 / w);
-        for (dx, dy) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (-1, 1),
-            (1, -1),
-            (-1, -1),
-        ] {
+        for &(dx, dy, step) in &NEIGHBOURS {
             let (nx, ny) = (x + dx, y + dy);
             if nx < 0 || ny < 0 || nx >= w || ny >= h {
                 continue;
@@ -176,47 +168,19 @@ pub fn escape_path(
             } else {
                 ESCAPE_NEAR_WALL_COST
             };
-            let step = if dx != 0 && dy != 0 {
-                std::f64::consts::SQRT_2
-            } else {
-                1.0
-            };
             let next = c + step * m;
             if next < cost[n] {
                 cost[n] = next;
                 parent[n] = i;
                 heap.push(Open {
-                    cost: next,
+                    f: next,
+                    h: 0.0,
                     index: n,
                 });
             }
         }
     }
     None
-}
-
-/// Min-heap entry (lower cost first, then lower index: deterministic).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    cost: f64,
-    index: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .cost
-            .total_cmp(&self.cost)
-            .then_with(|| other.index.cmp(&self.index))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
 }
 
 #[cfg(test)]

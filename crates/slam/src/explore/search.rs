@@ -43,7 +43,7 @@ pub struct GridPath {
 }
 
 /// 8-neighbourhood: (dx, dy, length in cells).
-const NEIGHBOURS: [(i64, i64, f64); 8] = [
+pub(super) const NEIGHBOURS: [(i64, i64, f64); 8] = [
     (1, 0, 1.0),
     (-1, 0, 1.0),
     (0, 1, 1.0),
@@ -54,11 +54,13 @@ const NEIGHBOURS: [(i64, i64, f64); 8] = [
     (-1, -1, std::f64::consts::SQRT_2),
 ];
 
+/// Min-heap entry of a best-first search: lowest `f`, then lowest `h`, then lowest index
+/// first (deterministic).
 #[derive(Debug, Clone, Copy)]
-struct Open {
-    f: f64,
-    h: f64,
-    index: usize,
+pub(super) struct Open {
+    pub(super) f: f64,
+    pub(super) h: f64,
+    pub(super) index: usize,
 }
 
 impl PartialEq for Open {
