@@ -203,9 +203,9 @@ async fn login_at(http: &reqwest::Client, base: &str) -> (String, String) {
     }
 }
 
-async fn publish_robot(session: &zenoh::Session, mission: &MissionId, id: u16, seq: u64) {
-    let me = NodeId::Robot(RobotId(id));
-    let status = Status {
+/// An exploring robot's status; robot 1 is the master.
+fn robot_status(id: u16) -> Status {
+    Status {
         battery_pct: 90.0,
         mode: Mode::Exploring,
         role: if id == 1 {
@@ -216,7 +216,23 @@ async fn publish_robot(session: &zenoh::Session, mission: &MissionId, id: u16, s
         carries_relay: false,
         map: None,
         link_summary: Vec::new(),
-    };
+    }
+}
+
+/// A 180° laser scan at 1° (as the robots' lasers) with these ranges.
+fn half_circle_scan(ranges_m: &[f32]) -> meshslam_wire::LaserScan {
+    meshslam_wire::LaserScan::from_ranges_m(
+        -std::f32::consts::FRAC_PI_2,
+        std::f32::consts::PI / 180.0,
+        30.0,
+        ranges_m,
+    )
+    .unwrap()
+}
+
+async fn publish_robot(session: &zenoh::Session, mission: &MissionId, id: u16, seq: u64) {
+    let me = NodeId::Robot(RobotId(id));
+    let status = robot_status(id);
     let pose = PoseEstimate {
         x_m: f32::from(id),
         y_m: seq as f32 * 0.2,

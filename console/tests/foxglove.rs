@@ -9,12 +9,12 @@ use foxglove::Decode;
 use foxglove::schemas::LaserScan as FoxgloveScan;
 use futures_util::{SinkExt, StreamExt};
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{Envelope, LaserScan, NodeId, RobotId, encode};
+use meshslam_wire::{Envelope, NodeId, RobotId, encode};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
 
-use crate::{Rig, publish_robot, within};
+use crate::{Rig, half_circle_scan, publish_robot, within};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
@@ -28,13 +28,7 @@ async fn a_foxglove_client_subscribes_to_a_scan_channel_and_receives_scans() {
         .expect("the foxglove server is on");
     let robot = rig.robot_session(4).await;
     let ranges: Vec<f32> = (0..181).map(|i| 1.0 + i as f32 * 0.01).collect();
-    let scan = LaserScan::from_ranges_m(
-        -std::f32::consts::FRAC_PI_2,
-        std::f32::consts::PI / 180.0,
-        30.0,
-        &ranges,
-    )
-    .unwrap();
+    let scan = half_circle_scan(&ranges);
     // The robot keeps publishing scans and poses, as a real one does.
     let publisher = {
         let mission = rig.mission.clone();

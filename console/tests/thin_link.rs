@@ -12,14 +12,11 @@ use meshslam_sim::impair::{
     Forwarder, ForwarderConfig, Impairment, LinkImpairment, Target, Transport,
 };
 use meshslam_wire::keys::{self, Topic};
-use meshslam_wire::{
-    Envelope, Frame, LaserScan, MissionId, Mode, NodeId, PoseEstimate, RobotId, RobotRole, Status,
-    encode,
-};
+use meshslam_wire::{Envelope, Frame, MissionId, NodeId, PoseEstimate, RobotId, encode};
 
 use crate::browser::{Browser, commands_to, drive_with_w, log_in};
 use crate::map::{publish_map_of, site_tile_cells};
-use crate::{Rig, within};
+use crate::{Rig, half_circle_scan, robot_status, within};
 
 const ROBOTS: u16 = 10;
 const LINK_KBPS: f64 = 100.0;
@@ -54,31 +51,14 @@ async fn report(session: zenoh::Session, mission: MissionId, id: u16, t0: Instan
             .put(keys::robot(&mission, robot, Topic::Pose), bytes)
             .await
             .unwrap();
-        let scan = LaserScan::from_ranges_m(
-            -std::f32::consts::FRAC_PI_2,
-            std::f32::consts::PI / 180.0,
-            30.0,
-            &ranges,
-        )
-        .unwrap();
+        let scan = half_circle_scan(&ranges);
         let bytes = encode(&Envelope::new(me, seq, 1, scan)).unwrap();
         session
             .put(keys::robot(&mission, robot, Topic::Scan), bytes)
             .await
             .unwrap();
         if seq % 10 == 0 {
-            let status = Status {
-                battery_pct: 80.0,
-                mode: Mode::Exploring,
-                role: if id == 1 {
-                    RobotRole::Master
-                } else {
-                    RobotRole::Follower
-                },
-                carries_relay: false,
-                map: None,
-                link_summary: Vec::new(),
-            };
+            let status = robot_status(id);
             let bytes = encode(&Envelope::new(me, seq, 1, status)).unwrap();
             session
                 .put(keys::robot(&mission, robot, Topic::Status), bytes)
