@@ -25,7 +25,7 @@ use crate::foxglove_bridge::Bridge;
 use crate::http::{App, router};
 use crate::mesh::{self, CommandSender, Inbound, IngestCounters, IngestSinks};
 use crate::record::{Recorder, Recording};
-use crate::sampling::{self, Sampled, ScanDemand, ScanPacing};
+use crate::sampling::{self, SamplePacing, Sampled, ScanDemand};
 use crate::state::MissionState;
 
 /// How often this console's live map marks are published again.
@@ -209,6 +209,27 @@ pub async fn start_replay(
     start_with(config, options, Source::Replay { recording, speed }).await
 }
 
+/// The ingest task of a live or fed console: applies what `rx` brings to the state until
+/// the returned sender says stop.
+fn spawn_ingest(
+    rx: mpsc::Receiver<Inbound>,
+    state: &Arc<Mutex<MissionState>>,
+    options: &RunOptions,
+    counters: &Arc<IngestCounters>,
+    sinks: IngestSinks,
+) -> (JoinHandle<Result<(), ConsoleError>>, oneshot::Sender<()>) {
+    let (stop_tx, stop_rx) = oneshot::channel();
+    let ingest = tokio::spawn(mesh::ingest_task(
+        rx,
+        state.clone(),
+        options.clock.clone(),
+        counters.clone(),
+        sinks,
+        stop_rx,
+    ));
+    (ingest, stop_tx)
+}
+
 async fn start_with(
     config: ConsoleConfig,
     options: RunOptions,
@@ -274,7 +295,7 @@ async fn start_with(
                     Sampled {
                         key: keys::all_robots(&mission, Topic::Scan),
                         is_scan: true,
-                        pacing: ScanPacing::new(config.scan_rate_hz, recording),
+                        pacing: SamplePacing::new(config.scan_rate_hz, recording),
                     },
                     scan_demand.clone(),
                 ),
@@ -282,7 +303,7 @@ async fn start_with(
                     Sampled {
                         key: keys::all_robots(&mission, Topic::Pose),
                         is_scan: false,
-                        pacing: ScanPacing::new(config.pose_rate_hz, recording),
+                        pacing: SamplePacing::new(config.pose_rate_hz, recording),
                     },
                     Arc::new(ScanDemand::new(true)),
                 ),
@@ -301,19 +322,17 @@ async fn start_with(
             })
             .collect();
             drop(tx);
-            let (stop_tx, stop_rx) = oneshot::channel();
-            ingest_stop = Some(stop_tx);
-            let ingest = tokio::spawn(mesh::ingest_task(
+            let (ingest, stop) = spawn_ingest(
                 rx,
-                state.clone(),
-                options.clock.clone(),
-                counters.clone(),
+                &state,
+                &options,
+                &counters,
                 IngestSinks {
                     recorder,
                     foxglove: foxglove.clone(),
                 },
-                stop_rx,
-            ));
+            );
+            ingest_stop = Some(stop);
             Feed {
                 session: Some(session),
                 token: Some(token),
@@ -351,19 +370,17 @@ async fn start_with(
         }
         Source::Fed { what, rx } => {
             replay_of = Some(what);
-            let (stop_tx, stop_rx) = oneshot::channel();
-            ingest_stop = Some(stop_tx);
-            let ingest = tokio::spawn(mesh::ingest_task(
+            let (ingest, stop) = spawn_ingest(
                 rx,
-                state.clone(),
-                options.clock.clone(),
-                counters.clone(),
+                &state,
+                &options,
+                &counters,
                 IngestSinks {
                     recorder: None,
                     foxglove: foxglove.clone(),
                 },
-                stop_rx,
-            ));
+            );
+            ingest_stop = Some(stop);
             Feed {
                 session: None,
                 token: None,

@@ -69,9 +69,9 @@ impl ScanDemand {
     }
 }
 
-/// How the scan subscription is paced.
+/// How a sampled subscription (scans or poses) is paced.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum ScanPacing {
+pub(crate) enum SamplePacing {
     Never,
     Continuous,
     /// One window per period.
@@ -80,16 +80,16 @@ pub(crate) enum ScanPacing {
     },
 }
 
-impl ScanPacing {
-    pub(crate) fn new(scan_rate_hz: f64, recording: bool) -> Self {
-        if recording || scan_rate_hz >= CONTINUOUS_SCAN_HZ {
-            ScanPacing::Continuous
-        } else if scan_rate_hz > 0.0 {
-            ScanPacing::Sampled {
-                period: Duration::from_secs_f64(1.0 / scan_rate_hz),
+impl SamplePacing {
+    pub(crate) fn new(rate_hz: f64, recording: bool) -> Self {
+        if recording || rate_hz >= CONTINUOUS_SCAN_HZ {
+            SamplePacing::Continuous
+        } else if rate_hz > 0.0 {
+            SamplePacing::Sampled {
+                period: Duration::from_secs_f64(1.0 / rate_hz),
             }
         } else {
-            ScanPacing::Never
+            SamplePacing::Never
         }
     }
 }
@@ -120,7 +120,7 @@ pub(crate) struct Sampled {
     pub key: String,
     /// Counted as scan bytes in the ingest counters.
     pub is_scan: bool,
-    pub pacing: ScanPacing,
+    pub pacing: SamplePacing,
 }
 
 async fn declare(
@@ -163,7 +163,7 @@ async fn declare(
         .map_err(|e| RunError::zenoh("declare sampled subscriber", e))
 }
 
-/// Runs one sampled subscription as its [`ScanPacing`] and `demand` say until `stop`.
+/// Runs one sampled subscription as its [`SamplePacing`] and `demand` say until `stop`.
 pub(crate) async fn sampled_task(
     session: Session,
     what: Sampled,
@@ -179,7 +179,7 @@ pub(crate) async fn sampled_task(
         if *stop.borrow() {
             break;
         }
-        let wanted = demand.wanted() && pacing != ScanPacing::Never;
+        let wanted = demand.wanted() && pacing != SamplePacing::Never;
         if !wanted {
             if let Some(sub) = held.take() {
                 undeclare(sub).await;
@@ -190,8 +190,8 @@ pub(crate) async fn sampled_task(
             continue;
         }
         match pacing {
-            ScanPacing::Never => {}
-            ScanPacing::Continuous => {
+            SamplePacing::Never => {}
+            SamplePacing::Continuous => {
                 if held.is_none() {
                     match declare(&session, &what, &tx, &counters, None).await {
                         Ok(sub) => {
@@ -205,7 +205,7 @@ pub(crate) async fn sampled_task(
                     break;
                 }
             }
-            ScanPacing::Sampled { period } => {
+            SamplePacing::Sampled { period } => {
                 let started = tokio::time::Instant::now();
                 let window = Arc::new(Window::default());
                 let want = expected(&state);

@@ -716,6 +716,14 @@ impl MissionState {
             if !self.links.contains_key(&key) && self.links.len() >= MAX_LINKS {
                 continue;
             }
+            // A repeat of what the view holds only refreshes it (browsers are not sent it
+            // again).
+            if let Some(v) = self.links.get_mut(&key)
+                && (v.rssi_dbm, v.loss, v.up) == (l.rssi_dbm, l.loss, l.up)
+            {
+                v.last_seen_ns = now_ns;
+                continue;
+            }
             let rev = self.bump();
             let view = self.links.entry(key).or_insert_with(|| LinkView {
                 a: key.0.to_string(),
