@@ -540,6 +540,7 @@ async fn serve(
             gyro: drive.gyro(),
             sonar: drive.take_sonar(),
             blobs: drive.take_blobs(),
+            radio_links: drive.take_radio_links(),
             battery_pct: Some(drive.battery_pct().unwrap_or_else(|| {
                 battery_pct(now_ns.saturating_sub(started_ns), node.mapping().path_m())
             })),

@@ -76,6 +76,8 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut scans = 0;
     let mut frames_after_malformed = None;
+    let mut sent_links = Vec::new();
+    let mut taken_links = None;
     loop {
         assert!(
             Instant::now() < deadline,
@@ -90,6 +92,11 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
         let k = engine.tick;
         let inputs = engine.step_external(&commands).unwrap();
         let f = frame::frame_of(k, &inputs[0], 90.0).unwrap();
+        sent_links.push(
+            f.radio_links
+                .clone()
+                .expect("the radio model reports links"),
+        );
         server.publish(0, f.clone(), engine.now_ns()).await;
         let s = counters.snapshot();
         if s.malformed < 2 {
@@ -115,6 +122,9 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
         if drive.take_scan().unwrap().is_some() {
             scans += 1;
         }
+        if let Some(links) = drive.take_radio_links() {
+            taken_links = Some(links);
+        }
         let moved_m = engine.robots[0].drive.distance_m();
         let after = frames_after_malformed.is_some_and(|n| s.frames > n + 5);
         if moved_m > 0.2 && scans >= 3 && after && drive.odometry().is_some() {
@@ -124,6 +134,9 @@ async fn the_bus_drive_takes_frames_drives_the_robot_and_survives_malformed_fram
     }
     let s = counters.snapshot();
     assert!(s.malformed >= 2, "{s:?}");
+    // The radio's link report came through the bus as the simulator sent it.
+    let taken_links = taken_links.expect("a radio link report from the bus");
+    assert!(sent_links.contains(&taken_links), "{taken_links:?}");
     assert!(s.motion_sent > 0 && server.stats().motion_received > 0);
     assert!(!drive.is_stale());
     let end = engine.robots[0].drive.pose();
@@ -188,6 +201,15 @@ async fn a_short_realtime_mission_localises_every_robot() {
         "{rt:?}"
     );
     assert_eq!(rt.bus.motion_malformed, 0);
+    // Every agent's status told the console its radio links (from the bus frames).
+    for id in [1u16, 2] {
+        let with_links = r.console_statuses_with_links.get(&id).copied();
+        assert!(
+            with_links.is_some_and(|n| n > 0),
+            "robot {id}: {with_links:?} of {:?} statuses reported radio links",
+            r.console_statuses.get(&id)
+        );
+    }
     // The mesh between the agents went through the forwarder.
     assert!(rt.mesh_bytes_forwarded > 0, "{rt:?}");
     assert_eq!(rt.tick_lag.ticks, outcome.timing.ticks);

@@ -293,6 +293,20 @@ impl Mission {
         response.json::<Value>().await.ok()
     }
 
+    /// Retries `state` until it answers or `within` has passed.
+    async fn state_within(&self, within: Duration) -> Option<Value> {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.state().await {
+                return Some(s);
+            }
+            if start.elapsed() >= within {
+                return None;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
     /// Polls the console every 100 ms until `check` holds; panics after `within` with
     /// the last snapshot. Returns the time it took.
     async fn wait_state(
@@ -1062,7 +1076,12 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
     }
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(120) {
-        let s = m.state().await.expect("console answers under loss");
+        // The console's published web port shares its impaired interface, so one GET
+        // can lose its SYN or response more than once; retry inside a bounded window.
+        let s = m
+            .state_within(Duration::from_secs(10))
+            .await
+            .expect("console answers under loss within 10 s");
         for id in [1, 2, 3] {
             assert!(
                 now_ns(&s).saturating_sub(last_seen_ns(&s, id)) < 5_000_000_000,

@@ -24,7 +24,8 @@ use meshslam_slam::pose::Pose2;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
 use meshslam_wire::keys;
 use meshslam_wire::{
-    CameraBlob, Envelope, MissionId, MotionRequest, NodeId, RobotId, SensorFrame, decode, encode,
+    CameraBlob, Envelope, LinkSummary, MissionId, MotionRequest, NodeId, RobotId, SensorFrame,
+    decode, encode,
 };
 use tokio::sync::mpsc;
 use tracing::{debug, info, warn};
@@ -125,6 +126,8 @@ pub struct BusDrive {
     sonar: Option<SonarInput>,
     blobs: Vec<CameraBlob>,
     battery_pct: Option<f32>,
+    /// The newest radio link report not yet taken.
+    radio_links: Option<Vec<LinkSummary>>,
     convert_log: RateLimiter,
 }
 
@@ -215,6 +218,7 @@ impl BusDrive {
             sonar: None,
             blobs: Vec::new(),
             battery_pct: None,
+            radio_links: None,
             convert_log: RateLimiter::new(5_000_000_000),
         })
     }
@@ -304,6 +308,9 @@ impl BusDrive {
             .saturating_sub(2 * meshslam_wire::msg::bus::MAX_BLOBS);
         self.blobs.drain(..excess);
         self.battery_pct = Some(f.battery_pct);
+        if f.radio_links.is_some() {
+            self.radio_links = f.radio_links;
+        }
     }
 
     #[allow(clippy::cast_possible_truncation)]
@@ -397,5 +404,9 @@ impl SensorDriver for BusDrive {
 
     fn battery_pct(&self) -> Option<f32> {
         self.battery_pct
+    }
+
+    fn take_radio_links(&mut self) -> Option<Vec<LinkSummary>> {
+        self.radio_links.take()
     }
 }

@@ -13,7 +13,7 @@ pub mod synthetic;
 pub mod world;
 
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
-use meshslam_wire::CameraBlob;
+use meshslam_wire::{CameraBlob, LinkSummary};
 
 /// What the robot is asked to do during the next step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,6 +83,12 @@ pub trait SensorDriver: Send + std::fmt::Debug {
 
     /// The robot's battery charge, 0..=100 %, if the drive measures it.
     fn battery_pct(&self) -> Option<f32> {
+        None
+    }
+
+    /// A report of the mesh radio's links not yet returned, if the drive has one (the
+    /// simulator's sensor bus plays the radio's driver).
+    fn take_radio_links(&mut self) -> Option<Vec<LinkSummary>> {
         None
     }
 

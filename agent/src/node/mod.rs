@@ -135,6 +135,9 @@ pub struct SensorInput {
     pub blobs: Vec<CameraBlob>,
     /// Battery charge from the robot, 0..=100 %, when it has a battery sensor.
     pub battery_pct: Option<f32>,
+    /// A new report of the mesh radio's links, when its driver gave one (see
+    /// [`RobotNode::set_radio_links`]); `None` keeps the last report.
+    pub radio_links: Option<Vec<LinkSummary>>,
 }
 
 /// Why a mesh message was not taken.
@@ -335,6 +338,9 @@ impl RobotNode {
 
     /// Feeds what the sensors produced. Scans go through local SLAM.
     pub fn on_sensors(&mut self, input: &SensorInput) {
+        if let Some(links) = &input.radio_links {
+            self.set_radio_links(links.clone());
+        }
         if let Some(odom) = input.odometry {
             self.mapping.add_odometry(&odom.odometry);
             self.latest_odometry = Some(odom);

@@ -299,8 +299,8 @@ mod tests {
         let bytes = encode(&env).unwrap();
         assert_eq!(decode::<LaserScan>(&bytes).unwrap(), env);
         assert_eq!(peek_header(&bytes).unwrap(), env.header());
-        // The version is the first byte (varint 1), the kind the second.
-        assert_eq!(bytes[0], 1);
+        // The version is the first byte (a one-byte varint), the kind the second.
+        assert_eq!(u16::from(bytes[0]), PROTOCOL_VERSION);
         assert_eq!(bytes[1], MessageKind::LaserScan as u8);
     }
 
@@ -322,12 +322,18 @@ mod tests {
     #[test]
     fn unknown_versions_are_rejected_before_the_rest() {
         let mut bytes = encode(&scan_env()).unwrap();
-        bytes[0] = 2;
-        assert_eq!(
-            decode::<LaserScan>(&bytes),
-            Err(WireError::UnknownVersion(2))
-        );
-        assert_eq!(peek_header(&bytes), Err(WireError::UnknownVersion(2)));
+        // Version 1 (before `SensorFrame::radio_links`) and the next one.
+        for v in [1, 3] {
+            bytes[0] = v;
+            assert_eq!(
+                decode::<LaserScan>(&bytes),
+                Err(WireError::UnknownVersion(u16::from(v)))
+            );
+            assert_eq!(
+                peek_header(&bytes),
+                Err(WireError::UnknownVersion(u16::from(v)))
+            );
+        }
         // Version 300 (varint 0xac 0x02) followed by garbage: still UnknownVersion.
         let v300 = [0xac, 0x02, 0xff, 0xff];
         assert_eq!(
@@ -381,8 +387,8 @@ mod tests {
     #[test]
     fn encode_refuses_bad_envelopes_and_payloads() {
         let mut env = scan_env();
-        env.version = 2;
-        assert_eq!(encode(&env), Err(WireError::UnknownVersion(2)));
+        env.version = 3;
+        assert_eq!(encode(&env), Err(WireError::UnknownVersion(3)));
         let mut env = scan_env();
         env.kind = MessageKind::Gyro;
         assert!(matches!(encode(&env), Err(WireError::WrongKind { .. })));

@@ -346,6 +346,7 @@ pub fn sensor_frame() -> SensorFrame {
             object_width_m: 0.5,
         }],
         battery_pct: 87.5,
+        radio_links: Some(status().link_summary),
     }
 }
 

@@ -563,11 +563,11 @@ fn every_kind_rejects_trailing_bytes_versions_and_wrong_kinds() {
             Err(WireError::TrailingBytes(1))
         ));
 
-        let mut v2 = bytes.clone();
-        v2[0] = 2;
+        let mut v3 = bytes.clone();
+        v3[0] = 3;
         assert_eq!(
-            decode_as(*kind, &v2),
-            Err(WireError::UnknownVersion(2)),
+            decode_as(*kind, &v3),
+            Err(WireError::UnknownVersion(3)),
             "{kind:?}"
         );
 

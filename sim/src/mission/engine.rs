@@ -114,6 +114,9 @@ pub struct SimRobot {
 pub struct ConsoleView {
     pub poses: BTreeMap<u16, u64>,
     pub statuses: BTreeMap<u16, u64>,
+    /// Statuses that reported at least one radio link (the mesh topology the console
+    /// draws).
+    pub statuses_with_links: BTreeMap<u16, u64>,
     pub objects: BTreeMap<(u16, u32), ObjectOfInterest>,
     pub rejected: u64,
 }
@@ -209,6 +212,22 @@ fn blob_of(kind: ObjectKind, points: &[[f64; 2]], width_m: f64) -> CameraBlob {
 /// tick, laser, sonar and camera at their rates (in that order: the robot's RNG stream
 /// depends on it). The one place where robots move, for the lockstep and the real-time
 /// mission.
+/// The mesh name of radio node `i` among `names` (robots first, then the relays, the
+/// console last) for a mission of `robots` robots.
+fn node_ids(names: usize) -> impl Fn(usize, usize) -> NodeId {
+    move |i: usize, robots: usize| -> NodeId {
+        if i < robots {
+            #[allow(clippy::cast_possible_truncation)]
+            NodeId::Robot(RobotId(i as u16 + 1))
+        } else if i + 1 < names {
+            #[allow(clippy::cast_possible_truncation)]
+            NodeId::Relay((i - robots) as u16 + 1)
+        } else {
+            NodeId::Console(0)
+        }
+    }
+}
+
 fn move_and_sense(
     robots: &mut [SimRobot],
     site: &Site,
@@ -562,17 +581,7 @@ impl Engine {
         }
         self.update_radio(now_ns)?;
         let names = self.net.nodes().len();
-        let node_id = |i: usize, robots: usize| -> NodeId {
-            if i < robots {
-                #[allow(clippy::cast_possible_truncation)]
-                NodeId::Robot(RobotId(i as u16 + 1))
-            } else if i + 1 < names {
-                #[allow(clippy::cast_possible_truncation)]
-                NodeId::Relay((i - robots) as u16 + 1)
-            } else {
-                NodeId::Console(0)
-            }
-        };
+        let node_id = node_ids(names);
         let n = self.robots.len();
         self.report_radio_links(n, &node_id);
         for (observer, subject, alive) in self.net.liveliness_changes() {
@@ -629,16 +638,34 @@ impl Engine {
         }
     }
 
-    /// Every robot's radio reports its current neighbours (the up links of this tick's
-    /// link table to active nodes) to its agent, which sends them in its status: what a
-    /// mesh radio's driver tells a real robot (`RobotNode::set_radio_links`).
+    /// Every robot's radio reports its current neighbours to its agent, which sends them
+    /// in its status: what a mesh radio's driver tells a real robot
+    /// (`RobotNode::set_radio_links`).
     fn report_radio_links(&mut self, robots: usize, node_id: &dyn Fn(usize, usize) -> NodeId) {
-        let Some(table) = self.net.links() else {
-            return;
-        };
+        for i in 0..robots {
+            if let Some(links) = self.radio_links(i, robots, node_id)
+                && let Some(node) = self.robots[i].node.as_mut()
+            {
+                node.set_radio_links(links);
+            }
+        }
+    }
+
+    /// What robot `i`'s radio reports: the up links of this tick's link table to active
+    /// nodes. `None` before the radio model has a table.
+    fn radio_links(
+        &self,
+        i: usize,
+        robots: usize,
+        node_id: &dyn Fn(usize, usize) -> NodeId,
+    ) -> Option<Vec<LinkSummary>> {
+        let table = self.net.links()?;
         let nodes = table.node_count();
-        for i in 0..robots.min(nodes) {
-            let links: Vec<LinkSummary> = (0..nodes)
+        if i >= nodes {
+            return None;
+        }
+        Some(
+            (0..nodes)
                 .filter(|&j| j != i && self.net.is_active(j))
                 .filter_map(|j| {
                     let l = table.get(i, j)?;
@@ -650,11 +677,8 @@ impl Engine {
                         up: true,
                     })
                 })
-                .collect();
-            if let Some(node) = self.robots[i].node.as_mut() {
-                node.set_radio_links(links);
-            }
-        }
+                .collect(),
+        )
     }
 
     /// This tick's links and topology from the radio model (and the scenario).
@@ -690,7 +714,7 @@ impl Engine {
         let now_ns = self.now_ns();
         let k = self.tick;
         let sense = vec![true; self.robots.len()];
-        let inputs = move_and_sense(
+        let mut inputs: Vec<SensorInput> = move_and_sense(
             &mut self.robots,
             &self.site,
             &self.config,
@@ -703,6 +727,12 @@ impl Engine {
         .collect();
         self.tally_danger();
         self.update_radio(now_ns)?;
+        // The agents hear their radio's links through the sensor bus.
+        let node_id = node_ids(self.net.nodes().len());
+        let robots = self.robots.len();
+        for (i, input) in inputs.iter_mut().enumerate() {
+            input.radio_links = self.radio_links(i, robots, &node_id);
+        }
         self.tick += 1;
         Ok(inputs)
     }
@@ -718,7 +748,12 @@ impl Engine {
         };
         match message {
             AnyMessage::PoseEstimate(_) => *self.console.poses.entry(robot.0).or_insert(0) += 1,
-            AnyMessage::Status(_) => *self.console.statuses.entry(robot.0).or_insert(0) += 1,
+            AnyMessage::Status(s) => {
+                *self.console.statuses.entry(robot.0).or_insert(0) += 1;
+                if !s.link_summary.is_empty() {
+                    *self.console.statuses_with_links.entry(robot.0).or_insert(0) += 1;
+                }
+            }
             AnyMessage::ObjectOfInterest(o) => {
                 self.console.objects.insert((o.robot.0, o.id), o);
             }

@@ -158,6 +158,8 @@ pub struct MissionReport {
     /// Poses and statuses the console received per robot.
     pub console_poses: BTreeMap<u16, u64>,
     pub console_statuses: BTreeMap<u16, u64>,
+    /// Of those, the statuses that reported radio links.
+    pub console_statuses_with_links: BTreeMap<u16, u64>,
     pub partitions: Vec<PartitionChange>,
     pub events: Vec<(f64, String)>,
     pub danger: DangerReport,
@@ -492,6 +494,7 @@ pub fn build(
             .collect(),
         console_poses: engine.console.poses.clone(),
         console_statuses: engine.console.statuses.clone(),
+        console_statuses_with_links: engine.console.statuses_with_links.clone(),
         partitions: engine
             .net
             .partitions()

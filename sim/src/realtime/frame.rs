@@ -86,5 +86,6 @@ pub fn frame_of(
         sonar,
         blobs,
         battery_pct,
+        radio_links: input.radio_links.clone(),
     })
 }

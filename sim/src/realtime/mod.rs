@@ -16,6 +16,9 @@
 //!   simulator waits until every agent has answered on the bus, starts the clock, then
 //!   runs tick `k` at mission time `k · tick`; how late each tick started is the tick lag
 //!   ([`TickLag`]), reported with the mission.
+//! - Radio: each robot's frame carries what its radio reports of its links (this tick's
+//!   up links to robots and the console), so the agents' statuses give the console the
+//!   mesh topology as in lockstep.
 //! - At the end the agents stop and hand their nodes back (`RunOptions::node_slot`), so
 //!   the mission is scored by the same [`report::build`] as in lockstep; the scenario
 //!   player (kills, restarts) is lockstep-only.
@@ -32,7 +35,7 @@ use anyhow::Context;
 use meshslam_agent::clock::Clock;
 use meshslam_agent::config::{AgentConfig, DriveConfig, DriveKind, TeleopConfig};
 use meshslam_agent::{AgentStats, NodeSlot, RunOptions, StatsSnapshot};
-use meshslam_wire::MissionId;
+use meshslam_wire::{MissionId, NodeId};
 use serde::Serialize;
 use tokio::sync::watch;
 use tracing::{info, warn};
@@ -269,8 +272,13 @@ pub async fn simulate(
         lag.add(now_ns.saturating_sub(target_ns), tick_ns);
         let commands = bus.commands(now_ns, timeout_ns);
         let k = engine.tick;
-        let inputs = engine.step_external(&commands)?;
-        for (i, input) in inputs.iter().enumerate() {
+        let mut inputs = engine.step_external(&commands)?;
+        for (i, input) in inputs.iter_mut().enumerate() {
+            // The relay has a radio position but no session here (module docs): a
+            // robot's radio reports only the links the mesh really has.
+            if let Some(links) = &mut input.radio_links {
+                links.retain(|l| !matches!(l.peer, NodeId::Relay(_)));
+            }
             let battery = frame::battery_pct(target_ns, engine.robots[i].drive.distance_m());
             match frame::frame_of(k, input, battery) {
                 Ok(f) => bus.publish(i, f, target_ns).await,

@@ -9,6 +9,7 @@ use crate::envelope::{Message, MessageKind};
 use crate::error::WireError;
 use crate::msg::ooi::OoiKind;
 use crate::msg::sensor::{Gyro, LaserScan, Odometry, Sonar};
+use crate::msg::status::{LinkSummary, validate_links};
 use crate::validate::{finite, in_range, max_len};
 
 /// Most blobs one camera frame may carry.
@@ -39,6 +40,9 @@ pub struct SensorFrame {
     pub blobs: Vec<CameraBlob>,
     /// Battery charge, 0..=100 %.
     pub battery_pct: f32,
+    /// What the robot's mesh radio reports of its links this tick (the simulator's radio
+    /// model plays the radio's driver); `None` when there is no report.
+    pub radio_links: Option<Vec<LinkSummary>>,
 }
 
 impl Message for SensorFrame {
@@ -69,6 +73,9 @@ impl Message for SensorFrame {
                 finite("blobs.edge_points_px", p[0])?;
                 finite("blobs.edge_points_px", p[1])?;
             }
+        }
+        if let Some(links) = &self.radio_links {
+            validate_links("radio_links", links)?;
         }
         in_range("battery_pct", self.battery_pct, 0.0, 100.0)
     }

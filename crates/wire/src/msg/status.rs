@@ -45,6 +45,17 @@ pub struct LinkSummary {
     pub up: bool,
 }
 
+/// Checks a list of link summaries (at most [`MAX_LINK_SUMMARIES`], finite RSSI, loss in
+/// 0..=1); `field` names the list in the error.
+pub(crate) fn validate_links(field: &'static str, links: &[LinkSummary]) -> Result<(), WireError> {
+    max_len(field, links.len(), MAX_LINK_SUMMARIES)?;
+    for l in links {
+        finite(field, l.rssi_dbm)?;
+        in_range(field, l.loss, 0.0, 1.0)?;
+    }
+    Ok(())
+}
+
 /// A global map version as a node knows it (the digest every node must agree on).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct MapVersion {
@@ -70,11 +81,6 @@ impl Message for Status {
 
     fn validate(&self) -> Result<(), WireError> {
         in_range("battery_pct", self.battery_pct, 0.0, 100.0)?;
-        max_len("link_summary", self.link_summary.len(), MAX_LINK_SUMMARIES)?;
-        for l in &self.link_summary {
-            finite("link_summary.rssi_dbm", l.rssi_dbm)?;
-            in_range("link_summary.loss", l.loss, 0.0, 1.0)?;
-        }
-        Ok(())
+        validate_links("link_summary", &self.link_summary)
     }
 }
