@@ -75,6 +75,15 @@ pub struct MissionArgs {
     /// Real time: where the simulator's sensor bus listens.
     #[arg(long, default_value = "tcp/127.0.0.1:0")]
     pub bus_listen: String,
+    /// Real time: the agents are separate processes (containers, robots' computers) that
+    /// dial the bus at `--bus-listen` (`[drive] kind = "bus"`); the simulator starts none
+    /// and only drives the world. The report then has ground truth only (no SLAM).
+    #[arg(long, requires = "realtime")]
+    pub external_agents: bool,
+    /// Real time: how long every robot's agent gets to answer on the bus before the
+    /// mission starts.
+    #[arg(long = "bus-ready-timeout-s", value_name = "SECONDS", default_value_t = 60.0)]
+    pub bus_ready_timeout_s: f64,
     /// Scenario script (TOML, docs/radio.md) with node names robot-N, relay-1, console-0.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -126,6 +135,8 @@ impl Default for MissionArgs {
             lockstep: true,
             realtime: false,
             bus_listen: "tcp/127.0.0.1:0".into(),
+            external_agents: false,
+            bus_ready_timeout_s: 60.0,
             scenario: None,
             out: None,
             tick_ms: 50,

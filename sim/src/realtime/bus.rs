@@ -214,6 +214,15 @@ impl BusServer {
         lock(&self.heard).iter().all(Option::is_some)
     }
 
+    /// The robots (numbered from 1) whose agents have answered on the bus.
+    pub fn heard_robots(&self) -> Vec<usize> {
+        lock(&self.heard)
+            .iter()
+            .enumerate()
+            .filter_map(|(i, h)| h.is_some().then_some(i + 1))
+            .collect()
+    }
+
     pub fn stats(&self) -> BusStats {
         let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
         BusStats {

@@ -26,6 +26,7 @@
 pub mod bus;
 pub mod clock;
 pub mod frame;
+mod local;
 pub mod mesh;
 
 use std::sync::Arc;
@@ -34,17 +35,16 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use meshslam_agent::clock::Clock;
 use meshslam_agent::config::{AgentConfig, DriveConfig, DriveKind, TeleopConfig};
-use meshslam_agent::{AgentStats, NodeSlot, RunOptions, StatsSnapshot};
+use meshslam_agent::{NodeSlot, StatsSnapshot};
 use meshslam_wire::{MissionId, NodeId};
 use serde::Serialize;
-use tokio::sync::watch;
 use tracing::{info, warn};
 
 use crate::mission::engine::{Engine, MISSION};
 use crate::mission::{MissionArgs, Outcome, engine_config, finish, load_world, report};
 use bus::{BusServer, BusStats};
 pub use clock::{MissionClock, MonotonicClock};
-use mesh::{ConsoleSession, MeshWiring};
+use local::InProcess;
 
 /// Knobs of the real-time mission besides the mission's own arguments.
 #[derive(Debug, Clone)]
@@ -57,6 +57,9 @@ pub struct RealtimeOptions {
     pub ready_timeout: Duration,
     /// How long the agents get to stop at the end.
     pub stop_timeout: Duration,
+    /// The agents are separate processes (containers, robots' computers) that dial the
+    /// bus; the simulator starts none, wires no mesh and scores only what it sees itself.
+    pub external_agents: bool,
 }
 
 impl Default for RealtimeOptions {
@@ -66,6 +69,7 @@ impl Default for RealtimeOptions {
             motion_timeout_ms: 500,
             ready_timeout: Duration::from_secs(60),
             stop_timeout: Duration::from_secs(30),
+            external_agents: false,
         }
     }
 }
@@ -211,48 +215,25 @@ pub async fn simulate(
     let bus_endpoints = bus.endpoints().await;
     anyhow::ensure!(!bus_endpoints.is_empty(), "the sensor bus listens nowhere");
 
-    // Mesh nodes: the robots and the console (the last radio node).
-    let radio_names: Vec<String> = engine.net.nodes().iter().map(|n| n.name.clone()).collect();
-    let mut wired: Vec<(String, usize)> = (0..n).map(|i| (radio_names[i].clone(), i)).collect();
-    wired.push(("console-0".into(), radio_names.len() - 1));
-    let mut wiring = MeshWiring::start(&wired, args.seed).await?;
-    let mut console = ConsoleSession::open(&wiring.nodes[n], &mission).await?;
-
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let mut agents = Vec::with_capacity(n);
-    let mut stats = Vec::with_capacity(n);
-    for i in 0..n {
-        let config = agent_config(&engine, i, &bus_endpoints, &wiring.nodes[i]);
-        let slot: NodeSlot = Arc::default();
-        let agent_stats = Arc::new(AgentStats::default());
-        let run_options = RunOptions {
-            clock: clock.clone(),
-            stats: agent_stats.clone(),
-            camera: Some(engine.robots[i].camera_model),
-            node_slot: Some(slot.clone()),
-        };
-        let mut rx = stop_rx.clone();
-        let task = tokio::spawn(meshslam_agent::run(config, run_options, async move {
-            let _ = rx.wait_for(|s| *s).await;
-        }));
-        stats.push(agent_stats);
-        agents.push(RunningAgent {
-            name: engine.robots[i].name.clone(),
-            slot,
-            task,
-        });
-    }
+    let mut local = if options.external_agents {
+        info!(robots = n, bus = ?bus_endpoints, "waiting for the agents (separate processes) on the sensor bus");
+        None
+    } else {
+        let agent_clock: Arc<dyn Clock> = clock.clone();
+        Some(InProcess::start(&engine, args, &bus_endpoints, &mission, &agent_clock).await?)
+    };
 
     // Every agent answers on the bus before the clock starts.
     let deadline = Instant::now() + options.ready_timeout;
     while !bus.heard_all() {
-        if let Some(a) = agents.iter().find(|a| a.task.is_finished()) {
-            anyhow::bail!("agent {} stopped before the mission started", a.name);
+        if let Some(a) = local.as_ref().and_then(InProcess::stopped_agent) {
+            anyhow::bail!("agent {a} stopped before the mission started");
         }
         anyhow::ensure!(
             Instant::now() < deadline,
-            "agents not on the sensor bus within {:?}",
-            options.ready_timeout
+            "agents not on the sensor bus within {:?}: heard robots {:?} of {n}",
+            options.ready_timeout,
+            bus.heard_robots()
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -274,7 +255,7 @@ pub async fn simulate(
         let k = engine.tick;
         let mut inputs = engine.step_external(&commands)?;
         for (i, input) in inputs.iter_mut().enumerate() {
-            // The relay has a radio position but no session here (module docs): a
+            // The relays have a radio position but no session here (module docs): a
             // robot's radio reports only the links the mesh really has.
             if let Some(links) = &mut input.radio_links {
                 links.retain(|l| !matches!(l.peer, NodeId::Relay(_)));
@@ -285,65 +266,23 @@ pub async fn simulate(
                 Err(err) => warn!(robot = i + 1, %err, "sensor frame not encodable"),
             }
         }
-        if let Some(links) = engine.net.links() {
-            wiring.apply(links);
-        }
-        while let Ok(bytes) = console.inbox.try_recv() {
-            engine.console_receive(&bytes);
-        }
-        if agents.iter().any(|a| a.task.is_finished()) {
-            warn!("an agent stopped during the mission");
+        if let Some(local) = &mut local {
+            local.tick(&mut engine);
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
-
-    let _ = stop_tx.send(true);
-    let mut agent_reports = Vec::with_capacity(n);
-    for (i, a) in agents.into_iter().enumerate() {
-        let clean = match tokio::time::timeout(options.stop_timeout, a.task).await {
-            Ok(Ok(Ok(_))) => true,
-            Ok(Ok(Err(err))) => {
-                warn!(agent = a.name, %err, "agent failed");
-                false
-            }
-            Ok(Err(err)) => {
-                warn!(agent = a.name, %err, "agent task panicked");
-                false
-            }
-            Err(_) => {
-                warn!(agent = a.name, "agent did not stop in time");
-                false
-            }
-        };
-        let node = a
-            .slot
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .take();
-        let handed_back = node.is_some();
-        engine.robots[i].node = node;
-        let s = stats[i].snapshot();
-        agent_reports.push(AgentBusReport {
-            name: a.name,
-            published_scans: s.published_scans,
-            published_poses: s.published_poses,
-            publish_errors: s.publish_errors,
-            stopped_cleanly: clean && handed_back,
-        });
-    }
-    while let Ok(bytes) = console.inbox.try_recv() {
-        engine.console_receive(&bytes);
-    }
+    let (mesh_bytes_forwarded, console_dropped, agents) = match local {
+        Some(local) => local.stop(&mut engine, options.stop_timeout).await,
+        None => (0, 0, Vec::new()),
+    };
     let realtime = RealtimeStats {
         tick_lag: lag.report(),
         bus: bus.stats(),
-        mesh_bytes_forwarded: wiring.bytes_forwarded(),
-        console_dropped: console.dropped.load(std::sync::atomic::Ordering::Relaxed),
-        agents: agent_reports,
+        mesh_bytes_forwarded,
+        console_dropped,
+        agents,
     };
-    console.close().await;
     bus.close().await;
-    drop(wiring);
 
     let (mut report, artifacts) = report::build(&engine, None)?;
     report.realtime = Some(realtime);
@@ -362,6 +301,8 @@ pub fn run_blocking(args: &MissionArgs) -> anyhow::Result<Outcome> {
         .context("start the async runtime")?;
     let options = RealtimeOptions {
         bus_listen: args.bus_listen.clone(),
+        external_agents: args.external_agents,
+        ready_timeout: Duration::from_secs_f64(args.bus_ready_timeout_s.max(0.0)),
         ..RealtimeOptions::default()
     };
     runtime.block_on(simulate(args, &options, Arc::new(MonotonicClock::new())))
