@@ -4,7 +4,7 @@
 //! | method, path | access | what |
 //! |---|---|---|
 //! | GET `/`, `/app.js`, `/style.css` | anyone | the UI (embedded in the binary) |
-//! | GET `/api/session` | anyone | logged in? operator, CSRF token, read-only view? |
+//! | GET `/api/session` | anyone | logged in? operator, CSRF token, read-only view? this console's node name |
 //! | POST `/api/login` `{operator, password}` | anyone (throttled) | sets the session cookie |
 //! | POST `/api/logout` | session | ends it |
 //! | GET `/api/state` | view | full snapshot (JSON) |
@@ -242,6 +242,8 @@ struct SessionInfo {
     /// The recording being replayed or the simulation shown (commands are refused), or
     /// null when live.
     replay_of: Option<String>,
+    /// This console's node name on the mesh (`console-1`), for the topology view.
+    node: String,
 }
 
 async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
@@ -257,6 +259,7 @@ async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Respon
             csrf_token: Some(s.csrf_token.clone()),
             read_only_view,
             replay_of: app.replay_of.clone(),
+            node: app.commands.me().to_string(),
         },
         Err(_) => SessionInfo {
             logged_in: false,
@@ -264,6 +267,7 @@ async fn session_info(State(app): State<Arc<App>>, headers: HeaderMap) -> Respon
             csrf_token: None,
             read_only_view,
             replay_of: app.replay_of.clone(),
+            node: app.commands.me().to_string(),
         },
     };
     Json(info).into_response()

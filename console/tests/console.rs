@@ -8,6 +8,7 @@ mod browser;
 mod foxglove;
 mod map;
 mod merge_review;
+mod mesh_view;
 mod record;
 mod thin_link;
 

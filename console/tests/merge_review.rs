@@ -16,7 +16,7 @@ use tokio::sync::mpsc;
 
 use crate::{Rig, publish_robot, within};
 
-fn list(version: u64) -> ConstraintList {
+pub(crate) fn list(version: u64) -> ConstraintList {
     let mut l = samples::constraint_list();
     l.version = MapVersion {
         version,
@@ -25,7 +25,7 @@ fn list(version: u64) -> ConstraintList {
     l
 }
 
-async fn publish_list(session: &zenoh::Session, rig: &Rig, seq: u64, l: &ConstraintList) {
+pub(crate) async fn publish_list(session: &zenoh::Session, rig: &Rig, seq: u64, l: &ConstraintList) {
     let bytes = encode(&Envelope::new(NodeId::Robot(RobotId(1)), seq, 1, l.clone())).unwrap();
     session
         .put(keys::constraint_list(&rig.mission), bytes)

@@ -137,6 +137,7 @@ function renderTables() {
   const parts = S.partitions || [];
   $("partitions").textContent = parts.length === 0 ? "" : parts.length === 1 ? `mesh: one part (${parts[0].length} nodes)` : `MESH SPLIT into ${parts.length} parts: ${parts.map((p) => p.join(", ")).join(" | ")}`;
   $("partitions").className = parts.length > 1 ? "bad" : "good";
+  renderTopology();
   $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
   $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
     `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");
@@ -147,6 +148,62 @@ function renderTables() {
   renderCoverage();
   renderConstraints();
   $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
+}
+
+// A radio link's colour by RSSI: green strong, amber fair, red weak (map and topology).
+function rssiColor(dbm) { return dbm > -70 ? "#3c3" : dbm > -85 ? "#db3" : "#d33"; }
+
+// The mesh topology (#topology): every robot, relay, this console and every node a link
+// names, on a circle (robots by id, then relays, then consoles, then the rest by name).
+// A node is filled by its connected part (grey: in none; a lost robot hollow), a link
+// coloured by RSSI and dashed when down. Redrawn only when the drawing changes.
+const NODE_RANK = { robot: 0, relay: 1, console: 2 };
+function nodeKey(name) {
+  const m = /^(robot|relay|console)-(\d+)$/.exec(name);
+  return m ? [NODE_RANK[m[1]], Number(m[2]), name] : [3, 0, name];
+}
+function nodeLabel(name) {
+  const m = /^(robot|relay|console)-(\d+)$/.exec(name);
+  return m ? `${{ robot: "r", relay: "R", console: "C" }[m[1]]}${m[2]}` : name.slice(0, 6);
+}
+// Part k's colour: distinct hues (golden angle), the first blue.
+const partColor = (k) => `hsl(${(200 + k * 137.5) % 360}, 70%, 60%)`;
+let topologyMarkup = null;
+function renderTopology() {
+  const names = new Set();
+  for (const id of S.robots.keys()) names.add(`robot-${id}`);
+  for (const id of S.relays.keys()) names.add(`relay-${id}`);
+  if (S.session.node) names.add(S.session.node);
+  for (const l of S.links.values()) { names.add(l.a); names.add(l.b); }
+  const part = new Map();
+  (S.partitions || []).forEach((p, k) => p.forEach((n) => { part.set(n, k); names.add(n); }));
+  const nodes = [...names].sort((x, y) => {
+    const a = nodeKey(x), b = nodeKey(y);
+    return a[0] - b[0] || a[1] - b[1] || (a[2] < b[2] ? -1 : a[2] > b[2] ? 1 : 0);
+  });
+  const cx = 160, cy = 110, radius = 85;
+  const at = new Map(nodes.map((n, i) => {
+    const t = -Math.PI / 2 + (2 * Math.PI * i) / nodes.length;
+    return [n, [(cx + radius * Math.cos(t)).toFixed(1), (cy + radius * Math.sin(t)).toFixed(1)]];
+  }));
+  const lines = [...S.links.values()].map((l) => {
+    const [x1, y1] = at.get(l.a), [x2, y2] = at.get(l.b);
+    return `<line data-link="${esc(l.a)}|${esc(l.b)}" x1="${x1}" y1="${y1}" x2="${x2}" y2="${y2}" stroke="${rssiColor(l.rssi_dbm)}" stroke-width="2"` +
+      `${l.up ? "" : ' stroke-dasharray="5 4"'}><title>${esc(l.a)} – ${esc(l.b)}: ${l.rssi_dbm.toFixed(0)} dBm${l.up ? "" : ", DOWN"}</title></line>`;
+  });
+  const circles = nodes.map((n) => {
+    const [x, y] = at.get(n), k = part.get(n);
+    const m = /^robot-(\d+)$/.exec(n), r = m && S.robots.get(Number(m[1]));
+    const lost = Boolean(r && r.lost);
+    const fill = lost ? "none" : k === undefined ? "#666" : partColor(k);
+    return `<g class="node${lost ? " lost" : ""}" data-node="${esc(n)}" data-part="${k === undefined ? "none" : k}">` +
+      `<title>${esc(n)}${lost ? " (LOST)" : ""}${k === undefined ? ", in no part" : `, part ${k + 1}`}</title>` +
+      `<circle cx="${x}" cy="${y}" r="${m ? 12 : 9}" fill="${fill}" stroke="${lost ? "#888" : "#000"}" stroke-width="${lost ? 2 : 1}"/>` +
+      `<text x="${x}" y="${(Number(y) + 3.5).toFixed(1)}">${esc(nodeLabel(n))}</text></g>`;
+  });
+  const empty = S.links.size === 0 ? '<text x="160" y="214">no radio links reported</text>' : "";
+  const markup = lines.join("") + circles.join("") + empty;
+  if (markup !== topologyMarkup) { $("topology").innerHTML = markup; topologyMarkup = markup; }
 }
 
 function renderCoverage() {
@@ -231,7 +288,7 @@ function draw() {
     const a = ra && S.robots.get(Number(ra[1])), b = rb && S.robots.get(Number(rb[1]));
     if (!a || !b || !a.pose || !b.pose || !onGlobalMap(a) || !onGlobalMap(b)) continue;
     const [ax, ay] = toPx(...placed(a, a.pose[0], a.pose[1])), [bx, by] = toPx(...placed(b, b.pose[0], b.pose[1]));
-    ctx.strokeStyle = l.rssi_dbm > -70 ? "#3c3" : l.rssi_dbm > -85 ? "#db3" : "#d33";
+    ctx.strokeStyle = rssiColor(l.rssi_dbm);
     ctx.setLineDash(l.up ? [] : [4, 4]); ctx.globalAlpha = 0.5;
     ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
     ctx.setLineDash([]); ctx.globalAlpha = 1;
