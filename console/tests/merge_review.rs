@@ -25,7 +25,12 @@ pub(crate) fn list(version: u64) -> ConstraintList {
     l
 }
 
-pub(crate) async fn publish_list(session: &zenoh::Session, rig: &Rig, seq: u64, l: &ConstraintList) {
+pub(crate) async fn publish_list(
+    session: &zenoh::Session,
+    rig: &Rig,
+    seq: u64,
+    l: &ConstraintList,
+) {
     let bytes = encode(&Envelope::new(NodeId::Robot(RobotId(1)), seq, 1, l.clone())).unwrap();
     session
         .put(keys::constraint_list(&rig.mission), bytes)

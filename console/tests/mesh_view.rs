@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use fantoccini::Locator;
 use meshslam_wire::keys::{self, Topic};
 use meshslam_wire::{
-    ConstraintDecision, ConstraintStatus, Envelope, Frame, LinkSummary, MissionId, NodeId, PoseEstimate,
-    RobotId, Status, decode, encode, samples,
+    ConstraintDecision, ConstraintStatus, Envelope, Frame, LinkSummary, MissionId, NodeId,
+    PoseEstimate, RobotId, Status, decode, encode, samples,
 };
 use tokio::sync::mpsc;
 
@@ -157,14 +157,8 @@ async fn the_topology_graph_shows_a_split_mesh_and_a_reject_click_reaches_the_ma
     assert_eq!(nodes["console-1"], "none", "{picture}");
     let links = &picture["links"];
     // The map's RSSI colours: strong green, weak red; the down link dashed.
-    assert_eq!(
-        links["robot-1|robot-2"],
-        serde_json::json!(["#3c3", false])
-    );
-    assert_eq!(
-        links["robot-2|relay-1"],
-        serde_json::json!(["#d33", false])
-    );
+    assert_eq!(links["robot-1|robot-2"], serde_json::json!(["#3c3", false]));
+    assert_eq!(links["robot-2|relay-1"], serde_json::json!(["#d33", false]));
     assert_eq!(links["robot-2|robot-3"], serde_json::json!(["#d33", true]));
     let topology_png = client
         .find(Locator::Css("#topology"))
@@ -207,9 +201,12 @@ async fn the_topology_graph_shows_a_split_mesh_and_a_reject_click_reaches_the_ma
     );
     let clicked = Instant::now();
     reject.click().await.unwrap();
-    let got = within("the reject from the browser at the master", decisions.recv())
-        .await
-        .unwrap();
+    let got = within(
+        "the reject from the browser at the master",
+        decisions.recv(),
+    )
+    .await
+    .unwrap();
     eprintln!(
         "mesh view: reject click to the decision on the mesh in {:?}",
         clicked.elapsed()
@@ -231,8 +228,8 @@ async fn the_topology_graph_shows_a_split_mesh_and_a_reject_click_reaches_the_ma
             seq += 1;
             let button = client
                 .execute(
-                    r#"const b = document.querySelector("#constraints tbody tr:first-child button[data-decide]");
-                    return b ? [b.textContent, b.getAttribute("data-decide"), b.getAttribute("data-id")] : null;"#,
+                    r##"const b = document.querySelector("#constraints tbody tr:first-child button[data-decide]");
+                    return b ? [b.textContent, b.getAttribute("data-decide"), b.getAttribute("data-id")] : null;"##,
                     vec![],
                 )
                 .await

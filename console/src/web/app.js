@@ -118,6 +118,11 @@ function tileImage(b64) {
   return img;
 }
 
+// Sets an element's markup only when it changed: a table rebuilt on every update would
+// replace a button between the press and the release of a click (and lose the click).
+const shownHtml = new WeakMap();
+function setHtml(el, html) { if (shownHtml.get(el) !== html) { el.innerHTML = html; shownHtml.set(el, html); } }
+
 function ago(ns) { return ns ? `${Math.max(0, (S.nowNs - ns) / 1e9).toFixed(1)} s` : "–"; }
 function esc(s) { return String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c])); }
 
@@ -141,9 +146,9 @@ function renderTables() {
   $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
   $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
     `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");
-  $("marks").tBodies[0].innerHTML = [...S.marks.values()].map((m) =>
+  setHtml($("marks").tBodies[0], [...S.marks.values()].map((m) =>
     `<tr><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
-    `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join("");
+    `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join(""));
   $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${[...S.tiles.values()].filter((i) => i.naturalWidth > 0).length}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
   renderCoverage();
   renderConstraints();
@@ -156,7 +161,7 @@ function rssiColor(dbm) { return dbm > -70 ? "#3c3" : dbm > -85 ? "#db3" : "#d33
 // The mesh topology (#topology): every robot, relay, this console and every node a link
 // names, on a circle (robots by id, then relays, then consoles, then the rest by name).
 // A node is filled by its connected part (grey: in none; a lost robot hollow), a link
-// coloured by RSSI and dashed when down. Redrawn only when the drawing changes.
+// coloured by RSSI and dashed when down. Redrawn when the drawing changes.
 const NODE_RANK = { robot: 0, relay: 1, console: 2 };
 function nodeKey(name) {
   const m = /^(robot|relay|console)-(\d+)$/.exec(name);
@@ -168,7 +173,6 @@ function nodeLabel(name) {
 }
 // Part k's colour: distinct hues (golden angle), the first blue.
 const partColor = (k) => `hsl(${(200 + k * 137.5) % 360}, 70%, 60%)`;
-let topologyMarkup = null;
 function renderTopology() {
   const names = new Set();
   for (const id of S.robots.keys()) names.add(`robot-${id}`);
@@ -202,8 +206,7 @@ function renderTopology() {
       `<text x="${x}" y="${(Number(y) + 3.5).toFixed(1)}">${esc(nodeLabel(n))}</text></g>`;
   });
   const empty = S.links.size === 0 ? '<text x="160" y="214">no radio links reported</text>' : "";
-  const markup = lines.join("") + circles.join("") + empty;
-  if (markup !== topologyMarkup) { $("topology").innerHTML = markup; topologyMarkup = markup; }
+  setHtml($("topology"), lines.join("") + circles.join("") + empty);
 }
 
 function renderCoverage() {
@@ -224,13 +227,13 @@ function renderConstraints() {
   const accepted = l.constraints.filter((c) => c.status === "accepted").length;
   $("constraints-summary").textContent = `${l.total} inter-robot constraints from master robot ${l.master}, ${accepted} accepted` +
     (l.total > l.constraints.length ? ` (${l.constraints.length} listed)` : "");
-  $("constraints").tBodies[0].innerHTML = l.constraints.map((c) => {
+  setHtml($("constraints").tBodies[0], l.constraints.map((c) => {
     const action = c.status === "rejected_by_operator" ? "restore" : "reject";
     return `<tr data-constraint="${esc(c.id)}" class="c-${esc(c.status)}"><td>r${c.a[0]}/${c.a[1]} – r${c.b[0]}/${c.b[1]}</td>` +
       `<td>${c.a_from_b[0].toFixed(2)}, ${c.a_from_b[1].toFixed(2)}, ${c.a_from_b[2].toFixed(2)}</td><td>${c.score.toFixed(2)}</td>` +
       `<td>${esc(STATUS_TEXT[c.status] || c.status)}</td>` +
       `<td><button data-decide="${action}" data-id="${esc(c.id)}" ${canCommand ? "" : "disabled"}>${action}</button></td></tr>`;
-  }).join("");
+  }).join(""));
 }
 $("constraints").addEventListener("click", async (e) => {
   const b = e.target.closest("button[data-decide]");
