@@ -1,5 +1,5 @@
 # The meshslam mission as containers: 2 standing relays, 3 robot agents (robot 3 carries a
-# relay), the console, and the simulator. See deploy/README.md.
+# relay), the console, and the simulator that drives the agents over the sensor bus. See deploy/README.md.
 #
 #   bash deploy/build-images.sh                  # local images, no registry
 #   docker-compose -f deploy/docker-compose.yml up -d
@@ -67,9 +67,10 @@ services:
       timeout: 3s
       retries: 15
       start_period: 1s
-    depends_on: &relays-up
+    depends_on: &agent-deps
       relay-1: {condition: service_healthy}
       relay-2: {condition: service_healthy}
+      sim: {condition: service_healthy}
 
   agent-2:
     <<: *node
@@ -80,7 +81,7 @@ services:
       - agent-2-store:/var/lib/meshslam
     networks: [mesh, sensors]
     healthcheck: *agent-health
-    depends_on: *relays-up
+    depends_on: *agent-deps
 
   agent-3:
     <<: *node
@@ -92,7 +93,7 @@ services:
     networks: [mesh, sensors]
     # Carries a relay: a router listening on 7447 like the standing relays.
     healthcheck: *mesh-health
-    depends_on: *relays-up
+    depends_on: *agent-deps
 
   console:
     <<: *node
@@ -109,18 +110,28 @@ services:
       timeout: 3s
       retries: 15
       start_period: 1s
-    depends_on: *relays-up
+    depends_on:
+      relay-1: {condition: service_healthy}
+      relay-2: {condition: service_healthy}
 
-  # The simulator, on the sensor bus only. Until the assembled sensor-bus mission lands
-  # (issue 5) the agents run their own synthetic drives and `meshslam-sim mission` is its
-  # self-contained loopback mission, so the service is opt-in:
-  #   docker-compose -f deploy/docker-compose.yml --profile sim up
+  # The simulator, on the sensor bus only: the site, the robots' bodies and sensors and the
+  # radio model, in real time; every agent dials it (`[drive] kind = "bus"`) and the
+  # mission starts when all three have answered. It reports each robot's radio links in
+  # its sensor frames (the console's topology). It does not drive the kernel impairment
+  # of the mesh links: that is applied from the host (deploy/impair.sh, the e2e tests).
   sim:
     <<: *node
     image: meshslam-sim:${MESHSLAM_TAG:-dev}
-    profiles: [sim]
-    command: ["mission", "--robots", "3", "--duration", "20"]
+    command: ["mission", "--realtime", "--external-agents", "--bus-listen", "tcp/0.0.0.0:7500",
+              "--bus-ready-timeout-s", "120", "--mission", "sar", "--robots", "3", "--world", "${MESHSLAM_SIM_WORLD:-office}",
+              "--duration", "${MESHSLAM_SIM_DURATION_S:-3600}", "--quiet"]
     networks: [sensors]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/meshslam-health", "tcp", "127.0.0.1:7500"]
+      interval: 2s
+      timeout: 3s
+      retries: 15
+      start_period: 1s
 
 networks:
   mesh:

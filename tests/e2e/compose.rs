@@ -39,6 +39,8 @@ use crate::support::{CONTAINERS, binary, free_port};
 
 /// Image tag the tests build and run (the user's `dev` images stay untouched).
 const TAG: &str = "e2e";
+/// Containers of the compose mission: 2 relays, 3 agents, the console, the simulator.
+const SERVICES: usize = 7;
 /// A robot is "fresh" at the console when it was heard within this.
 const FRESH_NS: u64 = 1_000_000_000;
 
@@ -272,12 +274,12 @@ impl Mission {
             let states = run("docker", &args, &[], Duration::from_secs(30))
                 .await
                 .unwrap_or_else(|e| panic!("{e}"));
-            if ids.len() == 6 && states.lines().all(|l| l.ends_with(" healthy")) {
+            if ids.len() == SERVICES && states.lines().all(|l| l.ends_with(" healthy")) {
                 return start.elapsed();
             }
             assert!(
                 start.elapsed() < within,
-                "timed out after {within:?} waiting for 6 healthy containers: {states}"
+                "timed out after {within:?} waiting for {SERVICES} healthy containers: {states}"
             );
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
@@ -656,7 +658,7 @@ async fn compose_scenarios() {
     assert!(failed.is_empty(), "container scenarios failed: {failed:?}");
 }
 
-/// Mesh connectivity through the relays: all six containers healthy, and the console (a
+/// Mesh connectivity through the relays: all seven containers healthy, and the console (a
 /// client of relay 1) sees every robot's status and pose and both relays.
 async fn compose_mission_console_sees_every_robot() {
     let test = "compose_mission_console_sees_every_robot";
@@ -675,8 +677,38 @@ async fn compose_mission_console_sees_every_robot() {
         "robot 3 carries a relay: {}",
         summary(&s)
     );
+    // The simulator drives the robots over the sensor bus: every robot moves, and their
+    // statuses carry the radio links the simulator's radio model gives them.
+    let start_pose = |s: &Value, id: u64| {
+        robot(s, id).and_then(|r| {
+            let p = r["pose"].as_array()?;
+            Some((p.first()?.as_f64()?, p.get(1)?.as_f64()?))
+        })
+    };
+    let first: Vec<Option<(f64, f64)>> = [1, 2, 3].iter().map(|id| start_pose(&s, *id)).collect();
+    let moved = m
+        .wait_state(
+            "every robot driven by the simulator, radio links reported",
+            Duration::from_secs(60),
+            |s| {
+                let all_moved = [1u64, 2, 3].iter().zip(&first).all(|(id, p0)| {
+                    match (p0, start_pose(s, *id)) {
+                        (Some((x0, y0)), Some((x, y))) => (x - x0).hypot(y - y0) > 0.3,
+                        _ => false,
+                    }
+                });
+                let robot_links = s["links"].as_array().is_some_and(|ls| {
+                    ls.iter().any(|l| {
+                        l["a"].as_str().is_some_and(|a| a.starts_with("robot-"))
+                            && l["b"].as_str().is_some_and(|b| b.starts_with("robot-"))
+                    })
+                });
+                all_moved && robot_links
+            },
+        )
+        .await;
     eprintln!(
-        "{test}: robot 3 status/pose updates at the console in 3 s: {updates}, longest gap {gap:.2?}; {}",
+        "{test}: robot 3 status/pose updates at the console in 3 s: {updates}, longest gap {gap:.2?}; every robot moved 0.3 m and radio links shown {moved:.2?} later; {}",
         summary(&s)
     );
 }

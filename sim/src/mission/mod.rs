@@ -82,8 +82,16 @@ pub struct MissionArgs {
     pub external_agents: bool,
     /// Real time: how long every robot's agent gets to answer on the bus before the
     /// mission starts.
-    #[arg(long = "bus-ready-timeout-s", value_name = "SECONDS", default_value_t = 60.0)]
+    #[arg(
+        long = "bus-ready-timeout-s",
+        value_name = "SECONDS",
+        default_value_t = 60.0
+    )]
     pub bus_ready_timeout_s: f64,
+    /// Real time: the mission name (the key namespace of the bus and the mesh) the agents
+    /// use, e.g. the `mission` of external agents' configs. Lockstep runs are `sim`.
+    #[arg(long, default_value = engine::MISSION, requires = "realtime")]
+    pub mission: String,
     /// Scenario script (TOML, docs/radio.md) with node names robot-N, relay-1, console-0.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -137,6 +145,7 @@ impl Default for MissionArgs {
             bus_listen: "tcp/127.0.0.1:0".into(),
             external_agents: false,
             bus_ready_timeout_s: 60.0,
+            mission: engine::MISSION.into(),
             scenario: None,
             out: None,
             tick_ms: 50,

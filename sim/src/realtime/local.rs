@@ -39,8 +39,7 @@ impl InProcess {
     ) -> anyhow::Result<Self> {
         let n = engine.robots.len();
         let radio_names: Vec<String> = engine.net.nodes().iter().map(|n| n.name.clone()).collect();
-        let mut wired: Vec<(String, usize)> =
-            (0..n).map(|i| (radio_names[i].clone(), i)).collect();
+        let mut wired: Vec<(String, usize)> = (0..n).map(|i| (radio_names[i].clone(), i)).collect();
         wired.push(("console-0".into(), radio_names.len() - 1));
         let wiring = MeshWiring::start(&wired, args.seed).await?;
         let console = ConsoleSession::open(&wiring.nodes[n], mission).await?;
@@ -49,7 +48,7 @@ impl InProcess {
         let mut agents = Vec::with_capacity(n);
         let mut stats = Vec::with_capacity(n);
         for i in 0..n {
-            let config = agent_config(engine, i, bus_endpoints, &wiring.nodes[i]);
+            let config = agent_config(engine, mission, i, bus_endpoints, &wiring.nodes[i]);
             let slot: NodeSlot = Arc::default();
             let agent_stats = Arc::new(AgentStats::default());
             let run_options = RunOptions {

@@ -40,7 +40,7 @@ use meshslam_wire::{MissionId, NodeId};
 use serde::Serialize;
 use tracing::{info, warn};
 
-use crate::mission::engine::{Engine, MISSION};
+use crate::mission::engine::Engine;
 use crate::mission::{MissionArgs, Outcome, engine_config, finish, load_world, report};
 use bus::{BusServer, BusStats};
 pub use clock::{MissionClock, MonotonicClock};
@@ -149,6 +149,7 @@ struct RunningAgent {
 /// The agent configuration of robot `i` in the real-time mission.
 fn agent_config(
     engine: &Engine,
+    mission: &MissionId,
     i: usize,
     bus_endpoints: &[String],
     mesh: &mesh::WiredNode,
@@ -160,7 +161,7 @@ fn agent_config(
     let step_hz = 1e9 / cfg.tick_ns as f64;
     AgentConfig {
         robot_id: r.id.0,
-        mission: MISSION.into(),
+        mission: mission.as_str().to_owned(),
         may_be_master: r.options.may_be_master,
         // Peers only: see the module docs.
         carries_relay: false,
@@ -203,7 +204,8 @@ pub async fn simulate(
         r.node = None;
     }
     let n = engine.robots.len();
-    let mission = MissionId::new(MISSION).context("mission id")?;
+    let mission =
+        MissionId::new(&args.mission).with_context(|| format!("--mission {:?}", args.mission))?;
     let clock = Arc::new(MissionClock::new(base.clone()));
     let mut bus = BusServer::open(
         &options.bus_listen,
