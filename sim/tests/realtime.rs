@@ -201,6 +201,17 @@ async fn a_short_realtime_mission_localises_every_robot() {
         "{rt:?}"
     );
     assert_eq!(rt.bus.motion_malformed, 0);
+    // The console's danger-zone marks reached every agent over the real mesh.
+    assert!(r.danger.marks > 0 && r.danger.mark_messages > 0, "{:?}", r.danger);
+    for p in &r.per_robot {
+        assert!(
+            p.danger_marks_applied > 0,
+            "{}: applied {} danger marks, {} pending",
+            p.name,
+            p.danger_marks_applied,
+            p.danger_marks_pending
+        );
+    }
     // Every agent's status told the console its radio links (from the bus frames).
     for id in [1u16, 2] {
         let with_links = r.console_statuses_with_links.get(&id).copied();

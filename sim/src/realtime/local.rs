@@ -1,7 +1,8 @@
 //! The real-time mission's agents when they run in this process (the default; with
 //! `--external-agents` they are separate processes on the bus and none of this exists):
 //! one `meshslam_agent::run` task per robot with its own mesh session, the mesh wired
-//! through the userspace forwarder, and the console's session.
+//! through the userspace forwarder, and the console's session, which publishes the
+//! console's map marks (the site's danger zones, `mission::marks`) as in lockstep.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -16,6 +17,7 @@ use super::mesh::{ConsoleSession, MeshWiring};
 use super::{AgentBusReport, RunningAgent, agent_config};
 use crate::mission::MissionArgs;
 use crate::mission::engine::Engine;
+use crate::mission::marks::MarkPublisher;
 
 /// See the module docs.
 pub(super) struct InProcess {
@@ -31,7 +33,7 @@ impl InProcess {
     /// Wires the mesh (the robots and the console, the last radio node) and starts one
     /// agent per robot on the bus at `bus_endpoints`.
     pub(super) async fn start(
-        engine: &Engine,
+        engine: &mut Engine,
         args: &MissionArgs,
         bus_endpoints: &[String],
         mission: &MissionId,
@@ -43,6 +45,8 @@ impl InProcess {
         wired.push(("console-0".into(), radio_names.len() - 1));
         let wiring = MeshWiring::start(&wired, args.seed).await?;
         let console = ConsoleSession::open(&wiring.nodes[n], mission).await?;
+        // The marks go under this mission's keys.
+        engine.marks = MarkPublisher::new(mission.clone(), engine.marks.marks().to_vec());
 
         let (stop_tx, stop_rx) = watch::channel(false);
         let mut agents = Vec::with_capacity(n);
@@ -86,11 +90,14 @@ impl InProcess {
             .map(|a| a.name.as_str())
     }
 
-    /// After a tick: the forwarder follows the radio model, the console's inbox goes to
-    /// the engine.
-    pub(super) fn tick(&mut self, engine: &mut Engine) {
+    /// After a tick: the forwarder follows the radio model, the console publishes its
+    /// marks when due, the console's inbox goes to the engine.
+    pub(super) async fn tick(&mut self, engine: &mut Engine) -> anyhow::Result<()> {
         if let Some(links) = engine.net.links() {
             self.wiring.apply(links);
+        }
+        for o in engine.marks.due(engine.now_ns())? {
+            self.console.publish(o).await;
         }
         while let Ok(bytes) = self.console.inbox.try_recv() {
             engine.console_receive(&bytes);
@@ -101,6 +108,7 @@ impl InProcess {
             warn!(agent = name, "an agent stopped during the mission");
             self.stopped_logged = true;
         }
+        Ok(())
     }
 
     /// Stops the agents (each within `stop_timeout`), hands their nodes back to the

@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::Context;
 use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
+use meshslam_agent::node::Outbound;
 use meshslam_wire::MissionId;
 use meshslam_wire::keys::{self, Topic};
 use tokio::sync::mpsc;
@@ -185,6 +186,20 @@ impl ConsoleSession {
             inbox,
             dropped,
         })
+    }
+
+    /// Publishes what the console sends (its map marks).
+    pub async fn publish(&self, o: Outbound) {
+        let put = self
+            .session
+            .put(o.key.clone(), o.bytes)
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(zenoh::qos::Priority::DataHigh)
+            .await;
+        if let Err(err) = put {
+            // Marks are published again every few seconds.
+            warn!(key = o.key, %err, "the console could not publish");
+        }
     }
 
     pub async fn close(self) {

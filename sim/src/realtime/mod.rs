@@ -222,7 +222,7 @@ pub async fn simulate(
         None
     } else {
         let agent_clock: Arc<dyn Clock> = clock.clone();
-        Some(InProcess::start(&engine, args, &bus_endpoints, &mission, &agent_clock).await?)
+        Some(InProcess::start(&mut engine, args, &bus_endpoints, &mission, &agent_clock).await?)
     };
 
     // Every agent answers on the bus before the clock starts.
@@ -269,7 +269,7 @@ pub async fn simulate(
             }
         }
         if let Some(local) = &mut local {
-            local.tick(&mut engine);
+            local.tick(&mut engine).await?;
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
