@@ -202,7 +202,11 @@ async fn a_short_realtime_mission_localises_every_robot() {
     );
     assert_eq!(rt.bus.motion_malformed, 0);
     // The console's danger-zone marks reached every agent over the real mesh.
-    assert!(r.danger.marks > 0 && r.danger.mark_messages > 0, "{:?}", r.danger);
+    assert!(
+        r.danger.marks > 0 && r.danger.mark_messages > 0,
+        "{:?}",
+        r.danger
+    );
     for p in &r.per_robot {
         assert!(
             p.danger_marks_applied > 0,

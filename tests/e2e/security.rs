@@ -446,3 +446,91 @@ async fn relay_and_agents_work_in_secure_mode() {
         assert!(s.published_poses > 0 && s.received > 0, "{s:?}");
     }
 }
+
+/// Revocation: the relay's `[mesh.access] revoked` names robot 2, whose certificate is
+/// still valid under the mission CA. Robot 2's poses never reach the console and nothing
+/// reaches robot 2; robot 1's poses, sent after each of robot 2's on the same relay, do
+/// (the positive control).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_certificate_gets_nothing_and_sends_nothing() {
+    let _serial = crate::support::SERIAL.lock().await;
+    let dir = tempdir();
+    let pki = TestPki::new(&dir, "mission");
+    let port = free_port();
+    let access = dir.path().join("revoked.toml");
+    std::fs::write(
+        &access,
+        "[mesh.access]\nrobots = 2\nrelays = 1\nconsoles = [\"ops\"]\nrevoked = [\"robot-2\"]\n",
+    )
+    .unwrap();
+    let mut args = vec![
+        "--config".to_owned(),
+        access.to_string_lossy().into_owned(),
+        "--id".to_owned(),
+        "1".to_owned(),
+        "--mission".to_owned(),
+        MISSION.to_owned(),
+        "--listen".to_owned(),
+        tls_endpoint(port),
+        "--lease-ms".to_owned(),
+        "1000".to_owned(),
+    ];
+    args.extend(tls_args(&pki.issue("mission", "relay", "1")));
+    let _relay = Proc::spawn("meshslam-relay", &args, &dir, "relay-revoked.log");
+    wait_listening(port, UP).await;
+
+    let observer = secure_session(
+        pki.issue("mission", "console", "ops"),
+        port,
+        MeshMode::Client,
+        "c",
+    )
+    .await
+    .unwrap();
+    let (seen, _data, _alive) = watch_everything(&observer).await;
+    let robot1 = secure_session(
+        pki.issue("mission", "robot", "1"),
+        port,
+        MeshMode::Peer,
+        "robot-1",
+    )
+    .await
+    .unwrap();
+    // The TLS handshake still passes (Zenoh's TLS takes no revocation list): the session
+    // opens, and access control then gives it nothing.
+    let robot2 = secure_session(
+        pki.issue("mission", "robot", "2"),
+        port,
+        MeshMode::Peer,
+        "robot-2",
+    )
+    .await
+    .unwrap();
+    let (heard_by_2, _data2, _alive2) = watch_everything(&robot2).await;
+    let m = mission();
+    let own1 = keys::robot(&m, RobotId(1), Topic::Pose);
+    let own2 = keys::robot(&m, RobotId(2), Topic::Pose);
+    wait_subscribed(&robot1, &own1, UP).await;
+    const ROUNDS: usize = 20;
+    for round in 0..ROUNDS {
+        put_blocking(&robot2, own2.clone(), pose_from(2, round as u64)).await;
+        put_blocking(&robot1, own1.clone(), pose_from(1, round as u64)).await;
+    }
+    let s = seen.clone();
+    wait_for("robot 1's poses arrive at the console", UP, || {
+        let ok = s.count(&own1) >= ROUNDS;
+        async move { ok }
+    })
+    .await;
+    assert_eq!(seen.count(&own2), 0, "{:?}", seen.keys());
+    // Its own puts come back to it locally (same session); nothing else does.
+    let from_others: Vec<String> = heard_by_2
+        .keys()
+        .into_iter()
+        .filter(|k| *k != own2)
+        .collect();
+    assert!(
+        from_others.is_empty(),
+        "the revoked robot heard {from_others:?}"
+    );
+}

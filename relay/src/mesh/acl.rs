@@ -4,6 +4,8 @@
 //! (`cert_common_names`). Key patterns come from `meshslam_wire::keys::acl`.
 //!
 //! Default: deny. A neighbour whose name is not listed gets nothing and can send nothing.
+//! A revoked identity (`[mesh.access] revoked`) is left out of every subject, so it is
+//! treated as not listed.
 //!
 //! | subject | may send us (ingress) | we send it (egress) |
 //! |---------|------------------------|---------------------|
@@ -63,7 +65,13 @@ fn put_rule(id: &str, permission: &str, keys: &[String]) -> Value {
     rule(id, "ingress", permission, &["put", "delete"], keys)
 }
 
-/// The common names of the routers: every relay, plus the relay-carrying robots.
+/// Whether `name` (a certificate common name) is revoked.
+fn revoked(access: &AccessConfig, name: &str) -> bool {
+    access.revoked.iter().any(|r| r == name)
+}
+
+/// The common names of the routers: every relay, plus the relay-carrying robots; none
+/// revoked.
 pub fn router_names(access: &AccessConfig) -> Vec<String> {
     let mut names: Vec<String> = (1..=access.relays)
         .map(|i| NodeId::Relay(i).to_string())
@@ -74,16 +82,20 @@ pub fn router_names(access: &AccessConfig) -> Vec<String> {
             .iter()
             .map(|&r| NodeId::Robot(RobotId(r)).to_string()),
     );
+    names.retain(|n| !revoked(access, n));
     names
 }
 
 /// The `access_control` object for a node's Zenoh configuration.
 pub fn access_control(access: &AccessConfig) -> Value {
-    let robots: Vec<u16> = (1..=access.robots).collect();
+    let robots: Vec<u16> = (1..=access.robots)
+        .filter(|&r| !revoked(access, &NodeId::Robot(RobotId(r)).to_string()))
+        .collect();
     let consoles: Vec<String> = access
         .consoles
         .iter()
         .map(|n| console_common_name(n))
+        .filter(|n| !revoked(access, n))
         .collect();
     let routers = router_names(access);
 
@@ -194,4 +206,95 @@ pub fn access_control(access: &AccessConfig) -> Value {
         "subjects": subjects,
         "policies": policies,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every common name any subject of `acl` lists.
+    fn named(acl: &Value) -> Vec<String> {
+        acl["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|s| s["cert_common_names"].as_array().unwrap().clone())
+            .map(|n| n.as_str().unwrap().to_owned())
+            .collect()
+    }
+
+    #[test]
+    fn revoked_identities_are_in_no_subject() {
+        let access = AccessConfig {
+            robots: 4,
+            relays: 2,
+            router_robots: vec![3],
+            consoles: vec!["ops".into(), "lost-laptop".into()],
+            revoked: vec![
+                "robot-2".into(),
+                "robot-3".into(),
+                "relay-1".into(),
+                "console-lost-laptop".into(),
+            ],
+        };
+        let acl = access_control(&access);
+        let names = named(&acl);
+        for gone in &access.revoked {
+            assert!(!names.contains(gone), "{gone} still named: {names:?}");
+        }
+        for kept in ["robot-1", "robot-4", "relay-2", "console-ops"] {
+            assert!(names.iter().any(|n| n == kept), "{kept} missing: {names:?}");
+        }
+        // No policy refers to a subject that is not there.
+        let subjects: Vec<&str> = acl["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["id"].as_str().unwrap())
+            .collect();
+        for p in acl["policies"].as_array().unwrap() {
+            for s in p["subjects"].as_array().unwrap() {
+                assert!(subjects.contains(&s.as_str().unwrap()), "{p}");
+            }
+        }
+    }
+
+    #[test]
+    fn nothing_revoked_names_everyone() {
+        let access = AccessConfig {
+            robots: 2,
+            relays: 1,
+            router_robots: vec![],
+            consoles: vec!["ops".into()],
+            revoked: vec![],
+        };
+        let names = named(&access_control(&access));
+        for n in ["robot-1", "robot-2", "relay-1", "console-ops"] {
+            assert!(names.iter().any(|x| x == n), "{n} missing: {names:?}");
+        }
+    }
+
+    #[test]
+    fn a_revoked_entry_must_be_a_node_identity() {
+        for bad in [
+            "robot",
+            "robot-0",
+            "simulator",
+            "console-",
+            "laptop",
+            "relay-x",
+        ] {
+            let access = AccessConfig {
+                revoked: vec![bad.into()],
+                ..AccessConfig::default()
+            };
+            let err = access.validate("mesh.access").expect_err(bad).to_string();
+            assert!(err.contains("mesh.access.revoked[0]"), "{bad}: {err}");
+        }
+        let ok = AccessConfig {
+            revoked: vec!["robot-7".into(), "relay-2".into(), "console-ops".into()],
+            ..AccessConfig::default()
+        };
+        ok.validate("mesh.access").unwrap();
+    }
 }

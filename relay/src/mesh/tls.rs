@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use meshslam_wire::{NodeId, RobotId};
 use serde::{Deserialize, Serialize};
 use x509_parser::extensions::ParsedExtension;
 
@@ -52,6 +53,11 @@ pub struct AccessConfig {
     pub router_robots: Vec<u16>,
     /// Console names (certificate `console-<name>`) that may command robots.
     pub consoles: Vec<String>,
+    /// Revoked identities (certificate common names: `robot-3`, `relay-2`,
+    /// `console-ops`): every node denies them everything, although their certificate
+    /// still passes the TLS handshake (Zenoh's TLS takes no revocation list). For a lost
+    /// or stolen robot or laptop; its number or name is retired with it.
+    pub revoked: Vec<String>,
 }
 
 impl Default for AccessConfig {
@@ -61,6 +67,7 @@ impl Default for AccessConfig {
             relays: 16,
             router_robots: Vec::new(),
             consoles: vec!["ops".to_owned()],
+            revoked: Vec::new(),
         }
     }
 }
@@ -96,6 +103,10 @@ impl AccessConfig {
                 ConfigError::invalid(format!("{prefix}.consoles[{i}]"), e.to_string())
             })?;
         }
+        for (i, name) in self.revoked.iter().enumerate() {
+            check_identity(name)
+                .map_err(|reason| ConfigError::invalid(format!("{prefix}.revoked[{i}]"), reason))?;
+        }
         if self.relays == 0 && self.router_robots.is_empty() {
             return Err(ConfigError::invalid(
                 format!("{prefix}.relays"),
@@ -103,6 +114,20 @@ impl AccessConfig {
             ));
         }
         Ok(())
+    }
+}
+
+/// Checks that `name` is a node identity a certificate can carry: `robot-<n>`,
+/// `relay-<n>` or `console-<name>`.
+fn check_identity(name: &str) -> Result<(), String> {
+    if let Some(console) = name.strip_prefix("console-") {
+        return pki::check_console_name(console).map_err(|e| e.to_string());
+    }
+    match name.parse::<NodeId>() {
+        Ok(NodeId::Robot(RobotId(n)) | NodeId::Relay(n)) if n > 0 => Ok(()),
+        _ => Err(format!(
+            "{name:?} is not a node identity (robot-<n>, relay-<n> with n >= 1, or console-<name>)"
+        )),
     }
 }
 

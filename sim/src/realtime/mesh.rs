@@ -13,8 +13,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::Context;
-use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
 use meshslam_agent::node::Outbound;
+use meshslam_relay::mesh::{MeshConfig, MeshMode, open_session};
 use meshslam_wire::MissionId;
 use meshslam_wire::keys::{self, Topic};
 use tokio::sync::mpsc;
