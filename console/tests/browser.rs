@@ -114,6 +114,32 @@ impl Browser {
     }
 }
 
+/// The robots keep reporting in the background every 100 ms, as real ones do: robot
+/// `i + 1` through `sessions[i]` with `report(session, mission, id, seq)`.
+pub(crate) fn keep_reporting<F, Fut>(
+    sessions: &[zenoh::Session],
+    mission: &meshslam_wire::MissionId,
+    report: F,
+) -> tokio::task::JoinHandle<()>
+where
+    F: Fn(zenoh::Session, meshslam_wire::MissionId, u16, u64) -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = ()> + Send,
+{
+    let sessions = sessions.to_vec();
+    let mission = mission.clone();
+    tokio::spawn(async move {
+        let mut seq = 0;
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        loop {
+            tick.tick().await;
+            seq += 1;
+            for (i, s) in sessions.iter().enumerate() {
+                report(s.clone(), mission.clone(), i as u16 + 1, seq).await;
+            }
+        }
+    })
+}
+
 /// Types the password into the login panel of the loaded page and logs in.
 pub(crate) async fn log_in(client: &fantoccini::Client) {
     client
@@ -223,22 +249,9 @@ async fn an_operator_logs_in_sees_three_robots_and_drives_one_with_the_keyboard(
         rig.robot_session(3).await,
     ];
     let (_sub, mut rx) = commands_to(&robots[0], &rig.mission, 1).await;
-    // The robots keep reporting in the background, as real ones do.
-    let publisher = {
-        let mission = rig.mission.clone();
-        let sessions: Vec<zenoh::Session> = robots.to_vec();
-        tokio::spawn(async move {
-            let mut seq = 0;
-            let mut tick = tokio::time::interval(Duration::from_millis(100));
-            loop {
-                tick.tick().await;
-                seq += 1;
-                for (i, s) in sessions.iter().enumerate() {
-                    publish_robot(s, &mission, i as u16 + 1, seq).await;
-                }
-            }
-        })
-    };
+    let publisher = keep_reporting(&robots, &rig.mission, |s, m, id, seq| async move {
+        publish_robot(&s, &m, id, seq).await;
+    });
 
     let (client, driver) = browser.open().await;
     client.goto(&rig.base).await.unwrap();

@@ -13,7 +13,7 @@ use meshslam_wire::{
 };
 use tokio::sync::mpsc;
 
-use crate::browser::{Browser, log_in};
+use crate::browser::{Browser, keep_reporting, log_in};
 use crate::merge_review::{list, publish_list};
 use crate::{Rig, robot_status, within};
 
@@ -101,22 +101,9 @@ async fn the_topology_graph_shows_a_split_mesh_and_a_reject_click_reaches_the_ma
         })
         .await
         .unwrap();
-    // The robots keep reporting in the background, as real ones do.
-    let publisher = {
-        let mission = rig.mission.clone();
-        let sessions: Vec<zenoh::Session> = robots.to_vec();
-        tokio::spawn(async move {
-            let mut seq = 0;
-            let mut tick = tokio::time::interval(Duration::from_millis(100));
-            loop {
-                tick.tick().await;
-                seq += 1;
-                for (i, s) in sessions.iter().enumerate() {
-                    publish_status_and_pose(s, &mission, i as u16 + 1, seq).await;
-                }
-            }
-        })
-    };
+    let publisher = keep_reporting(&robots, &rig.mission, |s, m, id, seq| async move {
+        publish_status_and_pose(&s, &m, id, seq).await;
+    });
 
     let (client, driver) = browser.open().await;
     client.goto(&rig.base).await.unwrap();

@@ -21,7 +21,8 @@ use crate::liveliness::agent_args;
 use crate::seen::{observe, producers, wait_seen};
 use crate::support::{
     InProcAgent, MISSION, Proc, TestPki, agent_config, free_port, secure_mesh, secure_session,
-    spawn_secure_relay, tempdir, tls_args, tls_endpoint, wait_for, wait_listening, wait_subscribed,
+    spawn_secure_relay, spawn_secure_relay_with, tempdir, tls_args, tls_endpoint, wait_for,
+    wait_listening, wait_subscribed,
 };
 
 const UP: Duration = Duration::from_secs(15);
@@ -463,20 +464,13 @@ async fn a_revoked_certificate_gets_nothing_and_sends_nothing() {
         "[mesh.access]\nrobots = 2\nrelays = 1\nconsoles = [\"ops\"]\nrevoked = [\"robot-2\"]\n",
     )
     .unwrap();
-    let mut args = vec![
-        "--config".to_owned(),
-        access.to_string_lossy().into_owned(),
-        "--id".to_owned(),
-        "1".to_owned(),
-        "--mission".to_owned(),
-        MISSION.to_owned(),
-        "--listen".to_owned(),
-        tls_endpoint(port),
-        "--lease-ms".to_owned(),
-        "1000".to_owned(),
-    ];
-    args.extend(tls_args(&pki.issue("mission", "relay", "1")));
-    let _relay = Proc::spawn("meshslam-relay", &args, &dir, "relay-revoked.log");
+    let _relay = spawn_secure_relay_with(
+        1,
+        port,
+        &dir,
+        &pki.issue("mission", "relay", "1"),
+        &["--config".to_owned(), access.to_string_lossy().into_owned()],
+    );
     wait_listening(port, UP).await;
 
     let observer = secure_session(

@@ -370,7 +370,19 @@ pub fn spawn_secure_relay(
     dir: &Arc<tempfile::TempDir>,
     tls: &meshslam_relay::mesh::TlsConfig,
 ) -> Proc {
-    let mut args = vec![
+    spawn_secure_relay_with(id, port, dir, tls, &[])
+}
+
+/// [`spawn_secure_relay`] with `extra` arguments first (e.g. `--config FILE`).
+pub fn spawn_secure_relay_with(
+    id: u16,
+    port: u16,
+    dir: &Arc<tempfile::TempDir>,
+    tls: &meshslam_relay::mesh::TlsConfig,
+    extra: &[String],
+) -> Proc {
+    let mut args = extra.to_vec();
+    args.extend([
         "--id".to_owned(),
         id.to_string(),
         "--mission".to_owned(),
@@ -379,7 +391,7 @@ pub fn spawn_secure_relay(
         tls_endpoint(port),
         "--lease-ms".to_owned(),
         "1000".to_owned(),
-    ];
+    ]);
     args.extend(tls_args(tls));
     Proc::spawn(
         "meshslam-relay",
