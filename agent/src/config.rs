@@ -6,7 +6,11 @@ use meshslam_relay::config::{MeshArgs, check_mission};
 use meshslam_relay::error::ConfigError;
 use meshslam_relay::layers;
 use meshslam_relay::mesh::{MeshConfig, robot_region_name};
+use meshslam_slam::ooi::CameraIntrinsics;
+use meshslam_slam::pose::Pose2;
 use serde::{Deserialize, Serialize};
+
+use crate::node::objects::CameraModel;
 
 /// Effective agent configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +44,74 @@ pub struct AgentConfig {
     /// restart); none: sub-maps live in memory only.
     pub store_dir: Option<PathBuf>,
     pub autonomy: AutonomyConfig,
+    /// The camera that sees objects of interest (`[camera]`); absent: camera blobs are
+    /// ignored. The simulator passes its own model instead (`RunOptions::camera`).
+    pub camera: Option<CameraConfig>,
+}
+
+/// A pinhole camera with its principal point at the image centre.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Horizontal field of view.
+    pub hfov_deg: f64,
+    /// `robot_from_camera`: x, y (m), θ (rad).
+    pub robot_from_camera: [f64; 3],
+    /// Pixel noise of the blob edge points (1 σ).
+    pub pixel_noise_std_px: f64,
+}
+
+impl CameraConfig {
+    /// The model the object locator uses.
+    pub fn model(&self) -> CameraModel {
+        let [x, y, theta] = self.robot_from_camera;
+        CameraModel {
+            intrinsics: CameraIntrinsics::from_fov(
+                self.width_px,
+                self.height_px,
+                self.hfov_deg.to_radians(),
+            ),
+            robot_from_camera: Pose2::new(x, y, theta),
+            pixel_noise_std_px: self.pixel_noise_std_px,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (key, v) in [
+            ("camera.width_px", self.width_px),
+            ("camera.height_px", self.height_px),
+        ] {
+            if !(1..=16_384).contains(&v) {
+                return Err(ConfigError::invalid(
+                    key,
+                    format!("{v} is outside 1 ..= 16384"),
+                ));
+            }
+        }
+        if !(self.hfov_deg.is_finite() && self.hfov_deg > 0.0 && self.hfov_deg < 180.0) {
+            return Err(ConfigError::invalid(
+                "camera.hfov_deg",
+                format!("{} is outside (0, 180)", self.hfov_deg),
+            ));
+        }
+        if self.robot_from_camera.iter().any(|v| !v.is_finite()) {
+            return Err(ConfigError::invalid(
+                "camera.robot_from_camera",
+                "must be finite",
+            ));
+        }
+        if !(self.pixel_noise_std_px.is_finite()
+            && (0.0..=100.0).contains(&self.pixel_noise_std_px))
+        {
+            return Err(ConfigError::invalid(
+                "camera.pixel_noise_std_px",
+                format!("{} is outside 0 ..= 100", self.pixel_noise_std_px),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Exploration options of the agent.
@@ -195,6 +267,7 @@ impl Default for AgentConfig {
             budget: BudgetConfig::default(),
             store_dir: None,
             autonomy: AutonomyConfig::default(),
+            camera: None,
         }
     }
 }
@@ -294,6 +367,9 @@ impl AgentConfig {
                 "drive.bus_robot_from_laser",
                 "must be finite",
             ));
+        }
+        if let Some(c) = &self.camera {
+            c.validate()?;
         }
         let t = &self.teleop;
         check_positive("teleop.max_speed_mps", t.max_speed_mps, 10.0)?;
@@ -437,6 +513,36 @@ mod tests {
         let text = layers::to_toml(&config).unwrap();
         let back: AgentConfig = layers::parse_str(&text, Path::new("printed.toml")).unwrap();
         assert_eq!(back, config);
+    }
+
+    #[test]
+    fn a_camera_section_gives_the_locator_its_model_and_bad_values_are_named() {
+        let text = "[camera]\nwidth_px = 640\nheight_px = 480\nhfov_deg = 60.0\n\
+                    robot_from_camera = [0.15, 0.0, 0.0]\npixel_noise_std_px = 0.5\n";
+        let config: AgentConfig = layers::parse_str(text, Path::new("agent.toml")).unwrap();
+        config.validate().unwrap();
+        let model = config.camera.unwrap().model();
+        // 640 px over 60°: f = 320 / tan(30°).
+        assert!((model.intrinsics.focal_px - 320.0 / 30f64.to_radians().tan()).abs() < 1e-9);
+        assert!((model.robot_from_camera.x_m - 0.15).abs() < 1e-12);
+        let text = layers::to_toml(&config).unwrap();
+        let back: AgentConfig = layers::parse_str(&text, Path::new("printed.toml")).unwrap();
+        assert_eq!(back, config);
+        for (field, value) in [
+            ("hfov_deg", "180.0"),
+            ("width_px", "0"),
+            ("pixel_noise_std_px", "-1.0"),
+        ] {
+            let mut bad = config.clone();
+            let c = bad.camera.as_mut().unwrap();
+            match field {
+                "hfov_deg" => c.hfov_deg = value.parse().unwrap(),
+                "width_px" => c.width_px = value.parse().unwrap(),
+                _ => c.pixel_noise_std_px = value.parse().unwrap(),
+            }
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains(&format!("camera.{field}")), "{err}");
+        }
     }
 
     #[test]

@@ -428,7 +428,7 @@ async fn serve(
     let mut node = RobotNode::new(NodeOptions::from_config(config, drive.steerable())?);
     // A merge update can take seconds: it must not hold up commands and local SLAM.
     node.set_merge_execution(MergeExecution::Background);
-    if let Some(camera) = camera {
+    if let Some(camera) = camera.or_else(|| config.camera.map(|c| c.model())) {
         node.set_camera(camera);
     }
     let mut store = restore(config, &mut node, stats).await;
