@@ -255,10 +255,18 @@ async fn serial_radio_link_with_10_percent_loss_converges_and_teleop_stays_fast(
         .unwrap_or_default();
     let submaps_before = rig.seen.lock().unwrap().ever.len();
     let mut latencies = Vec::new();
+    // The slow ones (over 150 ms, or lost): latency, downlink bytes forwarded meanwhile,
+    // modelled TCP retransmissions meanwhile, and whether robot 3 rejected it.
+    let mut slow = Vec::new();
     let mut lost = 0;
     let start = Instant::now();
     for seq in 0..60u64 {
         let applied = robot3.snapshot().commands_applied;
+        let rejected = robot3.snapshot().commands_rejected;
+        let link_at = rig
+            .forwarder
+            .stats("robot-3", "relay-1")
+            .unwrap_or_default();
         let now_ns = u64::try_from(start.elapsed().as_nanos()).unwrap();
         let cmd = Command::Teleop {
             v_mps: 0.0,
@@ -269,16 +277,34 @@ async fn serial_radio_link_with_10_percent_loss_converges_and_teleop_stays_fast(
         let sent = Instant::now();
         publisher.put(bytes).await.unwrap();
         // Poll finely (1 ms) so the measurement is not the polling period; give up after 2 s.
-        loop {
+        let took = loop {
             if robot3.snapshot().commands_applied > applied {
-                latencies.push(sent.elapsed());
-                break;
+                let took = sent.elapsed();
+                latencies.push(took);
+                break Some(took);
             }
             if sent.elapsed() > Duration::from_secs(2) {
                 lost += 1;
-                break;
+                break None;
             }
             tokio::time::sleep(Duration::from_millis(1)).await;
+        };
+        if took.is_none_or(|t| t > Duration::from_millis(150)) {
+            let now = rig
+                .forwarder
+                .stats("robot-3", "relay-1")
+                .unwrap_or_default();
+            slow.push(format!(
+                "{:.0?}: {} B down, {} retx{}",
+                took.unwrap_or_default(),
+                now.reverse_bytes - link_at.reverse_bytes,
+                now.retransmissions - link_at.retransmissions,
+                if robot3.snapshot().commands_rejected > rejected {
+                    ", rejected"
+                } else {
+                    ""
+                }
+            ));
         }
         tokio::time::sleep(Duration::from_millis(150)).await;
     }
@@ -299,7 +325,8 @@ async fn serial_radio_link_with_10_percent_loss_converges_and_teleop_stays_fast(
     eprintln!(
         "serial radio e2e: first agreement {first:.2?}; teleop to robot 3 over 115.2 kbit/s + 10 % loss: \
          {} delivered, {lost} lost, p50 {:.0?}, p90 {:.0?}, max {:.0?}; meanwhile {submaps_during} new sub-maps, \
-         link bytes {} down / {} up, {} dropped by loss; converged {converged:.2?} after the teleop window",
+         link bytes {} down / {} up, {} dropped by loss; converged {converged:.2?} after the teleop window; \
+         slow or lost (0 ns = lost): {slow:?}",
         latencies.len(),
         pct(50),
         pct(90),

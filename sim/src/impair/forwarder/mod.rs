@@ -17,7 +17,10 @@
 //!
 //! Buffers are bounded: `queue_chunks` chunks of `chunk_bytes` per TCP direction (then the
 //! reader stops, which back-pressures the sender), `udp_queue_datagrams` per UDP direction
-//! (then datagrams are dropped and counted).
+//! (then datagrams are dropped and counted). The proxy's own TCP sockets get small kernel
+//! buffers (`tcp_socket_buffer_bytes`), as a radio modem holds little: what the link cannot
+//! carry yet waits in the sender (where Zenoh's priority queues can reorder it), not in a
+//! megabyte of loopback socket buffer that is strictly first in, first out.
 
 mod shape;
 mod tcp;
@@ -31,7 +34,7 @@ use std::time::Duration;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tokio::net::{TcpListener, UdpSocket};
+use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tokio::task::AbortHandle;
 
@@ -65,6 +68,9 @@ pub struct ForwarderConfig {
     pub tcp_rto_ms: f64,
     pub tcp_max_tries: u32,
     pub cut_mode: CutMode,
+    /// SO_RCVBUF and SO_SNDBUF of the proxy's TCP sockets (Linux doubles the value, and
+    /// clamps it to its minimum); `None`: the kernel's autotuning (megabytes on loopback).
+    pub tcp_socket_buffer_bytes: Option<u32>,
     /// Seed of the loss draws (each link adds its number).
     pub seed: u64,
 }
@@ -81,6 +87,7 @@ impl Default for ForwarderConfig {
             tcp_rto_ms: 200.0,
             tcp_max_tries: 6,
             cut_mode: CutMode::Freeze,
+            tcp_socket_buffer_bytes: Some(4096),
             seed: 0,
         }
     }
@@ -284,8 +291,7 @@ impl Forwarder {
         };
         let (listen_addr, task) = match transport {
             Transport::Tcp => {
-                let listener = TcpListener::bind("127.0.0.1:0")
-                    .await
+                let listener = tcp::listener(self.config.tcp_socket_buffer_bytes)
                     .map_err(io("bind TCP proxy"))?;
                 let addr = listener.local_addr().map_err(io("TCP proxy address"))?;
                 (addr, tokio::spawn(tcp::serve(listener, upstream, shared)))

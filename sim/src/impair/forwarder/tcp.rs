@@ -5,13 +5,31 @@ use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::{TcpListener, TcpSocket, TcpStream};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use tokio::time::Instant;
 
 use super::shape::TokenBucket;
 use super::{CutMode, Dir, LinkImpairment, Shared, bump};
+
+/// A socket with the configured kernel buffers (set before listen / connect, so the
+/// window is sized from the start and accepted connections inherit them).
+fn socket(buffer_bytes: Option<u32>) -> std::io::Result<TcpSocket> {
+    let socket = TcpSocket::new_v4()?;
+    if let Some(bytes) = buffer_bytes {
+        socket.set_recv_buffer_size(bytes)?;
+        socket.set_send_buffer_size(bytes)?;
+    }
+    Ok(socket)
+}
+
+/// The proxy's listener on 127.0.0.1 (a free port).
+pub(crate) fn listener(buffer_bytes: Option<u32>) -> std::io::Result<TcpListener> {
+    let socket = socket(buffer_bytes)?;
+    socket.bind(SocketAddr::from(([127, 0, 0, 1], 0)))?;
+    socket.listen(1024)
+}
 
 /// Accept loop of one link (runs until aborted; its connections die with it).
 pub(crate) async fn serve(listener: TcpListener, upstream: SocketAddr, shared: Shared) {
@@ -63,7 +81,11 @@ async fn connection(client: TcpStream, upstream: SocketAddr, shared: Shared) {
     }
     // Frozen: the connection is accepted but goes nowhere until heal.
     shared.wait_flowing(&mut params).await;
-    let server = match TcpStream::connect(upstream).await {
+    let dialled = match socket(shared.config.tcp_socket_buffer_bytes) {
+        Ok(s) => s.connect(upstream).await,
+        Err(e) => Err(e),
+    };
+    let server = match dialled {
         Ok(s) => s,
         Err(e) => {
             tracing::warn!("forwarder: cannot reach {upstream}: {e}");
