@@ -31,6 +31,12 @@ pub use tls::{AccessConfig, TlsConfig};
 /// Default number of robot regions a router relays between (`robot-1` ..= `robot-32`).
 pub const DEFAULT_ROBOT_REGIONS: u16 = 32;
 
+/// Default `mesh.tcp_send_buffer_bytes`.
+pub const DEFAULT_TCP_SEND_BUFFER_BYTES: u32 = 4096;
+
+/// Bounds of `mesh.tcp_send_buffer_bytes`.
+const TCP_SEND_BUFFER_BYTES: std::ops::RangeInclusive<u32> = 2048..=(16 << 20);
+
 /// Zenoh region names are non-empty UTF-8 strings of at most 32 bytes.
 const MAX_REGION_NAME_BYTES: usize = 32;
 
@@ -70,6 +76,13 @@ pub struct MeshConfig {
     /// Peers of any other region, and clients, share one catch-all subregion.
     /// Default: `robot-1` ..= `robot-32`.
     pub south_regions: Vec<String>,
+    /// SO_SNDBUF of this node's TCP and TLS links, in bytes (Linux doubles it). A small send
+    /// buffer keeps what a slow radio link cannot carry yet in Zenoh's priority queues,
+    /// where a command overtakes sub-map chunks, instead of in the kernel's first-in,
+    /// first-out socket buffer (which autotunes to megabytes). It also caps a link's
+    /// throughput at about twice this per round trip. Absent: the kernel's autotuning.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tcp_send_buffer_bytes: Option<u32>,
     /// Secure mode: this node's certificate and the mission CA. Absent: plain TCP (a lab
     /// or a closed network only).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -89,6 +102,7 @@ impl Default for MeshConfig {
             gossip_scouting: true,
             region_name: None,
             south_regions: default_south_regions(),
+            tcp_send_buffer_bytes: Some(DEFAULT_TCP_SEND_BUFFER_BYTES),
             tls: None,
             access: AccessConfig::default(),
         }
@@ -141,6 +155,18 @@ impl MeshConfig {
             return Err(ConfigError::invalid(
                 format!("{prefix}.connect_timeout_ms"),
                 format!("{} is above 600000", self.connect_timeout_ms),
+            ));
+        }
+        if let Some(bytes) = self.tcp_send_buffer_bytes
+            && !TCP_SEND_BUFFER_BYTES.contains(&bytes)
+        {
+            return Err(ConfigError::invalid(
+                format!("{prefix}.tcp_send_buffer_bytes"),
+                format!(
+                    "{bytes} is outside {} ..= {} (leave it out for the kernel's autotuning)",
+                    TCP_SEND_BUFFER_BYTES.start(),
+                    TCP_SEND_BUFFER_BYTES.end()
+                ),
             ));
         }
         if let Some(name) = &self.region_name {
@@ -223,6 +249,10 @@ impl MeshConfig {
             ("transport/link/tx/keep_alive", serde_json::json!(4)),
             ("region_name", serde_json::json!(region_name)),
         ];
+        if let Some(bytes) = self.tcp_send_buffer_bytes {
+            entries.push(("transport/link/tcp/so_sndbuf", serde_json::json!(bytes)));
+            entries.push(("transport/link/tls/so_sndbuf", serde_json::json!(bytes)));
+        }
         if self.connect_timeout_ms > 0 {
             entries.push((
                 "connect/timeout_ms",
@@ -556,6 +586,41 @@ mod tests {
             ..base.clone()
         };
         assert!(err_of(&bad_access).contains("mesh.access.router_robots[0]"));
+    }
+
+    #[test]
+    fn tcp_send_buffer_goes_to_tcp_and_tls_links_and_is_checked() {
+        let mesh = MeshConfig {
+            tcp_send_buffer_bytes: Some(8192),
+            ..MeshConfig::default()
+        };
+        mesh.validate("mesh").unwrap();
+        let config = mesh.zenoh_config(MeshMode::Router, "relay-1").unwrap();
+        assert_eq!(
+            config.get_json("transport/link/tcp/so_sndbuf").unwrap(),
+            "8192"
+        );
+        assert_eq!(
+            config.get_json("transport/link/tls/so_sndbuf").unwrap(),
+            "8192"
+        );
+        let auto = MeshConfig {
+            tcp_send_buffer_bytes: None,
+            ..MeshConfig::default()
+        };
+        let config = auto.zenoh_config(MeshMode::Peer, "robot-1").unwrap();
+        assert_eq!(
+            config.get_json("transport/link/tcp/so_sndbuf").unwrap(),
+            "null"
+        );
+        for bytes in [0, 100, 17 << 20] {
+            let bad = MeshConfig {
+                tcp_send_buffer_bytes: Some(bytes),
+                ..MeshConfig::default()
+            };
+            let err = bad.validate("mesh").unwrap_err().to_string();
+            assert!(err.contains("mesh.tcp_send_buffer_bytes"), "{err}");
+        }
     }
 
     #[test]

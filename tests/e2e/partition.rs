@@ -295,10 +295,11 @@ async fn serial_radio_link_with_10_percent_loss_converges_and_teleop_stays_fast(
                 .stats("robot-3", "relay-1")
                 .unwrap_or_default();
             slow.push(format!(
-                "{:.0?}: {} B down, {} retx{}",
+                "{:.0?}: {} B down, {} retx, {} ms retx delay down{}",
                 took.unwrap_or_default(),
                 now.reverse_bytes - link_at.reverse_bytes,
                 now.retransmissions - link_at.retransmissions,
+                now.reverse_retransmit_delay_ms - link_at.reverse_retransmit_delay_ms,
                 if robot3.snapshot().commands_rejected > rejected {
                     ", rejected"
                 } else {

@@ -127,6 +127,9 @@ pub struct LinkStats {
     pub closed_by_cut: u64,
     /// TCP: modelled retransmissions (each a lost try).
     pub retransmissions: u64,
+    /// TCP: the delay those retransmissions added in the reverse direction (`b` -> `a`),
+    /// in milliseconds, summed over chunks (later chunks wait behind a delayed one too).
+    pub reverse_retransmit_delay_ms: u64,
     /// UDP datagrams dropped by the loss draw.
     pub dropped_loss: u64,
     /// UDP datagrams dropped because the queue was full (rate too low for the load).
@@ -143,6 +146,7 @@ pub(crate) struct Counters {
     connections: AtomicU64,
     closed_by_cut: AtomicU64,
     retransmissions: AtomicU64,
+    reverse_retransmit_delay_ms: AtomicU64,
     dropped_loss: AtomicU64,
     dropped_queue: AtomicU64,
     dropped_cut: AtomicU64,
@@ -162,6 +166,7 @@ impl Counters {
             connections: g(&self.connections),
             closed_by_cut: g(&self.closed_by_cut),
             retransmissions: g(&self.retransmissions),
+            reverse_retransmit_delay_ms: g(&self.reverse_retransmit_delay_ms),
             dropped_loss: g(&self.dropped_loss),
             dropped_queue: g(&self.dropped_queue),
             dropped_cut: g(&self.dropped_cut),
@@ -226,13 +231,17 @@ impl Shared {
     }
 
     /// Modelled TCP retransmission delay for one chunk.
-    pub(crate) fn tcp_loss_delay(&self, loss: f64) -> Duration {
+    pub(crate) fn tcp_loss_delay(&self, loss: f64, dir: Dir) -> Duration {
         let (rto, tries) = (self.config.rto(), self.config.tcp_max_tries);
         let (extra, n) = match self.rng.lock() {
             Ok(mut rng) => shape::retransmission_delay(&mut rng, loss, rto, tries),
             Err(p) => shape::retransmission_delay(&mut p.into_inner(), loss, rto, tries),
         };
         bump(&self.counters.retransmissions, u64::from(n));
+        if dir == Dir::Reverse {
+            let ms = u64::try_from(extra.as_millis()).unwrap_or(u64::MAX);
+            bump(&self.counters.reverse_retransmit_delay_ms, ms);
+        }
         extra
     }
 }
@@ -357,6 +366,7 @@ fn add(x: LinkStats, y: LinkStats) -> LinkStats {
         connections: x.connections + y.connections,
         closed_by_cut: x.closed_by_cut + y.closed_by_cut,
         retransmissions: x.retransmissions + y.retransmissions,
+        reverse_retransmit_delay_ms: x.reverse_retransmit_delay_ms + y.reverse_retransmit_delay_ms,
         dropped_loss: x.dropped_loss + y.dropped_loss,
         dropped_queue: x.dropped_queue + y.dropped_queue,
         dropped_cut: x.dropped_cut + y.dropped_cut,

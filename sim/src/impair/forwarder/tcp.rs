@@ -135,7 +135,7 @@ async fn pump(mut from: OwnedReadHalf, mut to: OwnedWriteHalf, shared: Shared, d
                 };
                 buf.truncate(n);
                 let imp = *params.borrow();
-                let extra = shared.tcp_loss_delay(imp.loss);
+                let extra = shared.tcp_loss_delay(imp.loss, dir);
                 let due = Instant::now() + Duration::from_secs_f64(imp.delay_ms / 1000.0) + extra;
                 // Byte streams stay in order: a chunk never overtakes the one before.
                 last_release = last_release.max(due);
