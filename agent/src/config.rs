@@ -68,11 +68,6 @@ pub struct BudgetConfig {
     pub bytes_per_s: u64,
     /// Bucket size (the largest burst); must hold one sub-map chunk.
     pub burst_bytes: u64,
-    /// Sub-map traffic's own, smaller bucket (same rate): at most this much of it goes back
-    /// to back, so a burst of chunks does not sit in the link's buffers ahead of a command.
-    /// Chunks beyond it wait in a queue of at most `burst_bytes`, then are dropped (and
-    /// fetched again). Must hold one chunk and be at most `burst_bytes`.
-    pub submap_burst_bytes: u64,
 }
 
 impl Default for BudgetConfig {
@@ -80,7 +75,6 @@ impl Default for BudgetConfig {
         Self {
             bytes_per_s: 12_000,
             burst_bytes: 24 * 1024,
-            submap_burst_bytes: 9 * 1024,
         }
     }
 }
@@ -249,18 +243,6 @@ impl AgentConfig {
             return Err(ConfigError::invalid(
                 "budget.burst_bytes",
                 "must hold one sub-map chunk (at least 9216 bytes)",
-            ));
-        }
-        if self.budget.submap_burst_bytes < 9 * 1024
-            || self.budget.submap_burst_bytes > self.budget.burst_bytes
-        {
-            return Err(ConfigError::invalid(
-                "budget.submap_burst_bytes",
-                format!(
-                    "{} must hold one sub-map chunk (at least 9216 bytes) and be at most \
-                     budget.burst_bytes ({})",
-                    self.budget.submap_burst_bytes, self.budget.burst_bytes
-                ),
             ));
         }
         let r = &self.rates;

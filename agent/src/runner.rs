@@ -5,7 +5,7 @@
 //! (cached) with the priority and `Drop` congestion of its traffic class; a token bucket
 //! (the robot's bandwidth budget) drops classes from the bottom when the link is short.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -124,19 +124,13 @@ fn priority(class: TrafficClass) -> Priority {
     }
 }
 
-/// The bandwidth budget: a token bucket over encoded bytes (see [`BudgetConfig`]), and
-/// sub-map traffic's own smaller bucket with a bounded queue in front of it.
+/// The bandwidth budget: a token bucket over encoded bytes (see [`BudgetConfig`]).
 #[derive(Debug)]
 pub(crate) struct Budget {
     rate_bytes_per_s: f64,
     burst_bytes: f64,
     tokens: f64,
-    submap_burst_bytes: f64,
-    submap_tokens: f64,
     last_ns: Option<u64>,
-    /// Sub-map messages waiting for the sub-map bucket, oldest first.
-    deferred: VecDeque<Outbound>,
-    deferred_bytes: usize,
     pub dropped: HashMap<TrafficClass, u64>,
 }
 
@@ -146,102 +140,40 @@ impl Budget {
         let burst = config.burst_bytes as f64;
         #[allow(clippy::cast_precision_loss)]
         let rate = config.bytes_per_s as f64;
-        #[allow(clippy::cast_precision_loss)]
-        let submap_burst = config.submap_burst_bytes.min(config.burst_bytes) as f64;
         Self {
             rate_bytes_per_s: rate,
             burst_bytes: burst,
             tokens: burst,
-            submap_burst_bytes: submap_burst,
-            submap_tokens: submap_burst,
             last_ns: None,
-            deferred: VecDeque::new(),
-            deferred_bytes: 0,
             dropped: HashMap::new(),
         }
     }
 
-    fn refill(&mut self, now_ns: u64) {
+    /// Whether a message of `len` bytes of `class` may go at `now_ns` (and pays for it).
+    /// Control always goes (and may overdraw by one burst); poses need a non-negative
+    /// bucket, sub-map traffic the whole message, raw sensor data the message plus a
+    /// quarter of the bucket in reserve.
+    pub(crate) fn admit(&mut self, now_ns: u64, class: TrafficClass, len: usize) -> bool {
         if let Some(last) = self.last_ns {
             #[allow(clippy::cast_precision_loss)]
             let dt_s = now_ns.saturating_sub(last) as f64 * 1e-9;
-            let gain = dt_s * self.rate_bytes_per_s;
-            self.tokens = (self.tokens + gain).min(self.burst_bytes);
-            self.submap_tokens = (self.submap_tokens + gain).min(self.submap_burst_bytes);
+            self.tokens = (self.tokens + dt_s * self.rate_bytes_per_s).min(self.burst_bytes);
         }
         self.last_ns = Some(now_ns);
-    }
-
-    /// Whether a message of `len` bytes of `class` may go now (and pays for it). Control
-    /// always goes (and may overdraw by one burst); poses need a non-negative bucket,
-    /// sub-map traffic the whole message in both buckets, raw sensor data the message plus
-    /// a quarter of the bucket in reserve.
-    fn pays(&mut self, class: TrafficClass, len: usize) -> bool {
         #[allow(clippy::cast_precision_loss)]
         let len = len as f64;
         let ok = match class {
             TrafficClass::Control => self.tokens - len >= -self.burst_bytes,
             TrafficClass::Pose => self.tokens >= 0.0,
-            TrafficClass::Submap => self.tokens >= len && self.submap_tokens >= len,
+            TrafficClass::Submap => self.tokens >= len,
             TrafficClass::Sensor => self.tokens >= len + 0.25 * self.burst_bytes,
         };
         if ok {
             self.tokens -= len;
-            if class == TrafficClass::Submap {
-                self.submap_tokens -= len;
-            }
-        }
-        ok
-    }
-
-    /// Like [`Budget::pass`] for one message, without the sub-map queue: whether it may go
-    /// at `now_ns` (a refused one is counted as dropped).
-    #[cfg(test)]
-    pub(crate) fn admit(&mut self, now_ns: u64, class: TrafficClass, len: usize) -> bool {
-        self.refill(now_ns);
-        let ok = self.pays(class, len);
-        if !ok {
+        } else {
             *self.dropped.entry(class).or_default() += 1;
         }
         ok
-    }
-
-    /// What of `polled` (and of the sub-map messages queued before) goes at `now_ns`, in
-    /// order: queued sub-map messages first, as the buckets allow; then `polled`, where a
-    /// sub-map message the buckets refuse (or that would overtake a queued one) joins the
-    /// queue while it holds less than `burst_bytes`, and everything else refused is dropped
-    /// (counted in `dropped`).
-    pub(crate) fn pass(&mut self, now_ns: u64, polled: Vec<Outbound>) -> Vec<Outbound> {
-        self.refill(now_ns);
-        let mut out = Vec::with_capacity(polled.len());
-        while let Some(front) = self.deferred.front() {
-            let len = front.bytes.len();
-            if !self.pays(TrafficClass::Submap, len) {
-                break;
-            }
-            self.deferred_bytes -= len;
-            out.extend(self.deferred.pop_front());
-        }
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-        let queue_cap = self.burst_bytes as usize;
-        for o in polled {
-            let len = o.bytes.len();
-            if o.class == TrafficClass::Submap {
-                if self.deferred.is_empty() && self.pays(o.class, len) {
-                    out.push(o);
-                } else if self.deferred_bytes + len <= queue_cap {
-                    self.deferred_bytes += len;
-                    self.deferred.push_back(o);
-                } else {
-                    *self.dropped.entry(o.class).or_default() += 1;
-                }
-            } else if self.pays(o.class, len) {
-                out.push(o);
-            } else {
-                *self.dropped.entry(o.class).or_default() += 1;
-            }
-        }
-        out
     }
 }
 
@@ -634,12 +566,12 @@ async fn serve(
                 "agent step (local SLAM) was slow: commands and mesh input waited meanwhile"
             );
         }
-        let dropped_before: u64 = budget.dropped.values().sum();
-        for o in budget.pass(now_ns, polled) {
-            publishers.send(o, now_ns).await;
-        }
-        if budget.dropped.values().sum::<u64>() > dropped_before && budget_log.allow(now_ns) {
-            debug!(dropped = ?budget.dropped, "bandwidth budget short: messages dropped");
+        for o in polled {
+            if budget.admit(now_ns, o.class, o.bytes.len()) {
+                publishers.send(o, now_ns).await;
+            } else if budget_log.allow(now_ns) {
+                debug!(class = ?o.class, dropped = ?budget.dropped, "bandwidth budget short: messages dropped");
+            }
         }
         persist(store.as_mut(), &mut node);
     }
@@ -686,7 +618,6 @@ mod tests {
         let mut b = Budget::new(BudgetConfig {
             bytes_per_s: 14_400,
             burst_bytes: 24 * 1024,
-            submap_burst_bytes: 24 * 1024,
         });
         // Offer 10 s of everything at 50 Hz: 8 KiB chunks, 400 B scans, 60 B poses,
         // 100 B control.
@@ -719,66 +650,5 @@ mod tests {
             "{sent:?}"
         );
         assert!(!b.dropped.contains_key(&TrafficClass::Control));
-    }
-
-    fn out(class: TrafficClass, len: usize, tag: u8) -> Outbound {
-        Outbound {
-            key: format!("k/{tag}"),
-            bytes: vec![tag; len],
-            class,
-        }
-    }
-
-    #[test]
-    fn submap_chunks_are_paced_one_at_a_time_and_queued_not_dropped() {
-        let mut b = Budget::new(BudgetConfig::default());
-        // A replication poll offering 3 chunks of 8.2 KB with a command and a pose: the
-        // command and the pose go, one chunk goes, two wait.
-        let chunk = 8 * 1024 + 100;
-        let polled = vec![
-            out(TrafficClass::Submap, chunk, 1),
-            out(TrafficClass::Submap, chunk, 2),
-            out(TrafficClass::Control, 100, 3),
-            out(TrafficClass::Submap, chunk, 4),
-            out(TrafficClass::Pose, 60, 5),
-        ];
-        let sent = b.pass(0, polled);
-        let tags: Vec<u8> = sent.iter().map(|o| o.bytes[0]).collect();
-        assert_eq!(tags, vec![1, 3, 5]);
-        assert!(b.dropped.is_empty(), "{:?}", b.dropped);
-        // Nothing more until the sub-map bucket refilled one chunk at 12 000 B/s (0.69 s).
-        assert!(b.pass(300_000_000, Vec::new()).is_empty());
-        let next = b.pass(700_000_000, Vec::new());
-        assert_eq!(next.iter().map(|o| o.bytes[0]).collect::<Vec<_>>(), vec![2]);
-        // A new chunk queues behind the waiting one (order kept), control still goes.
-        let sent = b.pass(
-            800_000_000,
-            vec![
-                out(TrafficClass::Submap, chunk, 6),
-                out(TrafficClass::Control, 100, 7),
-            ],
-        );
-        assert_eq!(sent.iter().map(|o| o.bytes[0]).collect::<Vec<_>>(), vec![7]);
-        let mut later = Vec::new();
-        for k in 1..=40u64 {
-            later.extend(b.pass(800_000_000 + k * 100_000_000, Vec::new()));
-        }
-        assert_eq!(
-            later.iter().map(|o| o.bytes[0]).collect::<Vec<_>>(),
-            vec![4, 6]
-        );
-        assert!(b.dropped.is_empty(), "{:?}", b.dropped);
-    }
-
-    #[test]
-    fn submap_queue_is_bounded_by_the_burst() {
-        let mut b = Budget::new(BudgetConfig::default());
-        let chunk = 8 * 1024 + 100;
-        let polled = (0..8)
-            .map(|t| out(TrafficClass::Submap, chunk, t))
-            .collect();
-        // One goes, two fit the 24 KiB queue, the other five are dropped (fetched again).
-        assert_eq!(b.pass(0, polled).len(), 1);
-        assert_eq!(b.dropped[&TrafficClass::Submap], 5);
     }
 }
