@@ -31,9 +31,6 @@ pub use tls::{AccessConfig, TlsConfig};
 /// Default number of robot regions a router relays between (`robot-1` ..= `robot-32`).
 pub const DEFAULT_ROBOT_REGIONS: u16 = 32;
 
-/// Default `mesh.tcp_send_buffer_bytes`.
-pub const DEFAULT_TCP_SEND_BUFFER_BYTES: u32 = 4096;
-
 /// Bounds of `mesh.tcp_send_buffer_bytes`.
 const TCP_SEND_BUFFER_BYTES: std::ops::RangeInclusive<u32> = 2048..=(16 << 20);
 
@@ -80,7 +77,9 @@ pub struct MeshConfig {
     /// buffer keeps what a slow radio link cannot carry yet in Zenoh's priority queues,
     /// where a command overtakes sub-map chunks, instead of in the kernel's first-in,
     /// first-out socket buffer (which autotunes to megabytes). It also caps a link's
-    /// throughput at about twice this per round trip. Absent: the kernel's autotuning.
+    /// throughput at about twice this per round trip. Absent (the default): the kernel's
+    /// autotuning. On the serial-radio e2e it did not change the teleop tail, which is
+    /// the link's retransmissions (docs/benchmarks.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tcp_send_buffer_bytes: Option<u32>,
     /// Secure mode: this node's certificate and the mission CA. Absent: plain TCP (a lab
@@ -102,7 +101,7 @@ impl Default for MeshConfig {
             gossip_scouting: true,
             region_name: None,
             south_regions: default_south_regions(),
-            tcp_send_buffer_bytes: Some(DEFAULT_TCP_SEND_BUFFER_BYTES),
+            tcp_send_buffer_bytes: None,
             tls: None,
             access: AccessConfig::default(),
         }

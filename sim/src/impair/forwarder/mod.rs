@@ -17,10 +17,11 @@
 //!
 //! Buffers are bounded: `queue_chunks` chunks of `chunk_bytes` per TCP direction (then the
 //! reader stops, which back-pressures the sender), `udp_queue_datagrams` per UDP direction
-//! (then datagrams are dropped and counted). The proxy's own TCP sockets get small kernel
+//! (then datagrams are dropped and counted). The proxy's own TCP sockets can get small kernel
 //! buffers (`tcp_socket_buffer_bytes`), as a radio modem holds little: what the link cannot
-//! carry yet waits in the sender (where Zenoh's priority queues can reorder it), not in a
-//! megabyte of loopback socket buffer that is strictly first in, first out.
+//! carry yet then waits in the sender rather than in the proxy's loopback socket buffer
+//! (autotuned to megabytes, first in, first out). Off by default: on the serial-radio
+//! e2e it did not change the teleop tail (docs/benchmarks.md).
 
 mod shape;
 mod tcp;
@@ -87,7 +88,7 @@ impl Default for ForwarderConfig {
             tcp_rto_ms: 200.0,
             tcp_max_tries: 6,
             cut_mode: CutMode::Freeze,
-            tcp_socket_buffer_bytes: Some(4096),
+            tcp_socket_buffer_bytes: None,
             seed: 0,
         }
     }
