@@ -17,7 +17,11 @@
 //!
 //! Buffers are bounded: `queue_chunks` chunks of `chunk_bytes` per TCP direction (then the
 //! reader stops, which back-pressures the sender), `udp_queue_datagrams` per UDP direction
-//! (then datagrams are dropped and counted).
+//! (then datagrams are dropped and counted). The proxy's own TCP sockets can get small kernel
+//! buffers (`tcp_socket_buffer_bytes`), as a radio modem holds little: what the link cannot
+//! carry yet then waits in the sender rather than in the proxy's loopback socket buffer
+//! (autotuned to megabytes, first in, first out). Off by default: on the serial-radio
+//! e2e it did not change the teleop tail (docs/benchmarks.md).
 
 mod shape;
 mod tcp;
@@ -31,7 +35,7 @@ use std::time::Duration;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tokio::net::{TcpListener, UdpSocket};
+use tokio::net::UdpSocket;
 use tokio::sync::watch;
 use tokio::task::AbortHandle;
 
@@ -65,6 +69,9 @@ pub struct ForwarderConfig {
     pub tcp_rto_ms: f64,
     pub tcp_max_tries: u32,
     pub cut_mode: CutMode,
+    /// SO_RCVBUF and SO_SNDBUF of the proxy's TCP sockets (Linux doubles the value, and
+    /// clamps it to its minimum); `None`: the kernel's autotuning (megabytes on loopback).
+    pub tcp_socket_buffer_bytes: Option<u32>,
     /// Seed of the loss draws (each link adds its number).
     pub seed: u64,
 }
@@ -81,6 +88,7 @@ impl Default for ForwarderConfig {
             tcp_rto_ms: 200.0,
             tcp_max_tries: 6,
             cut_mode: CutMode::Freeze,
+            tcp_socket_buffer_bytes: None,
             seed: 0,
         }
     }
@@ -120,6 +128,9 @@ pub struct LinkStats {
     pub closed_by_cut: u64,
     /// TCP: modelled retransmissions (each a lost try).
     pub retransmissions: u64,
+    /// TCP: the delay those retransmissions added in the reverse direction (`b` -> `a`),
+    /// in milliseconds, summed over chunks (later chunks wait behind a delayed one too).
+    pub reverse_retransmit_delay_ms: u64,
     /// UDP datagrams dropped by the loss draw.
     pub dropped_loss: u64,
     /// UDP datagrams dropped because the queue was full (rate too low for the load).
@@ -136,6 +147,7 @@ pub(crate) struct Counters {
     connections: AtomicU64,
     closed_by_cut: AtomicU64,
     retransmissions: AtomicU64,
+    reverse_retransmit_delay_ms: AtomicU64,
     dropped_loss: AtomicU64,
     dropped_queue: AtomicU64,
     dropped_cut: AtomicU64,
@@ -155,6 +167,7 @@ impl Counters {
             connections: g(&self.connections),
             closed_by_cut: g(&self.closed_by_cut),
             retransmissions: g(&self.retransmissions),
+            reverse_retransmit_delay_ms: g(&self.reverse_retransmit_delay_ms),
             dropped_loss: g(&self.dropped_loss),
             dropped_queue: g(&self.dropped_queue),
             dropped_cut: g(&self.dropped_cut),
@@ -219,13 +232,17 @@ impl Shared {
     }
 
     /// Modelled TCP retransmission delay for one chunk.
-    pub(crate) fn tcp_loss_delay(&self, loss: f64) -> Duration {
+    pub(crate) fn tcp_loss_delay(&self, loss: f64, dir: Dir) -> Duration {
         let (rto, tries) = (self.config.rto(), self.config.tcp_max_tries);
         let (extra, n) = match self.rng.lock() {
             Ok(mut rng) => shape::retransmission_delay(&mut rng, loss, rto, tries),
             Err(p) => shape::retransmission_delay(&mut p.into_inner(), loss, rto, tries),
         };
         bump(&self.counters.retransmissions, u64::from(n));
+        if dir == Dir::Reverse {
+            let ms = u64::try_from(extra.as_millis()).unwrap_or(u64::MAX);
+            bump(&self.counters.reverse_retransmit_delay_ms, ms);
+        }
         extra
     }
 }
@@ -284,8 +301,7 @@ impl Forwarder {
         };
         let (listen_addr, task) = match transport {
             Transport::Tcp => {
-                let listener = TcpListener::bind("127.0.0.1:0")
-                    .await
+                let listener = tcp::listener(self.config.tcp_socket_buffer_bytes)
                     .map_err(io("bind TCP proxy"))?;
                 let addr = listener.local_addr().map_err(io("TCP proxy address"))?;
                 (addr, tokio::spawn(tcp::serve(listener, upstream, shared)))
@@ -351,6 +367,7 @@ fn add(x: LinkStats, y: LinkStats) -> LinkStats {
         connections: x.connections + y.connections,
         closed_by_cut: x.closed_by_cut + y.closed_by_cut,
         retransmissions: x.retransmissions + y.retransmissions,
+        reverse_retransmit_delay_ms: x.reverse_retransmit_delay_ms + y.reverse_retransmit_delay_ms,
         dropped_loss: x.dropped_loss + y.dropped_loss,
         dropped_queue: x.dropped_queue + y.dropped_queue,
         dropped_cut: x.dropped_cut + y.dropped_cut,
