@@ -341,7 +341,12 @@ async fn serial_radio_link_with_10_percent_loss_converges_and_teleop_stays_fast(
             > link_before.forward_bytes + link_before.reverse_bytes + 50_000,
         "hardly any traffic on robot 3's link while teleoperating: {link:?}"
     );
-    assert!(lost <= 3, "{lost} of 60 teleop commands never arrived");
+    // "Lost" = not applied within 2 s (the command itself expires after 0.5 s). At 10 %
+    // loss on TCP, a segment lost several times in a row holds everything behind it for
+    // 1.2-3 s of retransmissions (docs/benchmarks.md, serial-radio tail): 1-4 of 60 were
+    // lost per run on main, so 3 failed about one run in 15. 6 keeps that below 1 in 1000
+    // runs (Poisson, mean 1.5) and still fails a command path that stalls.
+    assert!(lost <= 6, "{lost} of 60 teleop commands never arrived");
     // The median is the link and the priorities; the tail is this robot's own loop: a
     // command waits while a SLAM or merge step runs (1-4 s steps seen on a loaded 2-core
     // host). Moving command handling off the compute step is an open item (issue 4).
