@@ -38,13 +38,17 @@ pub(crate) async fn publish_list(
         .unwrap();
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_constraint_list_is_shown_and_a_reject_needs_the_login_and_reaches_the_mesh() {
-    let rig = Rig::new("console-merge").await;
-    let master = rig.robot_session(1).await;
-    let (tx, mut rx) = mpsc::channel::<Envelope<ConstraintDecision>>(16);
-    let _sub = master
-        .declare_subscriber(keys::constraint_decision(&rig.mission))
+/// The operator decisions a robot (the master) hears on the mesh.
+pub(crate) async fn decisions_heard(
+    session: &zenoh::Session,
+    mission: &meshslam_wire::MissionId,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    mpsc::Receiver<Envelope<ConstraintDecision>>,
+) {
+    let (tx, rx) = mpsc::channel::<Envelope<ConstraintDecision>>(16);
+    let sub = session
+        .declare_subscriber(keys::constraint_decision(mission))
         .callback(move |sample| {
             if let Ok(env) = decode::<ConstraintDecision>(&sample.payload().to_bytes()) {
                 let _ = tx.try_send(env);
@@ -52,6 +56,14 @@ async fn the_constraint_list_is_shown_and_a_reject_needs_the_login_and_reaches_t
         })
         .await
         .unwrap();
+    (sub, rx)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_constraint_list_is_shown_and_a_reject_needs_the_login_and_reaches_the_mesh() {
+    let rig = Rig::new("console-merge").await;
+    let master = rig.robot_session(1).await;
+    let (_sub, mut rx) = decisions_heard(&master, &rig.mission).await;
     let (cookie, csrf) = rig.login().await;
     let get_list = || async {
         rig.http

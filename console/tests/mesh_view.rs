@@ -8,13 +8,12 @@ use std::time::{Duration, Instant};
 use fantoccini::Locator;
 use meshslam_wire::keys::{self, Topic};
 use meshslam_wire::{
-    ConstraintDecision, ConstraintStatus, Envelope, Frame, LinkSummary, MissionId, NodeId,
-    PoseEstimate, RobotId, Status, decode, encode, samples,
+    ConstraintStatus, Envelope, Frame, LinkSummary, MissionId, NodeId, PoseEstimate, RobotId,
+    Status, encode, samples,
 };
-use tokio::sync::mpsc;
 
 use crate::browser::{Browser, keep_reporting, log_in};
-use crate::merge_review::{list, publish_list};
+use crate::merge_review::{decisions_heard, list, publish_list};
 use crate::{Rig, robot_status, within};
 
 fn link(peer: NodeId, rssi_dbm: f32, up: bool) -> LinkSummary {
@@ -91,16 +90,7 @@ async fn the_topology_graph_shows_a_split_mesh_and_a_reject_click_reaches_the_ma
         rig.robot_session(2).await,
         rig.robot_session(3).await,
     ];
-    let (tx, mut decisions) = mpsc::channel::<Envelope<ConstraintDecision>>(16);
-    let _sub = robots[0]
-        .declare_subscriber(keys::constraint_decision(&rig.mission))
-        .callback(move |sample| {
-            if let Ok(env) = decode::<ConstraintDecision>(&sample.payload().to_bytes()) {
-                let _ = tx.try_send(env);
-            }
-        })
-        .await
-        .unwrap();
+    let (_sub, mut decisions) = decisions_heard(&robots[0], &rig.mission).await;
     let publisher = keep_reporting(&robots, &rig.mission, |s, m, id, seq| async move {
         publish_status_and_pose(&s, &m, id, seq).await;
     });
