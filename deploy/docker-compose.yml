@@ -10,7 +10,8 @@
 # docker-compose 1.27+ and `docker compose` v2 (`depends_on: condition` needs it).
 #
 # Networks: `mesh` carries every Zenoh link and is the one that gets impaired (from the
-# host, inside each container's network namespace: deploy/impair.sh, tests/e2e/compose.rs);
+# host, inside each container's network namespace: per pair from the simulator's radio
+# model by `meshslam-sim impair-follow`, or by hand with deploy/impair.sh);
 # `sensors` is the simulator's sensor bus to the agents and is never impaired. No
 # container needs NET_ADMIN: nothing inside a container changes its own links.
 #
@@ -117,14 +118,21 @@ services:
   # The simulator, on the sensor bus only: the site, the robots' bodies and sensors and the
   # radio model, in real time; every agent dials it (`[drive] kind = "bus"`) and the
   # mission starts when all three have answered. It reports each robot's radio links in
-  # its sensor frames (the console's topology). It does not drive the kernel impairment
-  # of the mesh links: that is applied from the host (deploy/impair.sh, the e2e tests).
+  # its sensor frames (the console's topology), and writes the radio model's link table
+  # for every pair of mesh nodes (the two standing relays at the site's docks, the
+  # console at home) to links.json in the `sim-run` volume. The host applies that table
+  # to the containers' mesh interfaces, per pair, with
+  # `sudo meshslam-sim impair-follow -p <project>` (deploy/README.md): the simulator
+  # itself has no NET_ADMIN and touches no namespace.
   sim:
     <<: *node
     image: meshslam-sim:${MESHSLAM_TAG:-dev}
     command: ["mission", "--realtime", "--external-agents", "--bus-listen", "tcp/0.0.0.0:7500",
               "--bus-ready-timeout-s", "120", "--mission", "sar", "--robots", "3", "--world", "${MESHSLAM_SIM_WORLD:-office}",
+              "--standing-relays", "2", "--carry-relays", "0", "--links-out", "/var/lib/meshslam/links.json",
               "--duration", "${MESHSLAM_SIM_DURATION_S:-3600}", "--quiet"]
+    volumes:
+      - sim-run:/var/lib/meshslam
     networks: [sensors]
     healthcheck:
       test: ["CMD", "/usr/local/bin/meshslam-health", "tcp", "127.0.0.1:7500"]
@@ -145,3 +153,5 @@ volumes:
   agent-1-store:
   agent-2-store:
   agent-3-store:
+  # The simulator's link feed (links.json), read by `meshslam-sim impair-follow` on the host.
+  sim-run:

@@ -29,6 +29,10 @@ enum Command {
     Soak(meshslam_sim::soak::SoakArgs),
     /// Generate simulated sites (map_server YAML + PNG + TOML marks).
     World(meshslam_sim::world::cmd::WorldArgs),
+    /// On the host, as root: apply the link table a compose mission's simulator writes
+    /// (`mission --links-out`) to the containers' mesh interfaces, per pair of nodes
+    /// (netem, else nftables drop + HTB rate).
+    ImpairFollow(meshslam_sim::impair::follow::FollowArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -57,6 +61,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Mission(args)) => meshslam_sim::mission::run(&args),
         Some(Command::Soak(args)) => meshslam_sim::soak::run(&args),
         Some(Command::World(args)) => meshslam_sim::world::cmd::run(&args).map(|_| ()),
+        Some(Command::ImpairFollow(args)) => meshslam_sim::impair::follow::run(&args),
         // The main job: the default mission, no arguments needed.
         None => meshslam_sim::mission::run(&meshslam_sim::mission::MissionArgs::default()),
     }

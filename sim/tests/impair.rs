@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 
 use meshslam_sim::impair::{
     BackendKind, CutMode, Forwarder, ForwarderConfig, HostProbe, Impairment, LinkImpairment,
-    NetemBackend, Netns, NftTbfBackend, NodeInterface, Target, Transport, probe,
+    NetemBackend, Netns, NftTbfBackend, NodeInterface, PairNode, PairwiseBackend, Target,
+    Transport, probe, radio_table_name,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
@@ -649,4 +650,282 @@ fn probe_reports_every_capability_with_reasons() {
         p.best_kernel_backend().is_some(),
         p.supports(BackendKind::Netem).is_ok() || p.supports(BackendKind::NftTbf).is_ok()
     );
+}
+
+/// Three namespaces on one bridge (in a fourth): `robot-1` 10.78.0.1, `robot-2` 10.78.0.2,
+/// `relay-1` 10.78.0.3, each on its `m0`, each counting UDP port 9999 by source.
+struct Star {
+    _hub: Netns,
+    nodes: Vec<(String, Netns, String)>,
+}
+
+impl Star {
+    const NAMES: [&'static str; 3] = ["robot-1", "robot-2", "relay-1"];
+
+    fn new(tag: &str) -> Star {
+        let pid = std::process::id();
+        let hub = Netns::create(format!("msl-{tag}-hub-{pid}")).unwrap();
+        hub.run("ip", &["link", "add", "br0", "type", "bridge"])
+            .unwrap();
+        hub.run("ip", &["link", "set", "br0", "up"]).unwrap();
+        let mut nodes = Vec::new();
+        for (i, name) in Self::NAMES.iter().enumerate() {
+            let ns = Netns::create(format!("msl-{tag}-{i}-{pid}")).unwrap();
+            let ip = format!("10.78.0.{}", i + 1);
+            let hub_end = format!("h{i}");
+            hub.run(
+                "ip",
+                &[
+                    "link",
+                    "add",
+                    &hub_end,
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    "m0",
+                    "netns",
+                    ns.name(),
+                ],
+            )
+            .unwrap();
+            hub.run("ip", &["link", "set", &hub_end, "master", "br0", "up"])
+                .unwrap();
+            ns.run("ip", &["addr", "add", &format!("{ip}/24"), "dev", "m0"])
+                .unwrap();
+            ns.run("ip", &["link", "set", "m0", "up"]).unwrap();
+            let rules: String = (1..=3)
+                .filter(|j| *j != i + 1)
+                .map(|j| format!("  ip saddr 10.78.0.{j} udp dport 9999 counter\n"))
+                .collect();
+            meshslam_sim::impair::run_in(
+                Some(ns.name()),
+                "nft",
+                &["-f", "-"],
+                Some(&format!(
+                    "table inet cnt {{\n chain in {{\n  type filter hook input priority 0;\n{rules} }}\n}}\n"
+                )),
+            )
+            .unwrap();
+            nodes.push(((*name).to_owned(), ns, ip));
+        }
+        let star = Star { _hub: hub, nodes };
+        // Every pair resolves its neighbour first (ARP) so no datagram waits on it.
+        for from in 0..3 {
+            for to in 0..3 {
+                if from != to {
+                    let deadline = Instant::now() + LIMIT;
+                    while star.received(to, from) < 2 {
+                        assert!(
+                            Instant::now() < deadline,
+                            "the bridge does not carry {from} -> {to}"
+                        );
+                        star.send(from, to, 1, 10);
+                    }
+                }
+            }
+        }
+        star
+    }
+
+    fn backend(&self, kind: BackendKind) -> PairwiseBackend {
+        let nodes = self
+            .nodes
+            .iter()
+            .map(|(name, ns, ip)| {
+                (
+                    name.clone(),
+                    PairNode {
+                        iface: NodeInterface {
+                            netns: Some(ns.name().to_owned()),
+                            dev: "m0".to_owned(),
+                        },
+                        ip: ip.parse().unwrap(),
+                    },
+                )
+            })
+            .collect();
+        PairwiseBackend::new(kind, nodes).unwrap()
+    }
+
+    fn send(&self, from: usize, to: usize, n: u32, size: u32) {
+        let ip = &self.nodes[to].2;
+        let script = format!(
+            "for i in $(seq 1 {n}); do printf '%{size}s' x > /dev/udp/{ip}/9999 2>/dev/null; done; true"
+        );
+        self.nodes[from].1.run("bash", &["-c", &script]).unwrap();
+    }
+
+    /// Datagrams `to` counted from `from` (now).
+    fn count(&self, to: usize, from: usize) -> u64 {
+        let out = self.nodes[to]
+            .1
+            .run("nft", &["list", "table", "inet", "cnt"])
+            .unwrap();
+        let src = format!("ip saddr {} ", self.nodes[from].2);
+        out.lines()
+            .find(|l| l.contains(&src))
+            .and_then(|l| l.split("packets ").nth(1))
+            .and_then(|s| s.split_whitespace().next())
+            .and_then(|s| s.parse().ok())
+            .unwrap()
+    }
+
+    /// Datagrams `to` counted from `from` once the count is steady.
+    fn received(&self, to: usize, from: usize) -> u64 {
+        let mut last = self.count(to, from);
+        for _ in 0..50 {
+            std::thread::sleep(Duration::from_millis(30));
+            let now = self.count(to, from);
+            if now == last {
+                return now;
+            }
+            last = now;
+        }
+        last
+    }
+
+    fn through(&self, from: usize, to: usize, n: u32, size: u32) -> u64 {
+        let before = self.received(to, from);
+        self.send(from, to, n, size);
+        self.received(to, from) - before
+    }
+}
+
+fn table(links: &[(&str, &str, LinkImpairment)]) -> Vec<(String, String, LinkImpairment)> {
+    links
+        .iter()
+        .map(|(a, b, imp)| ((*a).to_owned(), (*b).to_owned(), *imp))
+        .collect()
+}
+
+/// A cut between robots, loss between robot 1 and the relay, a rate limit between robot 2
+/// and the relay, all at once on one bridge; then healed and removed.
+fn check_pairwise(kind: BackendKind, tag: &str) {
+    let star = Star::new(tag);
+    let backend = star.backend(kind);
+    let cut = LinkImpairment {
+        cut: true,
+        ..LinkImpairment::NONE
+    };
+    let lossy = LinkImpairment {
+        loss: 0.3,
+        ..LinkImpairment::NONE
+    };
+    let slow = LinkImpairment {
+        rate_kbps: Some(64.0),
+        ..LinkImpairment::NONE
+    };
+    let links = table(&[
+        ("robot-1", "robot-2", cut),
+        ("robot-1", "relay-1", lossy),
+        ("robot-2", "relay-1", slow),
+    ]);
+    let out = backend.apply_table(&links);
+    assert!(out.failed.is_empty(), "{:?}", out.failed);
+    assert_eq!(out.changed.len(), 3);
+    // The same table again changes nothing in the kernel.
+    assert!(backend.apply_table(&links).changed.is_empty());
+
+    assert_eq!(
+        star.through(0, 1, 100, 10),
+        0,
+        "robot 1 -> robot 2 through a cut"
+    );
+    assert_eq!(
+        star.through(1, 0, 100, 10),
+        0,
+        "robot 2 -> robot 1 through a cut"
+    );
+    let got = star.through(0, 2, 400, 10);
+    assert!(
+        (220..=340).contains(&got),
+        "30 % loss let {got}/400 through"
+    );
+    // HTB queues what is over the rate: in one second at 64 kbit/s about 8 kB of 300 kB.
+    let before = star.received(2, 1);
+    star.send(1, 2, 300, 1000);
+    std::thread::sleep(Duration::from_secs(1));
+    let in_1s = star.count(2, 1) - before;
+    assert!(
+        in_1s < 100,
+        "64 kbit/s let {in_1s}/300 x 1000 B through in 1 s"
+    );
+    // The relay's other peers are not limited by robot 2's class.
+    assert!(
+        star.through(2, 0, 100, 10) >= 60,
+        "relay -> robot 1 (30 % loss only)"
+    );
+
+    let healed = table(&[
+        ("robot-1", "robot-2", LinkImpairment::NONE),
+        ("robot-1", "relay-1", LinkImpairment::NONE),
+        ("robot-2", "relay-1", LinkImpairment::NONE),
+    ]);
+    let out = backend.apply_table(&healed);
+    assert!(out.failed.is_empty(), "{:?}", out.failed);
+    // The queue behind the rate limit drains: shaped, not dropped.
+    let queued = star.received(2, 1) - before;
+    assert!(
+        queued >= 290,
+        "{queued}/300 of the rate-limited burst arrived after the heal"
+    );
+    for (from, to) in [(0, 1), (1, 0), (0, 2), (1, 2)] {
+        let got = star.through(from, to, 100, 10);
+        assert!(got >= 98, "{from} -> {to} after the heal: {got}/100");
+    }
+    // A per-link apply through the trait touches only that pair.
+    backend
+        .apply(&Target::link("robot-2", "relay-1"), &cut)
+        .unwrap();
+    assert_eq!(star.through(1, 2, 50, 10), 0);
+    assert!(star.through(0, 2, 50, 10) >= 49);
+    backend.clear(&Target::link("robot-2", "relay-1")).unwrap();
+    assert!(star.through(1, 2, 50, 10) >= 49);
+
+    backend.clear_all().unwrap();
+    for (_, ns, _) in &star.nodes {
+        assert!(
+            ns.run("nft", &["list", "table", "inet", &radio_table_name("m0")])
+                .is_err(),
+            "radio table left behind"
+        );
+        let qdisc = ns.run("tc", &["qdisc", "show", "dev", "m0"]).unwrap();
+        assert!(!qdisc.contains("htb"), "{qdisc}");
+    }
+}
+
+#[test]
+fn pairwise_nft_backend_impairs_each_peer_on_its_own() {
+    let test = "pairwise_nft_backend_impairs_each_peer_on_its_own";
+    if kernel_per_pair(test, BackendKind::NftTbf) {
+        check_pairwise(BackendKind::NftTbf, "pnft");
+    }
+}
+
+#[test]
+fn pairwise_netem_backend_impairs_each_peer_on_its_own() {
+    let test = "pairwise_netem_backend_impairs_each_peer_on_its_own";
+    if kernel_per_pair(test, BackendKind::Netem) {
+        check_pairwise(BackendKind::Netem, "pnem");
+    }
+}
+
+/// Whether the per-pair backend `kind` runs here (as [`kernel_host`], plus HTB).
+fn kernel_per_pair(test: &str, kind: BackendKind) -> bool {
+    let Some(p) = kernel_host(test, kind) else {
+        return false;
+    };
+    match p.supports_per_pair(kind) {
+        Ok(()) => true,
+        Err(reason) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true")
+                && !reason.contains("qdisc kind is unknown")
+            {
+                panic!("{test}: CI host runs {kind:?} but not per pair: {reason}\n{p}");
+            }
+            eprintln!("SKIPPED {test}: {reason}");
+            false
+        }
+    }
 }

@@ -37,6 +37,8 @@ use tokio::process::Command;
 
 use crate::support::{CONTAINERS, binary, free_port};
 
+mod radio;
+
 /// Image tag the tests build and run (the user's `dev` images stay untouched).
 const TAG: &str = "e2e";
 /// Containers of the compose mission: 2 relays, 3 agents, the console, the simulator.
@@ -627,11 +629,14 @@ async fn compose_scenarios() {
             (stringify!($f), || Box::pin($f()))
         };
     }
-    let scenarios: [Scenario; 8] = [
+    let scenarios: [Scenario; 9] = [
         scenario!(compose_mission_console_sees_every_robot),
         scenario!(compose_relay_killed_traffic_goes_through_the_other),
         scenario!(compose_agent_restart_with_volume_resumes),
         scenario!(compose_impairment_cuts_and_degrades_one_robot),
+        ("compose_radio_model_drives_the_mesh_links", || {
+            Box::pin(radio::compose_radio_model_drives_the_mesh_links())
+        }),
         scenario!(compose_cut_robot_60s_then_digests_agree),
         scenario!(compose_master_killed_new_master_within_5s),
         scenario!(compose_agent_restart_loses_no_submap),

@@ -4,13 +4,19 @@
 //!   in-process missions and tests);
 //! - [`NetemBackend`]: `tc qdisc netem` on a node's interface where the kernel has sch_netem;
 //! - [`NftTbfBackend`]: nftables random drop + `tc tbf` rate where it lacks netem, with the
-//!   delay left to a [`Forwarder`] (see [`LinkImpairment::without_delay`]).
+//!   delay left to a [`Forwarder`] (see [`LinkImpairment::without_delay`]);
+//! - [`PairwiseBackend`]: either kernel mechanism per pair of nodes (each peer by its
+//!   address), what the radio model's link table needs; [`feed`] is that table as a file
+//!   and [`follow`] the host process that applies it to a compose mission's containers.
 
 mod command;
+pub mod feed;
+pub mod follow;
 mod forwarder;
 mod netem;
 mod netns;
 mod nft_tbf;
+mod pairwise;
 mod probe;
 
 use serde::{Deserialize, Serialize};
@@ -20,6 +26,7 @@ pub use forwarder::{CutMode, Forwarder, ForwarderConfig, LinkStats, ProxyLink, T
 pub use netem::NetemBackend;
 pub use netns::Netns;
 pub use nft_tbf::NftTbfBackend;
+pub use pairwise::{PairNode, PairwiseBackend, TableApplied, quantized, radio_table_name};
 pub use probe::{Check, HostProbe, probe};
 
 use crate::radio::Link;

@@ -59,6 +59,8 @@ pub struct HostProbe {
     pub netem: Check,
     /// `tc qdisc add ... tbf` worked on that veth.
     pub tbf: Check,
+    /// `tc qdisc add ... htb` worked on that veth (the per-pair backend's classes).
+    pub htb: Check,
     /// An nftables `numgen random` drop rule could be loaded in that namespace.
     pub nft_drop: Check,
 }
@@ -95,6 +97,32 @@ impl HostProbe {
             .into_iter()
             .find(|k| self.supports(*k).is_ok())
     }
+
+    /// `Ok` when [`super::PairwiseBackend`] can run here with `kind` (its mechanisms plus
+    /// HTB classes and nftables, which it uses for cuts with netem too), else the reason.
+    pub fn supports_per_pair(&self, kind: BackendKind) -> Result<(), String> {
+        if kind == BackendKind::Userspace {
+            return Err("the userspace forwarder is not a per-pair kernel backend".to_owned());
+        }
+        self.supports(kind)?;
+        for (what, c) in [
+            ("htb", &self.htb),
+            ("nft", &self.nft),
+            ("nft drop", &self.nft_drop),
+        ] {
+            if let Some(r) = c.reason() {
+                return Err(format!("{what}: {r}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The per-pair kernel backend to use: netem if possible, else nft+tbf.
+    pub fn best_per_pair_backend(&self) -> Option<BackendKind> {
+        [BackendKind::Netem, BackendKind::NftTbf]
+            .into_iter()
+            .find(|k| self.supports_per_pair(*k).is_ok())
+    }
 }
 
 impl fmt::Display for HostProbe {
@@ -106,6 +134,7 @@ impl fmt::Display for HostProbe {
         writeln!(f, "netns + veth:  {}", self.netns_veth)?;
         writeln!(f, "netem qdisc:   {}", self.netem)?;
         writeln!(f, "tbf qdisc:     {}", self.tbf)?;
+        writeln!(f, "htb qdisc:     {}", self.htb)?;
         write!(f, "nft drop:      {}", self.nft_drop)
     }
 }
@@ -144,6 +173,7 @@ pub fn probe() -> HostProbe {
         netns_veth: unavailable("not tried"),
         netem: unavailable("not tried"),
         tbf: unavailable("not tried"),
+        htb: unavailable("not tried"),
         nft_drop: unavailable("not tried"),
     };
     if let Some(r) = p.net_admin.reason().or(p.ip.reason()) {
@@ -187,9 +217,17 @@ pub fn probe() -> HostProbe {
                 "latency", "50ms",
             ],
         ));
+        let _ = ns.run("tc", &["qdisc", "del", "dev", "pr0", "root"]);
+        p.htb = Check::from_result(ns.run(
+            "tc",
+            &[
+                "qdisc", "add", "dev", "pr0", "root", "handle", "1:", "htb", "default", "1",
+            ],
+        ));
     } else {
         p.netem = p.tc.clone();
         p.tbf = p.tc.clone();
+        p.htb = p.tc.clone();
     }
     p.nft_drop = if p.nft.is_available() {
         Check::from_result(run_in(

@@ -42,6 +42,7 @@ use zenoh::key_expr::OwnedKeyExpr;
 use super::marks::{DangerTally, MarkPublisher, briefed_marks};
 use super::net::{NetNode, NetOptions, SimNet};
 use super::relays::{Breadcrumbs, Carrier, RadioLink, RelayOptions};
+use crate::impair::feed::{FEED_VERSION, FeedLink, LinkFeed};
 use crate::metrics::ate::StampedPose;
 use crate::radio::RadioConfig;
 use crate::robot::{DiffDrive, DiffDriveParams, Scene, VelocityCommand, step_robots};
@@ -298,10 +299,12 @@ fn sense_one(
 }
 
 impl Engine {
-    /// Builds the mission: robots abreast at home facing into the site ([`deploy`]), one relay at the first dock
-    /// (or home), the relays robot-1 carries (inactive until dropped), the console at home.
+    /// Builds the mission: robots abreast at home facing into the site ([`deploy`]), the
+    /// standing relays ([`RelayOptions::standing`]) at the docks (or home), the relays
+    /// robot-1 carries (inactive until dropped), the console at home.
     pub fn new(config: EngineConfig, site: Site) -> anyhow::Result<Self> {
-        Self::with_relays(config, site, 1)
+        let standing = config.relays.standing;
+        Self::with_relays(config, site, standing)
     }
 
     /// [`Self::new`] with `relays` fixed relays, at the site's docks in turn (home when it
@@ -679,6 +682,40 @@ impl Engine {
                 })
                 .collect(),
         )
+    }
+
+    /// This tick's link table as a [`LinkFeed`] numbered `seq`: every pair of active
+    /// nodes, by name (what `impair-follow` applies to a compose mission's containers).
+    /// `None` before the radio model has a table.
+    pub fn link_feed(&self, seq: u64) -> Option<LinkFeed> {
+        let table = self.net.links()?;
+        let nodes = self.net.nodes();
+        let active: Vec<usize> = (0..table.node_count().min(nodes.len()))
+            .filter(|&i| self.net.is_active(i))
+            .collect();
+        let mut links = Vec::with_capacity(active.len() * active.len() / 2);
+        for (k, &i) in active.iter().enumerate() {
+            for &j in &active[k + 1..] {
+                if let Some(l) = table.get(i, j) {
+                    links.push(FeedLink {
+                        a: nodes[i].name.clone(),
+                        b: nodes[j].name.clone(),
+                        up: l.up,
+                        rssi_dbm: l.rssi_dbm,
+                        loss: l.loss.clamp(0.0, 1.0),
+                        rate_kbps: if l.up { l.rate_kbps.max(0.0) } else { 0.0 },
+                        latency_ms: l.latency_ms.max(0.0),
+                    });
+                }
+            }
+        }
+        Some(LinkFeed {
+            version: FEED_VERSION,
+            seq,
+            stamp_ns: self.now_ns(),
+            nodes: active.iter().map(|&i| nodes[i].name.clone()).collect(),
+            links,
+        })
     }
 
     /// This tick's links and topology from the radio model (and the scenario).

@@ -107,6 +107,13 @@ pub struct MissionArgs {
     /// Relays robot 1 carries and drops where its predicted link to the mesh fades.
     #[arg(long = "carry-relays", value_name = "N", default_value_t = 2)]
     pub carry_relays: u32,
+    /// Standing relays (`relay-1`..), at the site's docks in turn (home when it has none).
+    #[arg(long = "standing-relays", value_name = "N", default_value_t = 1)]
+    pub standing_relays: usize,
+    /// Real time: write the radio model's link table here (JSON, replaced atomically
+    /// twice a second) for `meshslam-sim impair-follow` to apply to the mesh's interfaces.
+    #[arg(long = "links-out", value_name = "FILE", requires = "realtime")]
+    pub links_out: Option<PathBuf>,
     /// Also run the same mission with every mesh link cut (the robots map alone) and
     /// report both side by side.
     #[arg(long)]
@@ -151,6 +158,8 @@ impl Default for MissionArgs {
             tick_ms: 50,
             quiet: false,
             carry_relays: 2,
+            standing_relays: 1,
+            links_out: None,
             compare_no_mesh: false,
             master_assignment: false,
             no_danger_marks: false,
@@ -210,11 +219,18 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
     };
     anyhow::ensure!(args.carry_relays <= 64, "--carry-relays must be 0..=64");
     anyhow::ensure!(
+        args.standing_relays <= 16,
+        "--standing-relays must be 0..=16"
+    );
+    anyhow::ensure!(
         args.danger_margin_m
             .is_none_or(|m| m.is_finite() && (0.0..=100.0).contains(&m)),
         "--danger-margin-m must be 0..=100"
     );
-    let names = node_names(args.robots, 1 + args.carry_relays as usize);
+    let names = node_names(
+        args.robots,
+        args.standing_relays + args.carry_relays as usize,
+    );
     let scenario = args
         .scenario
         .as_deref()
@@ -245,6 +261,7 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
         scenario,
         relays: RelayOptions {
             carried: args.carry_relays,
+            standing: args.standing_relays,
             ..RelayOptions::default()
         },
         master_assignment: args.master_assignment,

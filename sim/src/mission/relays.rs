@@ -36,6 +36,8 @@ use crate::radio::{RadioConfig, RadioEnvironment, link_budget};
 pub struct RelayOptions {
     /// Relays robot-1 carries (and may drop); 0 = none.
     pub carried: u32,
+    /// Standing relays, at the site's docks in turn (home when it has none).
+    pub standing: usize,
     pub breadcrumb: BreadcrumbOptions,
     /// How far along its planned path the carrier predicts its link.
     pub lookahead_m: f64,
@@ -48,6 +50,7 @@ impl Default for RelayOptions {
     fn default() -> Self {
         Self {
             carried: 2,
+            standing: 1,
             breadcrumb: BreadcrumbOptions::default(),
             lookahead_m: 1.5,
             plan_count: 2,

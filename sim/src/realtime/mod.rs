@@ -60,6 +60,10 @@ pub struct RealtimeOptions {
     /// The agents are separate processes (containers, robots' computers) that dial the
     /// bus; the simulator starts none, wires no mesh and scores only what it sees itself.
     pub external_agents: bool,
+    /// Write the radio model's link table here every [`Self::links_every`]
+    /// ([`crate::impair::feed`]; `impair-follow` applies it to the real mesh).
+    pub links_out: Option<std::path::PathBuf>,
+    pub links_every: Duration,
 }
 
 impl Default for RealtimeOptions {
@@ -70,6 +74,8 @@ impl Default for RealtimeOptions {
             ready_timeout: Duration::from_secs(60),
             stop_timeout: Duration::from_secs(30),
             external_agents: false,
+            links_out: None,
+            links_every: Duration::from_millis(500),
         }
     }
 }
@@ -113,6 +119,51 @@ impl LagMeter {
                 self.sum_ns as f64 / self.ticks as f64 * 1e-6
             },
             late_ticks: self.late,
+        }
+    }
+}
+
+/// Writes the link table every `every` of mission time; a failed write warns (once per
+/// distinct error) and the next one is tried on time.
+struct FeedWriter {
+    path: std::path::PathBuf,
+    every_ticks: u64,
+    seq: u64,
+    last_error: Option<String>,
+}
+
+impl FeedWriter {
+    fn new(path: std::path::PathBuf, every: Duration, tick_ns: u64) -> Self {
+        let every_ns = u64::try_from(every.as_nanos()).unwrap_or(u64::MAX);
+        Self {
+            path,
+            every_ticks: (every_ns / tick_ns.max(1)).max(1),
+            seq: 0,
+            last_error: None,
+        }
+    }
+
+    fn tick(&mut self, engine: &Engine, k: u64) {
+        if !k.is_multiple_of(self.every_ticks) {
+            return;
+        }
+        let Some(feed) = engine.link_feed(self.seq) else {
+            return;
+        };
+        match feed.write_atomic(&self.path) {
+            Ok(()) => {
+                self.seq += 1;
+                if self.last_error.take().is_some() {
+                    info!(path = %self.path.display(), "link feed written again");
+                }
+            }
+            Err(e) => {
+                let text = e.to_string();
+                if self.last_error.as_deref() != Some(&text) {
+                    warn!("{text}: the mesh's kernel impairment is not updated");
+                    self.last_error = Some(text);
+                }
+            }
         }
     }
 }
@@ -245,6 +296,10 @@ pub async fn simulate(
     let tick_ns = engine.config.tick_ns;
     let timeout_ns = options.motion_timeout_ms.saturating_mul(1_000_000);
     let mut lag = LagMeter::default();
+    let mut feed = options
+        .links_out
+        .as_ref()
+        .map(|p| FeedWriter::new(p.clone(), options.links_every, tick_ns));
     while !engine.finished() {
         let target_ns = engine.now_ns();
         let now_ns = clock.now_ns();
@@ -270,6 +325,9 @@ pub async fn simulate(
         }
         if let Some(local) = &mut local {
             local.tick(&mut engine).await?;
+        }
+        if let Some(feed) = &mut feed {
+            tokio::task::block_in_place(|| feed.tick(&engine, k));
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
@@ -304,6 +362,7 @@ pub fn run_blocking(args: &MissionArgs) -> anyhow::Result<Outcome> {
     let options = RealtimeOptions {
         bus_listen: args.bus_listen.clone(),
         external_agents: args.external_agents,
+        links_out: args.links_out.clone(),
         ready_timeout: Duration::from_secs_f64(args.bus_ready_timeout_s.max(0.0)),
         ..RealtimeOptions::default()
     };
