@@ -864,10 +864,11 @@ fn check_pairwise(kind: BackendKind, tag: &str) {
     ]);
     let out = backend.apply_table(&healed);
     assert!(out.failed.is_empty(), "{:?}", out.failed);
-    // The queue behind the rate limit drains: shaped, not dropped.
+    // The queue behind the rate limit drains: shaped (a radio's queue of 128 packets, or
+    // netem's), not all dropped.
     let queued = star.received(2, 1) - before;
     assert!(
-        queued >= 290,
+        queued >= 120,
         "{queued}/300 of the rate-limited burst arrived after the heal"
     );
     for (from, to) in [(0, 1), (1, 0), (0, 2), (1, 2)] {

@@ -267,7 +267,7 @@ mod tests {
                 "twice",
             ),
             (Box::new(|f| f.links[1].loss = 1.5), "loss 1.5"),
-            (Box::new(|f| f.links[1].latency_ms = f64::NAN), "latency_ms"),
+            (Box::new(|f| f.links[1].latency_ms = -1.0), "latency_ms"),
             (Box::new(|f| f.nodes[1] = "robot 2".into()), "node name"),
             (Box::new(|f| f.nodes.push("robot-1".into())), "listed twice"),
         ];

@@ -46,6 +46,10 @@ pub struct PairNode {
 /// The HTB rate of a class that does not limit (and of the default class).
 const UNLIMITED_RATE: &str = "10gbit";
 
+/// Packets queued per link behind its rate (nft+tbf; netem has its own limit): about a
+/// Wi-Fi driver's queue.
+const LINK_QUEUE_PACKETS: u32 = 128;
+
 /// The first peer class minor (1:1 is the default class).
 const FIRST_PEER_MINOR: usize = 0x10;
 
@@ -164,7 +168,14 @@ fn render(kind: BackendKind, dev: &str, peers: &[(usize, Ipv4Addr, LinkImpairmen
             tc,
             "class replace dev {dev} parent 1: classid 1:{minor} htb rate {rate} ceil {rate} quantum 1514"
         );
-        if kind == BackendKind::Netem {
+        if kind == BackendKind::NftTbf {
+            // HTB's default leaf queue is as long as the device's txqueuelen, which is 0
+            // on veth pairs (a queue of one packet): give each link a radio's queue.
+            let _ = writeln!(
+                tc,
+                "qdisc replace dev {dev} parent 1:{minor} handle {minor}: pfifo limit {LINK_QUEUE_PACKETS}"
+            );
+        } else {
             let loss_pct = if imp.cut { 100.0 } else { imp.loss * 100.0 };
             let _ = writeln!(
                 tc,
@@ -546,6 +557,7 @@ mod tests {
         assert!(r.tc.contains("classid 1:12 htb rate 512kbit ceil 512kbit"));
         assert!(r.tc.contains("classid 1:13 htb rate 10gbit"));
         assert!(!r.tc.contains("netem"));
+        assert!(r.tc.contains("parent 1:12 handle 12: pfifo limit 128"));
     }
 
     #[test]
