@@ -1,6 +1,8 @@
 //! What the robot does on its own when the mission mode lets it drive: frontier
-//! exploration on its own local map, going to a point, returning home (the local origin,
-//! where the robot started).
+//! exploration on its own local map, going to a point (the operator's `GoTo`, or a goal
+//! mark for this robot: [`Autonomy::go_to`]), returning home (the point the node gives
+//! [`Autonomy::motion`]: the local origin, where the robot started, or the operator's
+//! home or nearest dock mark, see [`super::marks`]).
 //!
 //! The pipeline is `meshslam_slam::explore` (docs/exploration.md): the local map rendered
 //! at [`AutonomyOptions::map_resolution_m`] → classified grid → inflated costmap →
@@ -167,8 +169,13 @@ struct Assigned {
 pub struct Autonomy {
     options: AutonomyOptions,
     mode: RobotMode,
-    /// The go-to point as commanded, in the global frame when a global map exists.
+    /// The go-to point in the global frame: as commanded (when a global map exists), or
+    /// a global-frame goal mark. None: the mode's point is in the local frame.
     goto_global_m: Option<(f64, f64)>,
+    /// Where returning home goes (local frame), as the node last said.
+    home_m: (f64, f64),
+    /// The home point the current plan was made with.
+    planned_home_m: (f64, f64),
     follower: Option<PathFollower>,
     previous_goal_m: Option<(f64, f64)>,
     state: AutonomyState,
@@ -191,6 +198,10 @@ pub struct Autonomy {
 /// Keep-out discs that moved or grew by more than this make the robot plan again at once.
 const KEEP_OUT_REPLAN_M: f64 = 0.1;
 
+/// A home point that moved by more than this while returning makes the robot plan again
+/// at once.
+const HOME_REPLAN_M: f64 = 0.1;
+
 /// Whether two lists of keep-out discs differ enough to plan again.
 fn keep_out_changed(a: &[KeepOutDisc], b: &[KeepOutDisc]) -> bool {
     a.len() != b.len()
@@ -212,6 +223,8 @@ impl Autonomy {
             options,
             mode: RobotMode::Explore,
             goto_global_m: None,
+            home_m: (0.0, 0.0),
+            planned_home_m: (0.0, 0.0),
             follower: None,
             previous_goal_m: None,
             state: AutonomyState::Idle,
@@ -311,6 +324,22 @@ impl Autonomy {
         self.follower.as_ref().map(PathFollower::path)
     }
 
+    /// What the robot was told to do (explore, go to a point, return home).
+    pub fn mode(&self) -> RobotMode {
+        self.mode
+    }
+
+    /// Goes to a point as a commanded go-to does (same mode, path and arrival): `local_m`
+    /// in the local frame; `global_m` the same point in the global frame when it was given
+    /// there (then placed again through `global_from_local` at every plan).
+    pub fn go_to(&mut self, local_m: (f64, f64), global_m: Option<(f64, f64)>) {
+        self.goto_global_m = global_m;
+        self.set_mode(RobotMode::GoTo {
+            x_m: local_m.0,
+            y_m: local_m.1,
+        });
+    }
+
     /// A command was applied (mission commands change the goal).
     pub fn on_command(&mut self, command: &Command) {
         let Command::Mission(m) = command else {
@@ -331,6 +360,11 @@ impl Autonomy {
             // for autonomous motion then.
             _ => return,
         };
+        self.set_mode(mode);
+    }
+
+    /// A new mode starts from scratch (planned at the next call); the same one goes on.
+    fn set_mode(&mut self, mode: RobotMode) {
         if mode != self.mode {
             self.mode = mode;
             self.source = GoalSource::None;
@@ -348,13 +382,15 @@ impl Autonomy {
     /// in the global frame; without it they are taken as local coordinates. No path or
     /// frontier goal enters a `keep_out` disc (local frame; the operator's danger zones);
     /// when they change and the robot stands in one or its path enters one, it plans
-    /// again at once.
+    /// again at once. Returning home goes to `home_m` (local frame); when it moves by more
+    /// than 0.1 m while returning, the robot plans again at once.
     pub fn motion(
         &mut self,
         now_ns: u64,
         mapping: &Mapping,
         global_from_local: Option<Pose2>,
         keep_out: &[KeepOutDisc],
+        home_m: (f64, f64),
     ) -> Motion {
         let pose = mapping.local_from_robot();
         let elapsed_ns = self.last_motion_ns.map_or(0, |t| now_ns.saturating_sub(t));
@@ -397,6 +433,20 @@ impl Autonomy {
                 v_mps: self.options.back_off_mps,
                 omega_radps: 0.0,
             };
+        }
+        self.home_m = home_m;
+        if self.mode == RobotMode::ReturnHome
+            && (home_m.0 - self.planned_home_m.0).hypot(home_m.1 - self.planned_home_m.1)
+                > HOME_REPLAN_M
+        {
+            // Another home or dock: plan for it at once (also when arrived at the old one).
+            self.next_plan_ns = self.next_plan_ns.min(now_ns);
+            if matches!(
+                self.state,
+                AutonomyState::Arrived | AutonomyState::Explored | AutonomyState::Failed
+            ) {
+                self.state = AutonomyState::Idle;
+            }
         }
         if keep_out_changed(keep_out, &self.planned_keep_out) {
             // New or moved zones: plan at once when the robot stands in one or its path
@@ -483,6 +533,7 @@ impl Autonomy {
     ) {
         self.counters.plans += 1;
         self.planned_keep_out = keep_out.to_vec();
+        self.planned_home_m = self.home_m;
         self.last_plan_ns = Some(now_ns);
         self.next_plan_ns = now_ns + self.options.replan_period_ns;
         let mode = match (self.mode, self.goto_global_m, global_from_local) {
@@ -499,6 +550,7 @@ impl Autonomy {
             None
         };
         let previous_goal_m = self.previous_goal_m;
+        let home_m = self.home_m;
         let options = &self.options;
         // Some(still a frontier here) when the assigned goal could not be used.
         let mut assigned_unusable: Option<bool> = None;
@@ -508,7 +560,7 @@ impl Autonomy {
                 let me = |mode| RobotState {
                     map_from_robot: *pose,
                     mode,
-                    home_m: (0.0, 0.0),
+                    home_m,
                     previous_goal_m,
                 };
                 let target_of =

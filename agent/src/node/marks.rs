@@ -3,18 +3,44 @@
 //! (`removed = true`) deleting it; at most [`MarkOptions::max_marks`] (a new id beyond the
 //! limit is refused, counted and logged at WARN).
 //!
-//! What the robot does with them: danger zones become keep-out discs of its planner
-//! ([`Marks::keep_out_local`]), in its local frame. A mark in the local frame is taken as
-//! it is; one in the global frame is placed with the node's `global_from_local`, and while
-//! the robot has none (no master merged it yet) it cannot be placed: it waits, counted in
-//! [`MarkCounters::pending_global`]. Goals, docks and home are held but not acted on (a
-//! goal for this robot is not turned into a go-to: the operator's `GoTo` command does that).
+//! Placing a mark: one in the local frame is taken as it is; one in the global frame is
+//! placed with the node's `global_from_local`, and while the robot has none (no master
+//! merged it yet) it cannot be placed: it waits, counted as pending, and counts once it
+//! can be placed. What the robot does with each kind:
+//!
+//! - **Danger zone**: a keep-out disc of its planner ([`Marks::keep_out_local`]), in its
+//!   local frame, and of the master's task split ([`Marks::keep_out_global`]); for every
+//!   robot whatever `for_robot` says.
+//! - **Home** (`for_robot` this robot or none): where returning home goes, in place of the
+//!   local origin ([`Marks::return_point_local`]). Of several, the newest (highest id) that
+//!   can be placed; while none can, the local origin as before.
+//! - **Dock** (`for_robot` this robot or none): when the robot returns home and docks can
+//!   be placed, it goes to the nearest of home (the home mark or the origin) and the docks,
+//!   by straight-line distance from where it stands when the return starts (a robot sent
+//!   back to recharge wants the nearest dock; home wins a tie). The choice is kept for the
+//!   return, and made again when a home or dock mark is added, moved or removed, becomes
+//!   placeable, or the operator sends another command.
+//! - **Goal** with `for_robot` this robot: the robot goes there as if the operator had
+//!   sent `GoTo` to that point (the same go-to mode, path and arrival: it stops there and
+//!   holds it), started when the mark arrives or moves ([`GoalChange::New`]; the console
+//!   publishing an unchanged mark again every 5 s starts nothing). A global-frame goal
+//!   waits until the robot can place it, and is then placed again at every plan like a
+//!   commanded point. The newest instruction wins: a later operator command (any the
+//!   command state takes: mission command, teleop, e-stop) ends the goal's hold, and a
+//!   later goal mark replaces an earlier one. Removing the goal mark (or giving it to
+//!   another robot) while it is still the robot's instruction, on the way or arrived,
+//!   sends the robot back to exploring ([`GoalChange::Withdrawn`]); after an operator
+//!   command took over, removing it changes nothing. A goal the robot cannot take when
+//!   it is to start (e-stopped, driven by hand right now, a replay) is dropped.
+//! - Goals for another robot are ignored. Goals with no `for_robot` are held and not acted
+//!   on (no robot takes them, and the master's task split does not hand them out yet);
+//!   counted in [`MarkCounters::goals_unassigned`].
 
 use std::collections::BTreeMap;
 
 use meshslam_slam::Pose2;
 use meshslam_slam::explore::KeepOutDisc;
-use meshslam_wire::{Frame, MapMark, MarkKind, NodeId};
+use meshslam_wire::{Frame, MapMark, MarkKind, NodeId, RobotId};
 
 /// Limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,6 +69,29 @@ pub struct MarkCounters {
     /// Live danger zones in the global frame that cannot be placed yet (no
     /// `global_from_local`), at the last [`Marks::keep_out_local`].
     pub pending_global: u64,
+    /// Goal marks for this robot taken as its instruction (arrived, or moved).
+    pub goals_taken: u64,
+    /// Goals the robot started going to (placed in its local frame, taken by the command
+    /// state).
+    pub goals_started: u64,
+    /// Goals dropped because the command state refused the go-to (e-stopped, driven by
+    /// hand, a replay).
+    pub goals_refused: u64,
+    /// Goals removed (or given to another robot) while still the robot's instruction.
+    pub goals_withdrawn: u64,
+    /// Goals whose hold a later operator command ended.
+    pub goals_overridden: u64,
+    /// 1 while the robot's goal is in the global frame and cannot be placed yet.
+    pub goal_pending_global: u64,
+    /// Live goal marks for no robot in particular: held, not acted on.
+    pub goals_unassigned: u64,
+    /// Returns home that went to a home or dock mark (one per choice).
+    pub returns_to_marks: u64,
+    /// Returns home that went to the local origin (no home or dock mark placed).
+    pub returns_to_origin: u64,
+    /// This robot's home and dock marks in the global frame that could not be placed, at
+    /// the last return-home choice.
+    pub home_pending_global: u64,
 }
 
 /// Why a mark message was refused (the node counts it as a rejected message).
@@ -56,32 +105,128 @@ pub enum MarkRejected {
     OverLimit(usize),
 }
 
+/// What a mark message changed about this robot's goal (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GoalChange {
+    /// Nothing.
+    None,
+    /// A goal mark for this robot arrived or moved: the robot's instruction now, started
+    /// by [`Marks::goal_to_start`] as soon as it can be placed.
+    New,
+    /// The robot's goal mark was removed or is no longer its goal; `started`: the robot
+    /// was going there (or holding it), so it goes back to exploring.
+    Withdrawn { started: bool },
+}
+
+/// A goal to start: the point in the robot's local frame, and in the global frame when
+/// the mark was given there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalStart {
+    pub id: u32,
+    pub local_m: (f64, f64),
+    pub global_m: Option<(f64, f64)>,
+}
+
+/// Where a return home goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReturnTarget {
+    /// The local origin, where the robot started.
+    Origin,
+    Home(u32),
+    Dock(u32),
+}
+
+/// The goal mark that is the robot's instruction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Instruction {
+    id: u32,
+    started: bool,
+}
+
+/// The return-home target chosen, and what it was chosen from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct ReturnChoice {
+    target: ReturnTarget,
+    generation: u64,
+    /// Ids of the home and dock marks that could be placed then.
+    placed: Vec<u32>,
+}
+
 /// See the module docs.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Marks {
+    robot: RobotId,
     options: MarkOptions,
     live: BTreeMap<u32, MapMark>,
     counters: MarkCounters,
     /// WARN once per stretch at the limit (cleared when a removal makes room).
     warned_full: bool,
+    goal: Option<Instruction>,
+    /// Bumped when one of this robot's home or dock marks is added, moved or removed.
+    home_generation: u64,
+    return_choice: Option<ReturnChoice>,
+}
+
+/// Whether two versions of a mark (or none) tell the robot the same.
+fn same_place(a: Option<&MapMark>, b: Option<&MapMark>) -> bool {
+    match (a, b) {
+        (None, None) => true,
+        (Some(a), Some(b)) => {
+            a.kind == b.kind
+                && a.frame == b.frame
+                && a.for_robot == b.for_robot
+                && a.x_m.to_bits() == b.x_m.to_bits()
+                && a.y_m.to_bits() == b.y_m.to_bits()
+        }
+        _ => false,
+    }
+}
+
+/// A mark's point in frame `into`, or None when it cannot be placed there.
+fn place(m: &MapMark, into: Frame, global_from_local: Option<Pose2>) -> Option<(f64, f64)> {
+    let (x, y) = (f64::from(m.x_m), f64::from(m.y_m));
+    match (m.frame, into, global_from_local) {
+        (Frame::Local, Frame::Local, _) | (Frame::Global, Frame::Global, _) => Some((x, y)),
+        (Frame::Global, Frame::Local, Some(g)) => Some(g.inverse().transform_point(x, y)),
+        (Frame::Local, Frame::Global, Some(g)) => Some(g.transform_point(x, y)),
+        (_, _, None) => None,
+    }
 }
 
 impl Marks {
-    pub fn new(options: MarkOptions) -> Self {
+    /// The marks as robot `robot` holds them.
+    pub fn new(robot: RobotId, options: MarkOptions) -> Self {
         Self {
+            robot,
             options,
-            ..Self::default()
+            live: BTreeMap::new(),
+            counters: MarkCounters::default(),
+            warned_full: false,
+            goal: None,
+            home_generation: 0,
+            return_choice: None,
         }
     }
 
+    /// A goal mark for this robot.
+    fn is_my_goal(&self, m: &MapMark) -> bool {
+        m.kind == MarkKind::Goal && m.for_robot == Some(self.robot)
+    }
+
+    /// A home or dock mark that counts for this robot.
+    fn is_my_home_or_dock(&self, m: &MapMark) -> bool {
+        matches!(m.kind, MarkKind::Home | MarkKind::Dock)
+            && m.for_robot.is_none_or(|r| r == self.robot)
+    }
+
     /// A mark that arrived on `mark/<key_id>` from `sender` (decoded and validated by the
-    /// wire crate).
+    /// wire crate), and what it changed about this robot's goal.
     pub fn on_mark(
         &mut self,
         key_id: u32,
         sender: NodeId,
         mark: MapMark,
-    ) -> Result<(), MarkRejected> {
+    ) -> Result<GoalChange, MarkRejected> {
         if mark.id != key_id {
             return Err(MarkRejected::IdMismatch {
                 key: key_id,
@@ -92,30 +237,65 @@ impl Marks {
             return Err(MarkRejected::NotConsole(sender));
         }
         self.counters.received += 1;
+        tracing::trace!(id = mark.id, kind = ?mark.kind, removed = mark.removed, "map mark");
+        let id = mark.id;
+        let before = self.live.get(&id).cloned();
         if mark.removed {
-            if self.live.remove(&mark.id).is_some() {
+            if self.live.remove(&id).is_some() {
                 self.counters.removed += 1;
                 self.warned_full = false;
-                tracing::debug!(id = mark.id, "map mark removed");
+                tracing::debug!(id, "map mark removed");
             }
-            return Ok(());
-        }
-        if !self.live.contains_key(&mark.id) && self.live.len() >= self.options.max_marks {
-            self.counters.over_limit += 1;
-            if !self.warned_full {
-                self.warned_full = true;
-                tracing::warn!(
-                    limit = self.options.max_marks,
-                    id = mark.id,
-                    "map mark limit reached: new marks are refused until some are removed"
-                );
+        } else {
+            if before.is_none() && self.live.len() >= self.options.max_marks {
+                self.counters.over_limit += 1;
+                if !self.warned_full {
+                    self.warned_full = true;
+                    tracing::warn!(
+                        limit = self.options.max_marks,
+                        id,
+                        "map mark limit reached: new marks are refused until some are removed"
+                    );
+                }
+                return Err(MarkRejected::OverLimit(self.options.max_marks));
             }
-            return Err(MarkRejected::OverLimit(self.options.max_marks));
+            if before.is_none() {
+                tracing::debug!(id, kind = ?mark.kind, "map mark added");
+            }
+            self.live.insert(id, mark);
         }
-        if self.live.insert(mark.id, mark).is_none() {
-            tracing::debug!("map mark added");
+        let after = self.live.get(&id);
+        let unchanged = same_place(before.as_ref(), after);
+        if !unchanged
+            && (before.as_ref().is_some_and(|m| self.is_my_home_or_dock(m))
+                || after.is_some_and(|m| self.is_my_home_or_dock(m)))
+        {
+            self.home_generation += 1;
         }
-        Ok(())
+        self.counters.goals_unassigned = self
+            .live
+            .values()
+            .filter(|m| m.kind == MarkKind::Goal && m.for_robot.is_none())
+            .count() as u64;
+        let mine_now = after.is_some_and(|m| self.is_my_goal(m));
+        if mine_now && !unchanged {
+            self.goal = Some(Instruction { id, started: false });
+            self.counters.goals_taken += 1;
+            tracing::debug!(id, "goal mark for this robot: its instruction now");
+            return Ok(GoalChange::New);
+        }
+        match self.goal {
+            Some(g) if g.id == id && !mine_now => {
+                self.goal = None;
+                self.counters.goal_pending_global = 0;
+                if g.started {
+                    self.counters.goals_withdrawn += 1;
+                }
+                tracing::debug!(id, started = g.started, "goal mark withdrawn");
+                Ok(GoalChange::Withdrawn { started: g.started })
+            }
+            _ => Ok(GoalChange::None),
+        }
     }
 
     /// The live marks by id.
@@ -125,6 +305,134 @@ impl Marks {
 
     pub fn counters(&self) -> MarkCounters {
         self.counters
+    }
+
+    /// The id of the goal mark that is the robot's instruction, if any (started or not).
+    pub fn goal(&self) -> Option<u32> {
+        self.goal.map(|g| g.id)
+    }
+
+    /// The robot's goal when it is not started yet and can be placed now; updates
+    /// [`MarkCounters::goal_pending_global`]. The node then calls [`Self::goal_started`]
+    /// or [`Self::goal_refused`].
+    pub fn goal_to_start(&mut self, global_from_local: Option<Pose2>) -> Option<GoalStart> {
+        let g = self.goal.filter(|g| !g.started)?;
+        let m = self.live.get(&g.id)?;
+        let Some(local_m) = place(m, Frame::Local, global_from_local) else {
+            self.counters.goal_pending_global = 1;
+            return None;
+        };
+        let global_m = (m.frame == Frame::Global).then(|| (f64::from(m.x_m), f64::from(m.y_m)));
+        self.counters.goal_pending_global = 0;
+        Some(GoalStart {
+            id: g.id,
+            local_m,
+            global_m,
+        })
+    }
+
+    /// The robot started going to goal `id` (from [`Self::goal_to_start`]).
+    pub fn goal_started(&mut self, id: u32) {
+        if let Some(g) = self.goal.as_mut().filter(|g| g.id == id && !g.started) {
+            g.started = true;
+            self.counters.goals_started += 1;
+        }
+    }
+
+    /// The command state refused the goal from [`Self::goal_to_start`]: dropped.
+    pub fn goal_refused(&mut self) {
+        if self.goal.take().is_some() {
+            self.counters.goals_refused += 1;
+        }
+    }
+
+    /// The operator sent a command (the node's command state took it): the newest
+    /// instruction wins, so the goal mark is no longer acted on, and a return home chooses
+    /// its target again.
+    pub fn on_operator_command(&mut self) {
+        if let Some(g) = self.goal.take() {
+            self.counters.goals_overridden += 1;
+            self.counters.goal_pending_global = 0;
+            tracing::debug!(id = g.id, "an operator command overrides the goal mark");
+        }
+        self.return_choice = None;
+    }
+
+    /// The robot is not returning home (the next return chooses its target again).
+    pub fn end_return(&mut self) {
+        self.return_choice = None;
+    }
+
+    /// The target of the current return home, once chosen.
+    pub fn return_target(&self) -> Option<ReturnTarget> {
+        self.return_choice.as_ref().map(|c| c.target)
+    }
+
+    /// Where returning home goes, in the local frame, for a robot at `robot_m` (local
+    /// frame): see the module docs. Updates [`MarkCounters::home_pending_global`].
+    pub fn return_point_local(
+        &mut self,
+        robot_m: (f64, f64),
+        global_from_local: Option<Pose2>,
+    ) -> (f64, f64) {
+        let mut home: Option<(u32, (f64, f64))> = None;
+        let mut docks: Vec<(u32, (f64, f64))> = Vec::new();
+        let mut pending = 0u64;
+        for m in self.live.values().filter(|m| self.is_my_home_or_dock(m)) {
+            let Some(at) = place(m, Frame::Local, global_from_local) else {
+                pending += 1;
+                continue;
+            };
+            match m.kind {
+                // Ids ascend: the last placed is the newest.
+                MarkKind::Home => home = Some((m.id, at)),
+                _ => docks.push((m.id, at)),
+            }
+        }
+        self.counters.home_pending_global = pending;
+        let placed: Vec<u32> = home.iter().chain(&docks).map(|(id, _)| *id).collect();
+        let point_of = |t: ReturnTarget| match t {
+            ReturnTarget::Origin => Some((0.0, 0.0)),
+            ReturnTarget::Home(id) => home.filter(|h| h.0 == id).map(|h| h.1),
+            ReturnTarget::Dock(id) => docks.iter().find(|d| d.0 == id).map(|d| d.1),
+        };
+        if let Some(c) = &self.return_choice
+            && c.generation == self.home_generation
+            && c.placed == placed
+            && let Some(at) = point_of(c.target)
+        {
+            return at;
+        }
+        let (home_target, home_m) = match home {
+            Some((id, at)) => (ReturnTarget::Home(id), at),
+            None => (ReturnTarget::Origin, (0.0, 0.0)),
+        };
+        let dist = |p: (f64, f64)| (p.0 - robot_m.0).hypot(p.1 - robot_m.1);
+        let (mut target, mut at) = (home_target, home_m);
+        for &(id, p) in &docks {
+            if dist(p) < dist(at) {
+                (target, at) = (ReturnTarget::Dock(id), p);
+            }
+        }
+        if target == ReturnTarget::Origin {
+            self.counters.returns_to_origin += 1;
+        } else {
+            self.counters.returns_to_marks += 1;
+        }
+        tracing::debug!(
+            ?target,
+            x_m = at.0,
+            y_m = at.1,
+            docks = docks.len(),
+            pending,
+            "return home: target chosen"
+        );
+        self.return_choice = Some(ReturnChoice {
+            target,
+            generation: self.home_generation,
+            placed,
+        });
+        at
     }
 
     /// The live danger zones as keep-out discs in the robot's local frame (see the module
@@ -156,15 +464,9 @@ impl Marks {
             if m.kind != MarkKind::DangerZone {
                 continue;
             }
-            let (x, y) = (f64::from(m.x_m), f64::from(m.y_m));
-            let at = match (m.frame, into, global_from_local) {
-                (Frame::Local, Frame::Local, _) | (Frame::Global, Frame::Global, _) => (x, y),
-                (Frame::Global, Frame::Local, Some(g)) => g.inverse().transform_point(x, y),
-                (Frame::Local, Frame::Global, Some(g)) => g.transform_point(x, y),
-                (_, _, None) => {
-                    unplaced += 1;
-                    continue;
-                }
+            let Some(at) = place(m, into, global_from_local) else {
+                unplaced += 1;
+                continue;
             };
             discs.push(KeepOutDisc {
                 x_m: at.0,
@@ -179,7 +481,6 @@ impl Marks {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use meshslam_wire::RobotId;
 
     fn danger(id: u32, frame: Frame) -> MapMark {
         MapMark {
@@ -199,7 +500,7 @@ mod tests {
 
     #[test]
     fn local_and_global_marks_pending_and_placed() {
-        let mut m = Marks::default();
+        let mut m = Marks::new(RobotId(1), MarkOptions::default());
         m.on_mark(1, CONSOLE, danger(1, Frame::Local)).unwrap();
         m.on_mark(2, CONSOLE, danger(2, Frame::Global)).unwrap();
         let discs = m.keep_out_local(None);
@@ -214,7 +515,7 @@ mod tests {
 
     #[test]
     fn refuses_beyond_the_limit_and_bad_senders() {
-        let mut m = Marks::new(MarkOptions { max_marks: 2 });
+        let mut m = Marks::new(RobotId(1), MarkOptions { max_marks: 2 });
         m.on_mark(1, CONSOLE, danger(1, Frame::Local)).unwrap();
         m.on_mark(2, CONSOLE, danger(2, Frame::Local)).unwrap();
         // A repeat of a held id is fine at the limit; a new id is not.
@@ -238,5 +539,112 @@ mod tests {
         m.on_mark(3, CONSOLE, danger(3, Frame::Local)).unwrap();
         assert_eq!(m.live().keys().copied().collect::<Vec<_>>(), vec![2, 3]);
         assert_eq!(m.counters().removed, 1);
+    }
+
+    fn point(id: u32, kind: MarkKind, x_m: f32, y_m: f32, frame: Frame) -> MapMark {
+        MapMark {
+            id,
+            kind,
+            x_m,
+            y_m,
+            radius_m: 0.0,
+            frame,
+            for_robot: None,
+            label: String::new(),
+            removed: false,
+        }
+    }
+
+    fn removal(mut m: MapMark) -> MapMark {
+        m.removed = true;
+        m
+    }
+
+    #[test]
+    fn newest_placeable_home_and_the_nearest_of_home_and_docks() {
+        let mut m = Marks::new(RobotId(1), MarkOptions::default());
+        assert_eq!(m.return_point_local((5.0, 0.0), None), (0.0, 0.0));
+        assert_eq!(m.return_target(), Some(ReturnTarget::Origin));
+        m.on_mark(2, CONSOLE, point(2, MarkKind::Home, 1.0, 0.0, Frame::Local))
+            .unwrap();
+        m.on_mark(5, CONSOLE, point(5, MarkKind::Home, 3.0, 0.0, Frame::Local))
+            .unwrap();
+        // A newer home in the global frame cannot be placed yet: the newest placed one.
+        m.on_mark(9, CONSOLE, point(9, MarkKind::Home, 8.0, 0.0, Frame::Global))
+            .unwrap();
+        // Homes of other robots do not count.
+        let mut theirs = point(11, MarkKind::Home, 5.0, 0.0, Frame::Local);
+        theirs.for_robot = Some(RobotId(2));
+        m.on_mark(11, CONSOLE, theirs).unwrap();
+        assert_eq!(m.return_point_local((5.0, 0.0), None), (3.0, 0.0));
+        assert_eq!(m.return_target(), Some(ReturnTarget::Home(5)));
+        assert_eq!(m.counters().home_pending_global, 1);
+        // Placed (local frame 1 m along x in the global one): (8, 0) global is (7, 0).
+        let g = Some(Pose2::new(1.0, 0.0, 0.0));
+        let at = m.return_point_local((5.0, 0.0), g);
+        assert!((at.0 - 7.0).abs() < 1e-9 && at.1.abs() < 1e-9, "{at:?}");
+        assert_eq!(m.return_target(), Some(ReturnTarget::Home(9)));
+        // Docks: the nearest of home and docks from where the robot stands, kept while it
+        // drives (the robot moving does not change the choice) ...
+        m.on_mark(12, CONSOLE, point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local))
+            .unwrap();
+        m.on_mark(13, CONSOLE, point(13, MarkKind::Dock, 5.0, -3.0, Frame::Local))
+            .unwrap();
+        assert_eq!(m.return_point_local((5.0, 0.0), g), (5.0, 1.0));
+        assert_eq!(m.return_target(), Some(ReturnTarget::Dock(12)));
+        assert_eq!(m.return_point_local((5.0, -2.5), g), (5.0, 1.0));
+        // ... and made again when a dock goes, or the return starts again.
+        m.on_mark(12, CONSOLE, removal(point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local)))
+            .unwrap();
+        assert_eq!(m.return_point_local((5.0, -2.5), g), (5.0, -3.0));
+        m.end_return();
+        let at = m.return_point_local((7.0, 0.5), g);
+        assert!((at.0 - 7.0).abs() < 1e-9, "{at:?}");
+        let c = m.counters();
+        assert_eq!((c.returns_to_origin, c.returns_to_marks), (1, 5));
+    }
+
+    #[test]
+    fn a_goal_for_this_robot_is_taken_once_per_place_and_withdrawn_on_removal() {
+        let mut m = Marks::new(RobotId(1), MarkOptions::default());
+        let mut goal = point(4, MarkKind::Goal, 2.0, 1.0, Frame::Global);
+        // For nobody, or for another robot: held, not taken.
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::None));
+        assert_eq!(m.counters().goals_unassigned, 1);
+        goal.for_robot = Some(RobotId(2));
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::None));
+        assert_eq!(m.counters().goals_unassigned, 0);
+        // For us: taken; pending until it can be placed.
+        goal.for_robot = Some(RobotId(1));
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::New));
+        assert_eq!(m.goal_to_start(None), None);
+        assert_eq!(m.counters().goal_pending_global, 1);
+        let g = Some(Pose2::new(1.0, 0.0, 0.0));
+        let start = m.goal_to_start(g).unwrap();
+        assert_eq!(start.global_m, Some((2.0, 1.0)));
+        assert!((start.local_m.0 - 1.0).abs() < 1e-9 && (start.local_m.1 - 1.0).abs() < 1e-9);
+        m.goal_started(4);
+        assert_eq!(m.goal_to_start(g), None, "started once");
+        // The console's republication is no new instruction; a new label neither.
+        goal.label = "rubble".into();
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::None));
+        // Moved: a new instruction. Removed while it is ours: withdrawn.
+        goal.x_m = 3.0;
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::New));
+        m.goal_started(4);
+        assert_eq!(
+            m.on_mark(4, CONSOLE, removal(goal.clone())),
+            Ok(GoalChange::Withdrawn { started: true })
+        );
+        // An operator command takes over: the removal afterwards changes nothing.
+        assert_eq!(m.on_mark(4, CONSOLE, goal.clone()), Ok(GoalChange::New));
+        m.on_operator_command();
+        assert_eq!(m.goal(), None);
+        assert_eq!(m.on_mark(4, CONSOLE, removal(goal)), Ok(GoalChange::None));
+        let c = m.counters();
+        assert_eq!(
+            (c.goals_taken, c.goals_started, c.goals_withdrawn, c.goals_overridden),
+            (3, 2, 1, 1)
+        );
     }
 }

@@ -9,7 +9,8 @@
 //! - [`outbox`]: per-key sequence numbers and the one `encode` of everything sent.
 //! - [`autonomy`]: what the robot does when nobody teleoperates it (exploration).
 //! - [`assignment`]: while master, the frontier task split over the global map.
-//! - [`marks`]: the operator's map marks; danger zones become the planner's keep-out discs.
+//! - [`marks`]: the operator's map marks; danger zones become the planner's keep-out discs,
+//!   home and dock marks where returning home goes, a goal mark for this robot a go-to.
 //!
 //! Replication, master election and the global map plug in here too (see
 //! ARCHITECTURE.md).
@@ -29,14 +30,15 @@ pub mod replication;
 use std::collections::{BTreeMap, BTreeSet};
 
 use meshslam_slam::Pose2;
+use meshslam_slam::explore::RobotMode;
 use meshslam_slam::options::SlamOptions;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, SonarInput};
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::msg::status::MAX_LINK_SUMMARIES;
 use meshslam_wire::{
     AnyMessage, CameraBlob, Command, Frame, FrontierAssignment, Gyro, LinkSummary, MapVersion,
-    MissionId, Mode, NodeId, Odometry, PoseEstimate, RobotId, RobotRole, Status, WireError,
-    decode_any,
+    MissionCommand, MissionId, Mode, NodeId, Odometry, PoseEstimate, RobotId, RobotRole, Status,
+    WireError, decode_any,
 };
 
 use crate::command::{CommandState, Rejected, TeleopLimits};
@@ -46,7 +48,7 @@ use assignment::{Assigner, AssignmentOptions, Candidate};
 use autonomy::{Autonomy, AutonomyOptions};
 use election::Election;
 use mapping::Mapping;
-use marks::{MarkOptions, MarkRejected, Marks};
+use marks::{GoalChange, MarkOptions, MarkRejected, Marks};
 use master::{GlobalMap, MasterOptions};
 use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
@@ -231,7 +233,7 @@ impl RobotNode {
             }),
             assigner: Assigner::new(AssignmentOptions::default()),
             objects: Objects::new(options.robot, ObjectOptions::default()),
-            marks: Marks::new(MarkOptions::default()),
+            marks: Marks::new(options.robot, MarkOptions::default()),
             outbox: Outbox::new(me),
             schedule: Schedule::new(&options.rates),
             commands,
@@ -464,13 +466,23 @@ impl RobotNode {
                 self.autonomy.on_assignment(now_ns, self.options.robot, &a);
             }
             (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
-            (ParsedKey::Mark { id, .. }, AnyMessage::MapMark(mark)) => self
-                .marks
-                .on_mark(id, header.sender, mark)
-                .map_err(|why| InputError::Mark {
-                    key: key.to_owned(),
-                    why,
-                })?,
+            (ParsedKey::Mark { id, .. }, AnyMessage::MapMark(mark)) => {
+                let change = self
+                    .marks
+                    .on_mark(id, header.sender, mark)
+                    .map_err(|why| InputError::Mark {
+                        key: key.to_owned(),
+                        why,
+                    })?;
+                match change {
+                    GoalChange::New => {
+                        let global_from_local = self.global_from_local();
+                        self.start_goal(now_ns, global_from_local);
+                    }
+                    GoalChange::Withdrawn { started: true } => self.goal_withdrawn(now_ns),
+                    GoalChange::Withdrawn { started: false } | GoalChange::None => {}
+                }
+            }
             // Scans and odometry of others: the centralised mode's input (not yet used).
             _ => {}
         }
@@ -481,6 +493,8 @@ impl RobotNode {
         match self.commands.apply(cmd, stamp_ns, now_ns) {
             Ok(()) => {
                 self.counters.commands_applied += 1;
+                // The newest instruction wins over a goal mark.
+                self.marks.on_operator_command();
                 self.autonomy.on_command(cmd);
                 tracing::debug!(command = ?cmd, "command applied");
             }
@@ -491,6 +505,56 @@ impl RobotNode {
                     tracing::debug!(command = ?cmd, ?why, "command rejected");
                 }
             }
+        }
+    }
+
+    /// Starts the goal mark that is this robot's instruction, when it is not started yet
+    /// and can be placed with `global_from_local` (node::marks): a go-to like the
+    /// operator's, through the command state (refused while e-stopped, driven by hand, or
+    /// not steerable).
+    fn start_goal(&mut self, now_ns: u64, global_from_local: Option<Pose2>) {
+        let Some(start) = self.marks.goal_to_start(global_from_local) else {
+            return;
+        };
+        #[allow(clippy::cast_possible_truncation)]
+        let goto = Command::Mission(MissionCommand::GoTo {
+            x_m: start.local_m.0 as f32,
+            y_m: start.local_m.1 as f32,
+        });
+        if self.commands.mode(now_ns) == Mode::Teleop {
+            // Someone driving by hand right now outranks the mark (and a go-to would end
+            // the teleop between two of its commands).
+            self.marks.goal_refused();
+            tracing::debug!(id = start.id, "goal mark refused: the robot is driven by hand");
+            return;
+        }
+        match self.commands.apply(&goto, now_ns, now_ns) {
+            Ok(()) => {
+                self.marks.goal_started(start.id);
+                self.autonomy.go_to(start.local_m, start.global_m);
+                tracing::debug!(
+                    id = start.id,
+                    x_m = start.local_m.0,
+                    y_m = start.local_m.1,
+                    "going to the goal mark"
+                );
+            }
+            Err(why) => {
+                self.marks.goal_refused();
+                tracing::debug!(id = start.id, ?why, "goal mark refused");
+            }
+        }
+    }
+
+    /// The goal mark the robot was going to (or holding) was removed: back to exploring.
+    fn goal_withdrawn(&mut self, now_ns: u64) {
+        let explore = Command::Mission(MissionCommand::Explore);
+        match self.commands.apply(&explore, now_ns, now_ns) {
+            Ok(()) => {
+                self.autonomy.on_command(&explore);
+                tracing::debug!("goal mark removed: exploring again");
+            }
+            Err(why) => tracing::debug!(?why, "goal mark removed; cannot explore"),
         }
     }
 
@@ -715,14 +779,36 @@ impl RobotNode {
     /// The wheel command at `now_ns`: e-stop and deadman first, then teleop, then the
     /// autonomy's own plan when the mission mode lets it drive (avoiding the danger zones
     /// of the operator's marks that can be placed in the local frame).
+    ///
+    /// A goal mark waiting for `global_from_local` starts here once the robot has it, and
+    /// returning home goes to the home or nearest dock mark (node::marks).
     pub fn motion(&mut self, now_ns: u64) -> Motion {
+        let global_from_local = self.global_from_local();
+        self.motion_placed(now_ns, global_from_local)
+    }
+
+    /// [`Self::motion`] with the robot's `global_from_local` given (tests place it).
+    fn motion_placed(&mut self, now_ns: u64, global_from_local: Option<Pose2>) -> Motion {
+        self.start_goal(now_ns, global_from_local);
         match self.commands.motion(now_ns) {
             Motion::Autonomous => {
-                let global_from_local = self.global_from_local();
                 let keep_out = self.marks.keep_out_local(global_from_local);
+                let home_m = if self.autonomy.mode() == RobotMode::ReturnHome {
+                    let p = self.mapping.local_from_robot();
+                    self.marks
+                        .return_point_local((p.x_m, p.y_m), global_from_local)
+                } else {
+                    self.marks.end_return();
+                    (0.0, 0.0)
+                };
                 self.autonomy.set_master(self.election.master());
-                self.autonomy
-                    .motion(now_ns, &self.mapping, global_from_local, &keep_out)
+                self.autonomy.motion(
+                    now_ns,
+                    &self.mapping,
+                    global_from_local,
+                    &keep_out,
+                    home_m,
+                )
             }
             other => other,
         }
