@@ -570,8 +570,12 @@ mod tests {
         m.on_mark(5, CONSOLE, point(5, MarkKind::Home, 3.0, 0.0, Frame::Local))
             .unwrap();
         // A newer home in the global frame cannot be placed yet: the newest placed one.
-        m.on_mark(9, CONSOLE, point(9, MarkKind::Home, 8.0, 0.0, Frame::Global))
-            .unwrap();
+        m.on_mark(
+            9,
+            CONSOLE,
+            point(9, MarkKind::Home, 8.0, 0.0, Frame::Global),
+        )
+        .unwrap();
         // Homes of other robots do not count.
         let mut theirs = point(11, MarkKind::Home, 5.0, 0.0, Frame::Local);
         theirs.for_robot = Some(RobotId(2));
@@ -586,16 +590,28 @@ mod tests {
         assert_eq!(m.return_target(), Some(ReturnTarget::Home(9)));
         // Docks: the nearest of home and docks from where the robot stands, kept while it
         // drives (the robot moving does not change the choice) ...
-        m.on_mark(12, CONSOLE, point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local))
-            .unwrap();
-        m.on_mark(13, CONSOLE, point(13, MarkKind::Dock, 5.0, -3.0, Frame::Local))
-            .unwrap();
+        m.on_mark(
+            12,
+            CONSOLE,
+            point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local),
+        )
+        .unwrap();
+        m.on_mark(
+            13,
+            CONSOLE,
+            point(13, MarkKind::Dock, 5.0, -3.0, Frame::Local),
+        )
+        .unwrap();
         assert_eq!(m.return_point_local((5.0, 0.0), g), (5.0, 1.0));
         assert_eq!(m.return_target(), Some(ReturnTarget::Dock(12)));
         assert_eq!(m.return_point_local((5.0, -2.5), g), (5.0, 1.0));
         // ... and made again when a dock goes, or the return starts again.
-        m.on_mark(12, CONSOLE, removal(point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local)))
-            .unwrap();
+        m.on_mark(
+            12,
+            CONSOLE,
+            removal(point(12, MarkKind::Dock, 5.0, 1.0, Frame::Local)),
+        )
+        .unwrap();
         assert_eq!(m.return_point_local((5.0, -2.5), g), (5.0, -3.0));
         m.end_return();
         let at = m.return_point_local((7.0, 0.5), g);
@@ -643,7 +659,12 @@ mod tests {
         assert_eq!(m.on_mark(4, CONSOLE, removal(goal)), Ok(GoalChange::None));
         let c = m.counters();
         assert_eq!(
-            (c.goals_taken, c.goals_started, c.goals_withdrawn, c.goals_overridden),
+            (
+                c.goals_taken,
+                c.goals_started,
+                c.goals_withdrawn,
+                c.goals_overridden
+            ),
             (3, 2, 1, 1)
         );
     }

@@ -467,13 +467,12 @@ impl RobotNode {
             }
             (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
             (ParsedKey::Mark { id, .. }, AnyMessage::MapMark(mark)) => {
-                let change = self
-                    .marks
-                    .on_mark(id, header.sender, mark)
-                    .map_err(|why| InputError::Mark {
+                let change = self.marks.on_mark(id, header.sender, mark).map_err(|why| {
+                    InputError::Mark {
                         key: key.to_owned(),
                         why,
-                    })?;
+                    }
+                })?;
                 match change {
                     GoalChange::New => {
                         let global_from_local = self.global_from_local();
@@ -525,7 +524,10 @@ impl RobotNode {
             // Someone driving by hand right now outranks the mark (and a go-to would end
             // the teleop between two of its commands).
             self.marks.goal_refused();
-            tracing::debug!(id = start.id, "goal mark refused: the robot is driven by hand");
+            tracing::debug!(
+                id = start.id,
+                "goal mark refused: the robot is driven by hand"
+            );
             return;
         }
         match self.commands.apply(&goto, now_ns, now_ns) {
@@ -802,13 +804,8 @@ impl RobotNode {
                     (0.0, 0.0)
                 };
                 self.autonomy.set_master(self.election.master());
-                self.autonomy.motion(
-                    now_ns,
-                    &self.mapping,
-                    global_from_local,
-                    &keep_out,
-                    home_m,
-                )
+                self.autonomy
+                    .motion(now_ns, &self.mapping, global_from_local, &keep_out, home_m)
             }
             other => other,
         }

@@ -229,8 +229,9 @@ impl Rig {
             }),
             now_ns: 0,
         };
-        // Two seconds standing still: a local map to plan on.
-        rig.run_s(2, None);
+        // Six seconds standing still: local SLAM processes a scan at least every 5 s, and
+        // after the second one the rendered local map shows what lies ahead to plan on.
+        rig.run_s(6, None);
         rig
     }
 
@@ -290,7 +291,12 @@ impl Rig {
     }
 }
 
-fn point_mark(id: u32, kind: meshslam_wire::MarkKind, x_m: f32, y_m: f32) -> meshslam_wire::MapMark {
+fn point_mark(
+    id: u32,
+    kind: meshslam_wire::MarkKind,
+    x_m: f32,
+    y_m: f32,
+) -> meshslam_wire::MapMark {
     meshslam_wire::MapMark {
         id,
         kind,
@@ -341,6 +347,11 @@ fn a_goal_mark_drives_the_robot_there_exactly_like_the_operators_goto() {
     assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::GoingTo);
     assert_eq!(by_mark.n.marks().goal(), Some(7));
     let steps_mark = by_mark.run_to_arrival(30, None);
+    eprintln!(
+        "goal mark: arrived {:.1} s after it was placed, {:?} in the local frame",
+        steps_mark as f64 * 1e-9 * STEP_NS as f64,
+        by_mark.local_xy()
+    );
     // The same mode, the same plans, the same drive: the very same run.
     assert_eq!(steps_mark, steps_command);
     assert_eq!(
@@ -348,14 +359,21 @@ fn a_goal_mark_drives_the_robot_there_exactly_like_the_operators_goto() {
         by_command.drive.world_from_robot()
     );
     let goal = (f64::from(AHEAD_M.0), f64::from(AHEAD_M.1));
-    assert!(near(by_mark.local_xy(), goal, 0.5), "{:?}", by_mark.local_xy());
+    assert!(
+        near(by_mark.local_xy(), goal, 0.5),
+        "{:?}",
+        by_mark.local_xy()
+    );
     // Arrived: it stops and holds the point, still going-to (as after a GoTo); the
     // console's unchanged republication starts nothing.
     for _ in 0..20 {
         assert_eq!(by_mark.step(None), Motion::Stop);
     }
     by_mark.mark(&goal_for(1, 7, AHEAD_M.0, AHEAD_M.1));
-    assert_eq!(by_mark.n.autonomy().state(), autonomy::AutonomyState::Arrived);
+    assert_eq!(
+        by_mark.n.autonomy().state(),
+        autonomy::AutonomyState::Arrived
+    );
     assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::GoingTo);
     let c = by_mark.n.marks().counters();
     assert_eq!((c.goals_taken, c.goals_started), (1, 1));
@@ -367,10 +385,7 @@ fn removing_the_goal_mark_on_the_way_returns_the_robot_to_exploring() {
     let mut rig = Rig::new();
     rig.mark(&goal_for(1, 7, AHEAD_M.0, AHEAD_M.1));
     rig.run_s(1, None);
-    assert_eq!(
-        rig.n.autonomy().state(),
-        autonomy::AutonomyState::Following
-    );
+    assert_eq!(rig.n.autonomy().state(), autonomy::AutonomyState::Following);
     let mut gone = goal_for(1, 7, AHEAD_M.0, AHEAD_M.1);
     gone.removed = true;
     rig.mark(&gone);
@@ -410,14 +425,20 @@ fn a_home_mark_is_where_return_home_goes_and_the_nearest_dock_wins() {
     rig.command(MissionCommand::ReturnHome);
     rig.step(None);
     assert_eq!(rig.n.autonomy().state(), autonomy::AutonomyState::Arrived);
-    assert_eq!(rig.n.marks().return_target(), Some(marks::ReturnTarget::Origin));
+    assert_eq!(
+        rig.n.marks().return_target(),
+        Some(marks::ReturnTarget::Origin)
+    );
     // A home mark 1.5 m ahead: the robot plans for it (although it had arrived) and
     // drives there.
     rig.mark(&point_mark(3, MarkKind::Home, AHEAD_M.0, AHEAD_M.1));
     rig.run_to_arrival(30, None);
     let home = (f64::from(AHEAD_M.0), f64::from(AHEAD_M.1));
     assert!(near(rig.local_xy(), home, 0.5), "{:?}", rig.local_xy());
-    assert_eq!(rig.n.marks().return_target(), Some(marks::ReturnTarget::Home(3)));
+    assert_eq!(
+        rig.n.marks().return_target(),
+        Some(marks::ReturnTarget::Home(3))
+    );
     // A newer home mark behind the start replaces it (the robot stands on the old one),
     // and of that home and two docks the dock 1 m back is the nearest: it goes there.
     rig.mark(&point_mark(4, MarkKind::Dock, 0.5, 0.0));
@@ -428,7 +449,10 @@ fn a_home_mark_is_where_return_home_goes_and_the_nearest_dock_wins() {
     theirs.for_robot = Some(RobotId(2));
     rig.mark(&theirs);
     rig.run_s(1, None);
-    assert_eq!(rig.n.marks().return_target(), Some(marks::ReturnTarget::Dock(4)));
+    assert_eq!(
+        rig.n.marks().return_target(),
+        Some(marks::ReturnTarget::Dock(4))
+    );
     let end = rig.n.autonomy().path_m().and_then(|p| p.last().copied());
     assert!(end.is_some_and(|e| near(e, (0.5, 0.0), 0.15)), "{end:?}");
     let c = rig.n.marks().counters();
@@ -447,10 +471,16 @@ fn global_frame_goal_and_home_marks_wait_for_global_from_local() {
     rig.command(MissionCommand::ReturnHome);
     rig.step(None);
     // Not placeable: home is the origin for now (where it stands: arrived at once).
-    assert_eq!(rig.n.marks().return_target(), Some(marks::ReturnTarget::Origin));
+    assert_eq!(
+        rig.n.marks().return_target(),
+        Some(marks::ReturnTarget::Origin)
+    );
     assert_eq!(rig.n.marks().counters().home_pending_global, 1);
     rig.run_s(1, Some(g));
-    assert_eq!(rig.n.marks().return_target(), Some(marks::ReturnTarget::Home(3)));
+    assert_eq!(
+        rig.n.marks().return_target(),
+        Some(marks::ReturnTarget::Home(3))
+    );
     assert_eq!(rig.n.marks().counters().home_pending_global, 0);
     let end = rig.n.autonomy().path_m().and_then(|p| p.last().copied());
     assert!(end.is_some_and(|e| near(e, (1.5, 0.0), 0.15)), "{end:?}");
