@@ -27,10 +27,11 @@
 //!   waits until the robot can place it, and is then placed again at every plan like a
 //!   commanded point. The newest instruction wins: a later operator command (any the
 //!   command state takes: mission command, teleop, e-stop) ends the goal's hold, and a
-//!   later goal mark replaces an earlier one. Removing the goal mark (or giving it to
-//!   another robot) while it is still the robot's instruction, on the way or arrived,
-//!   sends the robot back to exploring ([`GoalChange::Withdrawn`]); after an operator
-//!   command took over, removing it changes nothing. A goal the robot cannot take when
+//!   later goal mark replaces an earlier one (while the later one waits to be placed,
+//!   the robot goes on to the earlier one). Removing the goal mark the robot is going to
+//!   or holding (or giving it to another robot), on the way or arrived, sends the robot
+//!   back to exploring ([`GoalChange::Withdrawn`]); after an operator command took over,
+//!   removing it changes nothing. A goal the robot cannot take when
 //!   it is to start (e-stopped, driven by hand right now, a replay) is dropped.
 //! - Goals for another robot are ignored. Goals with no `for_robot` are held and not acted
 //!   on (no robot takes them, and the master's task split does not hand them out yet);
@@ -77,7 +78,8 @@ pub struct MarkCounters {
     /// Goals dropped because the command state refused the go-to (e-stopped, driven by
     /// hand, a replay).
     pub goals_refused: u64,
-    /// Goals removed (or given to another robot) while still the robot's instruction.
+    /// Goals removed (or given to another robot) while the robot was going to or holding
+    /// them.
     pub goals_withdrawn: u64,
     /// Goals whose hold a later operator command ended.
     pub goals_overridden: u64,
@@ -136,13 +138,6 @@ pub enum ReturnTarget {
     Dock(u32),
 }
 
-/// The goal mark that is the robot's instruction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Instruction {
-    id: u32,
-    started: bool,
-}
-
 /// The return-home target chosen, and what it was chosen from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 struct ReturnChoice {
@@ -161,7 +156,12 @@ pub struct Marks {
     counters: MarkCounters,
     /// WARN once per stretch at the limit (cleared when a removal makes room).
     warned_full: bool,
-    goal: Option<Instruction>,
+    /// The goal mark that is the robot's instruction (the newest), and whether its go-to
+    /// started (false: waiting to be placed).
+    goal: Option<(u32, bool)>,
+    /// The goal mark whose go-to the robot is on (or holding): the instruction once
+    /// started, or an older one while a newer instruction waits to be placed.
+    driving: Option<u32>,
     /// Bumped when one of this robot's home or dock marks is added, moved or removed.
     home_generation: u64,
     return_choice: Option<ReturnChoice>,
@@ -203,6 +203,7 @@ impl Marks {
             counters: MarkCounters::default(),
             warned_full: false,
             goal: None,
+            driving: None,
             home_generation: 0,
             return_choice: None,
         }
@@ -279,23 +280,30 @@ impl Marks {
             .count() as u64;
         let mine_now = after.is_some_and(|m| self.is_my_goal(m));
         if mine_now && !unchanged {
-            self.goal = Some(Instruction { id, started: false });
+            self.goal = Some((id, false));
             self.counters.goals_taken += 1;
             tracing::debug!(id, "goal mark for this robot: its instruction now");
             return Ok(GoalChange::New);
         }
-        match self.goal {
-            Some(g) if g.id == id && !mine_now => {
-                self.goal = None;
-                self.counters.goal_pending_global = 0;
-                if g.started {
-                    self.counters.goals_withdrawn += 1;
-                }
-                tracing::debug!(id, started = g.started, "goal mark withdrawn");
-                Ok(GoalChange::Withdrawn { started: g.started })
-            }
-            _ => Ok(GoalChange::None),
+        if mine_now {
+            return Ok(GoalChange::None);
         }
+        let was_goal = self.goal.is_some_and(|(g, _)| g == id);
+        if was_goal {
+            self.goal = None;
+            self.counters.goal_pending_global = 0;
+        }
+        if self.driving == Some(id) {
+            self.driving = None;
+            self.counters.goals_withdrawn += 1;
+            tracing::debug!(id, "goal mark withdrawn on the way (or there)");
+            return Ok(GoalChange::Withdrawn { started: true });
+        }
+        if was_goal {
+            tracing::debug!(id, "goal mark withdrawn before it could be placed");
+            return Ok(GoalChange::Withdrawn { started: false });
+        }
+        Ok(GoalChange::None)
     }
 
     /// The live marks by id.
@@ -309,15 +317,15 @@ impl Marks {
 
     /// The id of the goal mark that is the robot's instruction, if any (started or not).
     pub fn goal(&self) -> Option<u32> {
-        self.goal.map(|g| g.id)
+        self.goal.map(|(id, _)| id)
     }
 
     /// The robot's goal when it is not started yet and can be placed now; updates
     /// [`MarkCounters::goal_pending_global`]. The node then calls [`Self::goal_started`]
     /// or [`Self::goal_refused`].
     pub fn goal_to_start(&mut self, global_from_local: Option<Pose2>) -> Option<GoalStart> {
-        let g = self.goal.filter(|g| !g.started)?;
-        let m = self.live.get(&g.id)?;
+        let (id, _) = self.goal.filter(|(_, started)| !started)?;
+        let m = self.live.get(&id)?;
         let Some(local_m) = place(m, Frame::Local, global_from_local) else {
             self.counters.goal_pending_global = 1;
             return None;
@@ -325,7 +333,7 @@ impl Marks {
         let global_m = (m.frame == Frame::Global).then(|| (f64::from(m.x_m), f64::from(m.y_m)));
         self.counters.goal_pending_global = 0;
         Some(GoalStart {
-            id: g.id,
+            id,
             local_m,
             global_m,
         })
@@ -333,8 +341,9 @@ impl Marks {
 
     /// The robot started going to goal `id` (from [`Self::goal_to_start`]).
     pub fn goal_started(&mut self, id: u32) {
-        if let Some(g) = self.goal.as_mut().filter(|g| g.id == id && !g.started) {
-            g.started = true;
+        if self.goal == Some((id, false)) {
+            self.goal = Some((id, true));
+            self.driving = Some(id);
             self.counters.goals_started += 1;
         }
     }
@@ -350,11 +359,13 @@ impl Marks {
     /// instruction wins, so the goal mark is no longer acted on, and a return home chooses
     /// its target again.
     pub fn on_operator_command(&mut self) {
-        if let Some(g) = self.goal.take() {
+        let goal = self.goal.take().map(|(id, _)| id);
+        if let Some(id) = goal.or(self.driving.take()) {
             self.counters.goals_overridden += 1;
             self.counters.goal_pending_global = 0;
-            tracing::debug!(id = g.id, "an operator command overrides the goal mark");
+            tracing::debug!(id, "an operator command overrides the goal mark");
         }
+        self.driving = None;
         self.return_choice = None;
     }
 
@@ -667,5 +678,43 @@ mod tests {
             ),
             (3, 2, 1, 1)
         );
+    }
+
+    #[test]
+    fn a_newer_goal_waiting_to_be_placed_and_the_older_one_removed() {
+        let mut m = Marks::new(RobotId(1), MarkOptions::default());
+        let mut a = point(1, MarkKind::Goal, 1.0, 0.0, Frame::Local);
+        a.for_robot = Some(RobotId(1));
+        let mut b = point(2, MarkKind::Goal, 5.0, 0.0, Frame::Global);
+        b.for_robot = Some(RobotId(1));
+        assert_eq!(m.on_mark(1, CONSOLE, a.clone()), Ok(GoalChange::New));
+        let start = m.goal_to_start(None).unwrap();
+        assert_eq!(
+            (start.id, start.local_m, start.global_m),
+            (1, (1.0, 0.0), None)
+        );
+        m.goal_started(1);
+        // The newer goal is the instruction but cannot be placed: the robot goes on to the
+        // older one, and removing that one sends it exploring until the newer is placed.
+        assert_eq!(m.on_mark(2, CONSOLE, b.clone()), Ok(GoalChange::New));
+        assert_eq!(m.goal_to_start(None), None);
+        assert_eq!(m.goal(), Some(2));
+        assert_eq!(
+            m.on_mark(1, CONSOLE, removal(a)),
+            Ok(GoalChange::Withdrawn { started: true })
+        );
+        assert_eq!(m.counters().goal_pending_global, 1);
+        // Removed before it could be placed: withdrawn, nothing was started.
+        assert_eq!(
+            m.on_mark(2, CONSOLE, removal(b)),
+            Ok(GoalChange::Withdrawn { started: false })
+        );
+        assert_eq!(m.goal(), None);
+        let c = m.counters();
+        assert_eq!(
+            (c.goals_taken, c.goals_started, c.goals_withdrawn),
+            (2, 1, 1)
+        );
+        assert_eq!(c.goal_pending_global, 0);
     }
 }
