@@ -175,15 +175,37 @@ async fn a_short_realtime_mission_localises_every_robot() {
         duration_s: 20.0,
         realtime: true,
         quiet: true,
+        standing_relays: 2,
         ..MissionArgs::default()
     };
+    let feed_dir = tempfile::tempdir().unwrap();
+    let feed_path = feed_dir.path().join("links.json");
     let outcome = simulate(
         &args,
-        &RealtimeOptions::default(),
+        &RealtimeOptions {
+            links_out: Some(feed_path.clone()),
+            ..RealtimeOptions::default()
+        },
         Arc::new(MonotonicClock::new()),
     )
     .await
     .unwrap();
+    // The radio model's link table was written twice a second: the last one names every
+    // active node (2 robots, 2 standing relays, the console; the carried relays were not
+    // dropped in 20 s on the small world or are listed once dropped) and every pair once.
+    let feed = meshslam_sim::impair::feed::LinkFeed::read(&feed_path).unwrap();
+    assert!(feed.seq >= 30, "{} feeds in 20 s", feed.seq + 1);
+    for n in ["robot-1", "robot-2", "relay-1", "relay-2", "console-0"] {
+        assert!(
+            feed.nodes.iter().any(|m| m == n),
+            "{n} not in {:?}",
+            feed.nodes
+        );
+    }
+    let k = feed.nodes.len();
+    assert_eq!(feed.links.len(), k * (k - 1) / 2);
+    assert!(feed.links.iter().any(|l| l.up), "{feed:?}");
+    assert!(feed.stamp_ns >= 19_000_000_000, "{}", feed.stamp_ns);
     let r = &outcome.report;
     let rt = r.realtime.as_ref().expect("realtime section");
     assert_eq!(r.per_robot.len(), 2);

@@ -38,6 +38,7 @@ use tokio::process::Command;
 use crate::support::{CONTAINERS, binary, free_port};
 
 mod radio;
+mod submaps;
 
 /// Image tag the tests build and run (the user's `dev` images stay untouched).
 const TAG: &str = "e2e";
@@ -1024,8 +1025,12 @@ async fn compose_cut_robot_60s_then_digests_agree() {
     impair(backend.as_ref(), "agent-3", LinkImpairment::NONE).await;
     let ((v, digest), took) =
         wait_agreement(&m, "one digest after the heal", v0, Duration::from_secs(10)).await;
+    let (held, same_after) =
+        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(30)).await;
     eprintln!(
-        "{test}: agreement on v{v} ({digest}) {took:.2?} after the heal (v{v0} before the cut)"
+        "{test}: agreement on v{v} ({digest}) {took:.2?} after the heal (v{v0} before the cut); \
+         every agent's store holds the same sub-maps, none missing in any robot's numbering, \
+         {same_after:.2?} after that: per robot {held:?}"
     );
 }
 
@@ -1084,7 +1089,12 @@ async fn compose_agent_restart_loses_no_submap() {
         Duration::from_secs(60),
     )
     .await;
-    eprintln!("{test}: v{v0} before, v{v} ({digest}) agreed {took:.2?} after the restart");
+    let (held, same_after) =
+        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(30)).await;
+    eprintln!(
+        "{test}: v{v0} before, v{v} ({digest}) agreed {took:.2?} after the restart; every store \
+         holds the same sub-maps, no gap, none twice ({same_after:.2?} later): per robot {held:?}"
+    );
 }
 
 /// Issue test 5: 20 % loss on every mesh link for 2 minutes; the mission goes on and the map
@@ -1138,7 +1148,12 @@ async fn compose_20_percent_loss_everywhere_map_converges() {
         Duration::from_secs(30),
     )
     .await;
-    eprintln!("{test}: v{v0} -> v{v} ({digest}), agreed {took:.2?} after the loss ended");
+    let (held, same_after) =
+        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(30)).await;
+    eprintln!(
+        "{test}: v{v0} -> v{v} ({digest}), agreed {took:.2?} after the loss ended; every store \
+         holds the same sub-maps {same_after:.2?} later: per robot {held:?}"
+    );
 }
 
 /// Issue test 6: a seeded random schedule of partitions and heals over 10 minutes; one
@@ -1190,7 +1205,10 @@ async fn compose_random_partitions_10_min_one_digest() {
         Duration::from_secs(60),
     )
     .await;
+    let (held, same_after) =
+        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(30)).await;
     eprintln!(
-        "{test}: {events} cuts/heals in 10 min; v{v0} -> v{v} ({digest}) agreed {took:.2?} after the last heal"
+        "{test}: {events} cuts/heals in 10 min; v{v0} -> v{v} ({digest}) agreed {took:.2?} after the last heal; \
+         every store holds the same sub-maps, no gap, none twice ({same_after:.2?} later): per robot {held:?}"
     );
 }
