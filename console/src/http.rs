@@ -724,8 +724,30 @@ struct MarkBody {
     radius_m: Option<f64>,
     #[serde(default)]
     label: Option<String>,
+    /// The robot the mark is for (checked by [`mark_robot`]); absent or null: none.
     #[serde(default)]
-    for_robot: Option<u16>,
+    for_robot: Option<serde_json::Value>,
+}
+
+/// The robot a mark names: `for_robot` absent or null is none (a goal for no robot is
+/// held, not acted on); otherwise a robot id, 1 ..= 65535 (ids start at 1; the console
+/// caps how many robots it tracks, not their ids). Taken as a JSON value so that a bad one
+/// is a 400 naming the field rather than the JSON extractor's generic 422.
+fn mark_robot(value: Option<&serde_json::Value>) -> Result<Option<RobotId>, String> {
+    let Some(value) = value else {
+        return Ok(None);
+    };
+    value
+        .as_u64()
+        .and_then(|n| u16::try_from(n).ok())
+        .filter(|&n| n >= 1)
+        .map(|n| Some(RobotId(n)))
+        .ok_or_else(|| {
+            format!(
+                "for_robot must be a robot id in 1..={} or null (no robot), got {value}",
+                u16::MAX
+            )
+        })
 }
 
 fn mark_kind(name: &str) -> Result<MarkKind, String> {
@@ -746,7 +768,7 @@ fn mark_kind(name: &str) -> Result<MarkKind, String> {
 async fn publish_mark(app: &App, mark: MapMark, operator: &str) -> Response {
     match app.commands.send_mark(&mark).await {
         Ok(()) => {
-            info!(id = mark.id, kind = ?mark.kind, removed = mark.removed, %operator, "map mark");
+            info!(id = mark.id, kind = ?mark.kind, for_robot = ?mark.for_robot.map(|r| r.0), removed = mark.removed, %operator, "map mark");
             let now = app.state_clock.now_ns();
             let view = match app.state.lock() {
                 Ok(mut s) => {
@@ -786,6 +808,10 @@ async fn add_mark(
     if !(0.0..=1000.0).contains(&radius_m) {
         return error(StatusCode::BAD_REQUEST, "radius_m must be in 0..=1000");
     }
+    let for_robot = match mark_robot(body.for_robot.as_ref()) {
+        Ok(r) => r,
+        Err(e) => return error(StatusCode::BAD_REQUEST, e),
+    };
     let label = body.label.unwrap_or_default();
     if label.len() > meshslam_wire::msg::mark::MAX_MARK_LABEL_BYTES {
         return error(
@@ -818,7 +844,7 @@ async fn add_mark(
         y_m: body.y_m as f32,
         radius_m: radius_m as f32,
         frame,
-        for_robot: body.for_robot.map(RobotId),
+        for_robot,
         label,
         removed: false,
     };
@@ -908,4 +934,29 @@ async fn restore_constraint(
     headers: HeaderMap,
 ) -> Response {
     decide(&app, &headers, &id, false).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mark_names_no_robot_or_one_in_range() {
+        use serde_json::json;
+        assert_eq!(mark_robot(None), Ok(None));
+        assert_eq!(mark_robot(Some(&json!(2))), Ok(Some(RobotId(2))));
+        assert_eq!(mark_robot(Some(&json!(65535))), Ok(Some(RobotId(65535))));
+        for bad in [
+            json!(0),
+            json!(-1),
+            json!(65536),
+            json!(2.5),
+            json!("2"),
+            json!([2]),
+        ] {
+            let err = mark_robot(Some(&bad)).unwrap_err();
+            assert!(err.starts_with("for_robot must be"), "{bad}: {err}");
+            assert!(err.ends_with(&bad.to_string()), "{bad}: {err}");
+        }
+    }
 }

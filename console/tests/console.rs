@@ -6,6 +6,7 @@
 
 mod browser;
 mod foxglove;
+mod goal_marks;
 mod map;
 mod merge_review;
 mod mesh_view;

@@ -146,13 +146,39 @@ function renderTables() {
   $("relays").textContent = [...S.relays.values()].map((r) => `relay ${r.id}: ${r.alive ? "alive" : "gone"}, ${r.neighbours} neighbours`).join(" · ");
   $("oois").tBodies[0].innerHTML = [...S.oois.values()].map((o) =>
     `<tr><td>${o.robot}/${o.id}</td><td>${esc(o.kind)}</td><td>${esc(o.status)}</td><td>${o.x_m.toFixed(1)}, ${o.y_m.toFixed(1)}</td></tr>`).join("");
+  renderMarkRobots();
   setHtml($("marks").tBodies[0], [...S.marks.values()].map((m) =>
-    `<tr><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
+    `<tr data-mark="${m.id}"><td>${m.id}</td><td>${esc(m.kind)}${m.label ? " " + esc(m.label) : ""}</td><td>${m.x_m.toFixed(1)}, ${m.y_m.toFixed(1)}</td>` +
+    `<td class="mark-robot">${markRobotText(m)}</td>` +
     `<td><button data-remove-mark="${m.id}" ${S.session.logged_in && !S.session.replay_of ? "" : "disabled"}>remove</button></td></tr>`).join(""));
   $("map-stats").textContent = S.mapImage ? `global map v${S.mapImage.version}: ${[...S.tiles.values()].filter((i) => i.naturalWidth > 0).length}/${S.mapImage.tiles.length} tiles, ${S.mapImage.resolution_m} m/cell, ${S.mapImage.submap_count} sub-maps, ${S.mapImage.constraint_count} constraints` : "";
   renderCoverage();
   renderConstraints();
   $("alerts").innerHTML = S.alerts.slice().reverse().slice(0, 50).map((a) => `<li class="${a.kind}">${esc(a.text)}</li>`).join("");
+}
+
+// Who a mark is for (docs/console.md "Map marks"): a danger zone is for every robot; a
+// goal for no robot is held, not acted on; a home or dock for none is every robot's.
+function markRobotText(m) {
+  if (m.kind === "danger_zone") return "all";
+  if (m.for_robot !== null) return `robot ${m.for_robot}`;
+  return m.kind === "goal" ? "none (held)" : "any";
+}
+
+// The marks form's "for" choice: "any robot" or a known robot. For a goal it follows the
+// robot selected for commands until the operator picks one here; for a home or dock it
+// starts at "any robot"; a danger zone is for every robot, so the choice is off.
+let markRobotPicked = false;
+$("mark-robot").addEventListener("change", () => { markRobotPicked = true; });
+$("mark-kind").addEventListener("change", () => { markRobotPicked = false; renderMarkRobots(); });
+function renderMarkRobots() {
+  const sel = $("mark-robot"), kind = $("mark-kind").value;
+  const ids = [...S.robots.keys()].sort((a, b) => a - b).map(String);
+  let want = markRobotPicked ? sel.value : kind === "goal" && S.selected !== null ? String(S.selected) : "";
+  setHtml(sel, '<option value="">any robot</option>' + ids.map((id) => `<option value="${id}">robot ${id}</option>`).join(""));
+  if (!ids.includes(want)) want = "";
+  if (sel.value !== want) sel.value = want;
+  sel.disabled = kind === "danger_zone";
 }
 
 // A radio link's colour by RSSI: green strong, amber fair, red weak (map and topology).
@@ -323,7 +349,7 @@ function draw() {
     ctx.strokeStyle = color; ctx.fillStyle = color; ctx.lineWidth = 2;
     if (m.radius_m > 0) { ctx.globalAlpha = 0.25; ctx.beginPath(); ctx.arc(px, py, m.radius_m * S.view.scale, 0, 2 * Math.PI); ctx.fill(); ctx.globalAlpha = 1; }
     ctx.beginPath(); ctx.moveTo(px - 6, py - 6); ctx.lineTo(px + 6, py + 6); ctx.moveTo(px + 6, py - 6); ctx.lineTo(px - 6, py + 6); ctx.stroke();
-    ctx.fillText(`${m.kind}${m.label ? " " + m.label : ""}`, px + 8, py - 8);
+    ctx.fillText(`${m.kind}${m.for_robot !== null ? " r" + m.for_robot : ""}${m.label ? " " + m.label : ""}`, px + 8, py - 8);
   }
   for (const o of S.oois.values()) {
     const [px, py] = toPx(o.x_m, o.y_m);
@@ -355,10 +381,12 @@ canvas.addEventListener("mouseup", async (e) => {
   if (wasClick && e.ctrlKey) {
     const k = canvas.width / canvas.clientWidth;
     const [x, y] = toMap(e.offsetX * k, e.offsetY * k);
-    const kind = $("mark-kind").value;
-    const body = { kind, x_m: x, y_m: y, radius_m: kind === "danger_zone" ? Number($("mark-radius").value) : 0, label: $("mark-label").value };
+    const kind = $("mark-kind").value, robot = $("mark-robot").value;
+    const forRobot = kind !== "danger_zone" && robot !== "" ? Number(robot) : null;
+    const body = { kind, x_m: x, y_m: y, radius_m: kind === "danger_zone" ? Number($("mark-radius").value) : 0, label: $("mark-label").value, for_robot: forRobot };
     const r = await api("/api/marks", body);
-    $("command-status").textContent = r.ok ? `${kind} mark placed` : `mark: ${(r.data && r.data.error) || r.status}`;
+    const forText = forRobot !== null ? ` for robot ${forRobot}` : kind === "goal" ? " for no robot (held, not acted on)" : "";
+    $("command-status").textContent = r.ok ? `${kind} mark placed${forText}` : `mark: ${(r.data && r.data.error) || r.status}`;
     if (r.ok && r.data) { S.marks.set(r.data.id, r.data); renderTables(); draw(); }
     return;
   }
@@ -405,7 +433,7 @@ async function sendTwist() {
   if (!r.ok) $("command-status").textContent = `teleop: ${(r.data && r.data.error) || r.status}`;
 }
 setInterval(sendTwist, 100);
-document.addEventListener("keydown", (e) => { const k = KEYS[e.key]; if (k && e.target.tagName !== "INPUT") { e.preventDefault(); if (!held.has(k)) { held.add(k); sendTwist(); } } });
+document.addEventListener("keydown", (e) => { const k = KEYS[e.key]; if (k && e.target.tagName !== "INPUT" && e.target.tagName !== "SELECT") { e.preventDefault(); if (!held.has(k)) { held.add(k); sendTwist(); } } });
 document.addEventListener("keyup", (e) => { const k = KEYS[e.key]; if (k) held.delete(k); });
 window.addEventListener("blur", () => held.clear());
 document.querySelectorAll("[data-drive]").forEach((b) => {
