@@ -845,8 +845,8 @@ async fn compose_agent_restart_with_volume_resumes() {
     }
     eprintln!(
         "{test}: `stop` took {stop_took:.2?}; console saw robot 2 gone {lost:.2?} after it; robot 2 heard again \
-         {resumed:.2?} after `start` ({back:.2?} of polling); volume {volume_after} kept. Sub-maps \
-         resumed from the store: not checked (the store is not wired into the runner yet)"
+         {resumed:.2?} after `start` ({back:.2?} of polling); volume {volume_after} kept (the sub-maps \
+         it holds: compose_agent_restart_loses_no_submap)"
     );
 }
 
