@@ -64,6 +64,8 @@ struct NodeRecord {
     vertex: Option<VertexId>,
     /// Index into `nodes` of the last inserted node at or before this one.
     anchor: Option<usize>,
+    /// The oldest sub-map this node's scan (or its anchor's) went into.
+    submap: Option<SubmapIndex>,
 }
 
 /// Most loop-closure matchers kept built at once. A matcher (the sub-map's precomputed
@@ -172,6 +174,13 @@ impl Slam {
             out.push((node.stamp_ns, self.world_from_node(node)));
         }
         out
+    }
+
+    /// Per committed scan, in [`Self::trajectory`]'s order: the oldest sub-map it (or, for
+    /// a scan the motion filter skipped, the last inserted scan before it) went into.
+    #[must_use]
+    pub fn trajectory_submaps(&self) -> Vec<Option<SubmapIndex>> {
+        self.nodes.iter().map(|n| n.submap).collect()
     }
 
     /// The current estimate of the robot (newest scan, not yet committed included).
@@ -297,11 +306,16 @@ impl Slam {
     fn add_node(&mut self, node: &TrajectoryNode) -> Option<NewNode> {
         let index = self.nodes.len();
         if !node.inserted {
+            let submap = self
+                .last_inserted
+                .and_then(|a| self.nodes.get(a))
+                .and_then(|a| a.submap);
             self.nodes.push(NodeRecord {
                 stamp_ns: node.stamp_ns,
                 local_from_robot: node.local_from_robot,
                 vertex: None,
                 anchor: self.last_inserted,
+                submap,
             });
             return None;
         }
@@ -332,6 +346,7 @@ impl Slam {
             local_from_robot: node.local_from_robot,
             vertex: Some(vertex),
             anchor: Some(index),
+            submap: node.submaps.iter().min().copied(),
         });
         self.last_inserted = Some(index);
         for s in &node.submaps {

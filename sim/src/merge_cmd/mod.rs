@@ -8,6 +8,7 @@ mod split;
 
 pub use split::split_by_scans;
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -248,7 +249,8 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
     }
     let merge_wall_s = started.elapsed().as_secs_f64();
 
-    // The merged trajectory: every node through the correction of its nearest sub-map.
+    // The merged trajectory: every node through the correction of the sub-map its scan
+    // went into (the nearest corrected sub-map when that one is not in the merge).
     let main = merger.main_anchor();
     let mut stamps_ns = Vec::new();
     let mut poses = Vec::new();
@@ -256,7 +258,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
     let mut robot_reports = Vec::new();
     for (k, (slam, trajectory, stamps, wall)) in robots.iter().enumerate() {
         let robot = RobotId(k as u32);
-        let corrections: Vec<(Pose2, Pose2)> = slam
+        let corrections: BTreeMap<_, (Pose2, Pose2)> = slam
             .submaps()
             .iter()
             .filter(|(s, _)| s.finished)
@@ -266,19 +268,26 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
                     return None;
                 }
                 let world = merger.world_from_submap().get(&key)?;
-                Some((*robot_from_submap, *world * robot_from_submap.inverse()))
+                Some((
+                    s.id,
+                    (*robot_from_submap, *world * robot_from_submap.inverse()),
+                ))
             })
             .collect();
         let connected = !corrections.is_empty();
-        for (stamp, pose) in stamps.iter().zip(trajectory) {
-            let correction = corrections
-                .iter()
-                .min_by(|a, b| {
-                    let da = a.0.between(pose).translation_norm_m();
-                    let db = b.0.between(pose).translation_norm_m();
-                    da.total_cmp(&db)
-                })
-                .map_or(Pose2::IDENTITY, |c| c.1);
+        let node_submaps = slam.trajectory_submaps();
+        for ((stamp, pose), submap) in stamps.iter().zip(trajectory).zip(&node_submaps) {
+            let own = submap.and_then(|s| corrections.get(&s)).map(|c| c.1);
+            let correction = own.unwrap_or_else(|| {
+                corrections
+                    .values()
+                    .min_by(|a, b| {
+                        let da = a.0.between(pose).translation_norm_m();
+                        let db = b.0.between(pose).translation_norm_m();
+                        da.total_cmp(&db)
+                    })
+                    .map_or(Pose2::IDENTITY, |c| c.1)
+            });
             stamps_ns.push(*stamp);
             poses.push(correction * *pose);
             segment_of.push((*stamp, k));
