@@ -29,11 +29,14 @@ use crate::radio::LinkTable;
 /// Messages queued from the console's subscriptions to the simulator's loop.
 pub const CONSOLE_QUEUE: usize = 1024;
 
-/// A free TCP port on 127.0.0.1 (asked of the kernel, then released for the session to
-/// bind; another process could take it in between, which makes that session fail to open).
-fn free_addr() -> anyhow::Result<SocketAddr> {
+/// A free TCP port on 127.0.0.1, held by the returned listener: the caller keeps it while
+/// it opens other sockets (the proxies), so none of them can be given the same port, and
+/// drops it just before the session binds it (another process could still take it in
+/// between, which makes that session fail to open).
+fn reserve_addr() -> anyhow::Result<(std::net::TcpListener, SocketAddr)> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("find a free port")?;
-    l.local_addr().context("free port address")
+    let addr = l.local_addr().context("free port address")?;
+    Ok((l, addr))
 }
 
 /// One mesh node of the wiring.
@@ -78,11 +81,16 @@ impl MeshWiring {
             ..ForwarderConfig::default()
         });
         let mut wired: Vec<WiredNode> = Vec::with_capacity(nodes.len());
+        // Held until every proxy listens: with 8 robots (45 proxies) a proxy was once
+        // given a port just released for a session, which then could not listen.
+        let mut reserved = Vec::with_capacity(nodes.len());
         for (name, radio_index) in nodes {
+            let (listener, listen) = reserve_addr()?;
+            reserved.push(listener);
             wired.push(WiredNode {
                 name: name.clone(),
                 radio_index: *radio_index,
-                listen: free_addr()?,
+                listen,
                 connect: Vec::new(),
             });
         }
@@ -100,6 +108,7 @@ impl MeshWiring {
                 wired[i].connect.push(format!("tcp/{}", link.listen_addr));
             }
         }
+        drop(reserved);
         Ok(Self {
             forwarder,
             nodes: wired,
