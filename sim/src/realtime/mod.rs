@@ -279,15 +279,26 @@ pub async fn simulate(
     // Every agent answers on the bus before the clock starts.
     let deadline = Instant::now() + options.ready_timeout;
     while !bus.heard_all() {
-        if let Some(a) = local.as_ref().and_then(InProcess::stopped_agent) {
-            anyhow::bail!("agent {a} stopped before the mission started");
+        let failed = if let Some(a) = local.as_ref().and_then(InProcess::stopped_agent) {
+            Some(anyhow::anyhow!("agent {a} stopped before the mission started"))
+        } else if Instant::now() >= deadline {
+            Some(anyhow::anyhow!(
+                "agents not on the sensor bus within {:?}: heard robots {:?} of {n}",
+                options.ready_timeout,
+                bus.heard_robots()
+            ))
+        } else {
+            None
+        };
+        if let Some(err) = failed {
+            // Stop the other agents before the runtime goes (a task cut off by the
+            // runtime's shutdown panicked in its timers and hid this error).
+            if let Some(local) = local.take() {
+                let _ = local.stop(&mut engine, options.stop_timeout).await;
+            }
+            bus.close().await;
+            return Err(err);
         }
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "agents not on the sensor bus within {:?}: heard robots {:?} of {n}",
-            options.ready_timeout,
-            bus.heard_robots()
-        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     info!(robots = n, bus = ?bus_endpoints, "every agent is on the sensor bus: mission starts");
