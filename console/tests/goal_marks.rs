@@ -12,7 +12,7 @@ use fantoccini::actions::{
 use fantoccini::key::Key;
 use fantoccini::{Client, Locator};
 use meshslam_wire::keys;
-use meshslam_wire::{Envelope, Frame, MapMark, MarkKind, NodeId, RobotId, decode};
+use meshslam_wire::{Envelope, Frame, MapMark, MarkKind, NodeId, RobotId};
 use reqwest::StatusCode;
 use reqwest::header::COOKIE;
 use tokio::sync::mpsc;
@@ -28,17 +28,7 @@ async fn marks_heard(
     zenoh::pubsub::Subscriber<()>,
     mpsc::Receiver<Envelope<MapMark>>,
 ) {
-    let (tx, rx) = mpsc::channel::<Envelope<MapMark>>(64);
-    let sub = session
-        .declare_subscriber(keys::all_marks(mission))
-        .callback(move |sample| {
-            if let Ok(env) = decode::<MapMark>(&sample.payload().to_bytes()) {
-                let _ = tx.try_send(env);
-            }
-        })
-        .await
-        .unwrap();
-    (sub, rx)
+    crate::merge_review::heard(session, keys::all_marks(mission)).await
 }
 
 /// The marks form's robot choice: its options, value and whether it is enabled, and the

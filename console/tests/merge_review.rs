@@ -38,6 +38,25 @@ pub(crate) async fn publish_list(
         .unwrap();
 }
 
+/// The `M` messages a robot's `session` hears on `key` (at most 64 queued; the rest and
+/// anything that does not decode as an `M` are dropped).
+pub(crate) async fn heard<M: meshslam_wire::Message + Send + 'static>(
+    session: &zenoh::Session,
+    key: String,
+) -> (zenoh::pubsub::Subscriber<()>, mpsc::Receiver<Envelope<M>>) {
+    let (tx, rx) = mpsc::channel::<Envelope<M>>(64);
+    let sub = session
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            if let Ok(env) = decode::<M>(&sample.payload().to_bytes()) {
+                let _ = tx.try_send(env);
+            }
+        })
+        .await
+        .unwrap();
+    (sub, rx)
+}
+
 /// The operator decisions a robot (the master) hears on the mesh.
 pub(crate) async fn decisions_heard(
     session: &zenoh::Session,
@@ -46,17 +65,7 @@ pub(crate) async fn decisions_heard(
     zenoh::pubsub::Subscriber<()>,
     mpsc::Receiver<Envelope<ConstraintDecision>>,
 ) {
-    let (tx, rx) = mpsc::channel::<Envelope<ConstraintDecision>>(16);
-    let sub = session
-        .declare_subscriber(keys::constraint_decision(mission))
-        .callback(move |sample| {
-            if let Ok(env) = decode::<ConstraintDecision>(&sample.payload().to_bytes()) {
-                let _ = tx.try_send(env);
-            }
-        })
-        .await
-        .unwrap();
-    (sub, rx)
+    heard(session, keys::constraint_decision(mission)).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -280,7 +280,9 @@ pub async fn simulate(
     let deadline = Instant::now() + options.ready_timeout;
     while !bus.heard_all() {
         let failed = if let Some(a) = local.as_ref().and_then(InProcess::stopped_agent) {
-            Some(anyhow::anyhow!("agent {a} stopped before the mission started"))
+            Some(anyhow::anyhow!(
+                "agent {a} stopped before the mission started"
+            ))
         } else if Instant::now() >= deadline {
             Some(anyhow::anyhow!(
                 "agents not on the sensor bus within {:?}: heard robots {:?} of {n}",
