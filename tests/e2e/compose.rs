@@ -1205,8 +1205,10 @@ async fn compose_random_partitions_10_min_one_digest() {
         Duration::from_secs(60),
     )
     .await;
+    // Up to 10 minutes of cuts leave a backlog of sub-maps that every robot's budget
+    // (12 kB/s, a serial radio's) lets through at ~1 sub-map per second and producer.
     let (held, same_after) =
-        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(30)).await;
+        submaps::wait_every_submap_everywhere(&m, Duration::from_secs(180)).await;
     eprintln!(
         "{test}: {events} cuts/heals in 10 min; v{v0} -> v{v} ({digest}) agreed {took:.2?} after the last heal; \
          every store holds the same sub-maps, no gap, none twice ({same_after:.2?} later): per robot {held:?}"
