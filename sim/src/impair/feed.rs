@@ -185,19 +185,26 @@ impl LinkFeed {
             path: path.to_owned(),
             source,
         };
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(io)?;
-        serde_json::to_writer(&mut tmp, self).map_err(|source| FeedError::Json {
+        let mut bytes = serde_json::to_vec(self).map_err(|source| FeedError::Json {
             path: path.to_owned(),
             source,
         })?;
-        tmp.write_all(b"\n").map_err(io)?;
-        tmp.persist(path).map_err(|e| io(e.error))?;
-        Ok(())
+        bytes.push(b'\n');
+        replace_file(path, &bytes).map_err(io)
     }
+}
+
+/// Replaces `path` with `bytes` atomically: a temporary file in the same directory,
+/// renamed over `path` (not fsynced; see [`LinkFeed::write_atomic`]).
+pub(crate) fn replace_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -28,11 +28,31 @@ impl NftTbfBackend {
 
 /// The nftables table for one interface (names limited to `[A-Za-z0-9_]`).
 pub(crate) fn table_name(dev: &str) -> String {
+    table_for("meshslam_impair", dev)
+}
+
+/// `<prefix>_<dev>` with `dev` reduced to `[A-Za-z0-9_]` (an nftables table name).
+pub(crate) fn table_for(prefix: &str, dev: &str) -> String {
     let clean: String = dev
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
         .collect();
-    format!("meshslam_impair_{clean}")
+    format!("{prefix}_{clean}")
+}
+
+/// Deletes the `inet` table `table` and the root qdisc of `iface` ("nothing there" is
+/// success for both).
+pub(crate) fn clear_table_and_root(iface: &NodeInterface, table: &str) -> Result<(), ImpairError> {
+    if let Err(e) = run_in(
+        iface.netns.as_deref(),
+        "nft",
+        &["delete", "table", "inet", table],
+        None,
+    ) && !e.stderr().contains("No such file")
+    {
+        return Err(e.into());
+    }
+    delete_root_qdisc(iface)
 }
 
 /// The nft script that (re)creates the interface's table: egress drop with probability
@@ -107,16 +127,6 @@ impl Impairment for NftTbfBackend {
 
     fn clear(&self, target: &Target) -> Result<(), ImpairError> {
         let iface = self.interface(target)?;
-        let table = table_name(&iface.dev);
-        if let Err(e) = run_in(
-            iface.netns.as_deref(),
-            "nft",
-            &["delete", "table", "inet", &table],
-            None,
-        ) && !e.stderr().contains("No such file")
-        {
-            return Err(e.into());
-        }
-        delete_root_qdisc(iface)
+        clear_table_and_root(iface, &table_name(&iface.dev))
     }
 }

@@ -31,7 +31,7 @@ use std::net::Ipv4Addr;
 use std::sync::{Mutex, MutexGuard};
 
 use super::command::run_in;
-use super::netem::delete_root_qdisc;
+use super::nft_tbf::{clear_table_and_root, table_for};
 use super::{
     BackendKind, Capabilities, ImpairError, Impairment, LinkImpairment, NodeInterface, Target,
 };
@@ -122,11 +122,7 @@ fn pair_key(a: &str, b: &str) -> (String, String) {
 
 /// The nftables table of the per-pair rules on `dev`.
 pub fn radio_table_name(dev: &str) -> String {
-    let clean: String = dev
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect();
-    format!("meshslam_radio_{clean}")
+    table_for("meshslam_radio", dev)
 }
 
 /// The tc handle minor (hex) of the class for the peer at `index` in name order.
@@ -402,17 +398,7 @@ impl PairwiseBackend {
 
 /// Deletes `node`'s radio table and root qdisc ("nothing there" is success).
 fn clear_node(node: &PairNode) -> Result<(), ImpairError> {
-    let table = radio_table_name(&node.iface.dev);
-    if let Err(e) = run_in(
-        node.iface.netns.as_deref(),
-        "nft",
-        &["delete", "table", "inet", &table],
-        None,
-    ) && !e.stderr().contains("No such file")
-    {
-        return Err(e.into());
-    }
-    delete_root_qdisc(&node.iface)
+    clear_table_and_root(&node.iface, &radio_table_name(&node.iface.dev))
 }
 
 impl Impairment for PairwiseBackend {

@@ -187,7 +187,9 @@ pub(super) async fn compose_radio_model_drives_the_mesh_links() {
             rules.insert(*node, radio_rules(iface).await);
         }
         let after = read_status(&status_path).expect("status");
-        if before["seq"] == after["seq"] {
+        // A table being applied while the rules were read: the kernel may be between two.
+        let settled = before["applying"].is_null() && after["applying"].is_null();
+        if settled && before["seq"] == after["seq"] {
             let (cut, lossy) = check_rules(&after, &rules, &kind_name)
                 .unwrap_or_else(|e| panic!("{test}: seq {}: {e}", after["seq"]));
             checked += 1;

@@ -91,6 +91,8 @@ pub struct FollowStatus {
     /// Whether the radio model's delay is applied (netem) or dropped (nft+tbf).
     pub delay_applied: bool,
     pub feed: String,
+    /// The feed `seq` being applied right now (the kernel may hold part of it), if any.
+    pub applying: Option<u64>,
     /// The feed `seq` and `stamp_ns` last applied.
     pub seq: u64,
     pub stamp_ns: u64,
@@ -286,7 +288,14 @@ impl Follower {
                 )
             })
             .collect();
+        // Said before the kernel changes, so a reader of the status never takes rules
+        // half-way to this table for the last one.
+        self.status.applying = Some(feed.seq);
+        if let Some(path) = &self.args.status {
+            write_status(path, &self.status)?;
+        }
         let out = tokio::task::block_in_place(|| self.backend.apply_table(&table));
+        self.status.applying = None;
         let mut force = false;
         for (node, e) in &out.failed {
             warn!(%node, "rules not applied (resolving it again): {e}");
@@ -327,16 +336,8 @@ impl Follower {
 }
 
 fn write_status(path: &Path, status: &FollowStatus) -> anyhow::Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
-        .with_context(|| format!("status file in {}", dir.display()))?;
-    serde_json::to_writer_pretty(&mut tmp, status).context("encode the status")?;
-    tmp.persist(path)
-        .with_context(|| format!("write {}", path.display()))?;
-    Ok(())
+    let bytes = serde_json::to_vec_pretty(status).context("encode the status")?;
+    super::feed::replace_file(path, &bytes).with_context(|| format!("write {}", path.display()))
 }
 
 /// Runs the follower until Ctrl-C, SIGTERM or `--duration-s`.
@@ -374,6 +375,7 @@ pub async fn follow(args: FollowArgs) -> anyhow::Result<FollowStatus> {
             backend: kind,
             delay_applied: kind == BackendKind::Netem,
             feed: feed_path.display().to_string(),
+            applying: None,
             seq: 0,
             stamp_ns: 0,
             tables: 0,
