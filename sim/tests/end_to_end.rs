@@ -17,6 +17,7 @@ fn args(
         out: Some(out.to_owned()),
         odometry_only,
         skip_malformed: false,
+        skip_scans: 0,
         max_scans: Some(500),
         match_tolerance_ms: 10.0,
         order: meshslam_sim::dataset::EventOrder::Stamp,

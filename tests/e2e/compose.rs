@@ -28,6 +28,7 @@ use std::process::Stdio;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+use meshslam_sim::impair::follow::compose::link_netns;
 use meshslam_sim::impair::{
     BackendKind, Impairment, LinkImpairment, NetemBackend, NftTbfBackend, NodeInterface, Target,
     probe,
@@ -358,33 +359,24 @@ impl Mission {
     /// Links `service`'s network namespace into /var/run/netns (removed on drop) and finds
     /// its mesh interface there.
     async fn mesh_interface(&mut self, service: &str) -> NodeInterface {
-        let pid = self.inspect(service, "{{.State.Pid}}").await;
+        let pid: u32 = self
+            .inspect(service, "{{.State.Pid}}")
+            .await
+            .trim()
+            .parse()
+            .unwrap_or_else(|e| panic!("{service}'s pid: {e}"));
         let name = format!("{}-{service}", self.project);
-        let link = PathBuf::from("/var/run/netns").join(&name);
-        std::fs::create_dir_all("/var/run/netns").expect("create /var/run/netns");
-        let _ = std::fs::remove_file(&link);
-        std::os::unix::fs::symlink(format!("/proc/{pid}/ns/net"), &link)
-            .unwrap_or_else(|e| panic!("link {service}'s netns: {e}"));
-        self.netns.push(link);
-        let ip = self.mesh_ip(service).await;
-        let addrs = run(
-            "ip",
-            &["-n", &name, "-o", "-4", "addr", "show"],
-            &[],
-            Duration::from_secs(10),
-        )
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-        let dev = addrs
-            .lines()
-            .find(|l| l.contains(&format!("inet {ip}/")))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .map(|d| d.split('@').next().unwrap_or(d).to_owned())
-            .unwrap_or_else(|| panic!("no interface with {ip} in {service}: {addrs}"));
-        NodeInterface {
-            netns: Some(name),
-            dev,
-        }
+        let ip: std::net::Ipv4Addr = self
+            .mesh_ip(service)
+            .await
+            .parse()
+            .unwrap_or_else(|e| panic!("{service}'s mesh address: {e}"));
+        self.netns.push(PathBuf::from("/var/run/netns").join(&name));
+        let link_name = name.clone();
+        tokio::task::spawn_blocking(move || link_netns(&link_name, pid, ip))
+            .await
+            .expect("the netns link task")
+            .unwrap_or_else(|e| panic!("{service}: {e:#}"))
     }
 
     /// The peer addresses of `service`'s established TCP connections to port 7447.

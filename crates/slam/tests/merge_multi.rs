@@ -385,3 +385,43 @@ fn operator_rejection_changes_the_version_and_is_undone() {
     };
     assert!(m.reject(unknown).is_err());
 }
+
+/// A merger preloaded with another's match cache reaches the same version and poses
+/// without matching a single pair; a cache found with other matching options is refused.
+#[test]
+fn a_preloaded_match_cache_replaces_the_matching() {
+    let s = shared();
+    let feed = |m: &mut MapMerger| {
+        for r in &s.robots {
+            for sub in &r.submaps {
+                m.add_submap(sub.clone()).unwrap();
+            }
+            for c in &r.chain {
+                m.add_intra_constraint(*c).unwrap();
+            }
+        }
+        while m.pending_pairs() > 0 {
+            m.update(64).unwrap();
+        }
+        m.update(0).unwrap();
+    };
+    let mut first = MapMerger::new(MergeOptions::default()).unwrap();
+    first.keep_match_cache();
+    feed(&mut first);
+    let cache = first.match_cache().unwrap().clone();
+    assert_eq!(cache.results.len() as u64, first.stats().pairs_tried);
+    assert_eq!(first.stats().pairs_from_cache, 0);
+    assert_eq!(first.version().digest, s.merged.version().digest);
+
+    let mut second = MapMerger::new(MergeOptions::default()).unwrap();
+    assert!(second.preload_match_cache(cache.clone()));
+    feed(&mut second);
+    assert_eq!(second.stats().pairs_from_cache, second.stats().pairs_tried);
+    assert_eq!(second.version().digest, first.version().digest);
+    assert_eq!(second.world_from_submap(), first.world_from_submap());
+
+    let mut other = MergeOptions::default();
+    other.matching.min_score += 0.05;
+    let mut third = MapMerger::new(other).unwrap();
+    assert!(!third.preload_match_cache(cache));
+}

@@ -286,6 +286,30 @@ impl SensorLog {
         self.scan_stamps_ns.truncate(max_scans);
         self.meta.count(&self.events);
     }
+
+    /// Drops the first `scans` laser scans and every event before the next one: the log
+    /// then starts where a robot switched on mid-run would (what the merge command's later
+    /// segments see).
+    pub fn skip_scans(&mut self, scans: usize) {
+        if scans == 0 {
+            return;
+        }
+        let mut seen = 0usize;
+        let mut cut = self.events.len();
+        for (i, e) in self.events.iter().enumerate() {
+            if matches!(e, SensorEvent::Laser(_)) {
+                seen += 1;
+                if seen == scans {
+                    cut = i + 1;
+                    break;
+                }
+            }
+        }
+        self.events.drain(..cut);
+        self.scan_stamps_ns
+            .drain(..scans.min(self.scan_stamps_ns.len()));
+        self.meta.count(&self.events);
+    }
 }
 
 #[cfg(test)]

@@ -4,7 +4,11 @@
 //! `meshslam_slam::merge::MapMerger`, and the merged trajectory scored with the relation
 //! metric next to the single-robot run over the whole log.
 
+mod audit;
+mod cache_file;
 mod split;
+
+pub use audit::{MatchCounts, MergeAudit, SegmentAudit};
 
 pub use split::split_by_scans;
 
@@ -60,6 +64,13 @@ pub struct MergeArgs {
     pub config: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Merge parameters (JSON, `MergeOptions`; missing keys take the defaults).
+    #[arg(long)]
+    pub merge_config: Option<PathBuf>,
+    /// Matching results by sub-map content: read when the file exists, written at the end.
+    /// A re-run with the same segments and matching options skips the matching.
+    #[arg(long)]
+    pub match_cache: Option<PathBuf>,
 }
 
 impl MergeArgs {
@@ -79,6 +90,8 @@ impl MergeArgs {
             order: EventOrder::Stamp,
             config: None,
             seed: 0,
+            merge_config: None,
+            match_cache: None,
         }
     }
 }
@@ -94,6 +107,10 @@ pub struct RobotReport {
     /// `world_from_robot_frame` found by the merge (x, y, θ).
     pub world_from_robot: Option<[f64; 3]>,
     pub slam_wall_s: f64,
+    /// The segment's own trajectory scored on the relations within it (the robot alone).
+    pub alone: Option<RelationReport>,
+    /// The merged trajectory scored on the same relations (within the segment).
+    pub merged_within: Option<RelationReport>,
 }
 
 /// What one run produced, also written as `metrics.json`.
@@ -122,6 +139,9 @@ pub struct MergeRunReport {
     pub segments_wall_s: f64,
     pub merge_wall_s: f64,
     pub merger_bytes: usize,
+    /// The merge against the single-robot run (with the single run only; also `audit.json`).
+    #[serde(skip)]
+    pub audit: Option<MergeAudit>,
     pub out_dir: PathBuf,
 }
 
@@ -185,18 +205,19 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
 
     // The single robot over the whole log.
     let started = Instant::now();
-    let single = if args.skip_single {
-        None
+    let (single, single_poses) = if args.skip_single {
+        (None, None)
     } else {
         let mut slam = Slam::new(options.clone(), args.seed);
         feed(&mut slam, &log.events);
         let poses: Vec<Pose2> = slam.trajectory().into_iter().map(|(_, p)| p).collect();
-        score(
+        let report = score(
             relations.as_deref(),
             &log.scan_stamps_ns,
             &poses,
             tolerance_ns,
-        )
+        );
+        (report, Some(poses))
     };
     let single_wall_s = started.elapsed().as_secs_f64();
 
@@ -218,9 +239,36 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
 
     // The merge.
     let started = Instant::now();
-    let mut merge_options = MergeOptions::default();
-    merge_options.matching.submap_stride = args.submap_stride.max(1);
+    let mut merge_options = match &args.merge_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            serde_json::from_str::<MergeOptions>(&text)
+                .with_context(|| format!("{}: bad merge options", path.display()))?
+        }
+        None => MergeOptions::default(),
+    };
+    if args.submap_stride > 1 {
+        merge_options.matching.submap_stride = args.submap_stride;
+    }
     let mut merger = MapMerger::new(merge_options)?;
+    if let Some(path) = &args.match_cache {
+        match cache_file::read(path)? {
+            Some(cache) => {
+                let pairs = cache.results.len();
+                if merger.preload_match_cache(cache) {
+                    tracing::info!(pairs, file = %path.display(), "match cache loaded");
+                } else {
+                    tracing::warn!(
+                        file = %path.display(),
+                        "match cache found with other matching options: not used"
+                    );
+                    merger.keep_match_cache();
+                }
+            }
+            None => merger.keep_match_cache(),
+        }
+    }
     let g = &options.global;
     let chain_information = diagonal_information(
         g.loop_closure.translation_weight,
@@ -248,6 +296,9 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
         }
     }
     let merge_wall_s = started.elapsed().as_secs_f64();
+    if let (Some(path), Some(cache)) = (&args.match_cache, merger.match_cache()) {
+        cache_file::write(path, cache)?;
+    }
 
     // The merged trajectory: every node through the correction of the sub-map its scan
     // went into (the nearest corrected sub-map when that one is not in the merge).
@@ -276,6 +327,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
             .collect();
         let connected = !corrections.is_empty();
         let node_submaps = slam.trajectory_submaps();
+        let first_merged = poses.len();
         for ((stamp, pose), submap) in stamps.iter().zip(trajectory).zip(&node_submaps) {
             let own = submap.and_then(|s| corrections.get(&s)).map(|c| c.1);
             let correction = own.unwrap_or_else(|| {
@@ -302,6 +354,13 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
                 .filter(|(anchor, _)| Some(*anchor) == main)
                 .map(|(_, p)| [p.x_m, p.y_m, p.theta_rad]),
             slam_wall_s: *wall,
+            alone: score(relations.as_deref(), stamps, trajectory, tolerance_ns),
+            merged_within: score(
+                relations.as_deref(),
+                stamps,
+                &poses[first_merged..],
+                tolerance_ns,
+            ),
         });
     }
     let merged = score(relations.as_deref(), &stamps_ns, &poses, tolerance_ns);
@@ -336,6 +395,41 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
         output::map::write_map_server(&out_dir, "map", &raster)?;
         output::map::write_png(&out_dir.join("map.png"), &raster)?;
     }
+    let audit = single_poses.as_deref().map(|single| {
+        let mut first_scan = 0;
+        let inputs: Vec<audit::SegmentInput<'_>> = robots
+            .iter()
+            .enumerate()
+            .map(|(k, (slam, trajectory, _, _))| {
+                let input = audit::SegmentInput {
+                    robot: RobotId(k as u32),
+                    first_scan,
+                    trajectory,
+                    robot_from_submap: slam
+                        .submaps()
+                        .iter()
+                        .filter(|(s, _)| s.finished)
+                        .map(|(s, p)| (s.id.0, *p))
+                        .collect(),
+                };
+                first_scan += trajectory.len();
+                input
+            })
+            .collect();
+        let placed: BTreeMap<RobotId, Pose2> = (0..robots.len())
+            .filter_map(|k| {
+                let robot = RobotId(k as u32);
+                merger
+                    .world_from_robot(robot)
+                    .filter(|(anchor, _)| Some(*anchor) == main)
+                    .map(|(_, p)| (robot, p))
+            })
+            .collect();
+        audit::audit(single, &inputs, &merger.inter_constraints(), &placed)
+    });
+    if let Some(a) = &audit {
+        output::metrics_json::write_json(&out_dir.join("audit.json"), a)?;
+    }
     let stats = merger.stats();
     let report = MergeRunReport {
         input: args.input.clone(),
@@ -358,6 +452,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
         segments_wall_s,
         merge_wall_s,
         merger_bytes: stats.matcher_bytes,
+        audit,
         out_dir: out_dir.clone(),
     };
     output::metrics_json::write_json(&out_dir.join("metrics.json"), &report)?;
@@ -376,6 +471,31 @@ pub fn print_summary(r: &MergeRunReport) {
         println!(
             "  robot {}: {} scans, {} sub-maps, connected {}, world_from_robot {:?}",
             robot.robot, robot.scans, robot.submaps, robot.connected, robot.world_from_robot
+        );
+        if let (Some(alone), Some(merged)) = (&robot.alone, &robot.merged_within) {
+            println!(
+                "    its {} relations: alone {:.4} m, merged {:.4} m",
+                alone.matched, alone.translation_m.mean, merged.translation_m.mean
+            );
+        }
+    }
+    if let Some(a) = &r.audit {
+        for s in &a.segments {
+            println!(
+                "  segment {} against the single run: shape rmse {:.3} m, placement error {:?} m / {:?}°",
+                s.robot, s.fit.rmse_m, s.alignment_error_m, s.alignment_error_deg
+            );
+        }
+        let c = &a.counts;
+        println!(
+            "  matches against the single run (wrong beyond {} m / {:.1}°): accepted {} right + {} wrong, rejected {} right + {} wrong; median error of the right accepted {:?} m",
+            a.wrong_translation_m,
+            a.wrong_rotation_deg,
+            c.accepted_right,
+            c.accepted_wrong,
+            c.rejected_right,
+            c.rejected_wrong,
+            a.accepted_right_median_error_m
         );
     }
     println!(

@@ -37,6 +37,10 @@ pub struct SlamArgs {
     /// Skip malformed records (counted and reported) instead of failing on the first.
     #[arg(long)]
     pub skip_malformed: bool,
+    /// Start at scan N + 1: the first N scans and the events before the next are dropped
+    /// (a robot switched on mid-log). Applied before `--max-scans`.
+    #[arg(long, default_value_t = 0)]
+    pub skip_scans: usize,
     /// Only the first N scans of the log (and the events before them).
     #[arg(long)]
     pub max_scans: Option<usize>,
@@ -170,6 +174,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
             order: args.order,
         },
     )?;
+    log.skip_scans(args.skip_scans);
     if let Some(n) = args.max_scans {
         log.truncate_to_scans(n);
     }

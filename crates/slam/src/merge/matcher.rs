@@ -41,7 +41,7 @@ pub struct PreparedSubmap {
 }
 
 /// A match of sub-map `a` (source) against sub-map `b` (target).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairMatch {
     pub a_from_b: Pose2,
     pub score: f64,

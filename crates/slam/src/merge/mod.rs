@@ -14,6 +14,7 @@
 //!
 //! Pure: no I/O, no clock, no randomness.
 
+pub mod cache;
 pub mod clique;
 pub mod graph;
 pub mod matcher;
@@ -22,6 +23,7 @@ pub mod pcm;
 pub mod types;
 pub mod version;
 
+pub use cache::{MatchCache, PairHashes};
 pub use options::MergeOptions;
 pub use types::{
     InterConstraint, InterConstraintId, InterStatus, IntraConstraint, MergeSubmap, RobotId,
@@ -83,6 +85,8 @@ pub struct MergeUpdate {
 pub struct MergeStats {
     pub submaps: usize,
     pub pairs_tried: u64,
+    /// Of those, answered by the match cache (not matched again).
+    pub pairs_from_cache: u64,
     pub matches_found: u64,
     pub accepted: usize,
     pub rejected_by_consistency: usize,
@@ -111,6 +115,9 @@ pub struct MapMerger {
     version: MapVersion,
     dirty: bool,
     stats: MergeStats,
+    /// Every pair's matching result by content (see [`cache`]); kept only when asked for
+    /// (it grows with the number of pairs tried).
+    cache: Option<MatchCache>,
 }
 
 impl MapMerger {
@@ -129,6 +136,7 @@ impl MapMerger {
             version: MapVersion::default(),
             dirty: true,
             stats: MergeStats::default(),
+            cache: None,
         };
         merger.version.digest = merger.digest();
         Ok(merger)
@@ -197,15 +205,24 @@ impl MapMerger {
     /// order), then, if anything changed, re-solves consistency, graph and version.
     pub fn update(&mut self, max_matches: usize) -> Result<MergeUpdate, MergeError> {
         let mut jobs = Vec::with_capacity(max_matches.min(self.pending.len()));
+        let mut results: Vec<(InterConstraintId, Option<PairMatch>)> = Vec::new();
         while jobs.len() < max_matches {
             let Some(id) = self.pending.pop_first() else {
                 break;
             };
-            jobs.push(id);
+            let known = self.cache.as_ref().and_then(|c| {
+                self.pair_hashes(&id)
+                    .and_then(|h| c.results.get(&h).copied())
+            });
+            match known {
+                Some(known) => results.push((id, known)),
+                None => jobs.push(id),
+            }
         }
+        let cached = results.len();
         let submaps = &self.submaps;
         let matching = &self.options.matching;
-        let results: Vec<(InterConstraintId, Option<PairMatch>)> = jobs
+        let matched: Vec<(InterConstraintId, Option<PairMatch>)> = jobs
             .par_iter()
             .map(|id| {
                 let a = submaps.get(&id.a).and_then(|e| e.prepared.as_ref());
@@ -217,6 +234,17 @@ impl MapMerger {
                 (*id, m)
             })
             .collect();
+        if self.cache.is_some() {
+            let hashes: Vec<_> = matched
+                .iter()
+                .filter_map(|(id, m)| self.pair_hashes(id).map(|h| (h, *m)))
+                .collect();
+            if let Some(cache) = &mut self.cache {
+                cache.results.extend(hashes);
+            }
+        }
+        results.extend(matched);
+        results.sort_by_key(|(id, _)| *id);
         let mut found = 0;
         for (id, m) in results {
             if let Some(m) = m {
@@ -224,7 +252,8 @@ impl MapMerger {
                 found += 1;
             }
         }
-        self.stats.pairs_tried += jobs.len() as u64;
+        self.stats.pairs_tried += (jobs.len() + cached) as u64;
+        self.stats.pairs_from_cache += cached as u64;
         self.stats.matches_found += found as u64;
         if found > 0 {
             self.dirty = true;
@@ -234,7 +263,7 @@ impl MapMerger {
             self.solve()?;
         }
         Ok(MergeUpdate {
-            pairs_tried: jobs.len(),
+            pairs_tried: jobs.len() + cached,
             matches_found: found,
             pairs_pending: self.pending.len(),
             version_changed: self.version.digest != before,
@@ -269,6 +298,39 @@ impl MapMerger {
         );
         self.dirty = true;
         Ok(())
+    }
+
+    /// From now on, keep every pair's matching result by content ([`Self::match_cache`]).
+    pub fn keep_match_cache(&mut self) {
+        if self.cache.is_none() {
+            self.cache = Some(MatchCache::new(self.options.matching.clone()));
+        }
+    }
+
+    /// The matching results kept since [`Self::keep_match_cache`] (and those preloaded).
+    #[must_use]
+    pub fn match_cache(&self) -> Option<&MatchCache> {
+        self.cache.as_ref()
+    }
+
+    /// Adds known results (e.g. a previous run's) and keeps the cache from now on: pairs
+    /// they cover are answered without matching. Ignored, returning `false`, when they were
+    /// found with other matching options.
+    pub fn preload_match_cache(&mut self, cache: MatchCache) -> bool {
+        if cache.matching != self.options.matching {
+            return false;
+        }
+        self.keep_match_cache();
+        if let Some(own) = &mut self.cache {
+            own.results.extend(cache.results);
+        }
+        true
+    }
+
+    fn pair_hashes(&self, id: &InterConstraintId) -> Option<PairHashes> {
+        let a = self.submaps.get(&id.a)?;
+        let b = self.submaps.get(&id.b)?;
+        Some((a.submap.content_hash, b.submap.content_hash))
     }
 
     /// Pairs not yet matched.
