@@ -3,7 +3,7 @@
 //! odometry dead reckoning on ATE, and the command must write its outputs.
 
 use meshslam_sim::dataset::datasets_dir;
-use meshslam_sim::landmark_cmd::{LandmarkArgs, run};
+use meshslam_sim::landmark_cmd::{LandmarkArgs, Mode, run};
 
 #[test]
 fn mrclam6_filter_beats_odometry_for_every_robot() {
@@ -22,12 +22,8 @@ fn mrclam6_filter_beats_odometry_for_every_robot() {
     }
     let out = tempfile::tempdir().unwrap();
     let args = LandmarkArgs {
-        dir,
-        robot: "all".to_owned(),
         out: Some(out.path().to_owned()),
-        seed: 0,
-        particles: None,
-        options: None,
+        ..LandmarkArgs::new(dir)
     };
     let report = run(&args).unwrap();
     assert_eq!(report.robots.len(), 5);
@@ -101,12 +97,9 @@ fn mrclam6_filter_beats_odometry_for_every_robot() {
 fn landmark_command_rejects_a_bad_robot_and_missing_folder() {
     let out = tempfile::tempdir().unwrap();
     let mut args = LandmarkArgs {
-        dir: out.path().join("nope"),
         robot: "7".to_owned(),
         out: Some(out.path().to_owned()),
-        seed: 0,
-        particles: None,
-        options: None,
+        ..LandmarkArgs::new(out.path().join("nope"))
     };
     let err = run(&args).unwrap_err().to_string();
     assert!(err.contains("--robot") && err.contains('7'), "{err}");
@@ -131,12 +124,10 @@ fn same_seed_same_trajectory_bytes_on_real_data() {
     let run_once = |seed: u64| {
         let out = tempfile::tempdir().unwrap();
         let args = LandmarkArgs {
-            dir: dir.clone(),
             robot: "4".to_owned(),
             out: Some(out.path().to_owned()),
             seed,
-            particles: None,
-            options: None,
+            ..LandmarkArgs::new(dir.clone())
         };
         run(&args).unwrap();
         std::fs::read(out.path().join("robot4").join("trajectory.txt")).unwrap()
@@ -145,4 +136,138 @@ fn same_seed_same_trajectory_bytes_on_real_data() {
     assert!(!a.is_empty());
     assert_eq!(a, b, "same seed, different bytes");
     assert_ne!(a, c, "the seed has no effect");
+}
+
+fn mrclam6(test: &str) -> Option<std::path::PathBuf> {
+    let Some(dir) = datasets_dir().map(|d| d.join("mrclam").join("MRCLAM_Dataset6")) else {
+        eprintln!(
+            "SKIPPED {test}: no datasets folder (set MESHSLAM_DATASETS or put shared/datasets beside the repo)"
+        );
+        return None;
+    };
+    if !dir.is_dir() {
+        eprintln!("SKIPPED {test}: {} is missing", dir.display());
+        return None;
+    }
+    Some(dir)
+}
+
+/// Issue 4: the five robots together, landmark maps shared through the (simulated) mesh.
+#[test]
+fn mrclam6_together_shares_landmarks_and_is_scored_beside_alone() {
+    let Some(dir) = mrclam6("mrclam6_together_shares_landmarks_and_is_scored_beside_alone")
+    else {
+        return;
+    };
+    let out = tempfile::tempdir().unwrap();
+    let args = LandmarkArgs {
+        out: Some(out.path().to_owned()),
+        mode: Mode::Both,
+        ..LandmarkArgs::new(dir.clone())
+    };
+    let report = run(&args).unwrap();
+    let together = report.together.as_ref().expect("together run");
+    assert_eq!(report.robots.len(), 5);
+    assert_eq!(together.robots.len(), 5);
+    assert_eq!(report.comparison.len(), 5);
+    // About 900 s of log at one exchange a second.
+    assert!(together.exchanges > 800, "{}", together.exchanges);
+    let sent: u64 = together.traffic.iter().map(|t| t.messages_sent).sum();
+    for t in &together.traffic {
+        assert!(t.messages_sent > 700 && t.bytes_sent > 100_000, "{t:?}");
+        // No loss: every robot receives every other robot's messages, all decode.
+        assert_eq!(t.messages_received, sent - t.messages_sent, "{t:?}");
+        assert_eq!((t.messages_lost, t.decode_errors, t.stale), (0, 0, 0));
+        assert_eq!(t.landmarks_held, 4 * 15, "{t:?}");
+    }
+    let (mut alone_sum, mut together_sum) = (0.0, 0.0);
+    for (a, t) in report.robots.iter().zip(&together.robots) {
+        let (fa, ft) = (a.filter.unwrap(), t.filter.unwrap());
+        eprintln!(
+            "robot {}: ATE alone {:.3} m (best-fit {:.3}), together {:.3} m (best-fit {:.3}); landmarks alone {:.3} m, together {:.3} m",
+            a.robot,
+            fa.start_aligned.rmse_m,
+            fa.best_fit.rmse_m,
+            ft.start_aligned.rmse_m,
+            ft.best_fit.rmse_m,
+            a.landmarks_start_aligned.unwrap().rmse_m,
+            t.landmarks_start_aligned.unwrap().rmse_m,
+        );
+        assert_eq!(fa.start_aligned.matched, ft.start_aligned.matched);
+        assert!(ft.start_aligned.rmse_m < t.odometry.unwrap().start_aligned.rmse_m);
+        assert_eq!(t.landmarks_mapped, 15);
+        alone_sum += fa.start_aligned.rmse_m;
+        together_sum += ft.start_aligned.rmse_m;
+    }
+    // Seed 0 (docs/benchmarks.md): together beats alone on the five robots' mean.
+    assert!(
+        together_sum < alone_sum,
+        "together {together_sum} vs alone {alone_sum}"
+    );
+    for r in 1..=5 {
+        let file = out.path().join("together").join(format!("robot{r}")).join("trajectory.txt");
+        assert!(file.is_file(), "{}", file.display());
+    }
+    let metrics = std::fs::read_to_string(out.path().join("metrics.json")).unwrap();
+    assert!(metrics.contains("\"comparison\"") && metrics.contains("\"bytes_sent\""));
+}
+
+/// Same seed, same bytes together; and with every message lost, together is exactly alone.
+#[test]
+fn mrclam6_together_is_deterministic_and_total_loss_is_alone() {
+    let Some(dir) = mrclam6("mrclam6_together_is_deterministic_and_total_loss_is_alone") else {
+        return;
+    };
+    let run_once = |mode: Mode, loss: f64| {
+        let out = tempfile::tempdir().unwrap();
+        let args = LandmarkArgs {
+            out: Some(out.path().to_owned()),
+            mode,
+            loss,
+            seed: 3,
+            ..LandmarkArgs::new(dir.clone())
+        };
+        let report = run(&args).unwrap();
+        let sub = if mode == Mode::Alone { "" } else { "together" };
+        let bytes: Vec<Vec<u8>> = (1..=5)
+            .map(|r| {
+                std::fs::read(out.path().join(sub).join(format!("robot{r}")).join("trajectory.txt"))
+                    .unwrap()
+            })
+            .collect();
+        (report, bytes)
+    };
+    let (first, a) = run_once(Mode::Together, 0.3);
+    let (_, b) = run_once(Mode::Together, 0.3);
+    assert_eq!(a, b, "same seed, different bytes");
+    let traffic = &first.together.as_ref().unwrap().traffic;
+    let lost: u64 = traffic.iter().map(|t| t.messages_lost).sum();
+    let received: u64 = traffic.iter().map(|t| t.messages_received).sum();
+    let fraction = lost as f64 / (lost + received) as f64;
+    assert!((0.25..0.35).contains(&fraction), "loss {fraction}");
+    let (_, none) = run_once(Mode::Together, 1.0);
+    let (_, alone) = run_once(Mode::Alone, 0.0);
+    assert_eq!(none, alone, "nothing delivered must be exactly alone");
+    assert_ne!(a, alone, "sharing changed nothing");
+}
+
+#[test]
+fn together_needs_every_robot_and_valid_exchange_options() {
+    let out = tempfile::tempdir().unwrap();
+    let mut args = LandmarkArgs {
+        robot: "2".to_owned(),
+        mode: Mode::Together,
+        out: Some(out.path().to_owned()),
+        ..LandmarkArgs::new(out.path().join("nope"))
+    };
+    let err = run(&args).unwrap_err().to_string();
+    assert!(err.contains("--robot"), "{err}");
+    args.robot = "all".to_owned();
+    args.loss = 1.5;
+    let err = run(&args).unwrap_err().to_string();
+    assert!(err.contains("--loss"), "{err}");
+    args.loss = 0.0;
+    args.exchange_period_s = 0.0;
+    let err = run(&args).unwrap_err().to_string();
+    assert!(err.contains("--exchange-period-s"), "{err}");
 }

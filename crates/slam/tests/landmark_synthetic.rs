@@ -5,7 +5,8 @@
 
 use meshslam_slam::Pose2;
 use meshslam_slam::landmark::{
-    FastSlam, LandmarkSlamOptions, PathPoint, Proposal, RangeBearing, VelocityInput,
+    FastSlam, FusionRule, LandmarkSlamOptions, PathPoint, Proposal, RangeBearing,
+    RemoteLandmarks, VelocityInput,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -23,6 +24,11 @@ struct World {
 const DT_NS: u64 = 20_000_000;
 
 fn world(seed: u64, duration_s: f64) -> World {
+    world_from(seed, duration_s, 0.0)
+}
+
+/// The same landmarks and circle, the robot starting `start_angle_rad` round it.
+fn world_from(seed: u64, duration_s: f64, start_angle_rad: f64) -> World {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let unit = Normal::new(0.0, 1.0).unwrap();
     // Landmarks on a ring around the driven circle plus a few inside.
@@ -32,7 +38,12 @@ fn world(seed: u64, duration_s: f64) -> World {
         landmarks.push((100 + k, 4.5 * a.cos(), 4.5 * a.sin()));
     }
     landmarks.extend([(200, 1.5, 0.5), (201, -1.0, -1.5), (202, 0.2, 2.0)]);
-    let mut pose = Pose2::new(3.0, 0.0, std::f64::consts::FRAC_PI_2);
+    let a = start_angle_rad;
+    let mut pose = Pose2::new(
+        3.0 * a.cos(),
+        3.0 * a.sin(),
+        a + std::f64::consts::FRAC_PI_2,
+    );
     let (mut truth, mut odometry, mut frames) = (Vec::new(), Vec::new(), Vec::new());
     let steps = (duration_s * 1e9 / DT_NS as f64) as u64;
     let dt = DT_NS as f64 * 1e-9;
@@ -239,4 +250,105 @@ fn rejects_time_going_backwards_and_bad_input() {
         ..LandmarkSlamOptions::default()
     };
     assert!(FastSlam::new(options, 1, 0, Pose2::IDENTITY).is_err());
+}
+
+/// Two robots on the same site, each publishing its own landmark map every second and
+/// fusing the other's (what `meshslam-sim landmark --mode together` does over the wire).
+fn run_pair(worlds: [&World; 2], seed: u64, rule: Option<FusionRule>) -> [FastSlam; 2] {
+    let options = LandmarkSlamOptions::default();
+    let new = |w: &World| {
+        let (t0, start) = w.truth[0];
+        FastSlam::new(options.clone(), seed, t0, start).unwrap()
+    };
+    let mut slams = [new(worlds[0]), new(worlds[1])];
+    let mut remote = [RemoteLandmarks::new(), RemoteLandmarks::new()];
+    let mut frames = [worlds[0].frames.iter().peekable(), worlds[1].frames.iter().peekable()];
+    let gate = options.gate_mahalanobis_sq;
+    // Both worlds tick at the same stamps.
+    for (k, (o0, o1)) in worlds[0].odometry.iter().zip(&worlds[1].odometry).enumerate() {
+        for (r, odo) in [o0, o1].into_iter().enumerate() {
+            while let Some((stamp, obs)) = frames[r].peek() {
+                if *stamp > odo.stamp_ns {
+                    break;
+                }
+                slams[r].add_observations(*stamp, obs).unwrap();
+                frames[r].next();
+            }
+            slams[r].add_velocity(odo).unwrap();
+        }
+        let Some(rule) = rule else { continue };
+        if k % 50 == 49 {
+            for r in 0..2 {
+                let own = slams[r]
+                    .landmarks()
+                    .into_iter()
+                    .map(|l| (l.landmark_id, l.estimate));
+                remote[1 - r].receive(r as u32, o0.stamp_ns, own);
+            }
+            for r in 0..2 {
+                let combined = remote[r].combined(rule, gate);
+                slams[r].set_external_landmarks(&combined, rule);
+            }
+        }
+    }
+    slams
+}
+
+fn landmark_rmse(world: &World, slam: &FastSlam) -> f64 {
+    let map = slam.fused_landmarks();
+    let sum: f64 = map
+        .iter()
+        .map(|e| {
+            let &(_, x, y) = world.landmarks.iter().find(|l| l.0 == e.landmark_id).unwrap();
+            (e.estimate.mean_m.x - x).powi(2) + (e.estimate.mean_m.y - y).powi(2)
+        })
+        .sum();
+    (sum / map.len() as f64).sqrt()
+}
+
+#[test]
+fn two_robots_sharing_landmarks_beat_each_alone() {
+    for rule in [FusionRule::Independent, FusionRule::CovarianceIntersection] {
+        let (mut alone_ate, mut together_ate) = (0.0, 0.0);
+        let (mut alone_lm, mut together_lm) = (0.0, 0.0);
+        for seed in 0..3u64 {
+            // Robot B starts half-way round the circle: early on it sees what A has not.
+            let a = world_from(20 + seed, 90.0, 0.0);
+            let b = world_from(40 + seed, 90.0, std::f64::consts::PI);
+            let alone = run_pair([&a, &b], seed, None);
+            let together = run_pair([&a, &b], seed, Some(rule));
+            for (w, (al, to)) in [&a, &b].into_iter().zip(alone.iter().zip(&together)) {
+                alone_ate += rmse(w, &al.best_path(), |p| p.map_from_robot);
+                together_ate += rmse(w, &to.best_path(), |p| p.map_from_robot);
+                alone_lm += landmark_rmse(w, al);
+                together_lm += landmark_rmse(w, to);
+                assert_eq!(to.fused_landmarks().len(), w.landmarks.len());
+                // What a robot publishes stays its own.
+                assert!(to.landmarks().iter().all(|l| l.estimate.num_observations
+                    <= to.stats().observations_used as u32));
+            }
+        }
+        println!(
+            "{rule:?}: sum of 6 ATE alone {alone_ate:.3} m, together {together_ate:.3} m; landmark RMSE alone {alone_lm:.3} m, together {together_lm:.3} m"
+        );
+        assert!(together_ate < alone_ate, "{rule:?}: {together_ate} vs {alone_ate}");
+        assert!(together_lm < alone_lm, "{rule:?}: {together_lm} vs {alone_lm}");
+    }
+}
+
+#[test]
+fn sharing_is_deterministic_and_nothing_shared_is_alone() {
+    let a = world_from(5, 30.0, 0.0);
+    let b = world_from(6, 30.0, 2.0);
+    let bytes = |slams: &[FastSlam; 2]| [path_bytes(&slams[0]), path_bytes(&slams[1])];
+    let one = bytes(&run_pair([&a, &b], 8, Some(FusionRule::Independent)));
+    let two = bytes(&run_pair([&a, &b], 8, Some(FusionRule::Independent)));
+    assert_eq!(one, two, "same seed, different bytes");
+    let alone = bytes(&run_pair([&a, &b], 8, None));
+    assert_ne!(one, alone, "sharing changed nothing");
+    // Alone equals each robot run by itself, and an empty external map is no-op.
+    assert_eq!(alone[0], path_bytes(&run(&a, LandmarkSlamOptions::default(), 8)));
+    let mut slam = run(&a, LandmarkSlamOptions::default(), 8);
+    slam.set_external_landmarks(&Default::default(), FusionRule::Independent);
+    assert_eq!(slam.fused_landmarks(), slam.landmarks());
 }

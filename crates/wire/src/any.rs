@@ -5,6 +5,7 @@ use crate::error::WireError;
 use crate::msg::assignment::FrontierAssignment;
 use crate::msg::bus::{MotionRequest, SensorFrame};
 use crate::msg::command::Command;
+use crate::msg::landmark::LandmarkMap;
 use crate::msg::link::LinkQuality;
 use crate::msg::map::{ConstraintList, GlobalMapSummary, GlobalMapTile};
 use crate::msg::mark::MapMark;
@@ -40,6 +41,7 @@ pub enum AnyMessage {
     ConstraintDecision(ConstraintDecision),
     ConstraintList(ConstraintList),
     FrontierAssignment(FrontierAssignment),
+    LandmarkMap(LandmarkMap),
 }
 
 impl AnyMessage {
@@ -66,6 +68,7 @@ impl AnyMessage {
             AnyMessage::ConstraintDecision(_) => ConstraintDecision::KIND,
             AnyMessage::ConstraintList(_) => ConstraintList::KIND,
             AnyMessage::FrontierAssignment(_) => FrontierAssignment::KIND,
+            AnyMessage::LandmarkMap(_) => LandmarkMap::KIND,
         }
     }
 }
@@ -101,5 +104,6 @@ pub fn decode_any(bytes: &[u8]) -> Result<(Header, AnyMessage), WireError> {
         MessageKind::ConstraintDecision => get(bytes, AnyMessage::ConstraintDecision),
         MessageKind::ConstraintList => get(bytes, AnyMessage::ConstraintList),
         MessageKind::FrontierAssignment => get(bytes, AnyMessage::FrontierAssignment),
+        MessageKind::LandmarkMap => get(bytes, AnyMessage::LandmarkMap),
     }
 }

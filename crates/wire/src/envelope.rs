@@ -46,12 +46,14 @@ pub enum MessageKind {
     SubmapRequest = 18,
     ConstraintDecision = 19,
     ConstraintList = 20,
-    /// The master's frontier split (21-23 are free).
+    /// A robot's own landmark map (cooperative landmark SLAM; 22-23 are free).
+    LandmarkMap = 21,
+    /// The master's frontier split.
     FrontierAssignment = 24,
 }
 
 impl MessageKind {
-    pub const ALL: [MessageKind; 21] = [
+    pub const ALL: [MessageKind; 22] = [
         MessageKind::LaserScan,
         MessageKind::Odometry,
         MessageKind::Gyro,
@@ -73,6 +75,7 @@ impl MessageKind {
         MessageKind::ConstraintDecision,
         MessageKind::ConstraintList,
         MessageKind::FrontierAssignment,
+        MessageKind::LandmarkMap,
     ];
 
     pub const fn as_u8(self) -> u8 {

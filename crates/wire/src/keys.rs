@@ -10,6 +10,7 @@
 //! | `meshslam/<mission>/robot/<id>/status` | [`Status`](crate::Status) |
 //! | `meshslam/<mission>/robot/<id>/cmd` | [`Command`](crate::Command) |
 //! | `meshslam/<mission>/robot/<id>/submap/<seq>` | [`SubmapChunk`](crate::SubmapChunk) |
+//! | `meshslam/<mission>/robot/<id>/landmarks` | [`LandmarkMap`](crate::LandmarkMap) (robot to robots) |
 //! | `meshslam/<mission>/map/global` | [`GlobalMapSummary`](crate::GlobalMapSummary) |
 //! | `meshslam/<mission>/map/global/tile/<tx>/<ty>` | [`GlobalMapTile`](crate::GlobalMapTile) (signed tile indices) |
 //! | `meshslam/<mission>/map/constraints` | [`ConstraintList`](crate::ConstraintList) (master to all) |
@@ -135,6 +136,16 @@ pub fn submaps_of(mission: &MissionId, robot: RobotId) -> String {
 /// `meshslam/<mission>/robot/*/submap/*`: every sub-map of every robot.
 pub fn all_submaps(mission: &MissionId) -> String {
     format!("{ROOT}/{mission}/robot/*/submap/*")
+}
+
+/// `meshslam/<mission>/robot/<id>/landmarks`: one robot's own landmark map.
+pub fn landmark_map(mission: &MissionId, robot: RobotId) -> String {
+    format!("{ROOT}/{mission}/robot/{robot}/landmarks")
+}
+
+/// `meshslam/<mission>/robot/*/landmarks`: every robot's landmark map.
+pub fn all_landmark_maps(mission: &MissionId) -> String {
+    format!("{ROOT}/{mission}/robot/*/landmarks")
 }
 
 /// `meshslam/<mission>/map/global`
@@ -355,6 +366,10 @@ pub enum ParsedKey {
         robot: RobotId,
         seq: u32,
     },
+    LandmarkMap {
+        mission: MissionId,
+        robot: RobotId,
+    },
     GlobalMap {
         mission: MissionId,
     },
@@ -417,6 +432,7 @@ impl ParsedKey {
         match self {
             ParsedKey::Robot { mission, .. }
             | ParsedKey::Submap { mission, .. }
+            | ParsedKey::LandmarkMap { mission, .. }
             | ParsedKey::GlobalMap { mission }
             | ParsedKey::GlobalMapTile { mission, .. }
             | ParsedKey::Mark { mission, .. }
@@ -440,6 +456,7 @@ impl ParsedKey {
         match self {
             ParsedKey::Robot { topic, .. } => Some(topic.kind()),
             ParsedKey::Submap { .. } => Some(MessageKind::SubmapChunk),
+            ParsedKey::LandmarkMap { .. } => Some(MessageKind::LandmarkMap),
             ParsedKey::Link { .. } => Some(MessageKind::LinkQuality),
             ParsedKey::RelayTelemetry { .. } => Some(MessageKind::RelayTelemetry),
             ParsedKey::Ooi { .. } => Some(MessageKind::ObjectOfInterest),
@@ -470,6 +487,7 @@ impl ParsedKey {
                 robot,
                 seq,
             } => submap(mission, *robot, *seq),
+            ParsedKey::LandmarkMap { mission, robot } => landmark_map(mission, *robot),
             ParsedKey::GlobalMap { mission } => global_map(mission),
             ParsedKey::GlobalMapTile { mission, tx, ty } => global_map_tile(mission, *tx, *ty),
             ParsedKey::Mark { mission, id } => mark(mission, *id),
@@ -519,6 +537,10 @@ pub fn parse(key: &str) -> Result<ParsedKey, WireError> {
             mission,
             robot: id.parse().map_err(in_key)?,
             seq: parse_index(seq, "sub-map seq").map_err(in_key)?,
+        },
+        ["robot", id, "landmarks"] => ParsedKey::LandmarkMap {
+            mission,
+            robot: id.parse().map_err(in_key)?,
         },
         ["robot", id, topic] => ParsedKey::Robot {
             mission,
@@ -632,6 +654,12 @@ mod tests {
         assert_eq!(submap(&m, r, 12), "meshslam/site-7/robot/3/submap/12");
         assert_eq!(submaps_of(&m, r), "meshslam/site-7/robot/3/submap/*");
         assert_eq!(all_submaps(&m), "meshslam/site-7/robot/*/submap/*");
+        assert_eq!(landmark_map(&m, r), "meshslam/site-7/robot/3/landmarks");
+        assert_eq!(all_landmark_maps(&m), "meshslam/site-7/robot/*/landmarks");
+        assert_eq!(
+            parse("meshslam/site-7/robot/3/landmarks").unwrap().kind(),
+            Some(MessageKind::LandmarkMap)
+        );
         assert_eq!(global_map(&m), "meshslam/site-7/map/global");
         assert_eq!(
             global_map_tile(&m, -3, 12),

@@ -29,6 +29,7 @@ pub use ids::{MissionId, NodeId, RobotId, Role};
 pub use msg::assignment::{AssignedGoal, FrontierAssignment};
 pub use msg::bus::{CameraBlob, MotionRequest, SensorFrame};
 pub use msg::command::{Command, MissionCommand};
+pub use msg::landmark::{LandmarkMap, SharedLandmark};
 pub use msg::link::LinkQuality;
 pub use msg::map::{
     ConstraintList, ConstraintStatus, GlobalMapSummary, GlobalMapTile, ListedConstraint,

@@ -505,3 +505,34 @@ pub fn frontier_assignment() -> FrontierAssignment {
         unplaced: vec![RobotId(4)],
     }
 }
+
+/// Three landmarks of an MR.CLAM-like map, in the sender's local frame.
+pub fn landmark_map() -> crate::LandmarkMap {
+    use crate::msg::landmark::SharedLandmark;
+    crate::LandmarkMap {
+        frame: crate::Frame::Local,
+        landmarks: vec![
+            SharedLandmark {
+                id: 6,
+                x_m: 0.93,
+                y_m: -3.45,
+                covariance_m2: [0.0021, 0.0004, 0.0017],
+                observations: 412,
+            },
+            SharedLandmark {
+                id: 11,
+                x_m: 4.01,
+                y_m: 1.25,
+                covariance_m2: [0.04, -0.01, 0.09],
+                observations: 3,
+            },
+            SharedLandmark {
+                id: 20,
+                x_m: -1.5,
+                y_m: 2.75,
+                covariance_m2: [0.25, 0.0, 0.25],
+                observations: 1,
+            },
+        ],
+    }
+}

@@ -444,6 +444,7 @@ proptest! {
             keys::constraint_decision(&m),
             keys::constraint_list(&m),
             keys::frontier_assignment(&m),
+            keys::landmark_map(&m, r),
             keys::submap_index(&m, r),
             keys::submap_request(&m, r),
         ] {
@@ -511,6 +512,7 @@ fn sample_encodings() -> Vec<(MessageKind, Vec<u8>)> {
         )),
         encode(&Envelope::new(s, 20, t, samples::constraint_list())),
         encode(&Envelope::new(s, 24, t, samples::frontier_assignment())),
+        encode(&Envelope::new(s, 21, t, samples::landmark_map())),
     ];
     let out: Vec<Vec<u8>> = out.into_iter().map(Result::unwrap).collect();
     MessageKind::ALL.into_iter().zip(out).collect()
@@ -540,6 +542,7 @@ fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), WireError> {
         MessageKind::ConstraintDecision => decode::<ConstraintDecision>(bytes).map(drop),
         MessageKind::ConstraintList => decode::<ConstraintList>(bytes).map(drop),
         MessageKind::FrontierAssignment => decode::<FrontierAssignment>(bytes).map(drop),
+        MessageKind::LandmarkMap => decode::<LandmarkMap>(bytes).map(drop),
     }
 }
 
@@ -654,6 +657,7 @@ fn reencode(h: Header, any: &AnyMessage) -> Vec<u8> {
         AnyMessage::ConstraintDecision(p) => enc(h, p),
         AnyMessage::ConstraintList(p) => enc(h, p),
         AnyMessage::FrontierAssignment(p) => enc(h, p),
+        AnyMessage::LandmarkMap(p) => enc(h, p),
     }
 }
 

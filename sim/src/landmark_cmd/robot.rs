@@ -2,7 +2,7 @@
 
 use std::io::Write as _;
 use std::path::Path;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use meshslam_slam::Pose2;
@@ -22,7 +22,7 @@ pub const MAX_TRUTH_GAP_NS: u64 = 1_000_000_000;
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct ObservationCounts {
     pub landmark: usize,
-    /// Detections of other robots: unused in single-robot mode.
+    /// Detections of other robots: counted, not used (in either mode).
     pub robot: usize,
     /// Barcodes not in Barcodes.dat.
     pub unknown_barcode: usize,
@@ -47,7 +47,10 @@ pub struct RobotRun {
     pub odometry: Option<AteReport>,
     pub landmarks_start_aligned: Option<LandmarkErrorStats>,
     pub landmarks_best_fit: Option<LandmarkErrorStats>,
+    /// Landmarks in the robot's map (own, or own and received).
     pub landmarks_mapped: usize,
+    /// Landmarks the robot observed itself.
+    pub landmarks_own: usize,
     pub resamples: u64,
     /// Fraction of (particle, landmark observation) pairs beyond the Mahalanobis gate.
     pub gated_fraction: f64,
@@ -85,6 +88,227 @@ fn stamped_odometry(points: &[PathPoint], start: Pose2) -> Vec<StampedPose> {
         .collect()
 }
 
+/// One robot's log fed to its filter event by event (odometry records and camera frames
+/// in time order), so several robots can be interleaved in global time order.
+pub(crate) struct Replay<'a> {
+    dataset: &'a MrclamDataset,
+    robot: &'a MrclamRobot,
+    truth: Vec<StampedPose>,
+    first_stamp_ns: u64,
+    last_stamp_ns: u64,
+    start_pose: Pose2,
+    pub(crate) slam: FastSlam,
+    counts: ObservationCounts,
+    batch: Vec<RangeBearing>,
+    /// Next odometry record and next measurement.
+    i: usize,
+    j: usize,
+    /// Time spent inside the filter (and the loop around it).
+    wall: Duration,
+}
+
+impl<'a> Replay<'a> {
+    /// A filter started at the ground-truth pose of the robot's first odometry stamp.
+    ///
+    /// # Errors
+    /// No odometry, no ground truth at the start, invalid options.
+    pub(crate) fn new(
+        dataset: &'a MrclamDataset,
+        robot: &'a MrclamRobot,
+        options: &LandmarkSlamOptions,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let truth: Vec<StampedPose> = robot
+            .groundtruth
+            .iter()
+            .map(|g| StampedPose {
+                stamp_ns: g.stamp_ns,
+                pose: g.world_from_robot,
+            })
+            .collect();
+        let first = robot
+            .odometry
+            .first()
+            .context("the odometry file has no records")?;
+        let last_stamp_ns = robot.odometry.last().map_or(first.stamp_ns, |r| r.stamp_ns);
+        let start_pose = ate::interpolate(&truth, first.stamp_ns, MAX_TRUTH_GAP_NS)
+            .context("no ground truth at the first odometry stamp (needed for the start pose)")?;
+        let slam = FastSlam::new(options.clone(), seed, first.stamp_ns, start_pose)?;
+        Ok(Self {
+            dataset,
+            robot,
+            truth,
+            first_stamp_ns: first.stamp_ns,
+            last_stamp_ns,
+            start_pose,
+            slam,
+            counts: ObservationCounts::default(),
+            batch: Vec::new(),
+            i: 0,
+            j: 0,
+            wall: Duration::ZERO,
+        })
+    }
+
+    pub(crate) fn robot(&self) -> u32 {
+        self.robot.robot
+    }
+
+    pub(crate) fn first_stamp_ns(&self) -> u64 {
+        self.first_stamp_ns
+    }
+
+    fn take_odometry(&self) -> Option<bool> {
+        match (self.robot.odometry.get(self.i), self.robot.measurements.get(self.j)) {
+            (Some(o), Some(m)) => Some(o.stamp_ns <= m.stamp_ns),
+            (Some(_), None) => Some(true),
+            (None, Some(_)) => Some(false),
+            (None, None) => None,
+        }
+    }
+
+    /// Stamp of the next event, `None` at the end of the log.
+    pub(crate) fn next_stamp_ns(&self) -> Option<u64> {
+        match self.take_odometry()? {
+            true => self.robot.odometry.get(self.i).map(|o| o.stamp_ns),
+            false => self.robot.measurements.get(self.j).map(|m| m.stamp_ns),
+        }
+    }
+
+    /// Feeds the next event: one odometry record, or all detections of one camera frame
+    /// (same stamp) as one batch.
+    ///
+    /// # Errors
+    /// A filter error (time going backwards, non-finite velocity).
+    pub(crate) fn step(&mut self) -> anyhow::Result<()> {
+        let started = Instant::now();
+        let result = self.step_inner();
+        self.wall += started.elapsed();
+        result
+    }
+
+    fn step_inner(&mut self) -> anyhow::Result<()> {
+        let Some(take_odometry) = self.take_odometry() else {
+            return Ok(());
+        };
+        if take_odometry {
+            let o = &self.robot.odometry[self.i];
+            self.slam.add_velocity(&VelocityInput {
+                stamp_ns: o.stamp_ns,
+                v_mps: o.v_mps,
+                omega_radps: o.omega_radps,
+            })?;
+            self.i += 1;
+            return Ok(());
+        }
+        let measurements = &self.robot.measurements;
+        let stamp_ns = measurements[self.j].stamp_ns;
+        self.batch.clear();
+        while let Some(m) = measurements.get(self.j).filter(|m| m.stamp_ns == stamp_ns) {
+            self.j += 1;
+            if stamp_ns < self.first_stamp_ns {
+                self.counts.before_start += 1;
+                continue;
+            }
+            match self.dataset.subject(m.barcode) {
+                Some(Subject::Landmark(subject)) => {
+                    self.counts.landmark += 1;
+                    self.batch.push(RangeBearing {
+                        landmark_id: subject,
+                        range_m: m.range_m,
+                        bearing_rad: m.bearing_rad,
+                    });
+                }
+                Some(Subject::Robot(_)) => self.counts.robot += 1,
+                None => self.counts.unknown_barcode += 1,
+            }
+        }
+        if !self.batch.is_empty() {
+            self.slam.add_observations(stamp_ns, &self.batch)?;
+        }
+        Ok(())
+    }
+
+    /// Scores the filter against ground truth. The landmark map is
+    /// [`FastSlam::fused_landmarks`]: the robot's own map alone, or fused with what it
+    /// received from the others.
+    pub(crate) fn finish(self) -> RobotRun {
+        let Replay {
+            dataset,
+            robot,
+            truth,
+            first_stamp_ns,
+            last_stamp_ns,
+            start_pose,
+            slam,
+            mut counts,
+            wall,
+            ..
+        } = self;
+        counts.invalid = slam.stats().observations_invalid;
+        let best_path = slam.best_path();
+        let online_path = slam.online_trajectory().to_vec();
+        let filter = ate::ate_report(&stamped_map(&best_path), &truth, MAX_TRUTH_GAP_NS);
+        let filter_online = ate::ate_report(&stamped_map(&online_path), &truth, MAX_TRUTH_GAP_NS);
+        let odometry_report = ate::ate_report(
+            &stamped_odometry(&best_path, start_pose),
+            &truth,
+            MAX_TRUTH_GAP_NS,
+        );
+        let landmarks: Vec<(u32, [f64; 2], u32)> = slam
+            .fused_landmarks()
+            .iter()
+            .map(|l| {
+                (
+                    l.landmark_id,
+                    [l.estimate.mean_m.x, l.estimate.mean_m.y],
+                    l.estimate.num_observations,
+                )
+            })
+            .collect();
+        let estimated: Vec<(u32, [f64; 2])> =
+            landmarks.iter().map(|(id, p, _)| (*id, *p)).collect();
+        let truth_landmarks: Vec<(u32, [f64; 2])> = dataset
+            .landmarks
+            .iter()
+            .map(|l| (l.subject, [l.x_m, l.y_m]))
+            .collect();
+        let fit = filter.map_or(Pose2::IDENTITY, |f| {
+            let [x, y, t] = f.best_fit_transform;
+            Pose2::new(x, y, t)
+        });
+        let num_particles = slam.options().num_particles;
+        let stats = slam.stats();
+        RobotRun {
+            robot: robot.robot,
+            start_stamp_s: first_stamp_ns as f64 * 1e-9,
+            end_stamp_s: last_stamp_ns as f64 * 1e-9,
+            observations: counts,
+            filter,
+            filter_online,
+            odometry: odometry_report,
+            landmarks_start_aligned: ate::landmark_error(
+                &estimated,
+                &truth_landmarks,
+                &Pose2::IDENTITY,
+            ),
+            landmarks_best_fit: ate::landmark_error(&estimated, &truth_landmarks, &fit),
+            landmarks_mapped: landmarks.len(),
+            landmarks_own: slam.landmarks().len(),
+            resamples: stats.resamples,
+            gated_fraction: stats.gated_particle_observations as f64
+                / (stats.observations_used.max(1) as f64 * num_particles as f64),
+            observation_batches: stats.observation_batches,
+            motion_only_samples: stats.motion_only_samples,
+            filter_wall_s: wall.as_secs_f64(),
+            best_path,
+            online_path,
+            start_pose,
+            landmarks,
+        }
+    }
+}
+
 /// Runs the filter on `robot` alone, started at the ground-truth pose of its first
 /// odometry stamp, and evaluates it.
 ///
@@ -96,129 +320,11 @@ pub fn run_robot(
     options: &LandmarkSlamOptions,
     seed: u64,
 ) -> anyhow::Result<RobotRun> {
-    let truth: Vec<StampedPose> = robot
-        .groundtruth
-        .iter()
-        .map(|g| StampedPose {
-            stamp_ns: g.stamp_ns,
-            pose: g.world_from_robot,
-        })
-        .collect();
-    let first = robot
-        .odometry
-        .first()
-        .context("the odometry file has no records")?;
-    let last_stamp = robot.odometry.last().map_or(first.stamp_ns, |r| r.stamp_ns);
-    let start_pose = ate::interpolate(&truth, first.stamp_ns, MAX_TRUTH_GAP_NS)
-        .context("no ground truth at the first odometry stamp (needed for the start pose)")?;
-    let started = Instant::now();
-    let mut slam = FastSlam::new(options.clone(), seed, first.stamp_ns, start_pose)?;
-    let mut counts = ObservationCounts::default();
-    let mut batch: Vec<RangeBearing> = Vec::new();
-    let (odometry, measurements) = (&robot.odometry, &robot.measurements);
-    let (mut i, mut j) = (0, 0);
-    while i < odometry.len() || j < measurements.len() {
-        let take_odometry = match (odometry.get(i), measurements.get(j)) {
-            (Some(o), Some(m)) => o.stamp_ns <= m.stamp_ns,
-            (Some(_), None) => true,
-            _ => false,
-        };
-        if take_odometry {
-            let o = &odometry[i];
-            slam.add_velocity(&VelocityInput {
-                stamp_ns: o.stamp_ns,
-                v_mps: o.v_mps,
-                omega_radps: o.omega_radps,
-            })?;
-            i += 1;
-            continue;
-        }
-        // All detections of one camera frame (same stamp) form one batch.
-        let stamp_ns = measurements[j].stamp_ns;
-        batch.clear();
-        while let Some(m) = measurements.get(j).filter(|m| m.stamp_ns == stamp_ns) {
-            j += 1;
-            if stamp_ns < first.stamp_ns {
-                counts.before_start += 1;
-                continue;
-            }
-            match dataset.subject(m.barcode) {
-                Some(Subject::Landmark(subject)) => {
-                    counts.landmark += 1;
-                    batch.push(RangeBearing {
-                        landmark_id: subject,
-                        range_m: m.range_m,
-                        bearing_rad: m.bearing_rad,
-                    });
-                }
-                Some(Subject::Robot(_)) => counts.robot += 1,
-                None => counts.unknown_barcode += 1,
-            }
-        }
-        if !batch.is_empty() {
-            slam.add_observations(stamp_ns, &batch)?;
-        }
+    let mut replay = Replay::new(dataset, robot, options, seed)?;
+    while replay.next_stamp_ns().is_some() {
+        replay.step()?;
     }
-    let filter_wall_s = started.elapsed().as_secs_f64();
-    counts.invalid = slam.stats().observations_invalid;
-
-    let best_path = slam.best_path();
-    let online_path = slam.online_trajectory().to_vec();
-    let filter = ate::ate_report(&stamped_map(&best_path), &truth, MAX_TRUTH_GAP_NS);
-    let filter_online = ate::ate_report(&stamped_map(&online_path), &truth, MAX_TRUTH_GAP_NS);
-    let odometry_report = ate::ate_report(
-        &stamped_odometry(&best_path, start_pose),
-        &truth,
-        MAX_TRUTH_GAP_NS,
-    );
-
-    let landmarks: Vec<(u32, [f64; 2], u32)> = slam
-        .landmarks()
-        .iter()
-        .map(|l| {
-            (
-                l.landmark_id,
-                [l.estimate.mean_m.x, l.estimate.mean_m.y],
-                l.estimate.num_observations,
-            )
-        })
-        .collect();
-    let estimated: Vec<(u32, [f64; 2])> = landmarks.iter().map(|(id, p, _)| (*id, *p)).collect();
-    let truth_landmarks: Vec<(u32, [f64; 2])> = dataset
-        .landmarks
-        .iter()
-        .map(|l| (l.subject, [l.x_m, l.y_m]))
-        .collect();
-    let fit = filter.map_or(Pose2::IDENTITY, |f| {
-        let [x, y, t] = f.best_fit_transform;
-        Pose2::new(x, y, t)
-    });
-    Ok(RobotRun {
-        robot: robot.robot,
-        start_stamp_s: first.stamp_ns as f64 * 1e-9,
-        end_stamp_s: last_stamp as f64 * 1e-9,
-        observations: counts,
-        filter,
-        filter_online,
-        odometry: odometry_report,
-        landmarks_start_aligned: ate::landmark_error(
-            &estimated,
-            &truth_landmarks,
-            &Pose2::IDENTITY,
-        ),
-        landmarks_best_fit: ate::landmark_error(&estimated, &truth_landmarks, &fit),
-        landmarks_mapped: landmarks.len(),
-        resamples: slam.stats().resamples,
-        gated_fraction: slam.stats().gated_particle_observations as f64
-            / (slam.stats().observations_used.max(1) as f64 * options.num_particles as f64),
-        observation_batches: slam.stats().observation_batches,
-        motion_only_samples: slam.stats().motion_only_samples,
-        filter_wall_s,
-        best_path,
-        online_path,
-        start_pose,
-        landmarks,
-    })
+    Ok(replay.finish())
 }
 
 impl RobotRun {

@@ -25,6 +25,25 @@ pub enum EkfUpdate {
 }
 
 impl LandmarkEstimate {
+    /// From plain numbers (as a message carries them): mean (x, y) in m and the upper
+    /// triangle `[xx, xy, yy]` of the covariance in m².
+    #[must_use]
+    pub fn from_parts(x_m: f64, y_m: f64, covariance_upper_m2: [f64; 3], num_observations: u32) -> Self {
+        let [xx, xy, yy] = covariance_upper_m2;
+        Self {
+            mean_m: Vector2::new(x_m, y_m),
+            covariance_m2: Matrix2::new(xx, xy, xy, yy),
+            num_observations,
+        }
+    }
+
+    /// The upper triangle `[xx, xy, yy]` of the covariance (m²).
+    #[must_use]
+    pub fn covariance_upper_m2(&self) -> [f64; 3] {
+        let p = &self.covariance_m2;
+        [p[(0, 0)], p[(0, 1)], p[(1, 1)]]
+    }
+
     /// Initialises from one observation by the inverse measurement model:
     /// `m = g⁻¹(x, z)`, `Σ = H⁻¹ Q H⁻ᵀ` with `H = ∂h/∂m` at the new mean.
     #[must_use]

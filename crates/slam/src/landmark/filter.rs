@@ -18,6 +18,7 @@ use super::motion::{MotionIncrement, VelocityInput, step_pose};
 use super::options::{LandmarkSlamOptions, Proposal};
 use super::path::{self, PathNode, PathPoint};
 use super::resample;
+use super::shared::{self, FusionRule};
 
 /// One hypothesis: pose at the last sampling instant, its path, and its landmark map.
 /// Landmarks are indexed by slot (see [`FastSlam`]); `Arc`s are shared between particles
@@ -90,6 +91,11 @@ pub struct FastSlam {
     odom_from_robot: Pose2,
     online: Vec<PathPoint>,
     stats: FilterStats,
+    /// Other robots' combined estimates by slot (see [`super::shared`]); empty alone.
+    external: Vec<Option<LandmarkEstimate>>,
+    fusion_rule: FusionRule,
+    /// Slots this robot has observed itself.
+    observed: Vec<bool>,
 }
 
 impl FastSlam {
@@ -139,6 +145,9 @@ impl FastSlam {
             odom_from_robot: Pose2::IDENTITY,
             online: vec![start],
             stats: FilterStats::default(),
+            external: Vec::new(),
+            fusion_rule: FusionRule::default(),
+            observed: Vec::new(),
             options,
         })
     }
@@ -197,16 +206,14 @@ impl FastSlam {
             {
                 continue;
             }
-            let slot = match self.slot_of_id.get(&z.landmark_id) {
-                Some(&slot) => slot,
-                None => {
-                    let slot = self.id_of_slot.len();
-                    self.slot_of_id.insert(z.landmark_id, slot);
-                    self.id_of_slot.push(z.landmark_id);
-                    new_landmarks += 1;
-                    slot
-                }
-            };
+            let slot = self.slot(z.landmark_id);
+            if self.observed.len() <= slot {
+                self.observed.resize(slot + 1, false);
+            }
+            if !self.observed[slot] {
+                self.observed[slot] = true;
+                new_landmarks += 1;
+            }
             valid.push((slot, *z));
         }
         let invalid = observations.len() - valid.len();
@@ -234,6 +241,45 @@ impl FastSlam {
             effective_sample_size,
             resampled,
         })
+    }
+
+    /// The slot of a landmark id, allocated on first use.
+    fn slot(&mut self, landmark_id: u32) -> usize {
+        if let Some(&slot) = self.slot_of_id.get(&landmark_id) {
+            return slot;
+        }
+        let slot = self.id_of_slot.len();
+        self.slot_of_id.insert(landmark_id, slot);
+        self.id_of_slot.push(landmark_id);
+        slot
+    }
+
+    /// Replaces the other robots' combined landmark estimates (see [`super::shared`]):
+    /// from now on the pose proposal and the weights use each particle's own estimate
+    /// fused with these by `rule` (or these alone for a landmark the particle has not
+    /// seen), while the particles' own EKFs keep fusing only this robot's observations.
+    /// An empty map returns the filter to single-robot behaviour. Returns how many
+    /// estimates were invalid (non-finite, not positive definite) and left out.
+    pub fn set_external_landmarks(
+        &mut self,
+        landmarks: &BTreeMap<u32, LandmarkEstimate>,
+        rule: FusionRule,
+    ) -> usize {
+        self.fusion_rule = rule;
+        self.external.iter_mut().for_each(|e| *e = None);
+        let mut invalid = 0;
+        for (&id, estimate) in landmarks {
+            if !shared::is_valid(estimate) {
+                invalid += 1;
+                continue;
+            }
+            let slot = self.slot(id);
+            if self.external.len() <= slot {
+                self.external.resize(slot + 1, None);
+            }
+            self.external[slot] = Some(estimate.clone());
+        }
+        invalid
     }
 
     fn advance_to(&mut self, stamp_ns: u64) -> Result<(), LandmarkError> {
@@ -264,6 +310,10 @@ impl FastSlam {
         let increment = &self.increment;
         let stamp_ns = self.last_stamp_ns;
         let odom_from_robot = self.odom_from_robot;
+        let external = Shared {
+            by_slot: &self.external,
+            rule: self.fusion_rule,
+        };
         let outcomes: Vec<ParticleOutcome> = self
             .particles
             .par_iter_mut()
@@ -276,6 +326,7 @@ impl FastSlam {
                     options,
                     increment,
                     observations,
+                    &external,
                     stamp_ns,
                     odom_from_robot,
                 )
@@ -349,7 +400,8 @@ impl FastSlam {
             .map_or_else(Vec::new, |p| path::collect(p.path.as_ref()))
     }
 
-    /// The landmark map of the most probable particle, ordered by landmark id.
+    /// The landmark map of the most probable particle from this robot's own
+    /// observations (what it shares with other robots), ordered by landmark id.
     #[must_use]
     pub fn landmarks(&self) -> Vec<LandmarkMapEntry> {
         let Some(best) = self.particles.get(self.best_index()) else {
@@ -364,6 +416,32 @@ impl FastSlam {
                     .map(|lm| LandmarkMapEntry {
                         landmark_id,
                         estimate: (**lm).clone(),
+                    })
+            })
+            .collect()
+    }
+
+    /// The most probable particle's own landmarks fused with the external estimates of
+    /// [`Self::set_external_landmarks`] (the robot's best knowledge), including landmarks
+    /// known only from others. Equal to [`Self::landmarks`] without external estimates.
+    #[must_use]
+    pub fn fused_landmarks(&self) -> Vec<LandmarkMapEntry> {
+        let Some(best) = self.particles.get(self.best_index()) else {
+            return Vec::new();
+        };
+        let external = Shared {
+            by_slot: &self.external,
+            rule: self.fusion_rule,
+        };
+        self.slot_of_id
+            .iter()
+            .filter_map(|(&landmark_id, &slot)| {
+                let own = best.landmarks.get(slot).and_then(|l| l.as_deref());
+                external
+                    .effective(own, slot, self.options.gate_mahalanobis_sq)
+                    .map(|estimate| LandmarkMapEntry {
+                        landmark_id,
+                        estimate,
                     })
             })
             .collect()
@@ -395,12 +473,59 @@ fn sample_gaussian(mean: &Vector3<f64>, cov: &Matrix3<f64>, rng: &mut ChaCha8Rng
     out
 }
 
+/// The other robots' estimates as the particles see them.
+struct Shared<'a> {
+    by_slot: &'a [Option<LandmarkEstimate>],
+    rule: FusionRule,
+}
+
+impl Shared<'_> {
+    fn get(&self, slot: usize) -> Option<&LandmarkEstimate> {
+        self.by_slot.get(slot).and_then(Option::as_ref)
+    }
+
+    /// The estimate the particle predicts with: its own fused with the external one, the
+    /// own one alone when they disagree beyond the gate, or whichever exists.
+    fn effective(
+        &self,
+        own: Option<&LandmarkEstimate>,
+        slot: usize,
+        gate_sq: f64,
+    ) -> Option<LandmarkEstimate> {
+        match (own, self.get(slot)) {
+            (Some(o), Some(e)) => {
+                Some(shared::fuse(o, e, self.rule, gate_sq).unwrap_or_else(|| o.clone()))
+            }
+            (Some(o), None) => Some(o.clone()),
+            (None, Some(e)) => Some(e.clone()),
+            (None, None) => None,
+        }
+    }
+}
+
+/// Gated log-likelihood of `z` seen from `pose` for a landmark estimate (FastSLAM 1.0's
+/// weight factor).
+fn predictive_log_likelihood(
+    pose: &Vector3<f64>,
+    lm: &LandmarkEstimate,
+    z: &RangeBearing,
+    q: &nalgebra::Matrix2<f64>,
+    gate_sq: f64,
+) -> Option<f64> {
+    let pred = measurement::predict(pose, &lm.mean_m)?;
+    let s = pred.h_landmark * lm.covariance_m2 * pred.h_landmark.transpose() + q;
+    let nu = measurement::innovation(&z.as_vector(), &pred.z);
+    measurement::gated_log_likelihood(&nu, &s, gate_sq).map(|(ll, _, _)| ll)
+}
+
+#[allow(clippy::too_many_arguments)]
 fn update_particle(
     particle: &mut Particle,
     rng: &mut ChaCha8Rng,
     options: &LandmarkSlamOptions,
     increment: &MotionIncrement,
     observations: &[(usize, RangeBearing)],
+    external: &Shared<'_>,
     stamp_ns: u64,
     odom_from_robot: Pose2,
 ) -> ParticleOutcome {
@@ -412,7 +537,8 @@ fn update_particle(
         // turn; the weight is the product of the sequential predictive likelihoods
         // N(z; ẑ, Hx Σx Hxᵀ + Hm Σm Hmᵀ + Q).
         for (slot, z) in observations {
-            let Some(Some(lm)) = particle.landmarks.get(*slot) else {
+            let own = particle.landmarks.get(*slot).and_then(|l| l.as_deref());
+            let Some(lm) = external.effective(own, *slot, gate) else {
                 continue;
             };
             let Some(pred) = measurement::predict(&mu, &lm.mean_m) else {
@@ -439,8 +565,21 @@ fn update_particle(
     }
     let mut x = sample_gaussian(&mu, &sigma, rng);
     x.z = normalize_angle(x.z);
+    let fastslam1 = options.proposal == Proposal::FastSlam1;
     for (slot, z) in observations {
         let q = measurement::noise_covariance(&options.measurement, z.range_m);
+        // FastSLAM 1.0 weighs by the prediction from the estimate it would predict with.
+        let shared_weight = external.get(*slot).is_some();
+        if fastslam1 && shared_weight {
+            let own = particle.landmarks.get(*slot).and_then(|l| l.as_deref());
+            if let Some(ll) = external
+                .effective(own, *slot, gate)
+                .and_then(|lm| predictive_log_likelihood(&x, &lm, z, &q, gate))
+            {
+                outcome.log_weight += ll;
+            }
+        }
+        let own_weight = fastslam1 && !shared_weight;
         if particle.landmarks.len() <= *slot {
             particle.landmarks.resize(*slot + 1, None);
         }
@@ -451,13 +590,13 @@ fn update_particle(
                 let result = Arc::make_mut(lm).update(&x, z, &q, gate);
                 match result {
                     EkfUpdate::Fused { log_likelihood } => {
-                        if options.proposal == Proposal::FastSlam1 {
+                        if own_weight {
                             outcome.log_weight += log_likelihood;
                         }
                     }
                     EkfUpdate::Rejected { log_likelihood } => {
                         outcome.gated += 1;
-                        if options.proposal == Proposal::FastSlam1 {
+                        if own_weight {
                             outcome.log_weight += log_likelihood;
                         }
                     }

@@ -24,6 +24,7 @@ pub mod motion;
 pub mod options;
 pub mod path;
 pub mod resample;
+pub mod shared;
 
 pub use ekf::LandmarkEstimate;
 pub use error::LandmarkError;
@@ -32,3 +33,4 @@ pub use measurement::RangeBearing;
 pub use motion::VelocityInput;
 pub use options::{LandmarkSlamOptions, MeasurementNoise, MotionNoise, Proposal};
 pub use path::PathPoint;
+pub use shared::{FusionRule, Received, RemoteLandmarks};

@@ -3,6 +3,7 @@
 pub mod assignment;
 pub mod bus;
 pub mod command;
+pub mod landmark;
 pub mod link;
 pub mod map;
 pub mod mark;
