@@ -155,8 +155,7 @@ fn mrclam6(test: &str) -> Option<std::path::PathBuf> {
 /// Issue 4: the five robots together, landmark maps shared through the (simulated) mesh.
 #[test]
 fn mrclam6_together_shares_landmarks_and_is_scored_beside_alone() {
-    let Some(dir) = mrclam6("mrclam6_together_shares_landmarks_and_is_scored_beside_alone")
-    else {
+    let Some(dir) = mrclam6("mrclam6_together_shares_landmarks_and_is_scored_beside_alone") else {
         return;
     };
     let out = tempfile::tempdir().unwrap();
@@ -205,7 +204,11 @@ fn mrclam6_together_shares_landmarks_and_is_scored_beside_alone() {
         "together {together_sum} vs alone {alone_sum}"
     );
     for r in 1..=5 {
-        let file = out.path().join("together").join(format!("robot{r}")).join("trajectory.txt");
+        let file = out
+            .path()
+            .join("together")
+            .join(format!("robot{r}"))
+            .join("trajectory.txt");
         assert!(file.is_file(), "{}", file.display());
     }
     let metrics = std::fs::read_to_string(out.path().join("metrics.json")).unwrap();
@@ -231,8 +234,13 @@ fn mrclam6_together_is_deterministic_and_total_loss_is_alone() {
         let sub = if mode == Mode::Alone { "" } else { "together" };
         let bytes: Vec<Vec<u8>> = (1..=5)
             .map(|r| {
-                std::fs::read(out.path().join(sub).join(format!("robot{r}")).join("trajectory.txt"))
-                    .unwrap()
+                std::fs::read(
+                    out.path()
+                        .join(sub)
+                        .join(format!("robot{r}"))
+                        .join("trajectory.txt"),
+                )
+                .unwrap()
             })
             .collect();
         (report, bytes)

@@ -5,8 +5,8 @@
 
 use meshslam_slam::Pose2;
 use meshslam_slam::landmark::{
-    FastSlam, FusionRule, LandmarkSlamOptions, PathPoint, Proposal, RangeBearing,
-    RemoteLandmarks, VelocityInput,
+    FastSlam, FusionRule, LandmarkSlamOptions, PathPoint, Proposal, RangeBearing, RemoteLandmarks,
+    VelocityInput,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -262,10 +262,18 @@ fn run_pair(worlds: [&World; 2], seed: u64, rule: Option<FusionRule>) -> [FastSl
     };
     let mut slams = [new(worlds[0]), new(worlds[1])];
     let mut remote = [RemoteLandmarks::new(), RemoteLandmarks::new()];
-    let mut frames = [worlds[0].frames.iter().peekable(), worlds[1].frames.iter().peekable()];
+    let mut frames = [
+        worlds[0].frames.iter().peekable(),
+        worlds[1].frames.iter().peekable(),
+    ];
     let gate = options.gate_mahalanobis_sq;
     // Both worlds tick at the same stamps.
-    for (k, (o0, o1)) in worlds[0].odometry.iter().zip(&worlds[1].odometry).enumerate() {
+    for (k, (o0, o1)) in worlds[0]
+        .odometry
+        .iter()
+        .zip(&worlds[1].odometry)
+        .enumerate()
+    {
         for (r, odo) in [o0, o1].into_iter().enumerate() {
             while let Some((stamp, obs)) = frames[r].peek() {
                 if *stamp > odo.stamp_ns {
@@ -299,7 +307,11 @@ fn landmark_rmse(world: &World, slam: &FastSlam) -> f64 {
     let sum: f64 = map
         .iter()
         .map(|e| {
-            let &(_, x, y) = world.landmarks.iter().find(|l| l.0 == e.landmark_id).unwrap();
+            let &(_, x, y) = world
+                .landmarks
+                .iter()
+                .find(|l| l.0 == e.landmark_id)
+                .unwrap();
             (e.estimate.mean_m.x - x).powi(2) + (e.estimate.mean_m.y - y).powi(2)
         })
         .sum();
@@ -331,8 +343,14 @@ fn two_robots_sharing_landmarks_beat_each_alone() {
         println!(
             "{rule:?}: sum of 6 ATE alone {alone_ate:.3} m, together {together_ate:.3} m; landmark RMSE alone {alone_lm:.3} m, together {together_lm:.3} m"
         );
-        assert!(together_ate < alone_ate, "{rule:?}: {together_ate} vs {alone_ate}");
-        assert!(together_lm < alone_lm, "{rule:?}: {together_lm} vs {alone_lm}");
+        assert!(
+            together_ate < alone_ate,
+            "{rule:?}: {together_ate} vs {alone_ate}"
+        );
+        assert!(
+            together_lm < alone_lm,
+            "{rule:?}: {together_lm} vs {alone_lm}"
+        );
     }
 }
 
@@ -347,7 +365,10 @@ fn sharing_is_deterministic_and_nothing_shared_is_alone() {
     let alone = bytes(&run_pair([&a, &b], 8, None));
     assert_ne!(one, alone, "sharing changed nothing");
     // Alone equals each robot run by itself, and an empty external map is no-op.
-    assert_eq!(alone[0], path_bytes(&run(&a, LandmarkSlamOptions::default(), 8)));
+    assert_eq!(
+        alone[0],
+        path_bytes(&run(&a, LandmarkSlamOptions::default(), 8))
+    );
     let mut slam = run(&a, LandmarkSlamOptions::default(), 8);
     slam.set_external_landmarks(&Default::default(), FusionRule::Independent);
     assert_eq!(slam.fused_landmarks(), slam.landmarks());

@@ -752,6 +752,10 @@ mod tests {
                 id: 7,
             },
             ParsedKey::ConstraintDecision { mission: m.clone() },
+            ParsedKey::LandmarkMap {
+                mission: m.clone(),
+                robot: RobotId(4),
+            },
             ParsedKey::ConstraintList { mission: m.clone() },
             ParsedKey::FrontierAssignment { mission: m.clone() },
             ParsedKey::SubmapIndex {

@@ -40,9 +40,9 @@ pub enum Mode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum FusionArg {
     /// Information sum (exact for independent estimates).
-    #[default]
     Independent,
     /// Covariance intersection (consistent for any correlation, conservative).
+    #[default]
     Ci,
 }
 
@@ -86,7 +86,7 @@ pub struct LandmarkArgs {
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
     /// Together: how received estimates are fused with a robot's own.
-    #[arg(long, value_enum, default_value_t = FusionArg::Independent)]
+    #[arg(long, value_enum, default_value_t = FusionArg::Ci)]
     pub fusion: FusionArg,
 }
 
@@ -104,7 +104,7 @@ impl LandmarkArgs {
             mode: Mode::Alone,
             exchange_period_s: 1.0,
             loss: 0.0,
-            fusion: FusionArg::Independent,
+            fusion: FusionArg::Ci,
         }
     }
 

@@ -159,7 +159,10 @@ impl<'a> Replay<'a> {
     }
 
     fn take_odometry(&self) -> Option<bool> {
-        match (self.robot.odometry.get(self.i), self.robot.measurements.get(self.j)) {
+        match (
+            self.robot.odometry.get(self.i),
+            self.robot.measurements.get(self.j),
+        ) {
             (Some(o), Some(m)) => Some(o.stamp_ns <= m.stamp_ns),
             (Some(_), None) => Some(true),
             (None, Some(_)) => Some(false),

@@ -22,7 +22,14 @@ pub(super) fn print(report: &LandmarkReport) {
         print_runs("together", &t.robots, report);
         println!(
             "{:>5} {:>9} {:>11} {:>9} {:>11} {:>6} {:>6} {:>8}",
-            "robot", "msgs sent", "bytes sent", "msgs recv", "bytes recv", "lost", "errors", "lm held"
+            "robot",
+            "msgs sent",
+            "bytes sent",
+            "msgs recv",
+            "bytes recv",
+            "lost",
+            "errors",
+            "lm held"
         );
         for x in &t.traffic {
             println!(

@@ -48,7 +48,7 @@ impl Default for ExchangeOptions {
         Self {
             period_s: 1.0,
             loss_fraction: 0.0,
-            fusion: FusionRule::Independent,
+            fusion: FusionRule::CovarianceIntersection,
         }
     }
 }
@@ -105,18 +105,20 @@ pub fn validate(exchange: &ExchangeOptions) -> anyhow::Result<()> {
 fn to_wire(entries: &[meshslam_slam::landmark::LandmarkMapEntry]) -> LandmarkMap {
     let landmarks = entries
         .iter()
-        .map(|e| {
-            SharedLandmark {
-                id: e.landmark_id,
-                x_m: e.estimate.mean_m.x as f32,
-                y_m: e.estimate.mean_m.y as f32,
-                covariance_m2: e.estimate.covariance_upper_m2().map(|v| v as f32),
-                observations: e.estimate.num_observations.max(1),
-            }
+        .map(|e| SharedLandmark {
+            id: e.landmark_id,
+            x_m: e.estimate.mean_m.x as f32,
+            y_m: e.estimate.mean_m.y as f32,
+            covariance_m2: e.estimate.covariance_upper_m2().map(|v| v as f32),
+            observations: e.estimate.num_observations.max(1),
         })
         .filter(|l| {
             let [xx, xy, yy] = l.covariance_m2.map(f64::from);
-            l.x_m.is_finite() && l.y_m.is_finite() && xx > 0.0 && yy > 0.0 && xx * yy - xy * xy > 0.0
+            l.x_m.is_finite()
+                && l.y_m.is_finite()
+                && xx > 0.0
+                && yy > 0.0
+                && xx * yy - xy * xy > 0.0
         })
         .collect();
     LandmarkMap {
@@ -271,7 +273,9 @@ pub fn run_together(
         for (q, replay) in replays.iter_mut().enumerate() {
             if changed[q] {
                 let combined = remote[q].combined(exchange.fusion, gate_sq);
-                replay.slam.set_external_landmarks(&combined, exchange.fusion);
+                replay
+                    .slam
+                    .set_external_landmarks(&combined, exchange.fusion);
             }
         }
     }

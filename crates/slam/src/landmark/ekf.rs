@@ -28,7 +28,12 @@ impl LandmarkEstimate {
     /// From plain numbers (as a message carries them): mean (x, y) in m and the upper
     /// triangle `[xx, xy, yy]` of the covariance in m².
     #[must_use]
-    pub fn from_parts(x_m: f64, y_m: f64, covariance_upper_m2: [f64; 3], num_observations: u32) -> Self {
+    pub fn from_parts(
+        x_m: f64,
+        y_m: f64,
+        covariance_upper_m2: [f64; 3],
+        num_observations: u32,
+    ) -> Self {
         let [xx, xy, yy] = covariance_upper_m2;
         Self {
             mean_m: Vector2::new(x_m, y_m),

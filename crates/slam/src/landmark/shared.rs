@@ -33,10 +33,11 @@ use super::ekf::{LandmarkEstimate, symmetric};
 #[serde(rename_all = "snake_case")]
 pub enum FusionRule {
     /// Information sum `P⁻¹ = Pa⁻¹ + Pb⁻¹`: exact for independent estimates.
-    #[default]
     Independent,
     /// Covariance intersection `P⁻¹ = ω Pa⁻¹ + (1 - ω) Pb⁻¹` with the closed-form weight
     /// `ω = tr Pb / (tr Pa + tr Pb)` (Niehsen 2002): consistent whatever the correlation.
+    /// The default: own and received estimates are correlated (see the module docs).
+    #[default]
     CovarianceIntersection,
 }
 
@@ -217,7 +218,10 @@ mod tests {
         // A confident estimate dominates in the direction it is confident about.
         let sharp_x = est(1.0, 1.0, 0.01, 100.0);
         let f = fuse(&a, &sharp_x, FusionRule::Independent, 100.0).unwrap();
-        assert!((f.mean_m.x - 1.0).abs() < 0.02 && f.mean_m.y.abs() < 0.02, "{f:?}");
+        assert!(
+            (f.mean_m.x - 1.0).abs() < 0.02 && f.mean_m.y.abs() < 0.02,
+            "{f:?}"
+        );
     }
 
     #[test]

@@ -108,7 +108,14 @@ mod tests {
             Err(WireError::TrailingBytes(2))
         );
         let version = u8::try_from(crate::PROTOCOL_VERSION).unwrap();
-        let garbage = [version, MessageKind::LandmarkMap as u8, 0xff, 0xff, 0xff, 0xff];
+        let garbage = [
+            version,
+            MessageKind::LandmarkMap as u8,
+            0xff,
+            0xff,
+            0xff,
+            0xff,
+        ];
         assert!(matches!(
             decode::<LandmarkMap>(&garbage),
             Err(WireError::Malformed(_))
@@ -124,7 +131,10 @@ mod tests {
     fn invalid_maps_are_refused_both_ways() {
         let base = samples::landmark_map();
         let mutations: Vec<(&str, Box<dyn Fn(&mut LandmarkMap)>)> = vec![
-            ("landmarks", Box::new(|m| m.landmarks[1].id = m.landmarks[0].id)),
+            (
+                "landmarks",
+                Box::new(|m| m.landmarks[1].id = m.landmarks[0].id),
+            ),
             ("landmarks", Box::new(|m| m.landmarks.swap(0, 1))),
             ("x_m", Box::new(|m| m.landmarks[0].x_m = f32::NAN)),
             ("y_m", Box::new(|m| m.landmarks[0].y_m = f32::INFINITY)),
@@ -140,7 +150,10 @@ mod tests {
                 "covariance_m2",
                 Box::new(|m| m.landmarks[0].covariance_m2 = [-1.0, 0.0, 1.0]),
             ),
-            ("observations", Box::new(|m| m.landmarks[0].observations = 0)),
+            (
+                "observations",
+                Box::new(|m| m.landmarks[0].observations = 0),
+            ),
             (
                 "landmarks",
                 Box::new(|m| {
