@@ -65,9 +65,9 @@ pub struct RobotTraffic {
     pub bytes_received: u64,
     /// Messages meant for this robot and dropped by the loss model.
     pub messages_lost: u64,
-    /// Messages the wire crate refused (never expected) or not newer than the sender's
-    /// snapshot already held.
+    /// Messages the wire crate refused, or whose key and sender disagree (never expected).
     pub decode_errors: u64,
+    /// Messages not newer than the sender's snapshot already held (ignored).
     pub stale: u64,
     /// Landmarks of the last snapshot received from each other robot, summed.
     pub landmarks_held: u64,

@@ -14,7 +14,7 @@ use crate::error::WireError;
 use crate::msg::pose::Frame;
 use crate::validate::{covariance, finite, max_len};
 
-/// Most landmarks one snapshot carries (about 24 bytes each: 24 KiB, well under the cap).
+/// Most landmarks one snapshot carries (about 22 bytes each: 22 KiB, well under the cap).
 pub const MAX_SHARED_LANDMARKS: usize = 1024;
 
 /// One landmark: identity (known data association, e.g. an MR.CLAM subject number), mean
@@ -130,7 +130,8 @@ mod tests {
     #[test]
     fn invalid_maps_are_refused_both_ways() {
         let base = samples::landmark_map();
-        let mutations: Vec<(&str, Box<dyn Fn(&mut LandmarkMap)>)> = vec![
+        type Mutation = Box<dyn Fn(&mut LandmarkMap)>;
+        let mutations: Vec<(&str, Mutation)> = vec![
             (
                 "landmarks",
                 Box::new(|m| m.landmarks[1].id = m.landmarks[0].id),
