@@ -20,6 +20,7 @@ pub mod graph;
 pub mod matcher;
 pub mod options;
 pub mod pcm;
+pub mod triangle;
 pub mod types;
 pub mod version;
 
@@ -481,12 +482,19 @@ impl MapMerger {
                 });
         }
         let mut accepted: Vec<GraphInter> = Vec::new();
-        for candidates in by_pair.values() {
+        // Per joined robot pair its best accepted match; per pair without a trusted set
+        // its candidates (checked through a third robot below).
+        let mut joined: BTreeMap<(RobotId, RobotId), PcmCandidate> = BTreeMap::new();
+        let mut lone: BTreeMap<(RobotId, RobotId), Vec<PcmCandidate>> = BTreeMap::new();
+        for (robots, candidates) in &by_pair {
             let keep = pcm::maximum_consistent_set(
                 candidates,
                 &self.options.matching,
                 &self.options.consistency,
             );
+            if keep.is_empty() {
+                lone.insert(*robots, candidates.clone());
+            }
             for (i, c) in candidates.iter().enumerate() {
                 if keep.contains(&i) {
                     accepted.push(GraphInter {
@@ -494,9 +502,29 @@ impl MapMerger {
                         a_from_b: c.a_from_b,
                         score: c.score,
                     });
+                    let best = joined.entry(*robots).or_insert(*c);
+                    if c.score > best.score {
+                        *best = *c;
+                    }
                 } else {
                     status.insert(c.id, InterStatus::RejectedByConsistency);
                 }
+            }
+        }
+        let through_third = triangle::accepted_through_third_robot(
+            &joined,
+            &lone,
+            &self.options.matching,
+            &self.options.consistency,
+        );
+        for c in lone.values().flatten() {
+            if through_third.contains(&c.id) {
+                status.remove(&c.id);
+                accepted.push(GraphInter {
+                    id: c.id,
+                    a_from_b: c.a_from_b,
+                    score: c.score,
+                });
             }
         }
         accepted.sort_by_key(|x| x.id);
