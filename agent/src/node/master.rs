@@ -34,7 +34,7 @@ use meshslam_slam::Pose2;
 use meshslam_slam::merge::{InterConstraintId, MapMerger, MergeOptions};
 use meshslam_wire::{
     ConstraintDecision, ConstraintList, GlobalMapSummary, GlobalMapTile, MapVersion, MissionId,
-    RobotId, Submap, SubmapId, keys,
+    RobotId, SubmapId, keys,
 };
 
 use super::Outbound;
@@ -42,6 +42,7 @@ use super::TrafficClass;
 use super::merge_job::{self, MergeDone, MergeJob, MergeState, Outcome};
 use super::merge_worker::{MergeWorker, Taken};
 use super::outbox::Outbox;
+use super::replication::HeldSubmap;
 
 /// How the master paces the merge.
 #[derive(Debug, Clone, PartialEq)]
@@ -295,7 +296,7 @@ impl GlobalMap {
         &mut self,
         now_ns: u64,
         mission: &MissionId,
-        held: impl Iterator<Item = (&'a SubmapId, &'a Arc<Submap>)>,
+        held: impl Iterator<Item = (&'a SubmapId, &'a Arc<HeldSubmap>)>,
         outbox: &mut Outbox,
         out: &mut Vec<Outbound>,
     ) {

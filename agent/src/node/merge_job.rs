@@ -21,11 +21,11 @@ use meshslam_wire::msg::map::{
 };
 use meshslam_wire::{
     ConstraintList, ConstraintStatus, GlobalMapSummary, GlobalMapTile, ListedConstraint,
-    MapVersion, RobotId, RobotPlacement, Submap, SubmapId,
+    MapVersion, RobotId, RobotPlacement, SubmapId,
 };
 
 use super::master::MasterOptions;
-use super::replication::to_slam;
+use super::replication::{HeldSubmap, to_slam};
 
 /// What the master keeps between updates (moved into a job and back).
 #[derive(Debug)]
@@ -53,7 +53,7 @@ pub struct MergeJob {
     /// Which master term the job belongs to (a result of an older term is dropped).
     pub term: u64,
     pub state: MergeState,
-    pub held: BTreeMap<SubmapId, Arc<Submap>>,
+    pub held: BTreeMap<SubmapId, Arc<HeldSubmap>>,
     pub decisions: BTreeMap<InterConstraintId, bool>,
     pub options: Arc<MasterOptions>,
     pub me: RobotId,
@@ -272,7 +272,7 @@ fn constraint_list(merger: &MapMerger, version: MapVersion, master: RobotId) -> 
 
 fn feed(
     m: &mut MergeState,
-    held: &BTreeMap<SubmapId, Arc<Submap>>,
+    held: &BTreeMap<SubmapId, Arc<HeldSubmap>>,
     options: &MasterOptions,
 ) -> Result<(), MergeError> {
     let mut fed_now = 0;
@@ -283,7 +283,15 @@ fn feed(
         if m.fed.contains(id) {
             continue;
         }
-        let (slam, robot_from_submap) = to_slam(submap);
+        // Decoded here, once per merge state: replication holds the compressed chunks.
+        let wire = match submap.decode() {
+            Ok(w) => w,
+            Err(err) => {
+                tracing::error!(%err, robot = %id.robot, seq = id.seq, "a held sub-map cannot be decoded; not merged");
+                continue;
+            }
+        };
+        let (slam, robot_from_submap) = to_slam(&wire);
         m.fed.insert(*id);
         fed_now += 1;
         m.merger.add_submap(MergeSubmap {
@@ -328,7 +336,7 @@ fn feed(
 }
 
 /// `local_from_submap` as the wire carries it.
-fn anchor(s: &Submap) -> Pose2 {
+fn anchor(s: &HeldSubmap) -> Pose2 {
     let g = s.geometry();
     Pose2::new(
         f64::from(g.anchor_x_m),

@@ -11,6 +11,10 @@
 //! Every node, the producer included, merges the wire form ([`to_slam`]), so the merge
 //! sees bit-identical inputs wherever it runs.
 //!
+//! Memory: a held sub-map is kept as the chunks it is sent in (its compressed cells,
+//! [`HeldSubmap`]), not as decoded cells; whoever needs the cells (the master's merge, the
+//! store) decodes it. A copy costs its compressed size, a few kB instead of ~90 kB.
+//!
 //! Repair: a sub-map whose store entry failed its checksum at start is [`Replication::expect`]ed
 //! (known to exist, not held). It is fetched like anything else a live peer's index lists,
 //! ahead of the rest, and counted as repaired when it arrives. The index keeps listing only
@@ -25,7 +29,9 @@ use std::sync::Arc;
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::{CellIndex, OccupancyGrid};
 use meshslam_slam::submap::{Submap as SlamSubmap, SubmapIndex as SlamIndex};
-use meshslam_wire::chunking::{DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, split};
+use meshslam_wire::chunking::{
+    DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, reassemble, split,
+};
 use meshslam_wire::keys;
 use meshslam_wire::msg::replication::{MAX_INDEX_RANGES, MAX_REQUEST_SUBMAPS};
 use meshslam_wire::{
@@ -98,12 +104,94 @@ pub struct ReplicationCounters {
     pub send_queue_drops: u64,
 }
 
+/// A held sub-map as replication keeps it: the chunks it is sent in (its compressed
+/// cells), with its geometry and content hash; the cells are decoded on demand
+/// ([`Self::decode`]).
 #[derive(Debug)]
-struct Held {
-    submap: Arc<Submap>,
+pub struct HeldSubmap {
+    id: SubmapId,
+    geometry: SubmapGeometry,
     hash: [u8; 32],
-    /// Chunks, cut once on first send.
-    chunks: Option<Vec<SubmapChunk>>,
+    /// Cut with this node's `chunk_bytes` (a received sub-map keeps the chunks it came in
+    /// when they are cut the same way, which they are from the same code).
+    chunks: Vec<SubmapChunk>,
+    /// Only for a sub-map that cannot be cut into chunks (not sent, kept whole).
+    whole: Option<Submap>,
+}
+
+impl HeldSubmap {
+    /// Cuts `submap` into chunks of `chunk_bytes` unless `received` already are.
+    fn new(submap: Submap, received: Option<Vec<SubmapChunk>>, chunk_bytes: usize) -> Self {
+        let (id, geometry, hash) = (submap.id, submap.geometry(), submap.content_hash());
+        let cut_alike = |c: &[SubmapChunk]| {
+            !c.is_empty()
+                && c.iter().zip(0u16..).all(|(k, i)| k.chunk_index == i)
+                && c.split_last().is_some_and(|(last, rest)| {
+                    last.cells.len() <= chunk_bytes
+                        && rest.iter().all(|k| k.cells.len() == chunk_bytes)
+                })
+        };
+        let chunks = match received.filter(|c| cut_alike(c)) {
+            Some(c) => Ok(c),
+            None => split(&submap, chunk_bytes),
+        };
+        match chunks {
+            Ok(chunks) => Self {
+                id,
+                geometry,
+                hash,
+                chunks,
+                whole: None,
+            },
+            Err(err) => {
+                tracing::error!(%err, robot = %id.robot, seq = id.seq, "a held sub-map cannot be cut into chunks; not sent");
+                Self {
+                    id,
+                    geometry,
+                    hash,
+                    chunks: Vec::new(),
+                    whole: Some(submap),
+                }
+            }
+        }
+    }
+
+    pub fn id(&self) -> SubmapId {
+        self.id
+    }
+
+    pub fn geometry(&self) -> SubmapGeometry {
+        self.geometry
+    }
+
+    /// The sub-map's content hash ([`Submap::content_hash`]).
+    pub fn content_hash(&self) -> [u8; 32] {
+        self.hash
+    }
+
+    /// The chunks this node sends (empty when the sub-map could not be cut).
+    pub fn chunks(&self) -> &[SubmapChunk] {
+        &self.chunks
+    }
+
+    /// The sub-map with its cells (inflated from the chunks; checked against the hash).
+    pub fn decode(&self) -> Result<Submap, ChunkError> {
+        match &self.whole {
+            Some(s) => Ok(s.clone()),
+            None => reassemble(&self.chunks),
+        }
+    }
+
+    /// Heap bytes (chunks, or the cells of a sub-map kept whole).
+    pub fn heap_bytes(&self) -> u64 {
+        let chunks: usize = self
+            .chunks
+            .iter()
+            .map(|c| c.cells.capacity() + std::mem::size_of::<SubmapChunk>())
+            .sum();
+        let whole = self.whole.as_ref().map_or(0, |s| s.log_odds().len());
+        (chunks + whole) as u64
+    }
 }
 
 #[derive(Debug)]
@@ -123,7 +211,7 @@ struct PeerIndex {
 pub struct Replication {
     me: RobotId,
     options: ReplicationOptions,
-    held: BTreeMap<SubmapId, Held>,
+    held: BTreeMap<SubmapId, Arc<HeldSubmap>>,
     /// Known to exist (the store lost them), not held: fetched first.
     expected: BTreeSet<SubmapId>,
     assembling: BTreeMap<SubmapId, Assembler>,
@@ -132,7 +220,7 @@ pub struct Replication {
     send: VecDeque<(SubmapId, u16)>,
     queued: BTreeSet<(SubmapId, u16)>,
     /// Sub-maps newly held (own or received, not restored) not yet taken by the caller.
-    fresh: Vec<Arc<Submap>>,
+    fresh: Vec<SubmapId>,
     next_index_ns: u64,
     counters: ReplicationCounters,
 }
@@ -160,8 +248,8 @@ impl Replication {
     }
 
     /// Every held sub-map, in id order.
-    pub fn held(&self) -> impl Iterator<Item = (&SubmapId, &Arc<Submap>)> {
-        self.held.iter().map(|(id, h)| (id, &h.submap))
+    pub fn held(&self) -> impl Iterator<Item = (&SubmapId, &Arc<HeldSubmap>)> {
+        self.held.iter()
     }
 
     pub fn holds(&self, id: SubmapId) -> bool {
@@ -176,20 +264,9 @@ impl Replication {
         self.held.is_empty()
     }
 
-    /// Heap bytes of the held sub-maps: cells and cut chunks (an estimate from sizes).
+    /// Heap bytes of the held sub-maps: their chunks (an estimate from sizes).
     pub fn held_bytes(&self) -> u64 {
-        self.held
-            .values()
-            .map(|h| {
-                let chunks: usize = h
-                    .chunks
-                    .iter()
-                    .flatten()
-                    .map(|c| c.cells.capacity() + std::mem::size_of::<SubmapChunk>())
-                    .sum();
-                (h.submap.log_odds().len() + chunks) as u64
-            })
-            .sum()
+        self.held.values().map(|h| h.heap_bytes()).sum()
     }
 
     /// The highest seq of `robot`'s sub-maps held, if any.
@@ -247,9 +324,21 @@ impl Replication {
     }
 
     /// Sub-maps newly held since the last call (own and received, not restored), for the
-    /// store and the master.
+    /// store, decoded.
     pub fn take_fresh(&mut self) -> Vec<Arc<Submap>> {
-        std::mem::take(&mut self.fresh)
+        let ids = std::mem::take(&mut self.fresh);
+        ids.into_iter()
+            .filter_map(|id| {
+                let h = self.held.get(&id)?;
+                match h.decode() {
+                    Ok(s) => Some(Arc::new(s)),
+                    Err(err) => {
+                        tracing::error!(%err, robot = %id.robot, seq = id.seq, "a held sub-map cannot be decoded; not stored");
+                        None
+                    }
+                }
+            })
+            .collect()
     }
 
     /// The latest index heard from each peer (robot, when, index).
@@ -260,10 +349,9 @@ impl Replication {
     /// A sub-map this robot finished: held, and all its chunks announced once.
     pub fn add_own(&mut self, submap: Submap) {
         let id = submap.id;
-        if self.insert(submap, true) {
+        if self.insert(submap, None, true) {
             self.counters.own_submaps += 1;
-            let bytes = self.options.chunk_bytes;
-            let count = self.held.get_mut(&id).map_or(0, |h| chunk_count(h, bytes));
+            let count = self.held.get(&id).map_or(0, |h| chunk_count(h));
             for i in 0..count {
                 self.enqueue(id, i);
             }
@@ -273,13 +361,14 @@ impl Replication {
     /// A sub-map read back from the store at start: held, not announced (peers fetch it
     /// through the index if they lack it).
     pub fn restore(&mut self, submap: Submap) {
-        if self.insert(submap, false) {
+        if self.insert(submap, None, false) {
             self.counters.restored_submaps += 1;
         }
     }
 
-    /// Inserts a complete sub-map; false if it was held already or conflicts.
-    fn insert(&mut self, submap: Submap, fresh: bool) -> bool {
+    /// Inserts a complete sub-map (with the chunks it came in, if received); false if it
+    /// was held already or conflicts.
+    fn insert(&mut self, submap: Submap, chunks: Option<Vec<SubmapChunk>>, fresh: bool) -> bool {
         let id = submap.id;
         let hash = submap.content_hash();
         if let Some(h) = self.held.get(&id) {
@@ -297,18 +386,11 @@ impl Replication {
             self.counters.repaired_submaps += 1;
             tracing::warn!(robot = %id.robot, seq = id.seq, "sub-map lost from the store fetched again from a peer");
         }
-        let submap = Arc::new(submap);
         if fresh {
-            self.fresh.push(Arc::clone(&submap));
+            self.fresh.push(id);
         }
-        self.held.insert(
-            id,
-            Held {
-                submap,
-                hash,
-                chunks: None,
-            },
-        );
+        let held = HeldSubmap::new(submap, chunks, self.options.chunk_bytes);
+        self.held.insert(id, Arc::new(held));
         self.assembling.remove(&id);
         self.inflight.remove(&id);
         true
@@ -356,9 +438,9 @@ impl Replication {
             }
             Ok(Insert::Complete) => {
                 let asm = self.assembling.remove(&id)?;
-                match asm.finish() {
-                    Ok(submap) => {
-                        if self.insert(submap, true) {
+                match asm.finish_with_chunks() {
+                    Ok((submap, chunks)) => {
+                        if self.insert(submap, Some(chunks), true) {
                             self.counters.received_submaps += 1;
                             tracing::debug!(robot = %id.robot, seq = id.seq, "sub-map received");
                             Some(id)
@@ -404,12 +486,7 @@ impl Replication {
     pub fn on_request(&mut self, request: &SubmapRequest) {
         self.counters.requests_in += 1;
         for want in &request.wants {
-            let bytes = self.options.chunk_bytes;
-            let Some(count) = self
-                .held
-                .get_mut(&want.submap)
-                .map(|h| chunk_count(h, bytes))
-            else {
+            let Some(count) = self.held.get(&want.submap).map(|h| chunk_count(h)) else {
                 continue;
             };
             if want.chunks.is_empty() {
@@ -610,17 +687,16 @@ impl Replication {
     }
 
     fn send_chunks(&mut self, mission: &MissionId, outbox: &mut Outbox, out: &mut Vec<Outbound>) {
-        let chunk_bytes = self.options.chunk_bytes;
         let mut sent = 0;
         while sent < self.options.max_chunks_per_poll {
             let Some((id, index)) = self.send.pop_front() else {
                 break;
             };
             self.queued.remove(&(id, index));
-            let Some(h) = self.held.get_mut(&id) else {
+            let Some(h) = self.held.get(&id) else {
                 continue;
             };
-            let Some(chunk) = chunks_of(h, chunk_bytes).get(usize::from(index)).cloned() else {
+            let Some(chunk) = h.chunks.get(usize::from(index)).cloned() else {
                 continue;
             };
             self.counters.chunks_out += 1;
@@ -638,21 +714,8 @@ impl Replication {
     }
 }
 
-fn chunks_of(h: &mut Held, chunk_bytes: usize) -> &[SubmapChunk] {
-    if h.chunks.is_none() {
-        match split(&h.submap, chunk_bytes) {
-            Ok(c) => h.chunks = Some(c),
-            Err(err) => {
-                tracing::error!(%err, "a held sub-map cannot be cut into chunks; not sent");
-                h.chunks = Some(Vec::new());
-            }
-        }
-    }
-    h.chunks.as_deref().unwrap_or(&[])
-}
-
-fn chunk_count(h: &mut Held, chunk_bytes: usize) -> u16 {
-    u16::try_from(chunks_of(h, chunk_bytes).len()).unwrap_or(u16::MAX)
+fn chunk_count(h: &HeldSubmap) -> u16 {
+    u16::try_from(h.chunks.len()).unwrap_or(u16::MAX)
 }
 
 /// Why a sub-map could not be put on the wire.
@@ -741,6 +804,8 @@ pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
         );
         grid.update_log_odds(cell, dequantise_log_odds(q), f32::MIN, f32::MAX);
     }
+    // Read-only from here: the compact form (1 byte per cell) reads back the same.
+    grid.freeze();
     let pose = Pose2::new(
         f64::from(g.anchor_x_m),
         f64::from(g.anchor_y_m),

@@ -8,7 +8,11 @@
 //!
 //! Cell `(i, j)` covers `[i·r, (i+1)·r) × [j·r, (j+1)·r)` of the grid's own frame (metres),
 //! with `r` the resolution; its centre is `((i+½)·r, (j+½)·r)`.
+//!
+//! A finished grid can be frozen ([`OccupancyGrid::freeze`], module `frozen`): a compact
+//! read-only form, a quarter of the bytes or less, that reads back bit for bit the same.
 
+mod frozen;
 mod insert;
 mod ray;
 
@@ -156,6 +160,8 @@ pub struct OccupancyGrid {
     /// Allowed cells: `[-max_extent/2, max_extent/2)` on both axes.
     half_extent_cells: i32,
     clipped_updates: u64,
+    /// The compact form of a frozen grid; `tiles` is then empty (see `frozen`).
+    frozen: Option<Arc<frozen::Frozen>>,
 }
 
 impl OccupancyGrid {
@@ -181,6 +187,7 @@ impl OccupancyGrid {
             tiles: Vec::new(),
             half_extent_cells: half,
             clipped_updates: 0,
+            frozen: None,
         }
     }
 
@@ -192,6 +199,9 @@ impl OccupancyGrid {
     /// Min/max cell indices covered by allocated tiles (empty when nothing was written).
     #[must_use]
     pub fn bounds(&self) -> CellBounds {
+        if let Some(f) = &self.frozen {
+            return f.bounds();
+        }
         let mut min = CellIndex::new(i32::MAX, i32::MAX);
         let mut max = CellIndex::new(i32::MIN, i32::MIN);
         let mut any = false;
@@ -219,6 +229,9 @@ impl OccupancyGrid {
     /// another grid is counted in both).
     #[must_use]
     pub fn heap_bytes(&self) -> usize {
+        if let Some(f) = &self.frozen {
+            return f.tiles_bytes() + self.tiles_array_bytes();
+        }
         self.tiles
             .iter()
             .flatten()
@@ -227,17 +240,23 @@ impl OccupancyGrid {
             + self.tiles_array_bytes()
     }
 
-    /// Heap bytes of the tile-pointer array alone.
+    /// Heap bytes of the tile-pointer array alone (of a frozen grid: its slot array,
+    /// palette and tile list).
     #[must_use]
     pub fn tiles_array_bytes(&self) -> usize {
         self.tiles.capacity() * std::mem::size_of::<Option<Arc<Tile>>>()
+            + self.frozen.as_ref().map_or(0, |f| f.array_bytes())
     }
 
-    /// Calls `f` with the address of every allocated tile and the tile (to count tiles
-    /// shared between grids once).
-    pub fn for_each_tile(&self, mut f: impl FnMut(usize, &Tile)) {
+    /// Calls `f` with the address of every allocated tile and its heap bytes (to count
+    /// tiles shared between grids once).
+    pub fn for_each_tile(&self, mut f: impl FnMut(usize, usize)) {
+        if let Some(fr) = &self.frozen {
+            fr.for_each_tile(f);
+            return;
+        }
         for t in self.tiles.iter().flatten() {
-            f(Arc::as_ptr(t) as usize, t);
+            f(Arc::as_ptr(t) as usize, t.heap_bytes());
         }
     }
 
@@ -255,6 +274,9 @@ impl OccupancyGrid {
     #[must_use]
     #[inline]
     pub fn log_odds(&self, cell: CellIndex) -> f32 {
+        if let Some(f) = &self.frozen {
+            return f.log_odds(cell);
+        }
         match self.tile(cell) {
             Some(tile) => tile.log_odds[cell_offset(cell)],
             None => 0.0,
@@ -296,6 +318,9 @@ impl OccupancyGrid {
     /// Number of allocated tiles.
     #[must_use]
     pub fn num_tiles(&self) -> usize {
+        if let Some(f) = &self.frozen {
+            return f.num_tiles();
+        }
         self.tiles.iter().filter(|t| t.is_some()).count()
     }
 
@@ -324,6 +349,9 @@ impl OccupancyGrid {
     /// in two grids mean one tile in memory. For memory accounting and tests.
     #[must_use]
     pub fn tile_ids(&self) -> Vec<usize> {
+        if let Some(f) = &self.frozen {
+            return f.tile_ids();
+        }
         self.tiles
             .iter()
             .flatten()
@@ -340,6 +368,7 @@ impl OccupancyGrid {
     /// Adds `delta` to a cell's log-odds and clamps to `[min, max]`. Returns false (and
     /// counts the update as clipped) when the cell is outside the growth bound.
     pub fn update_log_odds(&mut self, cell: CellIndex, delta: f32, min: f32, max: f32) -> bool {
+        self.thaw();
         let Some(tile) = self.tile_mut(cell) else {
             self.clipped_updates += 1;
             return false;
@@ -359,6 +388,7 @@ impl OccupancyGrid {
     pub fn add_hit_point(&mut self, x_m: f64, y_m: f64) {
         let cell = self.cell_of(x_m, y_m);
         let (cx, cy) = self.cell_center_m(cell);
+        self.thaw();
         let Some(tile) = self.tile_mut(cell) else {
             return;
         };
@@ -382,10 +412,15 @@ impl OccupancyGrid {
     #[must_use]
     #[inline]
     pub fn hit_mean_m(&self, cell: CellIndex) -> Option<(f64, f64)> {
-        let tile = self.tile(cell)?;
-        let i = cell_offset(cell);
-        let m = tile.hit_mean.as_ref()?[i];
-        if tile.log_odds[i] <= 0.0 || m[2] <= 0.0 {
+        let (m, l) = match &self.frozen {
+            Some(f) => f.hit_sums(cell)?,
+            None => {
+                let tile = self.tile(cell)?;
+                let i = cell_offset(cell);
+                (tile.hit_mean.as_ref()?[i], tile.log_odds[i])
+            }
+        };
+        if l <= 0.0 || m[2] <= 0.0 {
             return None;
         }
         let (cx, cy) = self.cell_center_m(cell);
@@ -394,6 +429,10 @@ impl OccupancyGrid {
 
     /// Visits every allocated cell that is known, with its log-odds.
     pub fn for_each_known(&self, mut f: impl FnMut(CellIndex, f32)) {
+        if let Some(fr) = &self.frozen {
+            fr.for_each_known(f);
+            return;
+        }
         for ty in 0..self.height_tiles {
             for tx in 0..self.width_tiles {
                 let Some(tile) = &self.tiles[(ty * self.width_tiles + tx) as usize] else {
@@ -431,6 +470,7 @@ impl OccupancyGrid {
     }
 
     /// The tile holding `cell`, allocated (or un-shared) for writing; None beyond the bound.
+    /// The grid must be live (callers thaw it).
     fn tile_mut(&mut self, cell: CellIndex) -> Option<&mut Tile> {
         let h = self.half_extent_cells;
         if cell.x < -h || cell.y < -h || cell.x >= h || cell.y >= h {
@@ -452,6 +492,7 @@ impl OccupancyGrid {
         if bounds.is_empty() {
             return;
         }
+        self.thaw();
         let h = self.half_extent_cells;
         let min_x = bounds.min.x.clamp(-h, h - 1) >> TILE_BITS;
         let min_y = bounds.min.y.clamp(-h, h - 1) >> TILE_BITS;

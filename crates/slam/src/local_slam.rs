@@ -491,6 +491,8 @@ impl LocalSlam {
                 continue;
             }
             s.finished = true;
+            // Immutable from here on: the compact form reads back bit for bit the same.
+            s.grid.freeze();
             out.finished_submaps.push(Arc::new(s));
         }
         best.path = None;

@@ -237,8 +237,8 @@ impl Slam {
         let mut arrays = 0usize;
         for p in self.local.particles() {
             for s in &p.submaps {
-                s.grid.for_each_tile(|ptr, t| {
-                    tiles.insert(ptr, t.heap_bytes());
+                s.grid.for_each_tile(|ptr, bytes| {
+                    tiles.insert(ptr, bytes);
                 });
                 arrays += s.grid.tiles_array_bytes();
             }

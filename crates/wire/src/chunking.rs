@@ -313,6 +313,29 @@ impl Assembler {
         })
     }
 
+    /// [`Self::finish`], also giving back the chunks as they arrived (in index order), for
+    /// a holder that keeps the compressed form.
+    pub fn finish_with_chunks(self) -> Result<(Submap, Vec<SubmapChunk>), ChunkError> {
+        let geometry = SubmapGeometry::from(self.geometry);
+        let chunks = self
+            .parts
+            .iter()
+            .zip(0u16..)
+            .filter_map(|(part, chunk_index)| {
+                part.as_ref().map(|cells| SubmapChunk {
+                    submap: self.submap,
+                    geometry,
+                    chunk_index,
+                    chunk_count: self.chunk_count,
+                    compressed_len: self.compressed_len,
+                    content_hash: self.content_hash,
+                    cells: cells.clone(),
+                })
+            })
+            .collect();
+        Ok((self.finish()?, chunks))
+    }
+
     /// Concatenates, inflates and checks the hash.
     pub fn finish(self) -> Result<Submap, ChunkError> {
         if !self.is_complete() {
@@ -482,6 +505,26 @@ mod tests {
         assert!(matches!(
             reassemble(&out),
             Err(ChunkError::IndexOutOfRange { .. })
+        ));
+    }
+
+    #[test]
+    fn finish_with_chunks_gives_back_what_arrived() {
+        let sm = samples::submap_10k();
+        let cs = split(&sm, 97).unwrap();
+        let mut asm = Assembler::new(&cs[0]).unwrap();
+        for c in cs.iter().rev() {
+            asm.insert(c.clone()).unwrap();
+        }
+        let (back, chunks) = asm.clone().finish_with_chunks().unwrap();
+        assert_eq!(back, sm);
+        assert_eq!(chunks, cs);
+        // Incomplete: an error, like finish.
+        let mut partial = Assembler::new(&cs[0]).unwrap();
+        partial.insert(cs[0].clone()).unwrap();
+        assert!(matches!(
+            partial.finish_with_chunks(),
+            Err(ChunkError::Missing { .. })
         ));
     }
 

@@ -91,7 +91,7 @@ pub struct RssSample {
 /// Heap bytes by owner, summed over all robots, MiB (estimates from data sizes).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct MemoryParts {
-    /// Local SLAM's finished sub-maps: grid tiles.
+    /// Local SLAM's finished sub-maps: their frozen grids.
     pub slam_finished_grids_mib: f64,
     /// Local SLAM's loop-closure matchers (precomputed max grids).
     pub slam_matchers_mib: f64,
@@ -99,9 +99,9 @@ pub struct MemoryParts {
     pub slam_active_mib: f64,
     /// Trajectory records and the pose graph.
     pub slam_trajectory_mib: f64,
-    /// Replication's held wire sub-maps (cells and cut chunks).
+    /// Replication's held wire sub-maps (their compressed chunks).
     pub replication_mib: f64,
-    /// The master's merge: sub-map grids.
+    /// The master's merge: sub-map grids (frozen, rebuilt from the wire form).
     pub merge_grids_mib: f64,
     /// The master's merge: prepared matchers.
     pub merge_matchers_mib: f64,
