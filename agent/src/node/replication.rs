@@ -995,9 +995,51 @@ mod tests {
     }
 
     #[test]
+    fn held_submaps_keep_the_chunks_and_decode_to_the_original() {
+        let s = wire_submap(1, 3, 2);
+        let bytes = DEFAULT_CHUNK_BYTES;
+        let cut = split(&s, bytes).unwrap();
+        let h = HeldSubmap::new(s.clone(), None, bytes);
+        assert_eq!(h.decode().unwrap(), s);
+        assert_eq!((h.id(), h.content_hash()), (s.id, s.content_hash()));
+        assert_eq!(h.chunks(), &cut[..]);
+        // Received chunks cut alike are kept; cut another way, they are cut again.
+        let r = HeldSubmap::new(s.clone(), Some(cut.clone()), bytes);
+        assert_eq!(r.chunks(), &cut[..]);
+        let r = HeldSubmap::new(s.clone(), Some(split(&s, 1000).unwrap()), bytes);
+        assert_eq!(r.chunks(), &cut[..]);
+        // Damaged or short chunks: an error, not a panic.
+        let mut bad = HeldSubmap::new(s.clone(), None, bytes);
+        bad.chunks[0].cells[3] ^= 0x40;
+        assert!(bad.decode().is_err());
+        bad.chunks.pop();
+        assert!(bad.decode().is_err());
+        bad.chunks.clear();
+        assert!(bad.decode().is_err());
+        // A sub-map that cannot be cut is kept whole (and not sent).
+        let w = HeldSubmap::new(s.clone(), None, 0);
+        assert!(w.chunks().is_empty());
+        assert_eq!(w.decode().unwrap(), s);
+        // A copy costs its compressed size: a mostly unknown sub-map with a wall.
+        let mut cells = vec![0i8; 300 * 200];
+        for (i, c) in cells.iter_mut().enumerate().filter(|(i, _)| i % 300 == 150) {
+            *c = if i % 7 == 0 { 40 } else { -20 };
+        }
+        let sparse = Submap::new(s.id, s.geometry(), cells).unwrap();
+        let h = HeldSubmap::new(sparse.clone(), None, bytes);
+        assert!(
+            h.heap_bytes() * 20 < sparse.log_odds().len() as u64,
+            "{}",
+            h.heap_bytes()
+        );
+        assert_eq!(h.decode().unwrap(), sparse);
+    }
+
+    #[test]
     fn wire_form_round_trips_through_the_merge_grid() {
         let w = wire_submap(2, 7, 1);
         let (slam, pose) = to_slam(&w);
+        assert!(slam.grid.is_frozen(), "merge grids are kept compact");
         assert!((pose.theta_rad - 0.3).abs() < 1e-6);
         let back = to_wire(RobotId(2), 7, &slam, &pose).unwrap();
         // Cropping to known cells may shrink the box; the cells agree where both have them.
