@@ -86,6 +86,25 @@ fn particle_maps_share_unchanged_tiles() {
             checked += 1;
             just_committed = false;
         }
+        for s in &out.finished_submaps {
+            // Finished sub-maps are kept frozen: compact, the same cells.
+            assert!(s.grid.is_frozen());
+            let mut live = s.grid.clone();
+            live.thaw();
+            assert!(
+                s.grid.heap_bytes() * 3 < live.heap_bytes(),
+                "frozen {} vs live {} bytes",
+                s.grid.heap_bytes(),
+                live.heap_bytes()
+            );
+            let mut cells = 0;
+            s.grid.for_each_known(|c, l| {
+                assert_eq!(live.log_odds(c).to_bits(), l.to_bits());
+                assert_eq!(live.hit_mean_m(c), s.grid.hit_mean_m(c));
+                cells += 1;
+            });
+            assert!(cells > 1000, "{cells} known cells");
+        }
         if !out.finished_submaps.is_empty() {
             // Right after a commit every particle is a copy of the best: full sharing.
             assert_eq!(distinct_tiles(&slam), one_particle_tiles(&slam));
