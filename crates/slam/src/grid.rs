@@ -275,7 +275,7 @@ impl OccupancyGrid {
     #[inline]
     pub fn log_odds(&self, cell: CellIndex) -> f32 {
         if let Some(f) = &self.frozen {
-            return f.log_odds(cell);
+            return f.log_odds_outlined(cell);
         }
         match self.tile(cell) {
             Some(tile) => tile.log_odds[cell_offset(cell)],
@@ -368,7 +368,9 @@ impl OccupancyGrid {
     /// Adds `delta` to a cell's log-odds and clamps to `[min, max]`. Returns false (and
     /// counts the update as clipped) when the cell is outside the growth bound.
     pub fn update_log_odds(&mut self, cell: CellIndex, delta: f32, min: f32, max: f32) -> bool {
-        self.thaw();
+        if self.frozen.is_some() {
+            self.thaw();
+        }
         let Some(tile) = self.tile_mut(cell) else {
             self.clipped_updates += 1;
             return false;

@@ -16,7 +16,6 @@
 use super::{
     CellBounds, CellIndex, OccupancyGrid, TILE_BITS, TILE_CELLS, TILE_MASK, TILE_SIDE, Tile,
 };
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// No tile at this slot.
@@ -161,9 +160,9 @@ impl Frozen {
         width: i32,
         height: i32,
     ) -> Self {
-        // Box of the allocated tiles.
+        // Box of the allocated tiles, and every cell's value (by bits).
         let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
-        let mut counts: BTreeMap<u32, u64> = BTreeMap::new();
+        let mut all: Vec<u32> = Vec::new();
         for ty in 0..height {
             for tx in 0..width {
                 let Some(t) = &tiles[(ty * width + tx) as usize] else {
@@ -173,9 +172,7 @@ impl Frozen {
                 y0 = y0.min(ty);
                 x1 = x1.max(tx);
                 y1 = y1.max(ty);
-                for l in &t.log_odds {
-                    *counts.entry(l.to_bits()).or_insert(0) += 1;
-                }
+                all.extend(t.log_odds.iter().map(|l| l.to_bits()));
             }
         }
         if x0 > x1 {
@@ -189,14 +186,21 @@ impl Frozen {
                 tiles: Vec::new(),
             };
         }
-        let mut by_count: Vec<(u64, u32)> = counts.into_iter().map(|(b, c)| (c, b)).collect();
+        all.sort_unstable();
+        let mut by_count: Vec<(usize, u32)> = all
+            .chunk_by(|a, b| a == b)
+            .map(|run| (run.len(), run[0]))
+            .collect();
+        drop(all);
         by_count.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
         by_count.truncate(MAX_PALETTE);
-        let index: BTreeMap<u32, u16> = by_count
+        // (bits, palette index), sorted by bits for lookup.
+        let mut index: Vec<(u32, u16)> = by_count
             .iter()
             .enumerate()
             .map(|(i, &(_, bits))| (bits, i as u16))
             .collect();
+        index.sort_unstable();
         let palette: Vec<f32> = by_count.iter().map(|&(_, b)| f32::from_bits(b)).collect();
         let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
         let mut slots = vec![NO_TILE; (w * h) as usize];
@@ -244,6 +248,12 @@ impl Frozen {
             Some(t) => t.log_odds(&self.palette, super::cell_offset(cell)),
             None => 0.0,
         }
+    }
+
+    /// [`Self::log_odds`] as a call: keeps the live grid's hot `log_odds` small.
+    #[inline(never)]
+    pub(super) fn log_odds_outlined(&self, cell: CellIndex) -> f32 {
+        self.log_odds(cell)
     }
 
     /// The endpoint sums `[x, y, weight]` of a cell and its log-odds.
@@ -329,13 +339,21 @@ impl Frozen {
     }
 }
 
-fn pack(values: &[f32; TILE_CELLS], index: &BTreeMap<u32, u16>) -> Cells {
+fn pack(values: &[f32; TILE_CELLS], index: &[(u32, u16)]) -> Cells {
     let mut idx = [0u16; TILE_CELLS];
+    // Neighbouring cells mostly hold the same value: look up only on a change.
+    let mut last: Option<(u32, u16)> = None;
     for (i, l) in values.iter().enumerate() {
-        match index.get(&l.to_bits()) {
-            Some(&k) => idx[i] = k,
-            None => return Cells::F32(Box::new(*values)),
-        }
+        let bits = l.to_bits();
+        let k = match last {
+            Some((b, k)) if b == bits => k,
+            _ => match index.binary_search_by_key(&bits, |e| e.0) {
+                Ok(at) => index[at].1,
+                Err(_) => return Cells::F32(Box::new(*values)),
+            },
+        };
+        last = Some((bits, k));
+        idx[i] = k;
     }
     if idx.iter().all(|&k| k <= u16::from(u8::MAX)) {
         let mut small = Box::new([0u8; TILE_CELLS]);
