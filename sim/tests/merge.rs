@@ -7,12 +7,11 @@ use meshslam_sim::merge_cmd::{MergeArgs, run};
 
 use crate::datasets::dataset_file;
 
-/// Scans of the prefix (about a fifth of the log; the segments revisit each other's
-/// corridors).
+/// Scans of the prefix (about a sixth of the log; the segments revisit each other's
+/// corridors). 34 s in debug on an idle machine.
 const PREFIX_SCANS: usize = 2400;
 
 #[test]
-#[ignore = "not yet run on this machine (no time for the sim test build at load 17); run with `cargo test -p meshslam-sim merge -- --ignored` and drop this attribute once it passes"]
 fn intel_prefix_in_three_segments_merges_within_1_5x_of_the_single_robot() {
     let (Some(bag), Some(rel)) = (
         dataset_file("merge", "intel/intel.orig.bag"),
@@ -41,4 +40,49 @@ fn intel_prefix_in_three_segments_merges_within_1_5x_of_the_single_robot() {
     assert!(dir.path().join("trajectory.txt").is_file());
     assert!(dir.path().join("map.png").is_file());
     assert_eq!(report.version_digest.len(), 64);
+    // The merge keeps every segment's own accuracy.
+    for robot in &report.robots {
+        let (alone, merged) = (
+            robot.alone.as_ref().unwrap(),
+            robot.merged_within.as_ref().unwrap(),
+        );
+        assert!(
+            merged.translation_m.mean <= 1.2 * alone.translation_m.mean + 0.005,
+            "robot {}: alone {alone:?}, merged {merged:?}",
+            robot.robot
+        );
+    }
+    // Checked against the single run, no accepted match is wrong.
+    let audit = report.audit.as_ref().unwrap();
+    assert_eq!(audit.counts.accepted_wrong, 0, "{:?}", audit.counts);
+    assert!(dir.path().join("audit.json").is_file());
+}
+
+/// A second run with the first run's match cache matches nothing again and ends with the
+/// same digest; a cache file that is not one is an error naming the file.
+#[test]
+fn the_match_cache_replays_the_matching() {
+    let Some(bag) = dataset_file("merge", "intel/intel.orig.bag") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("matches.json");
+    let mut args = MergeArgs::new(bag);
+    args.max_scans = Some(600);
+    args.skip_single = true;
+    args.match_cache = Some(cache.clone());
+    args.out = Some(dir.path().join("first"));
+    let first = run(&args).unwrap();
+    assert!(cache.is_file());
+    args.out = Some(dir.path().join("second"));
+    let second = run(&args).unwrap();
+    assert_eq!(second.version_digest, first.version_digest);
+    assert_eq!(second.pairs_tried, first.pairs_tried);
+    assert_eq!(second.pairs_from_cache, second.pairs_tried);
+    std::fs::write(&cache, "{\"version\": 1, \"nonsense\": true}").unwrap();
+    let err = format!("{:#}", run(&args).unwrap_err());
+    assert!(
+        err.contains("matches.json") && err.contains("not a merge match cache"),
+        "{err}"
+    );
 }

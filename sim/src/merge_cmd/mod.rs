@@ -129,6 +129,8 @@ pub struct MergeRunReport {
     /// merged / single mean translational error.
     pub ratio_translation: Option<f64>,
     pub pairs_tried: u64,
+    /// Of those, answered by `--match-cache`.
+    pub pairs_from_cache: u64,
     pub matches_found: u64,
     pub accepted: usize,
     pub rejected_by_consistency: usize,
@@ -442,6 +444,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
         merged_cross_segment_relations: cross_n,
         ratio_translation,
         pairs_tried: stats.pairs_tried,
+        pairs_from_cache: stats.pairs_from_cache,
         matches_found: stats.matches_found,
         accepted: stats.accepted,
         rejected_by_consistency: stats.rejected_by_consistency,
@@ -499,8 +502,13 @@ pub fn print_summary(r: &MergeRunReport) {
         );
     }
     println!(
-        "  pairs tried {}, matches {}, accepted {}, rejected by consistency {}, by graph {}",
-        r.pairs_tried, r.matches_found, r.accepted, r.rejected_by_consistency, r.rejected_by_graph
+        "  pairs tried {} ({} from the match cache), matches {}, accepted {}, rejected by consistency {}, by graph {}",
+        r.pairs_tried,
+        r.pairs_from_cache,
+        r.matches_found,
+        r.accepted,
+        r.rejected_by_consistency,
+        r.rejected_by_graph
     );
     let show = |name: &str, rep: &Option<RelationReport>| {
         if let Some(rep) = rep {
