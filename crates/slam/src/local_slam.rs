@@ -36,6 +36,13 @@ pub struct MotionFilterOptions {
     pub max_distance_m: f64,
     pub max_angle_rad: f64,
     pub max_time_s: f64,
+    /// A step faster than this (odometry between the scan and the last processed one, over
+    /// their stamps' difference) is not motion but a stamp glitch: a burst of late messages
+    /// stamped on arrival. Such a scan is passed through like an unmoved one (not matched,
+    /// not inserted) and the next plausible scan is matched from the last processed one.
+    /// 0 = off (the shipped value; see crates/slam/config/default.toml for why).
+    pub max_angular_rate_rad_s: f64,
+    pub max_speed_m_s: f64,
 }
 
 impl Default for MotionFilterOptions {
@@ -44,6 +51,8 @@ impl Default for MotionFilterOptions {
             max_distance_m: 0.1,
             max_angle_rad: 0.05,
             max_time_s: 5.0,
+            max_angular_rate_rad_s: 0.0,
+            max_speed_m_s: 0.0,
         }
     }
 }
@@ -158,6 +167,9 @@ struct Processed {
 pub struct LocalSlamStats {
     pub scans: u64,
     pub processed_scans: u64,
+    /// Scans passed through because their odometry step was implausibly fast
+    /// ([`MotionFilterOptions::max_angular_rate_rad_s`], `max_speed_m_s`).
+    pub implausible_steps: u64,
     pub resamplings: u64,
     pub commits: u64,
 }
@@ -296,7 +308,20 @@ impl LocalSlam {
         let moved = delta.translation_norm_m() > mf.max_distance_m
             || delta.theta_rad.abs() > mf.max_angle_rad
             || dt_s > mf.max_time_s;
-        if !moved {
+        let too_fast = |limit: f64, step: f64| limit > 0.0 && step > limit * dt_s;
+        let implausible = moved
+            && (too_fast(mf.max_angular_rate_rad_s, delta.theta_rad.abs())
+                || too_fast(mf.max_speed_m_s, delta.translation_norm_m()));
+        if implausible {
+            self.stats.implausible_steps += 1;
+            tracing::trace!(
+                stamp_ns = input.stamp_ns,
+                dt_s,
+                dtheta_rad = delta.theta_rad,
+                "scan passed through: implausibly fast odometry step"
+            );
+        }
+        if !moved || implausible {
             let anchor = last.node_index;
             self.pending.push(PendingNode {
                 index,

@@ -40,6 +40,9 @@ pub struct SlamStats {
     pub solver_iterations: u64,
     /// Bytes held by the loop-closure matchers' precomputed grids.
     pub matcher_bytes: u64,
+    /// Scans local SLAM passed through for an implausibly fast odometry step (stamp
+    /// glitches; `local.motion_filter.max_angular_rate_rad_s`).
+    pub implausible_odometry_steps: u64,
 }
 
 /// Heap bytes held by one robot's SLAM, by part (see [`Slam::memory`]).
@@ -222,6 +225,7 @@ impl Slam {
     pub fn stats(&self) -> SlamStats {
         let mut s = self.stats;
         s.nodes = self.nodes.len() as u64;
+        s.implausible_odometry_steps = self.local.stats().implausible_steps;
         s.matcher_bytes = self
             .submaps
             .values()

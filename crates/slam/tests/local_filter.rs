@@ -96,3 +96,55 @@ fn same_seed_gives_identical_trajectory_bytes() {
     let (d, _, _) = run_corridor(&options, 43, 200);
     assert_ne!(bytes(&a), bytes(&d), "a different seed samples differently");
 }
+
+/// A burst of late messages stamped on arrival (the intel bag's glitch): at one scan, a
+/// stale odometry sample and the scan taken there arrive 10 ms after the current ones.
+/// The implausibly fast step is passed through (counted), every scan is still one node,
+/// and the filter stays on track.
+#[test]
+fn a_burst_of_stale_stamps_is_passed_through() {
+    let mut options = LocalSlamOptions::default();
+    options.motion_filter.max_angular_rate_rad_s = 6.0;
+    options.motion_filter.max_speed_m_s = 3.0;
+    let walls = corridor();
+    let path = corridor_path(400);
+    let mut laser = Laser::new(11, 0.01);
+    let mut odom = DriftingOdometry::new(1.03, 0.01);
+    let mut slam = LocalSlam::new(options, 3);
+    let mut nodes = Vec::new();
+    let mut truth = Vec::new();
+    let mut stale = None;
+    for (i, pose) in path.iter().enumerate() {
+        let stamp_ns = i as u64 * 100_000_000;
+        let o = odom.update(pose, stamp_ns);
+        if i == 150 {
+            stale = Some((o, *pose));
+        }
+        slam.add_odometry(&o);
+        nodes.extend(
+            slam.add_scan(&laser.scan(&walls, pose, stamp_ns))
+                .committed_nodes,
+        );
+        truth.push(*pose);
+        if i == 250 {
+            let (mut o_stale, pose_stale) = stale.unwrap();
+            o_stale.stamp_ns = stamp_ns + 10_000_000;
+            slam.add_odometry(&o_stale);
+            let scan = laser.scan(&walls, &pose_stale, stamp_ns + 10_000_000);
+            nodes.extend(slam.add_scan(&scan).committed_nodes);
+            truth.push(pose_stale);
+        }
+    }
+    nodes.extend(slam.finish().committed_nodes);
+    assert_eq!(nodes.len(), truth.len(), "one node per scan");
+    assert_eq!(slam.stats().implausible_steps, 1, "{:?}", slam.stats());
+    let mut max_err: f64 = 0.0;
+    for (i, (n, t)) in nodes.iter().zip(&truth).enumerate() {
+        if i == 251 {
+            continue; // the stale scan itself: placed by its (stale) odometry step
+        }
+        let e = truth[0].between(t).between(&n.local_from_robot);
+        max_err = max_err.max(e.translation_norm_m());
+    }
+    assert!(max_err < 0.5, "max error {max_err:.3} m");
+}

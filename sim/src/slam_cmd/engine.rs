@@ -64,6 +64,7 @@ pub(super) fn run(
         "optimizations": s.optimizations,
         "solver_iterations": s.solver_iterations,
         "matcher_bytes": s.matcher_bytes,
+        "implausible_odometry_steps": s.implausible_odometry_steps,
     });
     Ok(EngineRun {
         trajectory: TrajectoryResult { stamps_ns, poses },
