@@ -268,23 +268,28 @@ impl SensorLog {
 
     /// Keeps only the events up to and including the `max_scans`-th laser scan.
     pub fn truncate_to_scans(&mut self, max_scans: usize) {
-        let mut seen = 0usize;
-        let mut cut = self.events.len();
-        for (i, e) in self.events.iter().enumerate() {
-            if matches!(e, SensorEvent::Laser(_)) {
-                seen += 1;
-                if seen == max_scans {
-                    cut = i + 1;
-                    break;
-                }
-            }
-        }
-        if max_scans == 0 {
-            cut = 0;
-        }
+        let cut = self.end_of_scan(max_scans);
         self.events.truncate(cut);
         self.scan_stamps_ns.truncate(max_scans);
         self.meta.count(&self.events);
+    }
+
+    /// Index just past the `n`-th laser scan's event (0 for `n` = 0; the end when the log
+    /// has fewer scans).
+    fn end_of_scan(&self, n: usize) -> usize {
+        if n == 0 {
+            return 0;
+        }
+        let mut seen = 0usize;
+        for (i, e) in self.events.iter().enumerate() {
+            if matches!(e, SensorEvent::Laser(_)) {
+                seen += 1;
+                if seen == n {
+                    return i + 1;
+                }
+            }
+        }
+        self.events.len()
     }
 
     /// Drops the first `scans` laser scans and every event before the next one: the log
@@ -294,17 +299,7 @@ impl SensorLog {
         if scans == 0 {
             return;
         }
-        let mut seen = 0usize;
-        let mut cut = self.events.len();
-        for (i, e) in self.events.iter().enumerate() {
-            if matches!(e, SensorEvent::Laser(_)) {
-                seen += 1;
-                if seen == scans {
-                    cut = i + 1;
-                    break;
-                }
-            }
-        }
+        let cut = self.end_of_scan(scans);
         self.events.drain(..cut);
         self.scan_stamps_ns
             .drain(..scans.min(self.scan_stamps_ns.len()));
@@ -315,6 +310,48 @@ impl SensorLog {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn scan(stamp_ns: u64) -> LaserScanInput {
+        LaserScanInput {
+            stamp_ns,
+            angle_min_rad: 0.0,
+            angle_increment_rad: 0.01,
+            range_max_m: 10.0,
+            ranges_m: vec![1.0; 3],
+            robot_from_laser: Pose2::IDENTITY,
+        }
+    }
+
+    fn odom(stamp_ns: u64) -> OdometryInput {
+        OdometryInput {
+            stamp_ns,
+            odom_from_robot: Pose2::IDENTITY,
+        }
+    }
+
+    #[test]
+    fn skip_and_truncate_cut_at_scans() {
+        let log = || {
+            assemble(
+                (0..6).map(|i| odom(i * 100 + 50)).collect(),
+                (0..6).map(|i| scan(i * 100)).collect(),
+                LogMeta::new(PathBuf::from("t"), LogFormat::Carmen),
+                super::super::EventOrder::Stamp,
+            )
+        };
+        let mut l = log();
+        l.skip_scans(2);
+        assert_eq!(l.scan_stamps_ns, vec![200, 300, 400, 500]);
+        // The log starts with the odometry after the second scan.
+        assert_eq!(l.events.first().map(SensorEvent::stamp_ns), Some(150));
+        assert_eq!(l.meta.num_scans, 4);
+        l.truncate_to_scans(1);
+        assert_eq!(l.scan_stamps_ns, vec![200]);
+        assert_eq!(l.events.last().map(SensorEvent::stamp_ns), Some(200));
+        let mut all = log();
+        all.skip_scans(9);
+        assert!(all.events.is_empty() && all.scan_stamps_ns.is_empty());
+    }
 
     #[test]
     fn single_late_and_early_stamps_are_repaired_to_the_midpoint() {
