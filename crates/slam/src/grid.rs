@@ -66,6 +66,24 @@ impl CellBounds {
         self.min.x > self.max.x || self.min.y > self.max.y
     }
 
+    /// The cells covered by whole tiles at `(tile_x, tile_y)` (empty for none).
+    pub(crate) fn of_tiles(tiles: impl IntoIterator<Item = (i32, i32)>) -> Self {
+        let mut out = Self {
+            min: CellIndex::new(i32::MAX, i32::MAX),
+            max: CellIndex::new(i32::MIN, i32::MIN),
+        };
+        let mut any = false;
+        for (tx, ty) in tiles {
+            any = true;
+            let (cx, cy) = (tx * TILE_SIDE, ty * TILE_SIDE);
+            out.min.x = out.min.x.min(cx);
+            out.min.y = out.min.y.min(cy);
+            out.max.x = out.max.x.max(cx + TILE_SIDE - 1);
+            out.max.y = out.max.y.max(cy + TILE_SIDE - 1);
+        }
+        if any { out } else { Self::EMPTY }
+    }
+
     /// Width in cells (0 when empty).
     #[must_use]
     pub fn width(&self) -> u32 {
@@ -202,27 +220,13 @@ impl OccupancyGrid {
         if let Some(f) = &self.frozen {
             return f.bounds();
         }
-        let mut min = CellIndex::new(i32::MAX, i32::MAX);
-        let mut max = CellIndex::new(i32::MIN, i32::MIN);
-        let mut any = false;
-        for ty in 0..self.height_tiles {
-            for tx in 0..self.width_tiles {
-                if self.tiles[(ty * self.width_tiles + tx) as usize].is_some() {
-                    any = true;
-                    let cx = (self.origin_tile_x + tx) * TILE_SIDE;
-                    let cy = (self.origin_tile_y + ty) * TILE_SIDE;
-                    min.x = min.x.min(cx);
-                    min.y = min.y.min(cy);
-                    max.x = max.x.max(cx + TILE_SIDE - 1);
-                    max.y = max.y.max(cy + TILE_SIDE - 1);
-                }
-            }
-        }
-        if any {
-            CellBounds { min, max }
-        } else {
-            CellBounds::EMPTY
-        }
+        CellBounds::of_tiles((0..self.height_tiles).flat_map(|ty| {
+            (0..self.width_tiles).filter_map(move |tx| {
+                self.tiles[(ty * self.width_tiles + tx) as usize]
+                    .is_some()
+                    .then_some((self.origin_tile_x + tx, self.origin_tile_y + ty))
+            })
+        }))
     }
 
     /// Heap bytes of the allocated tiles and the tile-pointer array (a tile shared with

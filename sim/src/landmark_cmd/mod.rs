@@ -191,15 +191,8 @@ pub fn run(args: &LandmarkArgs) -> anyhow::Result<LandmarkReport> {
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
     let dataset = mrclam::read_dataset(&args.dir, &robots)?;
-    let mut options = match &args.options {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            serde_json::from_str::<LandmarkSlamOptions>(&text)
-                .with_context(|| format!("{}: invalid landmark options", path.display()))?
-        }
-        None => LandmarkSlamOptions::default(),
-    };
+    let mut options: LandmarkSlamOptions =
+        crate::slam_cmd::json_options(args.options.as_deref(), "landmark options")?;
     if let Some(n) = args.particles {
         options.num_particles = n;
     }

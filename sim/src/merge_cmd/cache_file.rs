@@ -75,8 +75,6 @@ pub fn write(path: &Path, cache: &MatchCache) -> anyhow::Result<()> {
             .collect(),
     };
     let text = serde_json::to_string(&file).context("encode the match cache")?;
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot replace {}", path.display()))?;
-    Ok(())
+    crate::impair::feed::replace_file(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }

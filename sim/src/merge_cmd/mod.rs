@@ -26,7 +26,7 @@ use meshslam_slam::slam::Slam;
 use crate::dataset::{self, EventOrder, ReadOptions, SensorEvent};
 use crate::metrics::relations::{self, MeanStd, RelationReport, Stamped};
 use crate::output;
-use crate::slam_cmd::{raster_of, slam_options};
+use crate::slam_cmd::{json_options, raster_of, slam_options};
 
 /// Arguments of the `merge` subcommand.
 #[derive(Debug, Clone, clap::Args)]
@@ -241,15 +241,8 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
 
     // The merge.
     let started = Instant::now();
-    let mut merge_options = match &args.merge_config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            serde_json::from_str::<MergeOptions>(&text)
-                .with_context(|| format!("{}: bad merge options", path.display()))?
-        }
-        None => MergeOptions::default(),
-    };
+    let mut merge_options: MergeOptions =
+        json_options(args.merge_config.as_deref(), "merge options")?;
     if args.submap_stride > 1 {
         merge_options.matching.submap_stride = args.submap_stride;
     }
@@ -305,6 +298,16 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
     // The merged trajectory: every node through the correction of the sub-map its scan
     // went into (the nearest corrected sub-map when that one is not in the merge).
     let main = merger.main_anchor();
+    // Where the merge put each robot of the main component (`world_from_robot`).
+    let placed: BTreeMap<RobotId, Pose2> = (0..robots.len())
+        .filter_map(|k| {
+            let robot = RobotId(k as u32);
+            merger
+                .world_from_robot(robot)
+                .filter(|(anchor, _)| Some(*anchor) == main)
+                .map(|(_, p)| (robot, p))
+        })
+        .collect();
     let mut stamps_ns = Vec::new();
     let mut poses = Vec::new();
     let mut segment_of = Vec::new();
@@ -351,10 +354,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
             scans: trajectory.len(),
             submaps: slam.submaps().iter().filter(|(s, _)| s.finished).count(),
             connected,
-            world_from_robot: merger
-                .world_from_robot(robot)
-                .filter(|(anchor, _)| Some(*anchor) == main)
-                .map(|(_, p)| [p.x_m, p.y_m, p.theta_rad]),
+            world_from_robot: placed.get(&robot).map(|p| [p.x_m, p.y_m, p.theta_rad]),
             slam_wall_s: *wall,
             alone: score(relations.as_deref(), stamps, trajectory, tolerance_ns),
             merged_within: score(
@@ -416,15 +416,6 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<MergeRunReport> {
                 };
                 first_scan += trajectory.len();
                 input
-            })
-            .collect();
-        let placed: BTreeMap<RobotId, Pose2> = (0..robots.len())
-            .filter_map(|k| {
-                let robot = RobotId(k as u32);
-                merger
-                    .world_from_robot(robot)
-                    .filter(|(anchor, _)| Some(*anchor) == main)
-                    .map(|(_, p)| (robot, p))
             })
             .collect();
         audit::audit(single, &inputs, &merger.inter_constraints(), &placed)

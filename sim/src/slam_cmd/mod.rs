@@ -138,6 +138,23 @@ pub fn slam_options(config: Option<&Path>) -> anyhow::Result<meshslam_slam::opti
     }
 }
 
+/// Options of type `T` from a JSON file (missing keys take `T`'s defaults when `T` says
+/// so), or `T::default()` without one; `what` names them in the error ("merge options").
+///
+/// # Errors
+/// Unreadable file or invalid options (the message names the file).
+pub fn json_options<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&Path>,
+    what: &str,
+) -> anyhow::Result<T> {
+    let Some(path) = path else {
+        return Ok(T::default());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: invalid {what}", path.display()))
+}
+
 /// Default output folder for an input: `out/<stem>`.
 #[must_use]
 pub fn default_out_dir(input: &Path) -> PathBuf {

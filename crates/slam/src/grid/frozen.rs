@@ -266,34 +266,26 @@ impl Frozen {
     }
 
     pub(super) fn bounds(&self) -> CellBounds {
-        let mut min = CellIndex::new(i32::MAX, i32::MAX);
-        let mut max = CellIndex::new(i32::MIN, i32::MIN);
-        let mut any = false;
-        self.for_each_slot(|tx, ty, _| {
-            any = true;
-            let (cx, cy) = (tx * TILE_SIDE, ty * TILE_SIDE);
-            min.x = min.x.min(cx);
-            min.y = min.y.min(cy);
-            max.x = max.x.max(cx + TILE_SIDE - 1);
-            max.y = max.y.max(cy + TILE_SIDE - 1);
-        });
-        if any {
-            CellBounds { min, max }
-        } else {
-            CellBounds::EMPTY
-        }
+        CellBounds::of_tiles(self.slots_in_order().map(|(tx, ty, _)| (tx, ty)))
     }
 
     /// Calls `f(tile_x, tile_y, tile)` for every tile, row-major.
     fn for_each_slot(&self, mut f: impl FnMut(i32, i32, &FrozenTile)) {
-        for ty in 0..self.height_tiles {
-            for tx in 0..self.width_tiles {
-                let slot = self.slots[(ty * self.width_tiles + tx) as usize];
-                if let Some(t) = self.tiles.get(slot as usize) {
-                    f(self.origin_tile_x + tx, self.origin_tile_y + ty, t);
-                }
-            }
+        for (tx, ty, t) in self.slots_in_order() {
+            f(tx, ty, t);
         }
+    }
+
+    /// `(tile_x, tile_y, tile)` of every tile, row-major.
+    fn slots_in_order(&self) -> impl Iterator<Item = (i32, i32, &FrozenTile)> {
+        (0..self.height_tiles).flat_map(move |ty| {
+            (0..self.width_tiles).filter_map(move |tx| {
+                let slot = self.slots[(ty * self.width_tiles + tx) as usize];
+                self.tiles
+                    .get(slot as usize)
+                    .map(|t| (self.origin_tile_x + tx, self.origin_tile_y + ty, t))
+            })
+        })
     }
 
     pub(super) fn for_each_known(&self, mut f: impl FnMut(CellIndex, f32)) {

@@ -72,6 +72,13 @@ struct Entry {
     prepared: Option<PreparedSubmap>,
 }
 
+/// The content hashes of a pair's two sub-maps (the match cache's key).
+fn pair_hashes(submaps: &BTreeMap<SubmapKey, Entry>, id: &InterConstraintId) -> Option<PairHashes> {
+    let a = submaps.get(&id.a)?;
+    let b = submaps.get(&id.b)?;
+    Some((a.submap.content_hash, b.submap.content_hash))
+}
+
 /// What one [`MapMerger::update`] did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MergeUpdate {
@@ -212,8 +219,7 @@ impl MapMerger {
                 break;
             };
             let known = self.cache.as_ref().and_then(|c| {
-                self.pair_hashes(&id)
-                    .and_then(|h| c.results.get(&h).copied())
+                pair_hashes(&self.submaps, &id).and_then(|h| c.results.get(&h).copied())
             });
             match known {
                 Some(known) => results.push((id, known)),
@@ -235,13 +241,11 @@ impl MapMerger {
                 (*id, m)
             })
             .collect();
-        if self.cache.is_some() {
-            let hashes: Vec<_> = matched
-                .iter()
-                .filter_map(|(id, m)| self.pair_hashes(id).map(|h| (h, *m)))
-                .collect();
-            if let Some(cache) = &mut self.cache {
-                cache.results.extend(hashes);
+        if let Some(cache) = &mut self.cache {
+            for (id, m) in &matched {
+                if let Some(h) = pair_hashes(&self.submaps, id) {
+                    cache.results.insert(h, *m);
+                }
             }
         }
         results.extend(matched);
@@ -326,12 +330,6 @@ impl MapMerger {
             own.results.extend(cache.results);
         }
         true
-    }
-
-    fn pair_hashes(&self, id: &InterConstraintId) -> Option<PairHashes> {
-        let a = self.submaps.get(&id.a)?;
-        let b = self.submaps.get(&id.b)?;
-        Some((a.submap.content_hash, b.submap.content_hash))
     }
 
     /// Pairs not yet matched.

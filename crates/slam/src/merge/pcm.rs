@@ -38,16 +38,37 @@ pub fn cycle_squared_error(
     let error = k.a_from_b.inverse() * ak_from_al * l.a_from_b * bl_from_bk;
     let gap = f64::from(k.id.a.index.0.abs_diff(l.id.a.index.0))
         + f64::from(k.id.b.index.0.abs_diff(l.id.b.index.0));
-    let rot_var = 2.0 * matching.rotation_sigma_rad.powi(2)
-        + options.drift_rotation_rad_per_submap.powi(2) * gap;
     let lever_m = ak_from_al
         .translation_norm_m()
         .max(bl_from_bk.translation_norm_m());
-    let trans_var = 2.0 * matching.translation_sigma_m.powi(2)
+    cycle_chi2(
+        (error.x_m, error.y_m, error.theta_rad),
+        2.0,
+        gap,
+        lever_m,
+        matching,
+        options,
+    )
+}
+
+/// Squared Mahalanobis norm of a cycle's error `(dx, dy, dθ)` under the merge's noise
+/// model: `matches` inter-robot matches, `gap` sub-map steps along the robots' own chains
+/// (drift per step) and the rotation noise times the lever arm `lever_m`.
+#[must_use]
+pub fn cycle_chi2(
+    (dx, dy, dtheta): (f64, f64, f64),
+    matches: f64,
+    gap: f64,
+    lever_m: f64,
+    matching: &InterMatchOptions,
+    options: &ConsistencyOptions,
+) -> f64 {
+    let rot_var = matches * matching.rotation_sigma_rad.powi(2)
+        + options.drift_rotation_rad_per_submap.powi(2) * gap;
+    let trans_var = matches * matching.translation_sigma_m.powi(2)
         + options.drift_translation_m_per_submap.powi(2) * gap
         + rot_var * lever_m * lever_m;
-    (error.x_m * error.x_m + error.y_m * error.y_m) / trans_var
-        + error.theta_rad * error.theta_rad / rot_var
+    (dx * dx + dy * dy) / trans_var + dtheta * dtheta / rot_var
 }
 
 /// Indices (into `candidates`) of the maximum pairwise-consistent set; empty when it is

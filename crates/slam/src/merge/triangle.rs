@@ -8,7 +8,7 @@
 //! A match in at least one consistent cycle is accepted with its partner.
 
 use super::options::{ConsistencyOptions, InterMatchOptions};
-use super::pcm::PcmCandidate;
+use super::pcm::{PcmCandidate, cycle_chi2};
 use super::types::{InterConstraintId, RobotId};
 use crate::pose::Pose2;
 use std::collections::{BTreeMap, BTreeSet};
@@ -70,18 +70,13 @@ pub fn accepted_through_third_robot(
                         let gap = f64::from(a1.0.abs_diff(a2.0))
                             + f64::from(b1.0.abs_diff(j_in_s.0))
                             + f64::from(c2.0.abs_diff(j_in_t.0));
-                        let rot_var = 3.0 * matching.rotation_sigma_rad.powi(2)
-                            + options.drift_rotation_rad_per_submap.powi(2) * gap;
                         let lever_m =
                             a1.1.between(&a2.1)
                                 .translation_norm_m()
                                 .max(b1.1.between(&j_in_s.1).translation_norm_m())
                                 .max(c2.1.between(&j_in_t.1).translation_norm_m());
-                        let trans_var = 3.0 * matching.translation_sigma_m.powi(2)
-                            + options.drift_translation_m_per_submap.powi(2) * gap
-                            + rot_var * lever_m * lever_m;
                         let chi2 =
-                            (dx * dx + dy * dy) / trans_var + e.theta_rad * e.theta_rad / rot_var;
+                            cycle_chi2((dx, dy, e.theta_rad), 3.0, gap, lever_m, matching, options);
                         if chi2 <= options.chi2_threshold {
                             out.insert(m1.id);
                             out.insert(m2.id);
