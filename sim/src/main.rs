@@ -45,6 +45,11 @@ fn main() -> anyhow::Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Some(Command::Slam(args)) if args.seeds.is_some() => {
+            let report = meshslam_sim::slam_cmd::seeds::run(&args)?;
+            meshslam_sim::slam_cmd::seeds::print_summary(&report);
+            Ok(())
+        }
         Some(Command::Slam(args)) => {
             let report = meshslam_sim::slam_cmd::run(&args)?;
             meshslam_sim::slam_cmd::print_summary(&report);

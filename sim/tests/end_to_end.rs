@@ -23,6 +23,8 @@ fn args(
         order: meshslam_sim::dataset::EventOrder::Stamp,
         config: None,
         seed: 0,
+        seeds: None,
+        fail_above_m: 0.1,
     }
 }
 
@@ -82,5 +84,50 @@ fn intel_excerpt_through_the_engine_writes_all_outputs_and_scores_well() {
         m.rotation_deg.mean < 1.5,
         "rotation {} deg",
         m.rotation_deg.mean
+    );
+}
+
+#[test]
+fn seeds_benchmark_runs_each_seed_like_a_single_run_and_summarizes() {
+    let (Some(bag), Some(rel)) = (
+        dataset_file("end_to_end", "intel/intel.orig.bag"),
+        dataset_file("end_to_end", "intel/intel.relations"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut single = args(bag.clone(), rel.clone(), &dir.path().join("single"), false);
+    single.max_scans = Some(300);
+    single.seed = 1;
+    run(&single).unwrap();
+    let mut multi = args(bag, rel, &dir.path().join("multi"), false);
+    multi.max_scans = Some(300);
+    multi.seeds = Some(meshslam_sim::slam_cmd::seeds::SeedList(vec![0, 1]));
+    let report = meshslam_sim::slam_cmd::seeds::run(&multi).unwrap();
+    assert_eq!(report.seeds.len(), 2);
+    // The log read once and reused gives the same bytes as a run of its own.
+    let one = std::fs::read(dir.path().join("single/trajectory.txt")).unwrap();
+    let same = std::fs::read(dir.path().join("multi/seed-1/trajectory.txt")).unwrap();
+    assert_eq!(
+        one, same,
+        "seed 1 in the benchmark differs from seed 1 alone"
+    );
+    let other = std::fs::read(dir.path().join("multi/seed-0/trajectory.txt")).unwrap();
+    assert_ne!(one, other, "seeds 0 and 1 gave the same trajectory");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("multi/seeds.json")).unwrap())
+            .unwrap();
+    let errors: Vec<f64> = json["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["translation_m"].as_f64().unwrap())
+        .collect();
+    let worst = errors.iter().copied().fold(f64::MIN, f64::max);
+    assert_eq!(json["worst_m"].as_f64(), Some(worst));
+    assert!((json["mean_m"].as_f64().unwrap() - (errors[0] + errors[1]) / 2.0).abs() < 1e-12);
+    assert_eq!(
+        json["failed"].as_u64(),
+        Some(errors.iter().filter(|&&e| e > 0.1).count() as u64)
     );
 }

@@ -5,6 +5,7 @@
 mod engine;
 mod odometry;
 pub mod process_stats;
+pub mod seeds;
 mod summary;
 
 pub use engine::raster_of;
@@ -57,6 +58,15 @@ pub struct SlamArgs {
     /// Seed of the engine's random numbers (same seed, same log: same result).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Robustness benchmark: run the log once per seed (`A..B`, end excluded, or a comma
+    /// list `0,3,7`), each into `OUT/seed-N/`, and write `OUT/seeds.json` with the
+    /// per-seed errors, their mean, median and worst, and how many seeds failed.
+    #[arg(long, conflicts_with = "seed", value_parser = seeds::parse_seed_list)]
+    pub seeds: Option<seeds::SeedList>,
+    /// With `--seeds`: a run whose mean translational relation error is above this (m)
+    /// counts as failed (GMapping's published intel figure is 0.070 m).
+    #[arg(long, default_value_t = 0.1, requires = "seeds")]
+    pub fail_above_m: f64,
 }
 
 /// What one run produced, also written as `metrics.json`.
@@ -167,19 +177,19 @@ pub fn default_out_dir(input: &Path) -> PathBuf {
     Path::new("out").join(stem)
 }
 
-/// Runs the command.
+/// The log and the relations of a run, read once (a multi-seed run reuses them).
+pub(crate) struct Inputs {
+    pub log: SensorLog,
+    pub relations: Option<Vec<relations::Relation>>,
+    pub read_wall_s: f64,
+}
+
+/// Reads and cuts the log and reads the relations.
 ///
 /// # Errors
-/// Unreadable input or relations, engine errors, unwritable outputs.
-pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
+/// Unreadable input or relations, a log without scans.
+pub(crate) fn read_inputs(args: &SlamArgs) -> anyhow::Result<Inputs> {
     let started = Instant::now();
-    let out_dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| default_out_dir(&args.input));
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
-
     let relations = match &args.relations {
         Some(p) => Some(relations::read_relations(p)?),
         None => None,
@@ -214,11 +224,42 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         laser = %log.meta.laser_offset_source,
         "log read"
     );
+    Ok(Inputs {
+        log,
+        relations,
+        read_wall_s,
+    })
+}
 
+/// Runs the command (one seed; `--seeds` goes through [`seeds::run`]).
+///
+/// # Errors
+/// Unreadable input or relations, engine errors, unwritable outputs.
+pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
+    let started = Instant::now();
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&args.input));
+    let inputs = read_inputs(args)?;
+    run_seed(args, &inputs, args.seed, &out_dir, started)
+}
+
+/// One engine run of the read inputs with `seed`, outputs into `out_dir`.
+pub(crate) fn run_seed(
+    args: &SlamArgs,
+    inputs: &Inputs,
+    seed: u64,
+    out_dir: &Path,
+    started: Instant,
+) -> anyhow::Result<SlamRunReport> {
+    let (log, relations, read_wall_s) = (&inputs.log, &inputs.relations, inputs.read_wall_s);
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
     let engine_started = Instant::now();
     let bar = progress_bar(log.meta.num_scans);
     let (engine, trajectory, map, map_note, engine_stats) = if args.odometry_only {
-        let t = run_odometry_only(&log, &bar)?;
+        let t = run_odometry_only(log, &bar)?;
         let note = Some("odometry-only baseline builds no map".to_owned());
         (
             "odometry-only".to_owned(),
@@ -229,7 +270,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         )
     } else {
         let options = slam_options(args.config.as_deref())?;
-        let run = engine::run(&log, options, args.seed, &bar)?;
+        let run = engine::run(log, options, seed, &bar)?;
         let note = run
             .map
             .is_none()
@@ -251,7 +292,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         &trajectory.poses,
     )?;
     let map_written = if let Some(map) = &map {
-        output::map::write_map_server(&out_dir, "map", map)?;
+        output::map::write_map_server(out_dir, "map", map)?;
         output::map::write_png(&out_dir.join("map.png"), map)?;
         true
     } else {
@@ -288,7 +329,7 @@ pub fn run(args: &SlamArgs) -> anyhow::Result<SlamRunReport> {
         engine_stats,
         map_note,
         log: log.meta.clone(),
-        out_dir: out_dir.clone(),
+        out_dir: out_dir.to_path_buf(),
     };
     output::metrics_json::write_json(&out_dir.join("metrics.json"), &report)?;
     Ok(report)
