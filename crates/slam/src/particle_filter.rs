@@ -194,19 +194,24 @@ impl Particle {
                         .motion
                         .log_density(&input.delta, &predicted, &mode_local)
                     + 0.5 * log_det_cov;
+                tracing::trace!(
+                    node = input.node_index,
+                    predicted_theta_rad = predicted_in_submap.theta_rad,
+                    mode_theta_rad = mode_in_submap.theta_rad,
+                    dx_m = mode_in_submap.x_m - predicted_in_submap.x_m,
+                    dy_m = mode_in_submap.y_m - predicted_in_submap.y_m,
+                    score = m.score,
+                    correlative_score = m.correlative_score,
+                    ll,
+                    "particle matched"
+                );
                 new_pose = Some(target.local_from_submap.compose(&sampled));
                 self.matched += 1;
             }
         }
         let pose = match new_pose {
             Some(p) => p,
-            None => {
-                if !self.submaps.is_empty() {
-                    self.fallbacks += 1;
-                }
-                self.local_from_robot
-                    .compose(&input.motion.sample(&input.delta, rng))
-            }
+            None => self.fallback_step(input, rng),
         };
         self.local_from_robot = pose;
         if let Some(id) = input.new_submap {
@@ -225,6 +230,47 @@ impl Particle {
             local_from_robot: pose,
             parent: self.path.take(),
         }));
+    }
+}
+
+impl Particle {
+    /// The scan was not matched (too few points, or a match below `min_match_score`): the
+    /// particle follows a draw from the motion model, and, when there was a map to match,
+    /// is weighted by the scan's likelihood there. The proposal was the motion model, so
+    /// the importance weight is p(z | x) at the draw; `½·log|Σ_motion|` puts it on the
+    /// matched branch's scale (that branch's Laplace estimate of ∫ p(z|x) p(x|x') dx
+    /// leaves out the same −½·log|Σ_motion|). Without this term a particle that lost
+    /// the map kept its weight while every matched one paid for its scan, so lost
+    /// particles won the resampling (mit-csail seeds 1 and 2 failed that way).
+    fn fallback_step(&mut self, input: &StepInput<'_>, rng: &mut impl Rng) -> Pose2 {
+        let pose = self
+            .local_from_robot
+            .compose(&input.motion.sample(&input.delta, rng));
+        let Some(target) = self.submaps.first() else {
+            return pose;
+        };
+        self.fallbacks += 1;
+        if input.match_points.len() >= MIN_MATCH_POINTS {
+            let submap_from_robot = target.local_from_submap.inverse().compose(&pose);
+            let ll = endpoint_log_likelihood(
+                &target.grid,
+                input
+                    .match_points
+                    .iter()
+                    .map(|p| submap_from_robot.transform_point(f64::from(p[0]), f64::from(p[1]))),
+                input.matching.refine.point_sigma_m,
+                input.matching.refine.correspondence_radius_cells,
+            );
+            let (st, sr) = input.motion.sigmas(&input.delta);
+            let log_det_motion = (st.powi(4) * sr * sr).max(1e-300).ln();
+            self.log_weight += input.filter.likelihood_gain * ll + 0.5 * log_det_motion;
+            tracing::trace!(
+                node = input.node_index,
+                ll,
+                "particle fell back to odometry"
+            );
+        }
+        pose
     }
 }
 
