@@ -178,6 +178,8 @@ pub struct LocalSlamStats {
 #[derive(Debug)]
 pub struct LocalSlam {
     options: LocalSlamOptions,
+    /// `options.matching` with the recovery window, computed once.
+    recovery_matching: Option<MatchingOptions>,
     rng: ChaCha8Rng,
     particles: Vec<Particle>,
     odometry: OdometryBuffer,
@@ -196,6 +198,7 @@ impl LocalSlam {
     pub fn new(options: LocalSlamOptions, seed: u64) -> Self {
         let odometry = OdometryBuffer::new(options.odometry_buffer_len as usize);
         Self {
+            recovery_matching: options.matching.recovery(),
             options,
             rng: ChaCha8Rng::seed_from_u64(seed),
             particles: Vec::new(),
@@ -372,6 +375,7 @@ impl LocalSlam {
             max_extent_cells: self.options.submaps.max_extent_cells,
             motion: &self.options.motion,
             matching: &self.options.matching,
+            recovery: self.recovery_matching.as_ref(),
             insertion: &self.options.insertion,
             filter: &self.options.particles,
         };

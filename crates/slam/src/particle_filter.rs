@@ -88,6 +88,8 @@ pub struct Particle {
     /// Scans that were matched / that fell back to odometry (diagnostics).
     pub matched: u32,
     pub fallbacks: u32,
+    /// Scans matched only in the recovery window.
+    pub recoveries: u32,
 }
 
 impl Particle {
@@ -100,6 +102,7 @@ impl Particle {
             path: None,
             matched: 0,
             fallbacks: 0,
+            recoveries: 0,
         }
     }
 
@@ -134,6 +137,8 @@ pub struct StepInput<'a> {
     pub max_extent_cells: u32,
     pub motion: &'a MotionModelOptions,
     pub matching: &'a MatchingOptions,
+    /// `matching` with the recovery window (see [`MatchingOptions::recovery`]).
+    pub recovery: Option<&'a MatchingOptions>,
     pub insertion: &'a InsertionModel,
     pub filter: &'a ParticleFilterOptions,
 }
@@ -152,12 +157,21 @@ impl Particle {
             let view = ProbabilityView::new(&target.grid, input.matching.unknown_probability);
             let submap_from_local = target.local_from_submap.inverse();
             let predicted_in_submap = submap_from_local.compose(&predicted);
-            let m = match_scan(
+            let mut m = match_scan(
                 &view,
                 &predicted_in_submap,
                 input.match_points,
                 input.matching,
             );
+            if m.score < input.filter.min_match_score
+                && let Some(wide) = input.recovery
+            {
+                let second = match_scan(&view, &predicted_in_submap, input.match_points, wide);
+                if second.score >= input.filter.min_match_score {
+                    self.recoveries += 1;
+                    m = second;
+                }
+            }
             if m.score >= input.filter.min_match_score {
                 let mode_in_submap = m.grid_from_robot;
                 // Proposal covariance: (I/c + Σ_motion⁻¹)⁻¹, in the sub-map frame.

@@ -22,6 +22,12 @@ pub struct MatchingOptions {
     pub unknown_probability: f32,
     /// Voxel size thinning the scan's hits before matching (fewer, evenly spread points).
     pub voxel_size_m: f32,
+    /// When a match in the correlative window fails, it is tried once more in this wider
+    /// window (half-widths; 0 = no second try). Odometry drops out and catches up (mit-csail:
+    /// five scans with frozen odometry, then 0.95 m in one step): the prediction is then off
+    /// by more than the narrow window, and without a second try every particle loses the map.
+    pub recovery_linear_window_m: f64,
+    pub recovery_angular_window_rad: f64,
 }
 
 impl Default for MatchingOptions {
@@ -31,7 +37,30 @@ impl Default for MatchingOptions {
             refine: RefineOptions::default(),
             unknown_probability: 0.1,
             voxel_size_m: 0.05,
+            recovery_linear_window_m: 0.3,
+            recovery_angular_window_rad: 0.35,
         }
+    }
+}
+
+impl MatchingOptions {
+    /// The same options with the recovery window as the correlative window, if one is set.
+    #[must_use]
+    pub fn recovery(&self) -> Option<Self> {
+        let wider = self.recovery_linear_window_m > self.correlative.linear_window_m
+            || self.recovery_angular_window_rad > self.correlative.angular_window_rad;
+        wider.then(|| Self {
+            correlative: CorrelativeOptions {
+                linear_window_m: self
+                    .recovery_linear_window_m
+                    .max(self.correlative.linear_window_m),
+                angular_window_rad: self
+                    .recovery_angular_window_rad
+                    .max(self.correlative.angular_window_rad),
+                ..self.correlative.clone()
+            },
+            ..self.clone()
+        })
     }
 }
 
