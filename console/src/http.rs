@@ -729,8 +729,8 @@ struct MarkBody {
     for_robot: Option<serde_json::Value>,
 }
 
-/// The robot a mark names: `for_robot` absent or null is none (a goal for no robot is
-/// held, not acted on); otherwise a robot id, 1 ..= 65535 (ids start at 1; the console
+/// The robot a mark names: `for_robot` absent or null is none (a goal for no robot goes
+/// to the robot the master's task split hands it to); otherwise a robot id, 1 ..= 65535 (ids start at 1; the console
 /// caps how many robots it tracks, not their ids). Taken as a JSON value so that a bad one
 /// is a 400 naming the field rather than the JSON extractor's generic 422.
 fn mark_robot(value: Option<&serde_json::Value>) -> Result<Option<RobotId>, String> {

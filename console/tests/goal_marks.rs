@@ -1,7 +1,7 @@
 //! Goal marks for a robot: in a real browser the marks form's "for" choice follows the
 //! robot selected for commands, and a ctrl+click puts a `MapMark` for that robot on the
 //! mesh (robots act on goals only when they name one, agent/src/node/marks.rs); "any
-//! robot" places a goal for none (held). Over HTTP, a `for_robot` that is not a robot id is
+//! robot" places a goal for none (handed out by the master's task split). Over HTTP, a `for_robot` that is not a robot id is
 //! a 400 naming the field.
 
 use std::time::{Duration, Instant};
@@ -211,7 +211,7 @@ async fn a_goal_placed_in_the_browser_for_robot_2_reaches_the_mesh_naming_robot_
         .unwrap();
     assert_eq!(status, "goal mark placed for robot 2");
 
-    // "any robot": a goal for no robot, held and not acted on.
+    // "any robot": a goal for no robot, for the master's task split to hand out.
     client
         .find(Locator::Css("#mark-robot"))
         .await
@@ -226,7 +226,7 @@ async fn a_goal_placed_in_the_browser_for_robot_2_reaches_the_mesh_naming_robot_
         (MarkKind::Goal, None),
         "{held:?}"
     );
-    assert_eq!(robot_cell(&client, held.id).await, "none (held)");
+    assert_eq!(robot_cell(&client, held.id).await, "any (task split)");
     // The operator's pick stays while the selection for commands changes.
     let form = select_for_commands(&client, 3).await;
     assert_eq!(form["value"], "", "{form}");
@@ -304,7 +304,7 @@ async fn a_mark_for_robot_must_name_a_robot_id_and_a_goal_for_none_is_accepted()
         serde_json::json!([]),
         "nothing refused was placed"
     );
-    // A goal for a robot, and one for none (absent or null): held, not acted on.
+    // A goal for a robot, and one for none (absent or null: any robot, for the task split).
     for (for_robot, want) in [
         (Some(serde_json::json!(3)), serde_json::json!(3)),
         (Some(serde_json::json!(65535)), serde_json::json!(65535)),

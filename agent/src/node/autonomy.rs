@@ -257,14 +257,16 @@ impl Autonomy {
     }
 
     /// An assignment arrived at `now_ns` (or this node, as master, computed it). Taken
-    /// when it comes from the current master and names robot `me`; a new goal makes the
-    /// robot plan at once.
+    /// when it comes from the current master and names a frontier for robot `me`; a new
+    /// goal makes the robot plan at once. (A goal mark handed to `me` is the node's
+    /// business: it becomes a go-to, node::marks.)
     pub fn on_assignment(&mut self, now_ns: u64, me: RobotId, a: &FrontierAssignment) {
         if !self.options.master_assignment || self.master != Some(a.master) {
             return;
         }
-        let Some(goal) = a.goal_of(me) else {
-            // Placed but nothing reachable for us, or not placed: our own split.
+        let Some(goal) = a.goal_of(me).filter(|g| g.is_frontier()) else {
+            // Placed but nothing reachable for us, not placed, or a goal mark: our own
+            // split while exploring.
             self.assigned = None;
             return;
         };
@@ -631,6 +633,7 @@ impl Autonomy {
         }
         match goal.kind {
             GoalKind::Frontier { .. }
+            | GoalKind::Task { .. }
             | GoalKind::ReturnHome
             | GoalKind::GoTo
             | GoalKind::LeaveKeepOut => {

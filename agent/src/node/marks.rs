@@ -33,9 +33,16 @@
 //!   back to exploring ([`GoalChange::Withdrawn`]); after an operator command took over,
 //!   removing it changes nothing. A goal the robot cannot take when
 //!   it is to start (e-stopped, driven by hand right now, a replay) is dropped.
-//! - Goals for another robot are ignored. Goals with no `for_robot` are held and not acted
-//!   on (no robot takes them, and the master's task split does not hand them out yet);
-//!   counted in [`MarkCounters::goals_unassigned`].
+//! - Goals for another robot are ignored. A goal with no `for_robot` ("any robot") is
+//!   held, and acted on by the robot the current master's task split hands it to
+//!   ([`super::assignment`]; counted in [`MarkCounters::goals_unassigned`] while live):
+//!   [`Marks::on_assigned_goals`] makes it this robot's goal exactly as if the mark named
+//!   it (same go-to, hold, override and withdrawal), with the master's point for it in
+//!   the local frame when the robot cannot place a global mark itself yet. The robot
+//!   lets it go when the master hands it to another robot, and declines it (until the
+//!   mark moves) once an operator command took the robot off it, so the master passes
+//!   it on. While the robot has its own goal mark, it takes none for any robot. Without a
+//!   master, or while no robot is placed, nobody takes it: it stays held.
 
 use std::collections::BTreeMap;
 
@@ -85,8 +92,16 @@ pub struct MarkCounters {
     pub goals_overridden: u64,
     /// 1 while the robot's goal is in the global frame and cannot be placed yet.
     pub goal_pending_global: u64,
-    /// Live goal marks for no robot in particular: held, not acted on.
+    /// Live goal marks for no robot in particular (the master's task split hands them
+    /// out).
     pub goals_unassigned: u64,
+    /// Goals for any robot the master handed to this robot and it took.
+    pub any_goals_taken: u64,
+    /// Goals for any robot this robot let go because the master handed them to another.
+    pub any_goals_handed_over: u64,
+    /// Goals for any robot an operator command took this robot off (declined from then
+    /// on, until the mark moves).
+    pub any_goals_declined: u64,
     /// Returns home that went to a home or dock mark (one per choice).
     pub returns_to_marks: u64,
     /// Returns home that went to the local origin (no home or dock mark placed).
@@ -162,6 +177,12 @@ pub struct Marks {
     /// The goal mark whose go-to the robot is on (or holding): the instruction once
     /// started, or an older one while a newer instruction waits to be placed.
     driving: Option<u32>,
+    /// The goal mark for any robot the master handed to this robot, with the master's
+    /// point for it in the local frame (None once the mark moved, until the next round).
+    assigned_any: Option<(u32, Option<(f64, f64)>)>,
+    /// Goals for any robot an operator command took this robot off: not taken again until
+    /// the mark moves or goes.
+    declined_any: std::collections::BTreeSet<u32>,
     /// Bumped when one of this robot's home or dock marks is added, moved or removed.
     home_generation: u64,
     return_choice: Option<ReturnChoice>,
@@ -204,14 +225,23 @@ impl Marks {
             warned_full: false,
             goal: None,
             driving: None,
+            assigned_any: None,
+            declined_any: std::collections::BTreeSet::new(),
             home_generation: 0,
             return_choice: None,
         }
     }
 
-    /// A goal mark for this robot.
+    /// A goal mark for this robot: named for it, or for any robot and handed to it.
     fn is_my_goal(&self, m: &MapMark) -> bool {
-        m.kind == MarkKind::Goal && m.for_robot == Some(self.robot)
+        m.kind == MarkKind::Goal
+            && (m.for_robot == Some(self.robot)
+                || (m.for_robot.is_none() && self.assigned_any.is_some_and(|(id, _)| id == m.id)))
+    }
+
+    /// A goal mark for no robot in particular.
+    fn is_any_goal(m: &MapMark) -> bool {
+        m.kind == MarkKind::Goal && m.for_robot.is_none()
     }
 
     /// A home or dock mark that counts for this robot.
@@ -267,6 +297,15 @@ impl Marks {
         }
         let after = self.live.get(&id);
         let unchanged = same_place(before.as_ref(), after);
+        if !unchanged {
+            // Moved, re-addressed or gone: a new instruction for everyone.
+            self.declined_any.remove(&id);
+            match (&mut self.assigned_any, after) {
+                (Some((a, point)), Some(m)) if *a == id && Self::is_any_goal(m) => *point = None,
+                (Some((a, _)), _) if *a == id => self.assigned_any = None,
+                _ => {}
+            }
+        }
         if !unchanged
             && (before.as_ref().is_some_and(|m| self.is_my_home_or_dock(m))
                 || after.is_some_and(|m| self.is_my_home_or_dock(m)))
@@ -280,6 +319,10 @@ impl Marks {
             .count() as u64;
         let mine_now = after.is_some_and(|m| self.is_my_goal(m));
         if mine_now && !unchanged {
+            if after.is_some_and(|m| m.for_robot == Some(self.robot)) {
+                // Its own goal mark outranks a goal for any robot it took.
+                self.assigned_any = None;
+            }
             self.goal = Some((id, false));
             self.counters.goals_taken += 1;
             tracing::debug!(id, "goal mark for this robot: its instruction now");
@@ -326,7 +369,10 @@ impl Marks {
     pub fn goal_to_start(&mut self, global_from_local: Option<Pose2>) -> Option<GoalStart> {
         let (id, _) = self.goal.filter(|(_, started)| !started)?;
         let m = self.live.get(&id)?;
-        let Some(local_m) = place(m, Frame::Local, global_from_local) else {
+        let from_master = self
+            .assigned_any
+            .and_then(|(a, point)| (a == id).then_some(point).flatten());
+        let Some(local_m) = place(m, Frame::Local, global_from_local).or(from_master) else {
             self.counters.goal_pending_global = 1;
             return None;
         };
@@ -348,11 +394,90 @@ impl Marks {
         }
     }
 
-    /// The command state refused the goal from [`Self::goal_to_start`]: dropped.
+    /// The command state refused the goal from [`Self::goal_to_start`]: dropped (a goal
+    /// for any robot may be handed to it again once it can take it).
     pub fn goal_refused(&mut self) {
-        if self.goal.take().is_some() {
+        if let Some((id, _)) = self.goal.take() {
             self.counters.goals_refused += 1;
+            if self.assigned_any.is_some_and(|(a, _)| a == id) {
+                self.assigned_any = None;
+            }
         }
+    }
+
+    /// The current master's assignment: `mine` is the goal mark for any robot it handed
+    /// to this robot (with the master's point for it in the local frame), `others` the
+    /// goal marks it handed to other robots. What changed about this robot's goal (see
+    /// the module docs): [`GoalChange::New`] when it takes `mine`, `Withdrawn` when the
+    /// goal it had taken went to another robot.
+    pub fn on_assigned_goals(
+        &mut self,
+        mine: Option<(u32, (f64, f64))>,
+        others: &[u32],
+    ) -> GoalChange {
+        let mut change = GoalChange::None;
+        if let Some((id, _)) = self.assigned_any
+            && others.contains(&id)
+        {
+            self.assigned_any = None;
+            self.counters.any_goals_handed_over += 1;
+            let was_goal = self.goal.is_some_and(|(g, _)| g == id);
+            if was_goal {
+                self.goal = None;
+                self.counters.goal_pending_global = 0;
+            }
+            if self.driving == Some(id) {
+                self.driving = None;
+                tracing::debug!(id, "goal mark for any robot handed to another robot");
+                change = GoalChange::Withdrawn { started: true };
+            } else if was_goal {
+                change = GoalChange::Withdrawn { started: false };
+            }
+        }
+        let Some((id, point)) = mine else {
+            return change;
+        };
+        if let Some((a, p)) = self.assigned_any.as_mut()
+            && *a == id
+        {
+            *p = Some(point);
+            return change;
+        }
+        let own_goal = self
+            .goal
+            .and_then(|(g, _)| self.live.get(&g))
+            .is_some_and(|m| m.for_robot == Some(self.robot));
+        let takeable = self.live.get(&id).is_some_and(Self::is_any_goal)
+            && !self.declined_any.contains(&id)
+            && !own_goal;
+        if !takeable {
+            return change;
+        }
+        self.assigned_any = Some((id, Some(point)));
+        self.goal = Some((id, false));
+        self.counters.goals_taken += 1;
+        self.counters.any_goals_taken += 1;
+        tracing::debug!(
+            id,
+            "goal mark for any robot handed to this robot: its goal now"
+        );
+        GoalChange::New
+    }
+
+    /// The goal mark for any robot this robot took from the master's split, if any.
+    pub fn assigned_any(&self) -> Option<u32> {
+        self.assigned_any.map(|(id, _)| id)
+    }
+
+    /// The live goal marks for no robot in particular, placed in the global frame (the
+    /// master's task split); local-frame ones are placed with this robot's
+    /// `global_from_local` and left out without it. Sorted by id.
+    pub fn any_goals_global(&self, global_from_local: Option<Pose2>) -> Vec<(u32, (f64, f64))> {
+        self.live
+            .values()
+            .filter(|m| Self::is_any_goal(m))
+            .filter_map(|m| place(m, Frame::Global, global_from_local).map(|at| (m.id, at)))
+            .collect()
     }
 
     /// The operator sent a command (the node's command state took it): the newest
@@ -360,12 +485,19 @@ impl Marks {
     /// its target again.
     pub fn on_operator_command(&mut self) {
         let goal = self.goal.take().map(|(id, _)| id);
-        if let Some(id) = goal.or(self.driving.take()) {
+        let driving = self.driving.take();
+        if let Some(id) = goal.or(driving) {
             self.counters.goals_overridden += 1;
             self.counters.goal_pending_global = 0;
             tracing::debug!(id, "an operator command overrides the goal mark");
         }
-        self.driving = None;
+        if let Some((id, _)) = self.assigned_any.take()
+            && (goal == Some(id) || driving == Some(id))
+        {
+            // The master passes it on once it sees this robot not going.
+            self.declined_any.insert(id);
+            self.counters.any_goals_declined += 1;
+        }
         self.return_choice = None;
     }
 
@@ -677,6 +809,114 @@ mod tests {
                 c.goals_overridden
             ),
             (3, 2, 1, 1)
+        );
+    }
+
+    #[test]
+    fn a_goal_for_any_robot_is_taken_when_the_master_hands_it_over() {
+        let mut m = Marks::new(RobotId(1), MarkOptions::default());
+        let any = point(4, MarkKind::Goal, 2.0, 1.0, Frame::Global);
+        assert_eq!(m.on_mark(4, CONSOLE, any.clone()), Ok(GoalChange::None));
+        assert_eq!(m.goal(), None, "held, nobody handed it to us");
+        // A mark we do not hold, or handed to another robot: nothing.
+        assert_eq!(
+            m.on_assigned_goals(Some((9, (0.0, 0.0))), &[]),
+            GoalChange::None
+        );
+        assert_eq!(m.on_assigned_goals(None, &[4]), GoalChange::None);
+        // Handed to us: our goal, at the master's point while we cannot place it.
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (1.5, 0.5))), &[]),
+            GoalChange::New
+        );
+        assert_eq!((m.goal(), m.assigned_any()), (Some(4), Some(4)));
+        let start = m.goal_to_start(None).unwrap();
+        assert_eq!(
+            (start.local_m, start.global_m),
+            ((1.5, 0.5), Some((2.0, 1.0)))
+        );
+        // Our own placement wins once we have one.
+        let g = Some(Pose2::new(1.0, 0.0, 0.0));
+        assert_eq!(m.goal_to_start(g).unwrap().local_m, (1.0, 1.0));
+        m.goal_started(4);
+        // Every later round repeats it: nothing new; the republished mark neither.
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (1.5, 0.5))), &[]),
+            GoalChange::None
+        );
+        assert_eq!(m.on_mark(4, CONSOLE, any.clone()), Ok(GoalChange::None));
+        // Moved: a new instruction for its taker (the master's old point forgotten).
+        let mut moved = any.clone();
+        moved.x_m = 3.0;
+        assert_eq!(m.on_mark(4, CONSOLE, moved.clone()), Ok(GoalChange::New));
+        assert_eq!(m.goal_to_start(None), None, "waits to be placed");
+        assert_eq!(m.goal_to_start(g).unwrap().local_m, (2.0, 1.0));
+        m.goal_started(4);
+        // The master hands it to another robot: let go, back to exploring.
+        assert_eq!(
+            m.on_assigned_goals(None, &[4]),
+            GoalChange::Withdrawn { started: true }
+        );
+        assert_eq!((m.goal(), m.assigned_any()), (None, None));
+        // Handed back, then removed: withdrawn like a goal named for us.
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (2.0, 1.0))), &[]),
+            GoalChange::New
+        );
+        m.goal_started(4);
+        assert_eq!(
+            m.on_mark(4, CONSOLE, removal(moved.clone())),
+            Ok(GoalChange::Withdrawn { started: true })
+        );
+        assert_eq!(m.assigned_any(), None);
+        // An operator command takes us off it: declined until the mark moves.
+        assert_eq!(m.on_mark(4, CONSOLE, moved.clone()), Ok(GoalChange::None));
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (2.0, 1.0))), &[]),
+            GoalChange::New
+        );
+        m.goal_started(4);
+        m.on_operator_command();
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (2.0, 1.0))), &[]),
+            GoalChange::None,
+            "declined"
+        );
+        assert_eq!(m.on_mark(4, CONSOLE, any.clone()), Ok(GoalChange::None));
+        assert_eq!(
+            m.on_assigned_goals(Some((4, (1.0, 1.0))), &[]),
+            GoalChange::New,
+            "moved: taken again"
+        );
+        // Our own goal mark outranks it, and then no goal for any robot is taken.
+        let mut own = point(6, MarkKind::Goal, 0.5, 0.5, Frame::Local);
+        own.for_robot = Some(RobotId(1));
+        assert_eq!(m.on_mark(6, CONSOLE, own), Ok(GoalChange::New));
+        assert_eq!((m.goal(), m.assigned_any()), (Some(6), None));
+        let other = point(7, MarkKind::Goal, 5.0, 5.0, Frame::Local);
+        m.on_mark(7, CONSOLE, other).unwrap();
+        assert_eq!(
+            m.on_assigned_goals(Some((7, (5.0, 5.0))), &[]),
+            GoalChange::None
+        );
+        assert_eq!(
+            m.any_goals_global(None),
+            vec![(4, (2.0, 1.0))],
+            "the local-frame one waits for a placement"
+        );
+        assert_eq!(
+            m.any_goals_global(Some(Pose2::new(1.0, 0.0, 0.0))),
+            vec![(4, (2.0, 1.0)), (7, (6.0, 5.0))]
+        );
+        let c = m.counters();
+        assert_eq!(
+            (
+                c.any_goals_taken,
+                c.any_goals_handed_over,
+                c.any_goals_declined,
+                c.goals_unassigned
+            ),
+            (4, 1, 1, 2)
         );
     }
 

@@ -680,3 +680,178 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
             .collect::<Vec<_>>()
     );
 }
+
+/// What a console on the mesh sends, stamped now: delivered to every running robot
+/// subscribed to `key`.
+fn console_send<P: meshslam_wire::Message>(mesh: &mut Mesh, key: &str, payload: P) {
+    let now = mesh.now_ns;
+    let bytes = meshslam_wire::encode(&meshslam_wire::Envelope::new(
+        meshslam_wire::NodeId::Console(0),
+        0,
+        now,
+        payload,
+    ))
+    .unwrap_or_else(|e| panic!("encode: {e}"));
+    for r in mesh.robots.iter_mut().filter(|r| r.up) {
+        if r.node.subscriptions().iter().any(|s| matches(s, key)) {
+            r.node
+                .on_message(now, key, &bytes)
+                .unwrap_or_else(|e| panic!("{key}: {e}"));
+        }
+    }
+}
+
+/// The robots (indices) that took goal mark `id` from the master's split.
+fn takers(mesh: &Mesh, id: u32) -> Vec<usize> {
+    (0..mesh.robots.len())
+        .filter(|&i| mesh.robots[i].node.marks().assigned_any() == Some(id))
+        .collect()
+}
+
+/// Steps until exactly one robot took mark `id` and reports `GoingTo` (at most
+/// `seconds`), checking at every step that never two robots hold it.
+fn wait_for_taker(mesh: &mut Mesh, id: u32, seconds: u64) -> Option<usize> {
+    let until = mesh.now_ns + seconds * 1_000_000_000;
+    while mesh.now_ns < until {
+        mesh.step();
+        let t = takers(mesh, id);
+        assert!(t.len() <= 1, "mark {id} taken by robots {t:?}");
+        if let [i] = t[..]
+            && mesh.robots[i].node.mode(mesh.now_ns) == meshslam_wire::Mode::GoingTo
+        {
+            return Some(i);
+        }
+    }
+    None
+}
+
+#[test]
+fn a_goal_for_any_robot_is_taken_by_exactly_one_robot_and_passed_on_when_it_pauses() {
+    use meshslam_slam::explore::RobotMode;
+    use meshslam_wire::{Command, Frame, MapMark, MarkKind, Mode, keys};
+
+    let mut mesh = Mesh::new(3);
+    while mesh.robots[0]
+        .node
+        .global_map()
+        .summary()
+        .is_none_or(|s| s.robots.len() < 3)
+    {
+        assert!(
+            mesh.now_ns < 90_000_000_000,
+            "robots not placed within 90 s"
+        );
+        mesh.step();
+    }
+    // The operator's goal for any robot, where robot 2 stands now (free on the map).
+    let master = &mesh.robots[0].node;
+    let at = master
+        .global_map()
+        .global_from_local(RobotId(2))
+        .unwrap_or_else(|| panic!("robot 2 not placed"))
+        * mesh.robots[1].node.local_from_robot();
+    let mut mark = MapMark {
+        id: 0x0010_0001,
+        kind: MarkKind::Goal,
+        #[allow(clippy::cast_possible_truncation)]
+        x_m: at.x_m as f32,
+        #[allow(clippy::cast_possible_truncation)]
+        y_m: at.y_m as f32,
+        radius_m: 0.0,
+        frame: Frame::Global,
+        for_robot: None,
+        label: "search here".into(),
+        removed: false,
+    };
+    let m = mesh.robots[0].node.options().mission.clone();
+    let key = keys::mark(&m, mark.id);
+    let start = mesh.assignments.len();
+    console_send(&mut mesh, &key, mark.clone());
+    let placed_ns = mesh.now_ns;
+    let taker = wait_for_taker(&mut mesh, mark.id, 10).unwrap_or_else(|| {
+        panic!(
+            "nobody took the goal within 10 s; rounds since: {:?}",
+            &mesh.assignments[start..]
+        )
+    });
+    eprintln!(
+        "any-robot goal: robot {} took it {:.1} s after it was placed",
+        taker + 1,
+        (mesh.now_ns - placed_ns) as f64 * 1e-9
+    );
+    // Toward the mark: its go-to point is the mark in the taker's local frame.
+    let node = &mesh.robots[taker].node;
+    let placement = node
+        .global_from_local()
+        .unwrap_or_else(|| panic!("taker not placed"));
+    let (lx, ly) = placement
+        .inverse()
+        .transform_point(f64::from(mark.x_m), f64::from(mark.y_m));
+    match node.autonomy().mode() {
+        RobotMode::GoTo { x_m, y_m } => assert!(
+            (x_m - lx).hypot(y_m - ly) < 0.05,
+            "going to ({x_m}, {y_m}), the mark is at ({lx}, {ly})"
+        ),
+        other => panic!("taker's autonomy in {other:?}"),
+    }
+    // Stable: rounds go on, the same robot keeps it, the others keep exploring frontiers.
+    let settled = mesh.assignments.len();
+    let until = mesh.now_ns + 15_000_000_000;
+    while mesh.now_ns < until {
+        mesh.step();
+        assert_eq!(takers(&mesh, mark.id), vec![taker]);
+        assert_eq!(mesh.robots[taker].node.mode(mesh.now_ns), Mode::GoingTo);
+    }
+    let rounds = &mesh.assignments[settled..];
+    assert!(rounds.len() >= 4, "{} rounds in 15 s", rounds.len());
+    for (_, a) in rounds {
+        assert_eq!(
+            a.taker_of(mark.id),
+            Some(RobotId(u16::try_from(taker + 1).unwrap_or(0))),
+            "round {}: {a:?}",
+            a.round
+        );
+    }
+    assert!(
+        rounds
+            .iter()
+            .any(|(_, a)| a.goals.iter().any(|g| g.is_frontier())),
+        "the others still split the frontiers"
+    );
+    for (i, r) in mesh.robots.iter().enumerate() {
+        if i != taker {
+            assert_eq!(r.node.mode(mesh.now_ns), Mode::Exploring, "robot {}", i + 1);
+        }
+    }
+    // The taker paused by the operator leaves the split: exactly one other robot takes it.
+    let id_of = |i: usize| RobotId(u16::try_from(i + 1).unwrap_or(0));
+    let cmd_key = keys::robot(&m, id_of(taker), keys::Topic::Cmd);
+    let pause = Command::Mission(meshslam_wire::MissionCommand::Pause);
+    console_send(&mut mesh, &cmd_key, pause);
+    assert_eq!(mesh.robots[taker].node.mode(mesh.now_ns), Mode::Paused);
+    let paused_ns = mesh.now_ns;
+    let second = wait_for_taker(&mut mesh, mark.id, 10)
+        .unwrap_or_else(|| panic!("nobody took the goal within 10 s of the pause"));
+    assert_ne!(second, taker);
+    assert_eq!(mesh.robots[taker].node.mode(mesh.now_ns), Mode::Paused);
+    eprintln!(
+        "any-robot goal: robot {} paused, robot {} took it {:.1} s later; master counters {:?}",
+        taker + 1,
+        second + 1,
+        (mesh.now_ns - paused_ns) as f64 * 1e-9,
+        mesh.robots[0].node.assigner().counters()
+    );
+    // Removed: its taker goes back to exploring and no round hands it out any more.
+    mark.removed = true;
+    console_send(&mut mesh, &key, mark.clone());
+    assert_eq!(mesh.robots[second].node.mode(mesh.now_ns), Mode::Exploring);
+    let removed_at = mesh.assignments.len();
+    mesh.run_s(6);
+    assert!(takers(&mesh, mark.id).is_empty());
+    assert!(
+        mesh.assignments[removed_at..]
+            .iter()
+            .all(|(_, a)| a.taker_of(mark.id).is_none())
+    );
+    assert_eq!(mesh.robots[second].node.mode(mesh.now_ns), Mode::Exploring);
+}

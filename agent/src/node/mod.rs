@@ -10,7 +10,8 @@
 //! - [`autonomy`]: what the robot does when nobody teleoperates it (exploration).
 //! - [`assignment`]: while master, the frontier task split over the global map.
 //! - [`marks`]: the operator's map marks; danger zones become the planner's keep-out discs,
-//!   home and dock marks where returning home goes, a goal mark for this robot a go-to.
+//!   home and dock marks where returning home goes, a goal mark for this robot (or one for
+//!   any robot the master's split handed to it) a go-to.
 //!
 //! Replication, master election and the global map plug in here too (see
 //! ARCHITECTURE.md).
@@ -44,7 +45,7 @@ use meshslam_wire::{
 use crate::command::{CommandState, Rejected, TeleopLimits};
 use crate::config::Rates;
 use crate::drive::{Motion, OdometrySample};
-use assignment::{Assigner, AssignmentOptions, Candidate};
+use assignment::{AnyGoal, Assigner, AssignmentOptions, Candidate};
 use autonomy::{Autonomy, AutonomyOptions};
 use election::Election;
 use mapping::Mapping;
@@ -464,6 +465,10 @@ impl RobotNode {
             (_, AnyMessage::FrontierAssignment(a)) if header.sender == NodeId::Robot(a.master) => {
                 self.autonomy.set_master(self.election.master());
                 self.autonomy.on_assignment(now_ns, self.options.robot, &a);
+                if self.election.master() == Some(a.master) {
+                    self.assigner.observe(&a);
+                }
+                self.take_assigned_goals(now_ns, &a);
             }
             (_, AnyMessage::ObjectOfInterest(o)) => self.objects.on_remote(now_ns, &o, is_master),
             (ParsedKey::Mark { id, .. }, AnyMessage::MapMark(mark)) => {
@@ -545,6 +550,33 @@ impl RobotNode {
                 self.marks.goal_refused();
                 tracing::debug!(id = start.id, ?why, "goal mark refused");
             }
+        }
+    }
+
+    /// The goal marks for any robot in an assignment of the current master: the one
+    /// handed to this robot becomes its goal (as if the mark named it), one it had taken
+    /// and the master handed to another robot is let go (node::marks).
+    fn take_assigned_goals(&mut self, now_ns: u64, a: &FrontierAssignment) {
+        if !self.options.master_assignment || self.election.master() != Some(a.master) {
+            return;
+        }
+        let me = self.options.robot;
+        let mine = a
+            .goal_of(me)
+            .and_then(|g| g.mark.map(|id| (id, (f64::from(g.x_m), f64::from(g.y_m)))));
+        let others: Vec<u32> = a
+            .goals
+            .iter()
+            .filter(|g| g.robot != me)
+            .filter_map(|g| g.mark)
+            .collect();
+        match self.marks.on_assigned_goals(mine, &others) {
+            GoalChange::New => {
+                let global_from_local = self.global_from_local();
+                self.start_goal(now_ns, global_from_local);
+            }
+            GoalChange::Withdrawn { started: true } => self.goal_withdrawn(now_ns),
+            GoalChange::Withdrawn { started: false } | GoalChange::None => {}
         }
     }
 
@@ -706,6 +738,7 @@ impl RobotNode {
         if let Some(a) = self.assignment_round(now_ns) {
             self.autonomy.set_master(self.election.master());
             self.autonomy.on_assignment(now_ns, self.options.robot, &a);
+            self.take_assigned_goals(now_ns, &a);
             self.outbox.push(
                 out,
                 keys::frontier_assignment(&m),
@@ -725,23 +758,28 @@ impl RobotNode {
         // Out on the merge thread: this round waits for it.
         let merger = self.global.merger()?;
         let version = self.global.version()?;
+        // Exploring robots, and robots going somewhere (the assigner keeps those that
+        // go to a goal mark it handed them).
+        let takes_part = |mode: Mode| matches!(mode, Mode::Exploring | Mode::GoingTo);
         let mut candidates = Vec::new();
-        if self.commands.mode(now_ns) == Mode::Exploring {
+        let own_mode = self.commands.mode(now_ns);
+        if takes_part(own_mode) {
             candidates.push(Candidate {
                 robot: self.options.robot,
                 global_from_local: self.global.global_from_local(self.options.robot),
                 local_from_robot: self.mapping.local_from_robot(),
+                mode: own_mode,
             });
         }
         for (node, peer) in &self.peers {
             let (NodeId::Robot(r), true, Some(p)) = (node, peer.alive, peer.last_pose) else {
                 continue;
             };
-            let exploring = peer
+            let mode = peer
                 .last_status
                 .as_ref()
-                .is_none_or(|s| s.mode == Mode::Exploring);
-            if p.frame != Frame::Local || !exploring {
+                .map_or(Mode::Exploring, |s| s.mode);
+            if p.frame != Frame::Local || !takes_part(mode) {
                 continue;
             }
             candidates.push(Candidate {
@@ -752,11 +790,17 @@ impl RobotNode {
                     f64::from(p.y_m),
                     f64::from(p.theta_rad),
                 ),
+                mode,
             });
         }
-        let keep_out = self
+        let own_placement = self.global.global_from_local(self.options.robot);
+        let keep_out = self.marks.keep_out_global(own_placement);
+        let marks: Vec<AnyGoal> = self
             .marks
-            .keep_out_global(self.global.global_from_local(self.options.robot));
+            .any_goals_global(own_placement)
+            .into_iter()
+            .map(|(id, global_m)| AnyGoal { id, global_m })
+            .collect();
         self.assigner.poll(
             now_ns,
             self.options.robot,
@@ -765,6 +809,7 @@ impl RobotNode {
             &candidates,
             self.autonomy.options(),
             &keep_out,
+            &marks,
         )
     }
 

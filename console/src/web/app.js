@@ -158,11 +158,12 @@ function renderTables() {
 }
 
 // Who a mark is for (docs/console.md "Map marks"): a danger zone is for every robot; a
-// goal for no robot is held, not acted on; a home or dock for none is every robot's.
+// goal for no robot goes to the one robot the master's task split hands it to (the
+// console does not see which); a home or dock for none is every robot's.
 function markRobotText(m) {
   if (m.kind === "danger_zone") return "all";
   if (m.for_robot !== null) return `robot ${m.for_robot}`;
-  return m.kind === "goal" ? "none (held)" : "any";
+  return m.kind === "goal" ? "any (task split)" : "any";
 }
 
 // The marks form's "for" choice: "any robot" or a known robot. For a goal it follows the
@@ -385,7 +386,7 @@ canvas.addEventListener("mouseup", async (e) => {
     const forRobot = kind !== "danger_zone" && robot !== "" ? Number(robot) : null;
     const body = { kind, x_m: x, y_m: y, radius_m: kind === "danger_zone" ? Number($("mark-radius").value) : 0, label: $("mark-label").value, for_robot: forRobot };
     const r = await api("/api/marks", body);
-    const forText = forRobot !== null ? ` for robot ${forRobot}` : kind === "goal" ? " for no robot (held, not acted on)" : "";
+    const forText = forRobot !== null ? ` for robot ${forRobot}` : kind === "goal" ? " for any robot (the master hands it to one)" : "";
     $("command-status").textContent = r.ok ? `${kind} mark placed${forText}` : `mark: ${(r.data && r.data.error) || r.status}`;
     if (r.ok && r.data) { S.marks.set(r.data.id, r.data); renderTables(); draw(); }
     return;

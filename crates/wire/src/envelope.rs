@@ -325,8 +325,9 @@ mod tests {
     #[test]
     fn unknown_versions_are_rejected_before_the_rest() {
         let mut bytes = encode(&scan_env()).unwrap();
-        // Version 1 (before `SensorFrame::radio_links`) and the next one.
-        for v in [1, 3] {
+        // Versions 1 (before `SensorFrame::radio_links`) and 2 (before
+        // `AssignedGoal::mark`), and the next one.
+        for v in [1, 2, 4] {
             bytes[0] = v;
             assert_eq!(
                 decode::<LaserScan>(&bytes),
@@ -390,8 +391,8 @@ mod tests {
     #[test]
     fn encode_refuses_bad_envelopes_and_payloads() {
         let mut env = scan_env();
-        env.version = 3;
-        assert_eq!(encode(&env), Err(WireError::UnknownVersion(3)));
+        env.version = 4;
+        assert_eq!(encode(&env), Err(WireError::UnknownVersion(4)));
         let mut env = scan_env();
         env.kind = MessageKind::Gyro;
         assert!(matches!(encode(&env), Err(WireError::WrongKind { .. })));

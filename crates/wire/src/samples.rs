@@ -469,8 +469,8 @@ pub fn constraint_list() -> crate::ConstraintList {
     }
 }
 
-/// Three placed robots: two got a frontier, one found none reachable; a fourth is not
-/// placed yet.
+/// Four placed robots: two got a frontier, one the operator's goal mark 0x0010_0007 (a
+/// goal for any robot), one found no frontier reachable; a fifth is not placed yet.
 pub fn frontier_assignment() -> FrontierAssignment {
     FrontierAssignment {
         version: MapVersion {
@@ -490,6 +490,7 @@ pub fn frontier_assignment() -> FrontierAssignment {
                 gain_m2: 11.0,
                 cost: 2.8,
                 shared: false,
+                mark: None,
             },
             AssignedGoal {
                 robot: RobotId(3),
@@ -499,10 +500,21 @@ pub fn frontier_assignment() -> FrontierAssignment {
                 gain_m2: 20.5,
                 cost: 3.25,
                 shared: false,
+                mark: None,
+            },
+            AssignedGoal {
+                robot: RobotId(4),
+                x_m: 1.5,
+                y_m: 8.0,
+                path_cost_m: 12.5,
+                gain_m2: 0.0,
+                cost: 12.5,
+                shared: false,
+                mark: Some(0x0010_0007),
             },
         ],
         unreachable: vec![RobotId(2)],
-        unplaced: vec![RobotId(4)],
+        unplaced: vec![RobotId(5)],
     }
 }
 

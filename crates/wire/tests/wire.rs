@@ -566,13 +566,16 @@ fn every_kind_rejects_trailing_bytes_versions_and_wrong_kinds() {
             Err(WireError::TrailingBytes(1))
         ));
 
-        let mut v3 = bytes.clone();
-        v3[0] = 3;
-        assert_eq!(
-            decode_as(*kind, &v3),
-            Err(WireError::UnknownVersion(3)),
-            "{kind:?}"
-        );
+        // The previous version (before `AssignedGoal::mark`) and the next one.
+        for v in [2u8, 4] {
+            let mut other = bytes.clone();
+            other[0] = v;
+            assert_eq!(
+                decode_as(*kind, &other),
+                Err(WireError::UnknownVersion(u16::from(v))),
+                "{kind:?}"
+            );
+        }
 
         let mut oversize = bytes.clone();
         oversize.resize(MAX_MESSAGE_BYTES + 1, 0);
@@ -968,7 +971,8 @@ fn replication_dtos_reject_unsorted_and_inconsistent_fields() {
 
 // ---------------------------------------------------------------- frontier assignment
 
-/// Valid assignments: robots drawn distinct, split into goals / unreachable / unplaced.
+/// Valid assignments: robots drawn distinct, split into frontier goals / goal-mark goals
+/// (distinct marks) / unreachable / unplaced.
 fn frontier_assignment() -> impl Strategy<Value = FrontierAssignment> {
     (
         any::<u64>(),
@@ -979,7 +983,7 @@ fn frontier_assignment() -> impl Strategy<Value = FrontierAssignment> {
         prop::collection::btree_map(
             any::<u16>(),
             (
-                0u8..3,
+                0u8..4,
                 finite(),
                 finite(),
                 0f32..1e4,
@@ -1011,12 +1015,25 @@ fn frontier_assignment() -> impl Strategy<Value = FrontierAssignment> {
                         gain_m2,
                         cost,
                         shared,
+                        mark: None,
                     }),
                     1 => a.unreachable.push(RobotId(r)),
-                    _ => a.unplaced.push(RobotId(r)),
+                    2 => a.unplaced.push(RobotId(r)),
+                    // A goal mark: distinct per robot (ids of any size), no gain, not shared.
+                    _ => a.goals.push(AssignedGoal {
+                        robot: RobotId(r),
+                        x_m,
+                        y_m,
+                        path_cost_m,
+                        gain_m2: 0.0,
+                        cost: path_cost_m,
+                        shared: false,
+                        mark: Some(u32::from(r).wrapping_mul(0x0001_0003) ^ (round as u32)),
+                    }),
                 }
             }
-            a.frontiers = u32::try_from(a.goals.len()).unwrap();
+            a.frontiers =
+                u32::try_from(a.goals.iter().filter(|g| g.is_frontier()).count()).unwrap();
             a
         })
 }
@@ -1030,6 +1047,9 @@ proptest! {
     ) {
         for g in &p.goals {
             prop_assert_eq!(p.goal_of(g.robot), Some(g));
+            if let Some(mark) = g.mark {
+                prop_assert_eq!(p.taker_of(mark), Some(g.robot));
+            }
         }
         round_trip(s, q, t, p)?;
     }
@@ -1043,6 +1063,15 @@ fn frontier_assignment_rejects_bad_fields() {
     let a = samples::frontier_assignment();
     assert_eq!(a.goal_of(RobotId(3)).map(|g| g.x_m), Some(-7.0));
     assert!(a.goal_of(RobotId(2)).is_none());
+    // Robot 4 took the operator's goal mark for any robot; nobody took mark 8.
+    assert_eq!(a.taker_of(0x0010_0007), Some(RobotId(4)));
+    assert!(a.goal_of(RobotId(4)).is_some_and(|g| !g.is_frontier()));
+    assert_eq!(a.taker_of(8), None);
+    // Goal marks alone need no frontier.
+    let mut marks_only = a.clone();
+    marks_only.goals.retain(|g| g.mark.is_some());
+    marks_only.frontiers = 0;
+    assert!(enc(marks_only).is_ok());
     type Mutation = Box<dyn Fn(&mut FrontierAssignment)>;
     let bad: Vec<(&str, Mutation)> = vec![
         ("no validity", Box::new(|a| a.valid_for_ms = 0)),
@@ -1076,6 +1105,18 @@ fn frontier_assignment_rejects_bad_fields() {
             Box::new(|a| a.unplaced = vec![RobotId(9), RobotId(5)]),
         ),
         ("goals without frontiers", Box::new(|a| a.frontiers = 0)),
+        ("shared goal mark", Box::new(|a| a.goals[2].shared = true)),
+        (
+            "goal mark with a gain",
+            Box::new(|a| a.goals[2].gain_m2 = 1.0),
+        ),
+        (
+            "goal mark given twice",
+            Box::new(|a| {
+                a.goals[0].mark = a.goals[2].mark;
+                a.goals[0].gain_m2 = 0.0;
+            }),
+        ),
         (
             "too many unplaced",
             Box::new(|a| {
@@ -1106,4 +1147,28 @@ fn frontier_assignment_rejects_bad_fields() {
             "{what}: decoded"
         );
     }
+    // Strict decoding of the goal mark: an option tag other than 0 (none) or 1 (some) is
+    // malformed. The sample's last goal ends with `mark: Some(id)` and then the two
+    // one-robot lists: the tag sits before the id's varint.
+    let a = samples::frontier_assignment();
+    let payload = postcard::to_stdvec(&a).unwrap();
+    let id_varint = postcard::to_stdvec(&0x0010_0007u32).unwrap();
+    let tail = 1 + id_varint.len() + 2 + 2;
+    let tag_at = payload.len() - tail;
+    assert_eq!(payload[tag_at], 1, "the mark's option tag");
+    let header = {
+        let mut b = encode(&Envelope::new(s, 0, 0, a)).unwrap();
+        b.truncate(b.len() - payload.len());
+        b
+    };
+    let mut bad = payload.clone();
+    bad[tag_at] = 2;
+    let bytes = [header.clone(), bad].concat();
+    assert!(matches!(
+        decode::<FrontierAssignment>(&bytes),
+        Err(WireError::Malformed(_))
+    ));
+    // Cut inside the mark's id: malformed, never a guess.
+    let cut = [header, payload[..tag_at + 2].to_vec()].concat();
+    assert!(decode::<FrontierAssignment>(&cut).is_err());
 }

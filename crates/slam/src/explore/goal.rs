@@ -4,13 +4,20 @@
 //! the same cost). Robots in return-home or go-to-point mode are planned to their point and
 //! take no part in the task split. A robot standing inside a keep-out disc of the costmap
 //! is planned from the disc's nearest exit, its way out first ([`escape_path`]).
+//!
+//! Point tasks ([`plan_goals_with_tasks`], e.g. the operator's goals for any robot)
+//! outrank frontiers: they are split first among the exploring robots
+//! ([`split_point_tasks`]: the cheapest robot, the holder kept), and the robots that took
+//! one are left out of the frontier split.
 
+use super::assign::CostMatrix;
 use super::assign::{TaskWeights, split_tasks};
 use super::costmap::Costmap;
 use super::frontier::Frontier;
 use super::keep_out::escape_path;
 use super::search::{DistanceField, PlanError, astar, distance_field};
 use super::smooth::{DEFAULT_SHORTCUT_WINDOW, shortcut_path};
+use super::task::{PointTask, TaskOutcome, split_point_tasks};
 use super::{ExploreError, non_negative};
 use crate::grid::CellIndex;
 use crate::pose::Pose2;
@@ -101,6 +108,11 @@ pub enum GoalKind {
         index: usize,
         shared: bool,
     },
+    /// Go to the point task with this index in the list given to
+    /// [`plan_goals_with_tasks`].
+    Task {
+        index: usize,
+    },
     ReturnHome,
     GoTo,
     Hold,
@@ -145,6 +157,29 @@ pub fn plan_goals(
     robots: &[RobotState],
     options: &PlanOptions,
 ) -> Result<Vec<Goal>, ExploreError> {
+    plan_goals_with_tasks(costmap, frontiers, robots, &[], options).map(|p| p.goals)
+}
+
+/// One planning cycle with point tasks: every robot's goal and what became of each task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// One per robot, in the order given.
+    pub goals: Vec<Goal>,
+    /// One per task, in the order given.
+    pub tasks: Vec<TaskOutcome>,
+}
+
+/// [`plan_goals`] with point tasks that outrank frontiers (see the module docs): each
+/// task goes to one exploring robot (the one with the least path cost to the task's
+/// nearest traversable cell within `escape_radius_m`; its holder while that one explores
+/// and reaches it); a robot given a task gets [`GoalKind::Task`] and no frontier.
+pub fn plan_goals_with_tasks(
+    costmap: &Costmap,
+    frontiers: &[Frontier],
+    robots: &[RobotState],
+    tasks: &[PointTask],
+    options: &PlanOptions,
+) -> Result<Plan, ExploreError> {
     options.validate()?;
     let nav = costmap.nav();
     let mut goals: Vec<Option<Goal>> = vec![None; robots.len()];
@@ -216,7 +251,31 @@ pub fn plan_goals(
             },
         }
     }
-    let field_refs: Vec<Option<&DistanceField>> = fields.iter().map(Some).collect();
+    // Point tasks first: they outrank frontiers.
+    let (outcomes, task_of) = split_tasks_first(costmap, tasks, &explorers, &fields, options)?;
+    for (k, task) in task_of.iter().enumerate() {
+        let Some(j) = *task else { continue };
+        let TaskOutcome::Taken { robot, .. } = outcomes[j] else {
+            continue;
+        };
+        let Some(target) = task_target(costmap, &tasks[j], options).ok() else {
+            continue;
+        };
+        let cells = fields[k].path_to(target).unwrap_or_default();
+        goals[robot] = Some(Goal {
+            kind: GoalKind::Task { index: j },
+            target: Some(target),
+            waypoints_m: shortcut_path(costmap, &cells, options.shortcut_window),
+            path_cost: fields[k].cost(target).unwrap_or(0.0),
+        });
+    }
+    // The frontier split among the explorers left.
+    let free: Vec<usize> = (0..explorers.len())
+        .filter(|&k| task_of[k].is_none())
+        .collect();
+    let explorers: Vec<usize> = free.iter().map(|&k| explorers[k]).collect();
+    let fields: Vec<&DistanceField> = free.iter().map(|&k| &fields[k]).collect();
+    let field_refs: Vec<Option<&DistanceField>> = fields.iter().map(|f| Some(*f)).collect();
     let bonus = |k: usize, j: usize| -> f64 {
         let Some(prev) = robots[explorers[k]].previous_goal_m else {
             return 0.0;
@@ -254,7 +313,7 @@ pub fn plan_goals(
             }
         });
     }
-    Ok(goals
+    let goals = goals
         .into_iter()
         .zip(&escapes)
         .map(|(g, escape)| {
@@ -264,7 +323,93 @@ pub fn plan_goals(
                 escape,
             )
         })
-        .collect())
+        .collect();
+    Ok(Plan {
+        goals,
+        tasks: outcomes,
+    })
+}
+
+/// A task's goal cell: the nearest traversable cell to its point within
+/// `escape_radius_m`.
+fn task_target(
+    costmap: &Costmap,
+    task: &PointTask,
+    options: &PlanOptions,
+) -> Result<CellIndex, PlanError> {
+    let nav = costmap.nav();
+    let cell = nav.cell_of(task.point_m.0, task.point_m.1);
+    costmap
+        .nearest_traversable(cell, options.escape_radius_m)
+        .ok_or_else(|| {
+            if nav.index_of(cell).is_none() {
+                PlanError::GoalOutside(cell)
+            } else {
+                PlanError::GoalBlocked(cell)
+            }
+        })
+}
+
+/// The point-task split among the explorers (indices into the robots, with their
+/// distance fields): each task's outcome, and each explorer's task (by position in
+/// `explorers`).
+#[allow(clippy::type_complexity)]
+fn split_tasks_first(
+    costmap: &Costmap,
+    tasks: &[PointTask],
+    explorers: &[usize],
+    fields: &[DistanceField],
+    options: &PlanOptions,
+) -> Result<(Vec<TaskOutcome>, Vec<Option<usize>>), ExploreError> {
+    let mut task_of = vec![None; explorers.len()];
+    if tasks.is_empty() {
+        return Ok((Vec::new(), task_of));
+    }
+    let targets: Vec<Result<CellIndex, PlanError>> = tasks
+        .iter()
+        .map(|t| task_target(costmap, t, options))
+        .collect();
+    let mut costs = Vec::with_capacity(explorers.len() * tasks.len());
+    for (k, &i) in explorers.iter().enumerate() {
+        for (t, target) in tasks.iter().zip(&targets) {
+            let cost = match target {
+                Ok(cell) if !t.excluded.contains(&i) => fields[k].cost(*cell),
+                _ => None,
+            };
+            costs.push(cost);
+        }
+    }
+    let matrix = CostMatrix::new(explorers.len(), tasks.len(), costs)?;
+    let holders: Vec<Option<usize>> = tasks
+        .iter()
+        .map(|t| {
+            t.holder
+                .and_then(|h| explorers.iter().position(|&i| i == h))
+        })
+        .collect();
+    let rows = split_point_tasks(&matrix, &holders)?;
+    let mut outcomes = Vec::with_capacity(tasks.len());
+    for (j, (t, target)) in tasks.iter().zip(&targets).enumerate() {
+        let allowed: Vec<usize> = (0..explorers.len())
+            .filter(|&k| !t.excluded.contains(&explorers[k]))
+            .collect();
+        outcomes.push(match (rows[j], target) {
+            (Some(k), _) => {
+                task_of[k] = Some(j);
+                TaskOutcome::Taken {
+                    robot: explorers[k],
+                    kept: holders[j] == Some(k),
+                }
+            }
+            (None, _) if allowed.is_empty() => TaskOutcome::Waiting,
+            (None, Err(e)) => TaskOutcome::Unreachable(Some(e.clone())),
+            (None, Ok(_)) if allowed.iter().all(|&k| matrix.at(k, j).is_none()) => {
+                TaskOutcome::Unreachable(None)
+            }
+            (None, Ok(_)) => TaskOutcome::Waiting,
+        });
+    }
+    Ok((outcomes, task_of))
 }
 
 /// A goal planned from the exit of a keep-out disc, with the way out in front of it (the
@@ -338,6 +483,7 @@ mod tests {
     use crate::explore::costmap::CostmapOptions;
     use crate::explore::frontier::{FrontierOptions, detect_frontiers};
     use crate::explore::navgrid::{CellClass, NavGrid};
+    use crate::explore::task::{PointTask, TaskOutcome};
 
     /// A 4 m × 1 m corridor (0.1 m cells), walled, open (unknown) at the right end.
     fn corridor() -> Costmap {
@@ -418,5 +564,118 @@ mod tests {
         // No frontier left: exploration is over.
         let done = plan_goals(&cm, &[], &robots[..1], &PlanOptions::default()).unwrap();
         assert_eq!(done[0].kind, GoalKind::NoReachableFrontier);
+    }
+
+    #[test]
+    fn a_point_task_goes_to_the_cheapest_explorer_and_the_rest_split_the_frontiers() {
+        let cm = corridor();
+        let frontiers = detect_frontiers(&cm, &FrontierOptions::default()).unwrap();
+        let opts = PlanOptions::default();
+        let robots = [
+            robot(3.0, RobotMode::Explore),
+            robot(1.0, RobotMode::Explore),
+            robot(2.0, RobotMode::Explore),
+            // Closest of all, but told to hold: takes no task.
+            robot(0.6, RobotMode::Hold),
+        ];
+        let task = PointTask::at((0.5, 0.6));
+        let plan =
+            plan_goals_with_tasks(&cm, &frontiers, &robots, std::slice::from_ref(&task), &opts)
+                .unwrap();
+        // The robot at 1 m is the cheapest: it takes the task (a path to the left end)...
+        assert_eq!(
+            plan.tasks,
+            vec![TaskOutcome::Taken {
+                robot: 1,
+                kept: false
+            }]
+        );
+        assert_eq!(plan.goals[1].kind, GoalKind::Task { index: 0 });
+        let end = plan.goals[1].waypoints_m.last().copied().unwrap();
+        assert!(
+            (end.0 - 0.5).abs() < 0.2 && (end.1 - 0.6).abs() < 0.2,
+            "{end:?}"
+        );
+        assert!(
+            (plan.goals[1].path_cost - 0.5).abs() < 0.2,
+            "{:?}",
+            plan.goals[1]
+        );
+        // ... and the two others split the frontiers (one frontier: both, shared).
+        for g in [&plan.goals[0], &plan.goals[2]] {
+            assert_eq!(
+                g.kind,
+                GoalKind::Frontier {
+                    index: 0,
+                    shared: true
+                }
+            );
+        }
+        assert_eq!(plan.goals[3].kind, GoalKind::Hold);
+        // Without the task the robot at 1 m explores too (the task took it out).
+        let goals = plan_goals(&cm, &frontiers, &robots, &opts).unwrap();
+        assert!(matches!(goals[1].kind, GoalKind::Frontier { .. }));
+
+        // Hysteresis: robot 0 (3 m) took it in an earlier cycle and keeps it.
+        let held = PointTask {
+            holder: Some(0),
+            ..task.clone()
+        };
+        let plan =
+            plan_goals_with_tasks(&cm, &frontiers, &robots, std::slice::from_ref(&held), &opts)
+                .unwrap();
+        assert_eq!(
+            plan.tasks,
+            vec![TaskOutcome::Taken {
+                robot: 0,
+                kept: true
+            }]
+        );
+        assert!(matches!(plan.goals[1].kind, GoalKind::Frontier { .. }));
+        // The holder stops exploring (told to hold here): the cheapest explorer takes it.
+        let mut left = robots.clone();
+        left[0].mode = RobotMode::Hold;
+        let plan = plan_goals_with_tasks(&cm, &frontiers, &left, &[held], &opts).unwrap();
+        assert_eq!(
+            plan.tasks,
+            vec![TaskOutcome::Taken {
+                robot: 1,
+                kept: false
+            }]
+        );
+        // A robot that declined it is passed over.
+        let declined = PointTask {
+            excluded: vec![1],
+            ..task.clone()
+        };
+        let plan = plan_goals_with_tasks(&cm, &frontiers, &robots, &[declined], &opts).unwrap();
+        assert_eq!(
+            plan.tasks,
+            vec![TaskOutcome::Taken {
+                robot: 2,
+                kept: false
+            }]
+        );
+        // Outside the map: unreachable, and everyone explores; nobody exploring: waiting.
+        let outside = PointTask::at((20.0, 0.6));
+        let plan = plan_goals_with_tasks(
+            &cm,
+            &frontiers,
+            &robots,
+            std::slice::from_ref(&outside),
+            &opts,
+        )
+        .unwrap();
+        assert!(matches!(
+            plan.tasks[0],
+            TaskOutcome::Unreachable(Some(PlanError::GoalOutside(_)))
+        ));
+        assert!(
+            plan.goals[..3]
+                .iter()
+                .all(|g| matches!(g.kind, GoalKind::Frontier { .. }))
+        );
+        let plan = plan_goals_with_tasks(&cm, &frontiers, &robots[3..], &[task], &opts).unwrap();
+        assert_eq!(plan.tasks, vec![TaskOutcome::Waiting]);
     }
 }

@@ -14,6 +14,9 @@
 //! NavGrid + link model --relay planner--> relay positions; breadcrumb policy --> drop / keep
 //! ```
 //!
+//! Point tasks (the operator's goals for any robot, [`task`]) outrank frontiers: each goes
+//! to the exploring robot it costs least, kept by its holder across cycles.
+//!
 //! Danger zones enter as keep-out discs of the costmap ([`keep_out`]): lethal for paths
 //! and frontier goals; a robot inside one is planned out of it first.
 //!
@@ -32,6 +35,7 @@ pub mod navgrid;
 pub mod relay;
 pub mod search;
 pub mod smooth;
+pub mod task;
 
 pub use assign::{
     Assignment, CostMatrix, TaskWeights, assign_min_cost, best_frontier, cost_matrix, split_tasks,
@@ -39,7 +43,9 @@ pub use assign::{
 pub use costmap::{Costmap, CostmapOptions};
 pub use follow::{FollowCommand, FollowStatus, PathFollower, PurePursuitOptions};
 pub use frontier::{Frontier, FrontierOptions, detect_frontiers};
-pub use goal::{Goal, GoalKind, PlanOptions, RobotMode, RobotState, plan_goals};
+pub use goal::{
+    Goal, GoalKind, Plan, PlanOptions, RobotMode, RobotState, plan_goals, plan_goals_with_tasks,
+};
 pub use keep_out::{KeepOutDisc, escape_path, path_enters};
 pub use metrics::{Coverage, coverage_index_kq, coverage_of_map, coverage_with};
 pub use navgrid::{CellClass, ClassifyOptions, NavGrid};
@@ -49,6 +55,7 @@ pub use relay::{
 };
 pub use search::{DistanceField, GridPath, PlanError, astar, distance_field};
 pub use smooth::{polyline_length_m, shortcut_path};
+pub use task::{PointTask, TaskOutcome, split_point_tasks};
 
 use thiserror::Error;
 
