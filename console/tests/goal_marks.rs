@@ -1,8 +1,8 @@
 //! Goal marks for a robot: in a real browser the marks form's "for" choice follows the
 //! robot selected for commands, and a ctrl+click puts a `MapMark` for that robot on the
-//! mesh (robots act on goals only when they name one, agent/src/node/marks.rs); "any
-//! robot" places a goal for none (handed out by the master's task split). Over HTTP, a `for_robot` that is not a robot id is
-//! a 400 naming the field.
+//! mesh (agent/src/node/marks.rs); "any robot" places a goal for none, which the master's
+//! task split hands to one robot (agent/src/node/assignment.rs). Over HTTP, a `for_robot`
+//! that is not a robot id is a 400 naming the field.
 
 use std::time::{Duration, Instant};
 
