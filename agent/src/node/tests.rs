@@ -337,7 +337,8 @@ fn a_goal_mark_drives_the_robot_there_exactly_like_the_operators_goto() {
     // ... and a goal mark for this robot at the same point.
     let mut by_mark = Rig::new();
     assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::Idle);
-    // Goals for another robot or for nobody are not acted on.
+    // Goals for another robot are not acted on, nor one for nobody without a master to
+    // hand it out (a lone node: no task split).
     by_mark.mark(&goal_for(2, 6, AHEAD_M.0, AHEAD_M.1));
     by_mark.mark(&point_mark(8, meshslam_wire::MarkKind::Goal, 1.0, 1.0));
     assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::Idle);
