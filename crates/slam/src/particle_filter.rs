@@ -415,6 +415,93 @@ mod tests {
         );
     }
 
+    /// A particle whose map holds the L-shaped room of `matching::tests`, mapped from the
+    /// origin, standing at `local_from_robot`.
+    fn particle_in_room(local_from_robot: Pose2) -> Particle {
+        let mut submap = Submap::new(SubmapIndex(0), Pose2::IDENTITY, 0.05, 4096);
+        let model = InsertionModel::default();
+        for p in [Pose2::IDENTITY, Pose2::new(-1.0, 1.0, 0.5)] {
+            for _ in 0..3 {
+                submap.insert_scan(&p, &crate::matching::tests::room_scan(&p), &model);
+            }
+        }
+        let mut particle = Particle::new(local_from_robot);
+        particle.submaps.push(submap);
+        particle
+    }
+
+    /// One step with no odometry motion to a scan taken at `truth`.
+    fn step_to(particle: &mut Particle, truth: &Pose2, matching: &MatchingOptions, seed: u64) {
+        let scan = crate::matching::tests::room_scan(truth);
+        let motion = MotionModelOptions::default();
+        let insertion = InsertionModel::default();
+        let filter = ParticleFilterOptions::default();
+        let recovery = matching.recovery();
+        let input = StepInput {
+            node_index: 1,
+            delta: Pose2::IDENTITY,
+            scan: &scan,
+            match_points: &scan.hits_robot_m,
+            new_submap: None,
+            resolution_m: 0.05,
+            max_extent_cells: 4096,
+            motion: &motion,
+            matching,
+            recovery: recovery.as_ref(),
+            insertion: &insertion,
+            filter: &filter,
+        };
+        particle.step(&input, &mut ChaCha8Rng::seed_from_u64(seed));
+    }
+
+    #[test]
+    fn a_particle_that_lost_the_map_weighs_less_than_one_that_matched() {
+        let truth = Pose2::new(0.3, -0.2, 0.1);
+        let mut on_track = particle_in_room(Pose2::new(0.32, -0.18, 0.09));
+        // 1.5 m and 0.6 rad off: beyond the recovery window too, so it falls back.
+        let mut lost = particle_in_room(Pose2::new(1.8, -0.2, 0.7));
+        let matching = MatchingOptions::default();
+        step_to(&mut on_track, &truth, &matching, 1);
+        step_to(&mut lost, &truth, &matching, 1);
+        assert_eq!((on_track.matched, on_track.fallbacks), (1, 0));
+        assert_eq!((lost.matched, lost.fallbacks), (0, 1));
+        let w = normalized_weights(&[on_track.log_weight, lost.log_weight]);
+        assert!(
+            w[0] > 0.99,
+            "matched {} vs lost {}: {w:?}",
+            on_track.log_weight,
+            lost.log_weight
+        );
+    }
+
+    #[test]
+    fn a_prediction_outside_the_window_is_recovered_by_the_wider_search() {
+        let truth = Pose2::new(0.3, -0.2, 0.1);
+        // 0.2 m and 0.2 rad off: outside the ±0.1 m / ±0.1 rad window, inside the recovery one.
+        let start = Pose2::new(0.45, -0.33, -0.1);
+        let narrow_only = MatchingOptions {
+            recovery_linear_window_m: 0.0,
+            recovery_angular_window_rad: 0.0,
+            ..MatchingOptions::default()
+        };
+        let mut without = particle_in_room(start);
+        step_to(&mut without, &truth, &narrow_only, 2);
+        assert_eq!(without.recoveries, 0);
+        let mut with = particle_in_room(start);
+        step_to(&mut with, &truth, &MatchingOptions::default(), 2);
+        assert_eq!((with.matched, with.recoveries), (1, 1));
+        let e = truth.between(&with.local_from_robot);
+        assert!(
+            e.translation_norm_m() < 0.03 && e.theta_rad.abs() < 0.02,
+            "recovered pose off by {e:?}"
+        );
+        let e_without = truth.between(&without.local_from_robot);
+        assert!(
+            e_without.translation_norm_m() > e.translation_norm_m(),
+            "{e_without:?} vs {e:?}"
+        );
+    }
+
     #[test]
     fn long_paths_drop_without_overflow() {
         let mut p = Particle::new(Pose2::IDENTITY);

@@ -103,7 +103,7 @@ pub fn match_scan(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::grid::{InsertionModel, OccupancyGrid};
     use crate::scan::RangeScan;
