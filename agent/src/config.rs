@@ -43,6 +43,10 @@ pub struct AgentConfig {
     /// Directory of the on-disk sub-map store (own and received sub-maps survive a
     /// restart); none: sub-maps live in memory only.
     pub store_dir: Option<PathBuf>,
+    /// With a store: most KiB of held sub-maps' compressed chunks kept in memory (least
+    /// recently used evicted; the rest is read back from the store when a peer or the
+    /// merge needs it).
+    pub store_cache_kib: u64,
     pub autonomy: AutonomyConfig,
     /// The camera that sees objects of interest (`[camera]`); absent: camera blobs are
     /// ignored. The simulator passes its own model instead (`RunOptions::camera`).
@@ -266,11 +270,17 @@ impl Default for AgentConfig {
             },
             budget: BudgetConfig::default(),
             store_dir: None,
+            store_cache_kib: DEFAULT_STORE_CACHE_KIB,
             autonomy: AutonomyConfig::default(),
             camera: None,
         }
     }
 }
+
+/// Default of `store_cache_kib` (replication's default cache bound).
+pub const DEFAULT_STORE_CACHE_KIB: u64 = crate::node::replication::DEFAULT_CACHE_BYTES / 1024;
+/// Largest `store_cache_kib`: 4 GiB.
+pub const MAX_STORE_CACHE_KIB: u64 = 4 * 1024 * 1024;
 
 fn check_rate(key: &str, hz: f64, max: f64) -> Result<(), ConfigError> {
     if hz.is_finite() && (0.0..=max).contains(&hz) {
@@ -378,6 +388,15 @@ impl AgentConfig {
             return Err(ConfigError::invalid(
                 "teleop.max_horizon_ms",
                 format!("{} is outside 1 ..= 10000", t.max_horizon_ms),
+            ));
+        }
+        if self.store_cache_kib > MAX_STORE_CACHE_KIB {
+            return Err(ConfigError::invalid(
+                "store_cache_kib",
+                format!(
+                    "{} is outside 0 ..= {MAX_STORE_CACHE_KIB}",
+                    self.store_cache_kib
+                ),
             ));
         }
         if !(1..=65_536).contains(&self.ingest_queue) {

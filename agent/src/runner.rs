@@ -338,6 +338,11 @@ async fn restore(
         .store_restored
         .store(restored.submaps.len() as u64, Ordering::Relaxed);
     let count = restored.submaps.len();
+    // Held sub-maps' bodies may leave memory once stored: read back from here on demand.
+    node.set_submap_archive(
+        Arc::new(store.reader()),
+        config.store_cache_kib.saturating_mul(1024),
+    );
     for s in restored.submaps {
         node.restore_submap(s);
     }

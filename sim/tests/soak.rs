@@ -35,3 +35,49 @@ fn a_short_soak_loses_no_command_and_no_submap() {
     // A memory sample per simulated minute plus the last one.
     assert!(r.rss.len() >= 3, "{:?}", r.rss);
 }
+
+/// Every held sub-map's body leaves memory once stored (a cache of 0 bytes): the robots
+/// serve peers and the master merges from their stores, and the run is the same as with
+/// everything in memory (commands, sub-map audit, sub-map traffic byte for byte); every
+/// held sub-map reads back at the end.
+#[test]
+fn a_soak_from_the_stores_is_the_soak_in_memory() {
+    let _shared = crate::WALL_CLOCK.blocking_read();
+    let args = SoakArgs {
+        robots: 3,
+        relays: 1,
+        duration_s: 50.0,
+        settle_s: 15.0,
+        sample_s: 25.0,
+        ..SoakArgs::default()
+    };
+    let stored = simulate(&SoakArgs {
+        cache_kib: 0,
+        ..args.clone()
+    })
+    .unwrap();
+    let memory = simulate(&SoakArgs {
+        no_store: true,
+        ..args
+    })
+    .unwrap();
+    assert_eq!(stored.teleop, memory.teleop);
+    assert_eq!(stored.submaps, memory.submaps);
+    assert_eq!(stored.submap_bytes_delivered, memory.submap_bytes_delivered);
+    assert!(memory.store.is_none());
+    let st = stored.store.unwrap();
+    assert!(stored.submaps.copies > 0, "{:?}", stored.submaps);
+    assert_eq!(st.stored, stored.submaps.copies, "{st:?}");
+    assert!(
+        st.evicted > 0 && st.evicted <= st.stored + st.reloaded,
+        "{st:?}"
+    );
+    assert_eq!((st.verified, st.unreadable), (stored.submaps.copies, 0));
+    assert_eq!((st.write_failures, st.archive_lost), (0, 0), "{st:?}");
+    // Mostly index entries left in memory at the end.
+    let (s, m) = (stored.rss.last().unwrap(), memory.rss.last().unwrap());
+    assert!(
+        s.parts.replication_mib * 2.0 < m.parts.replication_mib,
+        "{s:?} vs {m:?}"
+    );
+}

@@ -599,7 +599,11 @@ impl RobotNode {
     /// Replaces the replication and merge pacing (defaults: [`ReplicationOptions`],
     /// [`MasterOptions`]). Call before the first input.
     pub fn set_global_options(&mut self, replication: ReplicationOptions, master: MasterOptions) {
+        let archive = self.replication.archive();
         self.replication = Replication::new(self.options.robot, replication);
+        if let Some((archive, cache_bytes)) = archive {
+            self.replication.set_archive(archive, cache_bytes);
+        }
         let execution = self.global.execution();
         self.global = GlobalMap::new(self.options.robot, master);
         self.global.set_execution(execution);
@@ -615,6 +619,17 @@ impl RobotNode {
     /// the node can be inspected after a run).
     pub fn settle_merge(&mut self, timeout: std::time::Duration) {
         self.global.settle(timeout);
+    }
+
+    /// The node's durable sub-map store: held sub-maps it stores may leave memory, at
+    /// most `cache_bytes` of their bodies kept (see [`replication`]). Without it every
+    /// held sub-map stays in memory.
+    pub fn set_submap_archive(
+        &mut self,
+        archive: std::sync::Arc<dyn replication::SubmapArchive>,
+        cache_bytes: u64,
+    ) {
+        self.replication.set_archive(archive, cache_bytes);
     }
 
     /// A sub-map read back from the store at start (own or received): held, not

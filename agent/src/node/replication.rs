@@ -13,7 +13,14 @@
 //!
 //! Memory: a held sub-map is kept as the chunks it is sent in (its compressed cells,
 //! [`HeldSubmap`]), not as decoded cells; whoever needs the cells (the master's merge, the
-//! store) decodes it. A copy costs its compressed size, a few kB instead of ~90 kB.
+//! store) decodes it. A copy costs its compressed size, a few kB instead of ~90 kB. With a
+//! [`SubmapArchive`] (the node's durable store, [`Replication::set_archive`]) only an index
+//! entry per held sub-map stays in memory for good (id, geometry, hash, chunk count) plus a
+//! bounded cache of bodies ([`Replication::cache_bytes`], least recently used evicted once
+//! the archive says the sub-map is stored); an evicted sub-map is read back when a peer
+//! asks for it (and cached again) or when the merge decodes it. Sub-maps not yet stored,
+//! and chunks waiting to be sent, stay in memory whatever the bound. An archived entry
+//! found damaged on a read is no longer held: it is expected and fetched again from a peer.
 //!
 //! Repair: a sub-map whose store entry failed its checksum at start is [`Replication::expect`]ed
 //! (known to exist, not held). It is fetched like anything else a live peer's index lists,
@@ -23,15 +30,20 @@
 //! in a peer's index ([`Replication::next_own_seq`]), so a robot whose newest file is
 //! corrupt never reuses its id for other content.
 
+mod archive;
+mod held;
+mod resident;
+
+pub use archive::{ArchiveError, SubmapArchive};
+pub use held::{DecodeError, HeldSubmap};
+
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::{CellIndex, OccupancyGrid};
 use meshslam_slam::submap::{Submap as SlamSubmap, SubmapIndex as SlamIndex};
-use meshslam_wire::chunking::{
-    DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds, reassemble, split,
-};
+use meshslam_wire::chunking::{DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds};
 use meshslam_wire::keys;
 use meshslam_wire::msg::replication::{MAX_INDEX_RANGES, MAX_REQUEST_SUBMAPS};
 use meshslam_wire::{
@@ -42,6 +54,11 @@ use sha2::{Digest, Sha256};
 
 use super::outbox::Outbox;
 use super::{Outbound, TrafficClass};
+use resident::Resident;
+
+/// Default bound of the bodies kept in memory while an archive holds them
+/// ([`Replication::set_archive`]): ~100 sub-maps of ~10 KiB compressed.
+pub const DEFAULT_CACHE_BYTES: u64 = 1024 * 1024;
 
 /// Most missing sub-maps considered per poll (bounds the work of a huge index).
 const MAX_MISSING_SCAN: usize = 1024;
@@ -102,96 +119,12 @@ pub struct ReplicationCounters {
     pub requests_in: u64,
     pub retries: u64,
     pub send_queue_drops: u64,
-}
-
-/// A held sub-map as replication keeps it: the chunks it is sent in (its compressed
-/// cells), with its geometry and content hash; the cells are decoded on demand
-/// ([`Self::decode`]).
-#[derive(Debug)]
-pub struct HeldSubmap {
-    id: SubmapId,
-    geometry: SubmapGeometry,
-    hash: [u8; 32],
-    /// Cut with this node's `chunk_bytes` (a received sub-map keeps the chunks it came in
-    /// when they are cut the same way, which they are from the same code).
-    chunks: Vec<SubmapChunk>,
-    /// Only for a sub-map that cannot be cut into chunks (not sent, kept whole).
-    whole: Option<Submap>,
-}
-
-impl HeldSubmap {
-    /// Cuts `submap` into chunks of `chunk_bytes` unless `received` already are.
-    fn new(submap: Submap, received: Option<Vec<SubmapChunk>>, chunk_bytes: usize) -> Self {
-        let (id, geometry, hash) = (submap.id, submap.geometry(), submap.content_hash());
-        let cut_alike = |c: &[SubmapChunk]| {
-            !c.is_empty()
-                && c.iter().zip(0u16..).all(|(k, i)| k.chunk_index == i)
-                && c.split_last().is_some_and(|(last, rest)| {
-                    last.cells.len() <= chunk_bytes
-                        && rest.iter().all(|k| k.cells.len() == chunk_bytes)
-                })
-        };
-        let chunks = match received.filter(|c| cut_alike(c)) {
-            Some(c) => Ok(c),
-            None => split(&submap, chunk_bytes),
-        };
-        match chunks {
-            Ok(chunks) => Self {
-                id,
-                geometry,
-                hash,
-                chunks,
-                whole: None,
-            },
-            Err(err) => {
-                tracing::error!(%err, robot = %id.robot, seq = id.seq, "a held sub-map cannot be cut into chunks; not sent");
-                Self {
-                    id,
-                    geometry,
-                    hash,
-                    chunks: Vec::new(),
-                    whole: Some(submap),
-                }
-            }
-        }
-    }
-
-    pub fn id(&self) -> SubmapId {
-        self.id
-    }
-
-    pub fn geometry(&self) -> SubmapGeometry {
-        self.geometry
-    }
-
-    /// The sub-map's content hash ([`Submap::content_hash`]).
-    pub fn content_hash(&self) -> [u8; 32] {
-        self.hash
-    }
-
-    /// The chunks this node sends (empty when the sub-map could not be cut).
-    pub fn chunks(&self) -> &[SubmapChunk] {
-        &self.chunks
-    }
-
-    /// The sub-map with its cells (inflated from the chunks; checked against the hash).
-    pub fn decode(&self) -> Result<Submap, ChunkError> {
-        match &self.whole {
-            Some(s) => Ok(s.clone()),
-            None => reassemble(&self.chunks),
-        }
-    }
-
-    /// Heap bytes (chunks, or the cells of a sub-map kept whole).
-    pub fn heap_bytes(&self) -> u64 {
-        let chunks: usize = self
-            .chunks
-            .iter()
-            .map(|c| c.cells.capacity() + std::mem::size_of::<SubmapChunk>())
-            .sum();
-        let whole = self.whole.as_ref().map_or(0, |s| s.log_odds().len());
-        (chunks + whole) as u64
-    }
+    /// Bodies dropped from memory (stored in the archive).
+    pub evicted: u64,
+    /// Bodies read back from the archive to serve a peer.
+    pub reloaded: u64,
+    /// Archived sub-maps whose entry was found damaged (then fetched again).
+    pub archive_lost: u64,
 }
 
 #[derive(Debug)]
@@ -223,6 +156,11 @@ pub struct Replication {
     fresh: Vec<SubmapId>,
     next_index_ns: u64,
     counters: ReplicationCounters,
+    /// Where evicted bodies are read back from; none: every body stays in memory.
+    archive: Option<Arc<dyn SubmapArchive>>,
+    /// Most bytes of bodies kept in memory while the archive holds them.
+    cache_bytes: u64,
+    resident: Resident,
 }
 
 impl Replication {
@@ -240,7 +178,34 @@ impl Replication {
             fresh: Vec::new(),
             next_index_ns: 0,
             counters: ReplicationCounters::default(),
+            archive: None,
+            cache_bytes: DEFAULT_CACHE_BYTES,
+            resident: Resident::default(),
         }
+    }
+
+    /// Lets bodies leave memory once `archive` stores them, keeping at most `cache_bytes`
+    /// of them (least recently used evicted first, at each [`Self::poll`]).
+    pub fn set_archive(&mut self, archive: Arc<dyn SubmapArchive>, cache_bytes: u64) {
+        self.archive = Some(archive);
+        self.cache_bytes = cache_bytes;
+    }
+
+    /// The archive, if any (kept when the options are replaced).
+    pub fn archive(&self) -> Option<(Arc<dyn SubmapArchive>, u64)> {
+        self.archive
+            .as_ref()
+            .map(|a| (Arc::clone(a), self.cache_bytes))
+    }
+
+    /// The bound of the bodies cache (bytes).
+    pub fn cache_bytes(&self) -> u64 {
+        self.cache_bytes
+    }
+
+    /// Bytes and count of the bodies in memory.
+    pub fn resident(&self) -> (u64, usize) {
+        (self.resident.bytes(), self.resident.len())
     }
 
     pub fn counters(&self) -> ReplicationCounters {
@@ -264,9 +229,14 @@ impl Replication {
         self.held.is_empty()
     }
 
-    /// Heap bytes of the held sub-maps: their chunks (an estimate from sizes).
+    /// Heap bytes of the held sub-maps: their bodies in memory and the index entries
+    /// (an estimate from sizes).
     pub fn held_bytes(&self) -> u64 {
-        self.held.values().map(|h| h.heap_bytes()).sum()
+        let entry = std::mem::size_of::<HeldSubmap>() + std::mem::size_of::<SubmapId>() + 48;
+        self.held
+            .values()
+            .map(|h| h.heap_bytes() + entry as u64)
+            .sum()
     }
 
     /// The highest seq of `robot`'s sub-maps held, if any.
@@ -351,7 +321,7 @@ impl Replication {
         let id = submap.id;
         if self.insert(submap, None, true) {
             self.counters.own_submaps += 1;
-            let count = self.held.get(&id).map_or(0, |h| chunk_count(h));
+            let count = self.held.get(&id).map_or(0, |h| h.chunk_count());
             for i in 0..count {
                 self.enqueue(id, i);
             }
@@ -372,7 +342,7 @@ impl Replication {
         let id = submap.id;
         let hash = submap.content_hash();
         if let Some(h) = self.held.get(&id) {
-            if h.hash != hash {
+            if h.content_hash() != hash {
                 self.counters.conflicting_submaps += 1;
                 tracing::warn!(
                     robot = %id.robot,
@@ -390,6 +360,7 @@ impl Replication {
             self.fresh.push(id);
         }
         let held = HeldSubmap::new(submap, chunks, self.options.chunk_bytes);
+        self.resident.touch(id, held.heap_bytes());
         self.held.insert(id, Arc::new(held));
         self.assembling.remove(&id);
         self.inflight.remove(&id);
@@ -401,7 +372,7 @@ impl Replication {
         self.counters.chunks_in += 1;
         let id = chunk.submap;
         if let Some(h) = self.held.get(&id) {
-            if h.hash == chunk.content_hash {
+            if h.content_hash() == chunk.content_hash {
                 self.counters.duplicate_chunks += 1;
             } else {
                 self.counters.conflicting_submaps += 1;
@@ -486,7 +457,7 @@ impl Replication {
     pub fn on_request(&mut self, request: &SubmapRequest) {
         self.counters.requests_in += 1;
         for want in &request.wants {
-            let Some(count) = self.held.get(&want.submap).map(|h| chunk_count(h)) else {
+            let Some(count) = self.held.get(&want.submap).map(|h| h.chunk_count()) else {
                 continue;
             };
             if want.chunks.is_empty() {
@@ -521,7 +492,7 @@ impl Replication {
         for (id, entry) in &self.held {
             h.update(id.robot.0.to_le_bytes());
             h.update(id.seq.to_le_bytes());
-            h.update(entry.hash);
+            h.update(entry.content_hash());
             let same_robot = held.last().is_some_and(|l| l.robot == id.robot);
             if !same_robot {
                 held.push(HeldRanges {
@@ -580,8 +551,96 @@ impl Replication {
         outbox: &mut Outbox,
         out: &mut Vec<Outbound>,
     ) {
+        self.take_damaged();
         self.request_missing(now_ns, mission, alive, outbox, out);
         self.send_chunks(mission, outbox, out);
+        self.evict();
+    }
+
+    /// Archived sub-maps the archive found damaged: no longer held, fetched again first.
+    fn take_damaged(&mut self) {
+        let Some(archive) = &self.archive else {
+            return;
+        };
+        for id in archive.take_damaged() {
+            match self.held.get(&id).map(|h| h.is_resident()) {
+                Some(false) => self.lose(id),
+                // Still in memory: stored again.
+                Some(true) if !self.fresh.contains(&id) => self.fresh.push(id),
+                _ => {}
+            }
+        }
+    }
+
+    /// An archived sub-map that cannot be read back: no longer held (the index stops
+    /// listing it), expected, so it is fetched again from a peer ahead of the rest.
+    fn lose(&mut self, id: SubmapId) {
+        self.held.remove(&id);
+        self.resident.remove(id);
+        self.expected.insert(id);
+        self.counters.archive_lost += 1;
+        tracing::warn!(robot = %id.robot, seq = id.seq, "a stored sub-map was damaged; fetching it again from a peer");
+    }
+
+    /// Drops the least recently used bodies the archive stores until the cache is within
+    /// its bound (sub-maps not yet stored and chunks queued to be sent stay).
+    fn evict(&mut self) {
+        let Some(archive) = &self.archive else {
+            return;
+        };
+        if self.resident.bytes() <= self.cache_bytes {
+            return;
+        }
+        for id in self.resident.oldest_first() {
+            if self.resident.bytes() <= self.cache_bytes {
+                break;
+            }
+            let Some(h) = self.held.get(&id) else {
+                self.resident.remove(id);
+                continue;
+            };
+            let queued = self.queued.range((id, 0)..=(id, u16::MAX)).next().is_some();
+            if queued || !h.evictable() || !archive.is_stored(id) {
+                continue;
+            }
+            let shell = Arc::new(h.archived(Arc::clone(archive)));
+            self.held.insert(id, shell);
+            self.resident.remove(id);
+            self.counters.evicted += 1;
+        }
+    }
+
+    /// The held sub-map with its body in memory: read back from the archive (and cached)
+    /// when evicted; `None` when it is not held or its entry turned out damaged.
+    fn resident_body(&mut self, id: SubmapId) -> Option<Arc<HeldSubmap>> {
+        let h = Arc::clone(self.held.get(&id)?);
+        if h.is_resident() {
+            self.resident.touch(id, h.heap_bytes());
+            return Some(h);
+        }
+        let archive = Arc::clone(self.archive.as_ref()?);
+        let loaded = archive
+            .load(id)
+            .and_then(|chunks| h.reloaded(chunks, self.options.chunk_bytes));
+        match loaded {
+            Ok(back) => {
+                let back = Arc::new(back);
+                self.counters.reloaded += 1;
+                self.resident.touch(id, back.heap_bytes());
+                self.held.insert(id, Arc::clone(&back));
+                Some(back)
+            }
+            Err(ArchiveError::Io { reason, .. }) => {
+                // Maybe passing (the entry was not found damaged): asked again later.
+                tracing::warn!(robot = %id.robot, seq = id.seq, %reason, "cannot read a stored sub-map now; not sent");
+                None
+            }
+            Err(err) => {
+                tracing::warn!(%err, "stored sub-map unreadable");
+                self.lose(id);
+                None
+            }
+        }
     }
 
     fn request_missing(
@@ -693,10 +752,10 @@ impl Replication {
                 break;
             };
             self.queued.remove(&(id, index));
-            let Some(h) = self.held.get(&id) else {
+            let Some(h) = self.resident_body(id) else {
                 continue;
             };
-            let Some(chunk) = h.chunks.get(usize::from(index)).cloned() else {
+            let Some(chunk) = h.chunks().get(usize::from(index)).cloned() else {
                 continue;
             };
             self.counters.chunks_out += 1;
@@ -712,10 +771,6 @@ impl Replication {
             sent += 1;
         }
     }
-}
-
-fn chunk_count(h: &HeldSubmap) -> u16 {
-    u16::try_from(h.chunks.len()).unwrap_or(u16::MAX)
 }
 
 /// Why a sub-map could not be put on the wire.
@@ -822,11 +877,12 @@ pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use meshslam_wire::{NodeId, decode};
 
-    fn wire_submap(robot: u16, seq: u32, salt: u8) -> Submap {
+    /// A test sub-map whose cells compress badly (several chunks).
+    pub(crate) fn wire_submap(robot: u16, seq: u32, salt: u8) -> Submap {
         let geometry = SubmapGeometry {
             anchor_x_m: 1.0,
             anchor_y_m: -2.0,
@@ -992,47 +1048,6 @@ mod tests {
             1,
             "repaired sub-maps are stored again"
         );
-    }
-
-    #[test]
-    fn held_submaps_keep_the_chunks_and_decode_to_the_original() {
-        let s = wire_submap(1, 3, 2);
-        let bytes = DEFAULT_CHUNK_BYTES;
-        let cut = split(&s, bytes).unwrap();
-        let h = HeldSubmap::new(s.clone(), None, bytes);
-        assert_eq!(h.decode().unwrap(), s);
-        assert_eq!((h.id(), h.content_hash()), (s.id, s.content_hash()));
-        assert_eq!(h.chunks(), &cut[..]);
-        // Received chunks cut alike are kept; cut another way, they are cut again.
-        let r = HeldSubmap::new(s.clone(), Some(cut.clone()), bytes);
-        assert_eq!(r.chunks(), &cut[..]);
-        let r = HeldSubmap::new(s.clone(), Some(split(&s, 1000).unwrap()), bytes);
-        assert_eq!(r.chunks(), &cut[..]);
-        // Damaged or short chunks: an error, not a panic.
-        let mut bad = HeldSubmap::new(s.clone(), None, bytes);
-        bad.chunks[0].cells[3] ^= 0x40;
-        assert!(bad.decode().is_err());
-        bad.chunks.pop();
-        assert!(bad.decode().is_err());
-        bad.chunks.clear();
-        assert!(bad.decode().is_err());
-        // A sub-map that cannot be cut is kept whole (and not sent).
-        let w = HeldSubmap::new(s.clone(), None, 0);
-        assert!(w.chunks().is_empty());
-        assert_eq!(w.decode().unwrap(), s);
-        // A copy costs its compressed size: a mostly unknown sub-map with a wall.
-        let mut cells = vec![0i8; 300 * 200];
-        for (i, c) in cells.iter_mut().enumerate().filter(|(i, _)| i % 300 == 150) {
-            *c = if i % 7 == 0 { 40 } else { -20 };
-        }
-        let sparse = Submap::new(s.id, s.geometry(), cells).unwrap();
-        let h = HeldSubmap::new(sparse.clone(), None, bytes);
-        assert!(
-            h.heap_bytes() * 20 < sparse.log_odds().len() as u64,
-            "{}",
-            h.heap_bytes()
-        );
-        assert_eq!(h.decode().unwrap(), sparse);
     }
 
     #[test]

@@ -15,9 +15,14 @@
 //! so anti-entropy fetches it again from a peer; storing it again clears the listing.
 //! Reads verify the checksum again. Payloads are opaque bytes (the encoded sub-map).
 //! Nothing here is async: the agent runs the store through [`service`] (opened under
-//! `spawn_blocking`, written by a dedicated thread).
+//! `spawn_blocking`, written by a dedicated thread). The index is shared with
+//! [`reader::StoreReader`]s, so the node (and the merge thread) read entries back while the
+//! writer thread owns the store: replication keeps only a bounded cache of sub-maps in
+//! memory and reads the rest from here ([`archive`]).
 
+pub mod archive;
 pub mod format;
+pub mod reader;
 pub mod service;
 pub mod submaps;
 
@@ -30,6 +35,24 @@ use std::collections::BTreeMap;
 use std::fs::{self, File};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+pub use reader::StoreReader;
+
+/// The index, shared by the store and its readers (key -> payload hash).
+pub(crate) type SharedIndex = Arc<RwLock<BTreeMap<EntryKey, [u8; 32]>>>;
+
+/// The index for reading (a panic elsewhere while holding it leaves it usable: every
+/// update is one insert or remove).
+pub(crate) fn read_index(index: &SharedIndex) -> RwLockReadGuard<'_, BTreeMap<EntryKey, [u8; 32]>> {
+    index.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+pub(crate) fn write_index(
+    index: &SharedIndex,
+) -> RwLockWriteGuard<'_, BTreeMap<EntryKey, [u8; 32]>> {
+    index.write().unwrap_or_else(PoisonError::into_inner)
+}
 
 /// Errors of the store.
 #[derive(Debug, thiserror::Error)]
@@ -101,7 +124,7 @@ pub enum PutOutcome {
 #[derive(Debug)]
 pub struct SubmapStore {
     root: PathBuf,
-    index: BTreeMap<EntryKey, [u8; 32]>,
+    index: SharedIndex,
     missing: BTreeMap<[u8; 32], Option<EntryKey>>,
     temp_counter: u64,
 }
@@ -116,7 +139,7 @@ impl SubmapStore {
         }
         let mut store = Self {
             root,
-            index: BTreeMap::new(),
+            index: SharedIndex::default(),
             missing: BTreeMap::new(),
             temp_counter: 0,
         };
@@ -148,13 +171,13 @@ impl SubmapStore {
                 None => Err(("file name is not <sha256 hex>.smap".to_owned(), None)),
                 Some(named) => match format::decode(&bytes, &named) {
                     Err(e) => Err((e.to_string(), Some(named))),
-                    Ok((key, _)) => match store.index.get(&key) {
-                        Some(existing) if *existing != named => Err((
+                    Ok((key, _)) => match read_index(&store.index).get(&key).copied() {
+                        Some(existing) if existing != named => Err((
                             format!(
                                 "a second content for robot {} index {} (kept {})",
                                 key.robot,
                                 key.index,
-                                hex(existing)
+                                hex(&existing)
                             ),
                             None,
                         )),
@@ -164,7 +187,7 @@ impl SubmapStore {
             };
             match verdict {
                 Ok((key, named)) => {
-                    store.index.insert(key, named);
+                    write_index(&store.index).insert(key, named);
                 }
                 Err((reason, refetch)) => {
                     let q = store.quarantine(&path, refetch, format::peek_key(&bytes), reason);
@@ -172,7 +195,7 @@ impl SubmapStore {
                 }
             }
         }
-        report.entries = store.index.len();
+        report.entries = read_index(&store.index).len();
         store.sync_dir(&objects)?;
         Ok((store, report))
     }
@@ -183,10 +206,16 @@ impl SubmapStore {
         &self.root
     }
 
-    /// Every stored sub-map and its content hash (what anti-entropy exchanges).
+    /// Every stored sub-map and its content hash (what anti-entropy exchanges), now.
     #[must_use]
-    pub fn index(&self) -> &BTreeMap<EntryKey, [u8; 32]> {
-        &self.index
+    pub fn index(&self) -> BTreeMap<EntryKey, [u8; 32]> {
+        read_index(&self.index).clone()
+    }
+
+    /// A reader of this store's entries for other threads (sees every entry stored later).
+    #[must_use]
+    pub fn reader(&self) -> StoreReader {
+        StoreReader::new(self.root.clone(), Arc::clone(&self.index))
     }
 
     /// Entries lost to corruption, to be fetched again.
@@ -205,7 +234,7 @@ impl SubmapStore {
     /// The same content again is a no-op; other content under a stored key is an error.
     pub fn put(&mut self, key: EntryKey, payload: &[u8]) -> Result<PutOutcome, StoreError> {
         let hash = content_hash(payload);
-        if let Some(existing) = self.index.get(&key) {
+        if let Some(existing) = read_index(&self.index).get(&key) {
             if *existing == hash {
                 return Ok(PutOutcome::AlreadyPresent);
             }
@@ -233,7 +262,7 @@ impl SubmapStore {
         let dest = objects.join(name);
         fs::rename(&tmp, &dest).map_err(io(&dest))?;
         self.sync_dir(&objects)?;
-        self.index.insert(key, hash);
+        write_index(&self.index).insert(key, hash);
         self.missing.remove(&hash);
         Ok(PutOutcome::Stored)
     }
@@ -241,14 +270,14 @@ impl SubmapStore {
     /// Reads and verifies a sub-map. A corrupt file is quarantined, listed as missing, and
     /// reported as [`StoreError::Corrupt`].
     pub fn get(&mut self, key: EntryKey) -> Result<Option<Vec<u8>>, StoreError> {
-        let Some(hash) = self.index.get(&key).copied() else {
+        let Some(hash) = read_index(&self.index).get(&key).copied() else {
             return Ok(None);
         };
         let path = self.object_path(&hash);
         let bytes = match fs::read(&path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                self.index.remove(&key);
+                write_index(&self.index).remove(&key);
                 self.missing.insert(hash, Some(key));
                 tracing::warn!(path = %path.display(), "store entry vanished; listed as missing");
                 return Err(StoreError::Corrupt {
@@ -265,7 +294,7 @@ impl SubmapStore {
                     "header says robot {} index {}",
                     stored_key.robot, stored_key.index
                 );
-                self.index.remove(&key);
+                write_index(&self.index).remove(&key);
                 let q = self.quarantine(&path, Some(hash), Some(key), reason.clone());
                 Err(StoreError::Corrupt {
                     path: q.file,
@@ -273,7 +302,7 @@ impl SubmapStore {
                 })
             }
             Err(e) => {
-                self.index.remove(&key);
+                write_index(&self.index).remove(&key);
                 let q = self.quarantine(&path, Some(hash), Some(key), e.to_string());
                 Err(StoreError::Corrupt {
                     path: q.file,
@@ -299,28 +328,7 @@ impl SubmapStore {
         key: Option<EntryKey>,
         mut reason: String,
     ) -> Quarantined {
-        let name = path
-            .file_name()
-            .map_or_else(|| "entry".into(), |n| n.to_string_lossy().into_owned());
-        let qdir = self.root.join("quarantine");
-        let mut dest = qdir.join(&name);
-        let mut n = 1u32;
-        while dest.exists() {
-            dest = qdir.join(format!("{name}.{n}"));
-            n += 1;
-        }
-        let file = match fs::rename(path, &dest) {
-            Ok(()) => {
-                if let Err(e) = self.sync_dir(&qdir) {
-                    tracing::warn!(%e, "quarantine folder not synced");
-                }
-                dest
-            }
-            Err(e) => {
-                reason = format!("{reason}; could not be moved to quarantine ({e}), left in place");
-                path.to_owned()
-            }
-        };
+        let file = quarantine_file(&self.root, path, &mut reason);
         if let Some(h) = hash {
             self.missing.insert(h, key);
         }
@@ -340,7 +348,38 @@ impl SubmapStore {
     }
 
     fn sync_dir(&self, dir: &Path) -> Result<(), StoreError> {
-        File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))
+        sync_dir(dir)
+    }
+}
+
+fn sync_dir(dir: &Path) -> Result<(), StoreError> {
+    File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))
+}
+
+/// Moves a damaged entry into `quarantine/` (never deletes it) and returns where it is;
+/// when even the move fails the file stays where it is and `reason` says so.
+pub(crate) fn quarantine_file(root: &Path, path: &Path, reason: &mut String) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(|| "entry".into(), |n| n.to_string_lossy().into_owned());
+    let qdir = root.join("quarantine");
+    let mut dest = qdir.join(&name);
+    let mut n = 1u32;
+    while dest.exists() {
+        dest = qdir.join(format!("{name}.{n}"));
+        n += 1;
+    }
+    match fs::rename(path, &dest) {
+        Ok(()) => {
+            if let Err(e) = sync_dir(&qdir) {
+                tracing::warn!(%e, "quarantine folder not synced");
+            }
+            dest
+        }
+        Err(e) => {
+            *reason = format!("{reason}; could not be moved to quarantine ({e}), left in place");
+            path.to_owned()
+        }
     }
 }
 

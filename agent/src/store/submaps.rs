@@ -46,6 +46,12 @@ pub fn to_payload(submap: &Submap) -> Result<Vec<u8>, PayloadError> {
 
 /// A store payload back as a sub-map (every chunk decoded and checked, hash verified).
 pub fn from_payload(payload: &[u8]) -> Result<Submap, PayloadError> {
+    Ok(reassemble(&chunks_from_payload(payload)?)?)
+}
+
+/// A store payload back as its chunks (every envelope decoded and checked; the cells are
+/// not inflated: [`reassemble`] verifies the content hash).
+pub fn chunks_from_payload(payload: &[u8]) -> Result<Vec<SubmapChunk>, PayloadError> {
     let mut chunks: Vec<SubmapChunk> = Vec::new();
     let mut at = 0;
     while at < payload.len() {
@@ -60,7 +66,10 @@ pub fn from_payload(payload: &[u8]) -> Result<Submap, PayloadError> {
         chunks.push(decode::<SubmapChunk>(body)?.payload);
         at += 4 + len;
     }
-    Ok(reassemble(&chunks)?)
+    if chunks.is_empty() {
+        return Err(PayloadError::Truncated(0));
+    }
+    Ok(chunks)
 }
 
 #[cfg(test)]

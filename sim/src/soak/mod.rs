@@ -4,7 +4,10 @@
 //! simulated time, faster than real time, while the console sends a steady stream of
 //! commands ([`teleop`]). Every simulated minute the process's resident memory is sampled
 //! ([`rss`]); at the end every finished sub-map is checked against who holds it
-//! ([`audit`]). A panic anywhere ends the run (and fails the command).
+//! ([`audit`]). Each robot has its on-disk sub-map store as the agent does ([`stores`]):
+//! held sub-maps leave memory once stored, a bounded cache of them kept, and are read back
+//! when a peer or the merge needs them (`--no-store`: everything in memory). A panic
+//! anywhere ends the run (and fails the command).
 //!
 //! Wall time and memory are host figures (docs/benchmarks.md); the invariants (no command
 //! lost once the mesh scheduled it, no sub-map lost, none held twice) are what the CI
@@ -12,6 +15,7 @@
 
 pub mod audit;
 pub mod rss;
+pub mod stores;
 pub mod teleop;
 
 use std::path::PathBuf;
@@ -24,6 +28,8 @@ use serde::Serialize;
 use crate::mission::engine::{Engine, MISSION};
 use crate::mission::{MissionArgs, engine_config, load_world};
 use audit::{Audit, SubmapTally};
+use meshslam_agent::config::DEFAULT_STORE_CACHE_KIB;
+use stores::{StoreTally, Stores};
 use teleop::{DELIVERY_DEADLINE_NS, Operator, TeleopTally};
 
 /// `meshslam-sim soak`.
@@ -57,6 +63,17 @@ pub struct SoakArgs {
     /// Write soak.json here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Keep every held sub-map in memory, no store (as before the stores).
+    #[arg(long)]
+    pub no_store: bool,
+    /// The robots' stores go under this folder (`robot-<id>/`, must be empty); default a
+    /// temporary folder, removed at the end.
+    #[arg(long, value_name = "DIR")]
+    pub store_dir: Option<PathBuf>,
+    /// Most KiB of held sub-maps' bodies each robot keeps in memory (the agent's
+    /// `store_cache_kib`).
+    #[arg(long = "cache-kib", default_value_t = DEFAULT_STORE_CACHE_KIB)]
+    pub cache_kib: u64,
 }
 
 impl Default for SoakArgs {
@@ -72,6 +89,9 @@ impl Default for SoakArgs {
             sample_s: 60.0,
             settle_s: 60.0,
             out: None,
+            no_store: false,
+            store_dir: None,
+            cache_kib: DEFAULT_STORE_CACHE_KIB,
         }
     }
 }
@@ -99,7 +119,8 @@ pub struct MemoryParts {
     pub slam_active_mib: f64,
     /// Trajectory records and the pose graph.
     pub slam_trajectory_mib: f64,
-    /// Replication's held wire sub-maps (their compressed chunks).
+    /// Replication's held wire sub-maps: their compressed chunks in memory (a bounded
+    /// cache with a store) and their index entries.
     pub replication_mib: f64,
     /// The master's merge: sub-map grids (frozen, rebuilt from the wire form).
     pub merge_grids_mib: f64,
@@ -155,6 +176,8 @@ pub struct SoakReport {
     pub submaps: SubmapTally,
     /// Sub-map traffic the mesh carried (chunks, requests, indexes), bytes delivered.
     pub submap_bytes_delivered: u64,
+    /// The robots' stores (none with `--no-store`).
+    pub store: Option<StoreTally>,
 }
 
 #[allow(clippy::cast_precision_loss)]
@@ -190,6 +213,16 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
     let config = engine_config(&mission_args)?;
     let site = load_world(&args.world)?;
     let mut engine = Engine::with_relays(config, site, args.relays)?;
+    let mut stores = if args.no_store {
+        None
+    } else {
+        let cache_bytes = args.cache_kib.saturating_mul(1024);
+        Some(Stores::open(
+            args.store_dir.as_deref(),
+            cache_bytes,
+            &mut engine,
+        )?)
+    };
     let mission = MissionId::new(MISSION).context("mission id")?;
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let to_ns = |s: f64| (s * 1e9) as u64;
@@ -218,6 +251,9 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
         }
         operator.before_tick(&mut engine, now_ns, stop_commands_ns);
         engine.step()?;
+        if let Some(s) = stores.as_mut() {
+            s.persist(&mut engine);
+        }
         operator.after_tick(&engine, now_ns);
         audit.after_tick(&engine, now_ns);
     }
@@ -249,6 +285,7 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
             .stats()
             .get("submap")
             .map_or(0, |s| s.delivered_bytes),
+        store: stores.map(|s| s.verify(&engine)),
     })
 }
 
@@ -263,6 +300,11 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
         std::fs::write(&path, json).with_context(|| format!("write {}", path.display()))?;
         println!("written to {}", path.display());
     }
+    let unreadable = r.store.as_ref().map_or(0, |s| s.unreadable);
+    anyhow::ensure!(
+        unreadable == 0,
+        "soak invariants broken: {unreadable} held sub-maps cannot be read back"
+    );
     anyhow::ensure!(
         r.teleop.lost == 0 && r.submaps.lost == 0 && r.submaps.conflicts == 0,
         "soak invariants broken: {} commands lost, {} sub-maps lost, {} conflicts",
@@ -353,5 +395,20 @@ pub fn print_summary(r: &SoakReport) {
     );
     for l in &s.lost_listed {
         println!("  lost: {l}");
+    }
+    match &r.store {
+        Some(st) => println!(
+            "stores: cache {} KiB per robot; {} entries written ({:.1} MiB), {} failed; {} bodies evicted, {} read back for peers, {} lost to damage; {} held sub-maps read back at the end, {} unreadable",
+            st.cache_bytes / 1024,
+            st.stored,
+            st.stored_bytes as f64 / (1024.0 * 1024.0),
+            st.write_failures,
+            st.evicted,
+            st.reloaded,
+            st.archive_lost,
+            st.verified,
+            st.unreadable
+        ),
+        None => println!("stores: none (--no-store: every held sub-map in memory)"),
     }
 }
