@@ -192,15 +192,7 @@ impl Particle {
                     input.filter.proposal_sample_scale,
                     rng,
                 );
-                let ll = endpoint_log_likelihood(
-                    &target.grid,
-                    input
-                        .match_points
-                        .iter()
-                        .map(|p| mode_in_submap.transform_point(f64::from(p[0]), f64::from(p[1]))),
-                    input.matching.refine.point_sigma_m,
-                    input.matching.refine.correspondence_radius_cells,
-                );
+                let ll = scan_log_likelihood(target, &mode_in_submap, input);
                 let mode_local = target.local_from_submap.compose(&mode_in_submap);
                 let log_det_cov = -det3(&info).max(1e-300).ln();
                 self.log_weight += input.filter.likelihood_gain * ll
@@ -266,15 +258,7 @@ impl Particle {
         self.fallbacks += 1;
         if input.match_points.len() >= MIN_MATCH_POINTS {
             let submap_from_robot = target.local_from_submap.inverse().compose(&pose);
-            let ll = endpoint_log_likelihood(
-                &target.grid,
-                input
-                    .match_points
-                    .iter()
-                    .map(|p| submap_from_robot.transform_point(f64::from(p[0]), f64::from(p[1]))),
-                input.matching.refine.point_sigma_m,
-                input.matching.refine.correspondence_radius_cells,
-            );
+            let ll = scan_log_likelihood(target, &submap_from_robot, input);
             let (st, sr) = input.motion.sigmas(&input.delta);
             let log_det_motion = (st.powi(4) * sr * sr).max(1e-300).ln();
             self.log_weight += input.filter.likelihood_gain * ll + 0.5 * log_det_motion;
@@ -286,6 +270,19 @@ impl Particle {
         }
         pose
     }
+}
+
+/// The endpoint log-likelihood of the step's matching points at `submap_from_robot`.
+fn scan_log_likelihood(target: &Submap, submap_from_robot: &Pose2, input: &StepInput<'_>) -> f64 {
+    endpoint_log_likelihood(
+        &target.grid,
+        input
+            .match_points
+            .iter()
+            .map(|p| submap_from_robot.transform_point(f64::from(p[0]), f64::from(p[1]))),
+        input.matching.refine.point_sigma_m,
+        input.matching.refine.correspondence_radius_cells,
+    )
 }
 
 /// Draws from N(mean, scale² · info⁻¹) (x, y, θ), via the Cholesky factor of the
