@@ -331,6 +331,24 @@ impl Marks {
         if mine_now {
             return Ok(GoalChange::None);
         }
+        let change = self.release_goal(id);
+        match change {
+            GoalChange::Withdrawn { started: true } => {
+                self.counters.goals_withdrawn += 1;
+                tracing::debug!(id, "goal mark withdrawn on the way (or there)");
+            }
+            GoalChange::Withdrawn { started: false } => {
+                tracing::debug!(id, "goal mark withdrawn before it could be placed");
+            }
+            GoalChange::None | GoalChange::New => {}
+        }
+        Ok(change)
+    }
+
+    /// Mark `id` is no longer this robot's goal: forget it as the goal and as the goal
+    /// being driven to. `Withdrawn { started: true }` when the robot was going there (or
+    /// holding it), `{ started: false }` when it had the goal but had not started it.
+    fn release_goal(&mut self, id: u32) -> GoalChange {
         let was_goal = self.goal.is_some_and(|(g, _)| g == id);
         if was_goal {
             self.goal = None;
@@ -338,15 +356,12 @@ impl Marks {
         }
         if self.driving == Some(id) {
             self.driving = None;
-            self.counters.goals_withdrawn += 1;
-            tracing::debug!(id, "goal mark withdrawn on the way (or there)");
-            return Ok(GoalChange::Withdrawn { started: true });
+            GoalChange::Withdrawn { started: true }
+        } else if was_goal {
+            GoalChange::Withdrawn { started: false }
+        } else {
+            GoalChange::None
         }
-        if was_goal {
-            tracing::debug!(id, "goal mark withdrawn before it could be placed");
-            return Ok(GoalChange::Withdrawn { started: false });
-        }
-        Ok(GoalChange::None)
     }
 
     /// The live marks by id.
@@ -421,17 +436,9 @@ impl Marks {
         {
             self.assigned_any = None;
             self.counters.any_goals_handed_over += 1;
-            let was_goal = self.goal.is_some_and(|(g, _)| g == id);
-            if was_goal {
-                self.goal = None;
-                self.counters.goal_pending_global = 0;
-            }
-            if self.driving == Some(id) {
-                self.driving = None;
+            change = self.release_goal(id);
+            if change == (GoalChange::Withdrawn { started: true }) {
                 tracing::debug!(id, "goal mark for any robot handed to another robot");
-                change = GoalChange::Withdrawn { started: true };
-            } else if was_goal {
-                change = GoalChange::Withdrawn { started: false };
             }
         }
         let Some((id, point)) = mine else {

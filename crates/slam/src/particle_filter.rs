@@ -237,9 +237,7 @@ impl Particle {
             parent: self.path.take(),
         }));
     }
-}
 
-impl Particle {
     /// The scan was not matched (too few points, or a match below `min_match_score`): the
     /// particle follows a draw from the motion model, and, when there was a map to match,
     /// is weighted by the scan's likelihood there. The proposal was the motion model, so
