@@ -77,7 +77,8 @@ pub struct SlamRunReport {
     pub scans: usize,
     pub relations_file: Option<PathBuf>,
     pub relations: Option<RelationReport>,
-    /// Whole command, reading included.
+    /// Whole command, reading included (with `--seeds`: this seed's run only; the log is
+    /// read once, before the first seed, and `read_wall_s` is that read).
     pub runtime_wall_s: f64,
     pub read_wall_s: f64,
     pub engine_wall_s: f64,
