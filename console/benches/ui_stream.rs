@@ -151,6 +151,7 @@ async fn measure(robots: u16, seconds: u64, setup: Setup) -> (f64, Vec<f64>) {
                     let status = Status {
                         battery_pct: 80.0,
                         mode: Mode::Exploring,
+                        goal_mark: None,
                         role: RobotRole::Follower,
                         carries_relay: false,
                         map: None,

@@ -23,6 +23,7 @@ pub mod record;
 mod runner;
 pub mod sampling;
 pub mod state;
+pub mod takers;
 mod web;
 
 pub use config::{ConsoleArgs, ConsoleConfig};

@@ -12,8 +12,8 @@ use meshslam_agent::clock::Clock;
 use meshslam_relay::error::RunError;
 use meshslam_wire::keys::{self, ParsedKey, Topic};
 use meshslam_wire::{
-    Command, ConstraintDecision, ConstraintList, Envelope, GlobalMapSummary, GlobalMapTile,
-    LaserScan, LinkQuality, MAX_MESSAGE_BYTES, MapMark, Message, MissionId, NodeId,
+    Command, ConstraintDecision, ConstraintList, Envelope, FrontierAssignment, GlobalMapSummary,
+    GlobalMapTile, LaserScan, LinkQuality, MAX_MESSAGE_BYTES, MapMark, Message, MissionId, NodeId,
     ObjectOfInterest, PoseEstimate, RelayTelemetry, RobotId, Status, decode, encode,
 };
 use tokio::sync::mpsc;
@@ -93,6 +93,8 @@ pub(crate) async fn subscribe(
     exprs.push(keys::global_map_all(mission));
     exprs.push(keys::constraint_list(mission));
     exprs.push(keys::all_marks(mission));
+    // The masters' task splits: who took each goal mark for any robot.
+    exprs.push(keys::frontier_assignment(mission));
     let mut data = Vec::with_capacity(exprs.len());
     for expr in exprs {
         let tx = tx.clone();
@@ -188,6 +190,8 @@ pub(crate) enum Decoded {
         sender: NodeId,
         mark: MapMark,
     },
+    /// A master's task split (who took which goal mark).
+    Assignment(FrontierAssignment),
 }
 
 /// Decodes one sample with the wire crate's strict decoder. Errors are the reason it was
@@ -302,6 +306,16 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
                     mark: env.payload,
                 }
             }
+            ParsedKey::FrontierAssignment { .. } => {
+                let env = decode::<FrontierAssignment>(bytes).map_err(|e| e.to_string())?;
+                if env.sender != NodeId::Robot(env.payload.master) {
+                    return Err(format!(
+                        "sender {} is not the assignment's master robot {}",
+                        env.sender, env.payload.master.0
+                    ));
+                }
+                Decoded::Assignment(env.payload)
+            }
             _ => return Err("not a key the console subscribes to".to_owned()),
         }),
     }
@@ -321,6 +335,7 @@ pub(crate) fn apply_decoded(state: &mut MissionState, decoded: &Decoded, now_ns:
         Decoded::Constraints(list) => state.on_constraints(list, now_ns),
         Decoded::MapTile { tile, cells } => state.on_map_tile(tile, cells.clone(), now_ns),
         Decoded::Mark { sender, mark } => state.on_mark(*sender, mark, now_ns),
+        Decoded::Assignment(a) => state.on_assignment(a, now_ns),
     }
 }
 

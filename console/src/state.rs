@@ -10,15 +10,17 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use meshslam_wire::msg::map::TILE_CELLS;
 use meshslam_wire::{
-    ConstraintList, ConstraintStatus, Frame, GlobalMapSummary, GlobalMapTile, LaserScan,
-    LinkQuality, LinkSummary, MapMark, MapVersion, MarkKind, Mode, NodeId, ObjectOfInterest,
-    OoiStatus, PoseEstimate, RelayTelemetry, RobotId, RobotRole, Status, SubmapId,
+    ConstraintList, ConstraintStatus, Frame, FrontierAssignment, GlobalMapSummary, GlobalMapTile,
+    LaserScan, LinkQuality, LinkSummary, MapMark, MapVersion, MarkKind, Mode, NodeId,
+    ObjectOfInterest, OoiStatus, PoseEstimate, RelayTelemetry, RobotId, RobotRole, Status,
+    SubmapId,
 };
 use serde::Serialize;
 
 use crate::config::UiConfig;
 use crate::coverage::{self, CoverageView};
 use crate::map::{GlobalMap, MapHeader, TileView};
+use crate::takers::Takers;
 
 /// Alerts kept for the UI.
 const MAX_ALERTS: usize = 200;
@@ -39,6 +41,8 @@ pub struct RobotView {
     pub frame: Option<&'static str>,
     pub battery_pct: Option<f32>,
     pub mode: Option<&'static str>,
+    /// The goal mark the robot reports going to or holding (status `goal_mark`).
+    pub goal_mark: Option<u32>,
     pub role: Option<&'static str>,
     pub carries_relay: bool,
     pub map_version: Option<u64>,
@@ -91,6 +95,7 @@ impl RobotView {
             frame: None,
             battery_pct: None,
             mode: None,
+            goal_mark: None,
             role: None,
             carries_relay: false,
             map_version: None,
@@ -167,6 +172,9 @@ pub struct MarkView {
     /// `map` or `local`.
     pub frame: &'static str,
     pub for_robot: Option<u16>,
+    /// For a goal for any robot: the robots a master's task split handed it to (one;
+    /// two only in a split mesh, one per part), empty while nobody has it.
+    pub taken_by: Vec<u16>,
     pub label: String,
     /// Taken off the map (kept so browsers learn of the removal).
     pub removed: bool,
@@ -364,6 +372,8 @@ pub struct MissionState {
     master_rev: u64,
     global: GlobalMap,
     marks: BTreeMap<u32, MarkView>,
+    /// Who took each goal mark for any robot, from the masters' task splits.
+    takers: Takers,
     constraints: Option<ConstraintsView>,
     constraints_rev: u64,
     coverage: Option<CoverageView>,
@@ -439,6 +449,7 @@ impl MissionState {
             master_rev: 0,
             global: GlobalMap::new(usize::from(TILE_CELLS)),
             marks: BTreeMap::new(),
+            takers: Takers::default(),
             constraints: None,
             constraints_rev: 0,
             coverage: None,
@@ -565,6 +576,7 @@ impl MissionState {
         };
         r.battery_pct = Some(status.battery_pct);
         r.mode = Some(mode_name(status.mode));
+        r.goal_mark = status.goal_mark;
         r.role = Some(match status.role {
             RobotRole::Master => "master",
             RobotRole::Follower => "follower",
@@ -1008,12 +1020,33 @@ impl MissionState {
                     Frame::Local => "local",
                 },
                 for_robot: mark.for_robot.map(|r| r.0),
+                taken_by: self.takers.of(mark.id),
                 label: mark.label.clone(),
                 removed: mark.removed,
                 by: sender.to_string(),
                 changed_rev: rev,
             },
         );
+    }
+
+    /// A master's task split: the takers of goal marks for any robot it names.
+    pub fn on_assignment(&mut self, a: &FrontierAssignment, now_ns: u64) {
+        let changed = self.takers.on_assignment(a, now_ns);
+        self.show_takers(&changed);
+    }
+
+    /// Marks `ids` show their takers as of now.
+    fn show_takers(&mut self, ids: &BTreeSet<u32>) {
+        for id in ids {
+            let taken_by = self.takers.of(*id);
+            if self.marks.get(id).is_some_and(|m| m.taken_by != taken_by) {
+                let rev = self.bump();
+                if let Some(m) = self.marks.get_mut(id) {
+                    m.taken_by = taken_by;
+                    m.changed_rev = rev;
+                }
+            }
+        }
     }
 
     /// A liveliness token appeared (`true`) or went away.
@@ -1067,6 +1100,9 @@ impl MissionState {
         }
         // Links not heard from for a while leave the mesh's picture.
         self.update_partitions(now_ns);
+        // Task splits no longer valid show no taker.
+        let expired = self.takers.expire(now_ns);
+        self.show_takers(&expired);
         let limit_ns = self.ui.robot_lost_after_ms * 1_000_000;
         let newly_lost: Vec<u16> = self
             .robots
@@ -1246,6 +1282,7 @@ mod tests {
         Status {
             battery_pct: 80.0,
             mode: Mode::Exploring,
+            goal_mark: None,
             role,
             carries_relay: false,
             map: None,

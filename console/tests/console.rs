@@ -210,6 +210,7 @@ fn robot_status(id: u16) -> Status {
     Status {
         battery_pct: 90.0,
         mode: Mode::Exploring,
+        goal_mark: None,
         role: if id == 1 {
             RobotRole::Master
         } else {

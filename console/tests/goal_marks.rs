@@ -1,7 +1,8 @@
 //! Goal marks for a robot: in a real browser the marks form's "for" choice follows the
 //! robot selected for commands, and a ctrl+click puts a `MapMark` for that robot on the
 //! mesh (agent/src/node/marks.rs); "any robot" places a goal for none, which the master's
-//! task split hands to one robot (agent/src/node/assignment.rs). Over HTTP, a `for_robot`
+//! task split hands to one robot (agent/src/node/assignment.rs), and the marks table
+//! names the robot once a master's split says who took it. Over HTTP, a `for_robot`
 //! that is not a robot id is a 400 naming the field.
 
 use std::time::{Duration, Instant};
@@ -12,7 +13,7 @@ use fantoccini::actions::{
 use fantoccini::key::Key;
 use fantoccini::{Client, Locator};
 use meshslam_wire::keys;
-use meshslam_wire::{Envelope, Frame, MapMark, MarkKind, NodeId, RobotId};
+use meshslam_wire::{Envelope, Frame, MapMark, MarkKind, NodeId, RobotId, encode};
 use reqwest::StatusCode;
 use reqwest::header::COOKIE;
 use tokio::sync::mpsc;
@@ -226,7 +227,39 @@ async fn a_goal_placed_in_the_browser_for_robot_2_reaches_the_mesh_naming_robot_
         (MarkKind::Goal, None),
         "{held:?}"
     );
-    assert_eq!(robot_cell(&client, held.id).await, "any (task split)");
+    assert_eq!(
+        robot_cell(&client, held.id).await,
+        "any (waiting for the task split)"
+    );
+    // Robot 1, master, hands it to robot 3 in its task split: the table names the taker.
+    let assignment = {
+        let mut a = meshslam_wire::samples::frontier_assignment();
+        a.master = RobotId(1);
+        a.valid_for_ms = 60_000;
+        a.goals = vec![meshslam_wire::AssignedGoal {
+            robot: RobotId(3),
+            mark: Some(held.id),
+            gain_m2: 0.0,
+            shared: false,
+            ..a.goals[0]
+        }];
+        a.unreachable.clear();
+        a.unplaced.clear();
+        encode(&Envelope::new(NodeId::Robot(RobotId(1)), 1, 1, a)).unwrap()
+    };
+    robots[0]
+        .put(keys::frontier_assignment(&rig.mission), assignment)
+        .await
+        .unwrap();
+    within("the taker in the marks table", async {
+        loop {
+            if robot_cell(&client, held.id).await == "any → robot 3" {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
     // The operator's pick stays while the selection for commands changes.
     let form = select_for_commands(&client, 3).await;
     assert_eq!(form["value"], "", "{form}");

@@ -10,7 +10,9 @@
 //! [`plan_goals`](meshslam_slam::explore::plan_goals) — the same Kuhn-Munkres split
 //! (`explore::assign`) every robot runs alone, here with all of them. Each goal goes back
 //! into its robot's LOCAL frame and out in one [`FrontierAssignment`] on
-//! `map/assignment`.
+//! `map/assignment`. With the frontier split off ([`AssignmentOptions::frontiers`],
+//! `autonomy.master_assignment = false`, the default) the rounds hand out only the goal
+//! marks below, and run only while there are some.
 //!
 //! Robots the master hears but has not placed in the global frame yet (no inter-robot
 //! constraint) are listed as `unplaced` and explore on their own; robots not exploring
@@ -24,13 +26,14 @@
 //! [`AssignedGoal`] with `mark` set (its point the mark's, in the robot's local frame);
 //! that robot goes there and holds it (node::marks), and the frontiers are split among
 //! the rest. Once taken a mark stays with its taker (hysteresis, [`MarkHold`]) while the
-//! taker is alive, placed and exploring or going to it (status `Exploring` or
-//! `GoingTo`; a taker going there takes no part in the frontier split, and its goal is
-//! planned as a go-to to the mark); it is passed on when the taker leaves (paused,
-//! teleoperated, e-stopped, gone, unplaced), and when the taker is still `Exploring`
-//! [`AssignmentOptions::take_grace_ns`] after it was handed the mark (it did not go: an
-//! operator command took it off, or it has its own goal): that robot is passed over for
-//! the mark until the mark moves. A mark nobody can reach on the map stays held, with a
+//! taker is alive, placed and exploring or going to it (status `Exploring`, or `GoingTo`
+//! with the status's `goal_mark` that mark; a taker going there takes no part in the
+//! frontier split, and its goal is planned as a go-to to the mark); it is passed on when
+//! the taker leaves (paused, teleoperated, e-stopped, gone, unplaced), when it goes
+//! somewhere else (`GoingTo` another point: an operator's go-to, or its own goal mark),
+//! and when it is still `Exploring` [`AssignmentOptions::take_grace_ns`] after it was
+//! handed the mark (it did not go); a robot that went elsewhere or did not go is passed
+//! over for the mark until the mark moves. A mark nobody can reach on the map stays held, with a
 //! WARN once (again after it moved or was reached); one that no robot is free for waits.
 //! A new master starts from the takers of the last assignment it followed.
 
@@ -61,6 +64,10 @@ pub struct AssignmentOptions {
     /// A robot handed a goal mark and still exploring this long after is taken to have
     /// declined it (it did not go), and the mark is passed on.
     pub take_grace_ns: u64,
+    /// Split the frontiers too (`autonomy.master_assignment`). False: rounds hand out
+    /// only the goal marks for any robot (and run only while there are some); the other
+    /// robots explore on their own.
+    pub frontiers: bool,
 }
 
 impl Default for AssignmentOptions {
@@ -71,19 +78,22 @@ impl Default for AssignmentOptions {
             valid_for_ms: 7_500,
             arrived_radius_m: 0.6,
             take_grace_ns: 7_500_000_000,
+            frontiers: true,
         }
     }
 }
 
 /// A robot the master may assign: who, where its local frame sits (None = not placed),
-/// its latest pose in its local frame, and its mode (`Exploring`, or `GoingTo`: taken
-/// into account only as the taker of a goal mark).
+/// its latest pose in its local frame, its mode (`Exploring`, or `GoingTo`: taken into
+/// account only as the taker of a goal mark) and the goal mark it reports going to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
     pub robot: RobotId,
     pub global_from_local: Option<Pose2>,
     pub local_from_robot: Pose2,
     pub mode: Mode,
+    /// Status `goal_mark`: the goal mark the robot is going to or holding.
+    pub goal_mark: Option<u32>,
 }
 
 /// A goal mark for no robot in particular, as the master places it (global frame).
@@ -207,14 +217,15 @@ impl Assigner {
                 .any(|(a, b)| a.id != b.id || moved(a.global_m, b.global_m));
         since >= self.options.min_gap_ns
             && (marks_changed
-                || explorers
-                    .iter()
-                    .any(|(r, p)| match self.goals_global_m.get(r) {
-                        None => true,
-                        Some(g) => {
-                            (g.0 - p.x_m).hypot(g.1 - p.y_m) <= self.options.arrived_radius_m
-                        }
-                    }))
+                || self.options.frontiers
+                    && explorers
+                        .iter()
+                        .any(|(r, p)| match self.goals_global_m.get(r) {
+                            None => true,
+                            Some(g) => {
+                                (g.0 - p.x_m).hypot(g.1 - p.y_m) <= self.options.arrived_radius_m
+                            }
+                        }))
     }
 
     /// Drops what no longer holds (every poll): holds, declines and warnings of marks
@@ -248,10 +259,14 @@ impl Assigner {
             let taker = candidates
                 .iter()
                 .find(|c| c.robot == hold.robot && c.global_from_local.is_some());
-            match taker.map(|c| c.mode) {
-                Some(Mode::GoingTo) => {}
-                Some(Mode::Exploring) if now_ns.saturating_sub(hold.handed_ns) <= grace_ns => {}
-                Some(Mode::Exploring) => {
+            match taker.map(|c| (c.mode, c.goal_mark)) {
+                Some((Mode::GoingTo, Some(going))) if going == id => {}
+                Some((Mode::GoingTo, _)) => {
+                    released.push((id, Some((point, hold.robot)), "the taker went elsewhere"));
+                }
+                Some((Mode::Exploring, _)) if now_ns.saturating_sub(hold.handed_ns) <= grace_ns => {
+                }
+                Some((Mode::Exploring, _)) => {
                     released.push((id, Some((point, hold.robot)), "the taker did not go"));
                 }
                 _ => released.push((id, None, "the taker left the split")),
@@ -317,7 +332,8 @@ impl Assigner {
             .filter(|(r, _, m)| *m == Mode::Exploring && !holding.contains(r))
             .map(|(r, p, _)| (*r, *p))
             .collect();
-        let wanted = placed.len() >= 2 || (!marks.is_empty() && !placed.is_empty());
+        let wanted = (self.options.frontiers && placed.len() >= 2)
+            || (!marks.is_empty() && !placed.is_empty());
         if !wanted || !self.due(now_ns, &explorers, marks) {
             return None;
         }
@@ -340,7 +356,9 @@ impl Assigner {
                 self.goals_global_m.clear();
                 for (robot, goal) in goals_global {
                     let Some((global_m, mut g)) = goal else {
-                        a.unreachable.push(robot);
+                        if self.options.frontiers {
+                            a.unreachable.push(robot);
+                        }
                         continue;
                     };
                     let is_frontier = g.is_frontier();
@@ -399,7 +417,11 @@ impl Assigner {
         );
         let nav = NavGrid::from_occupancy(grid, &ClassifyOptions::default())?;
         let cm = Costmap::with_keep_out(nav, &autonomy.costmap, keep_out)?;
-        let frontiers = detect_frontiers(&cm, &autonomy.frontier)?;
+        let frontiers = if self.options.frontiers {
+            detect_frontiers(&cm, &autonomy.frontier)?
+        } else {
+            Vec::new()
+        };
         // A taker going to its mark is planned as a go-to there (no frontier for it); the
         // other marks are tasks for the exploring robots, their holders kept.
         let going_to = |robot: RobotId| -> Option<&AnyGoal> {
@@ -568,6 +590,15 @@ mod tests {
             global_from_local: placed.then(|| Pose2::new(0.0, 0.0, 0.0)),
             local_from_robot: Pose2::new(0.0, 0.0, 0.0),
             mode,
+            goal_mark: None,
+        }
+    }
+
+    /// A placed or unplaced robot reporting `GoingTo` goal mark `mark`.
+    fn going(robot: u16, mark: u32, placed: bool) -> Candidate {
+        Candidate {
+            goal_mark: Some(mark),
+            ..candidate(robot, Mode::GoingTo, placed)
         }
     }
 
@@ -591,7 +622,7 @@ mod tests {
         let holder = |a: &Assigner| a.holds().get(&4).map(|h| h.robot);
         // Going there (or holding it): kept however long it takes.
         hold(&mut a, 2, 0);
-        a.update_holds(100 * S, &[candidate(2, Mode::GoingTo, true)], &marks);
+        a.update_holds(100 * S, &[going(2, 4, true)], &marks);
         assert_eq!(holder(&a), Some(RobotId(2)));
         // Still exploring just after it was handed the mark (it has not started): kept.
         hold(&mut a, 2, 100 * S);
@@ -609,7 +640,7 @@ mod tests {
         assert!(!a.declined.contains_key(&4), "moved: a new instruction");
         // Paused / teleoperated / e-stopped / gone (not a candidate), or unplaced: passed
         // on, not declined.
-        for c in [vec![], vec![candidate(2, Mode::GoingTo, false)]] {
+        for c in [vec![], vec![going(2, 4, false)]] {
             hold(&mut a, 2, 100 * S);
             a.update_holds(101 * S, &c, &marks);
             assert_eq!(holder(&a), None, "{c:?}");
@@ -617,9 +648,27 @@ mod tests {
         }
         // The mark removed: the hold goes too.
         hold(&mut a, 2, 100 * S);
-        a.update_holds(101 * S, &[candidate(2, Mode::GoingTo, true)], &[]);
+        a.update_holds(101 * S, &[going(2, 4, true)], &[]);
         assert_eq!(holder(&a), None);
         assert_eq!(a.counters().marks_released, 3);
+    }
+
+    #[test]
+    fn a_taker_sent_elsewhere_gives_the_mark_up_at_once() {
+        let marks = [AnyGoal {
+            id: 4,
+            global_m: (1.0, 2.0),
+        }];
+        // Going to an operator's go-to point (no goal mark), or to another mark (its
+        // own): passed on within the grace, and passed over until the mark moves.
+        for elsewhere in [candidate(2, Mode::GoingTo, true), going(2, 7, true)] {
+            let mut a = Assigner::new(AssignmentOptions::default());
+            hold(&mut a, 2, 100 * S);
+            a.update_holds(101 * S, &[elsewhere], &marks);
+            assert_eq!(a.holds().get(&4), None, "{elsewhere:?}");
+            assert!(a.declined[&4].1.contains(&RobotId(2)));
+            assert_eq!(a.counters().marks_released, 1);
+        }
     }
 
     #[test]
@@ -641,10 +690,7 @@ mod tests {
         ];
         a.update_holds(
             S,
-            &[
-                candidate(1, Mode::GoingTo, true),
-                candidate(4, Mode::Exploring, true),
-            ],
+            &[going(1, 9, true), candidate(4, Mode::Exploring, true)],
             &marks,
         );
         let takers: Vec<(u32, RobotId)> = a.holds().iter().map(|(id, h)| (*id, h.robot)).collect();

@@ -373,6 +373,11 @@ impl Marks {
         self.counters
     }
 
+    /// The goal mark whose go-to the robot is on or holding (status `goal_mark`).
+    pub fn driving(&self) -> Option<u32> {
+        self.driving
+    }
+
     /// The id of the goal mark that is the robot's instruction, if any (started or not).
     pub fn goal(&self) -> Option<u32> {
         self.goal.map(|(id, _)| id)

@@ -77,6 +77,7 @@ fn options(robot: u16) -> NodeOptions {
         slam,
         seed: u64::from(robot),
         master_assignment: true,
+        right_of_way: std::env::var("ROW_OFF").is_err(),
     }
 }
 
@@ -86,6 +87,14 @@ impl Mesh {
     }
 
     fn with_execution(n: u16, execution: MergeExecution) -> Self {
+        Self::with_options(n, execution, options)
+    }
+
+    fn with_options(
+        n: u16,
+        execution: MergeExecution,
+        options: impl Fn(u16) -> NodeOptions,
+    ) -> Self {
         let robots = (1..=n)
             .map(|r| {
                 let mut node = RobotNode::new(options(r));
@@ -727,10 +736,27 @@ fn wait_for_taker(mesh: &mut Mesh, id: u32, seconds: u64) -> Option<usize> {
 
 #[test]
 fn a_goal_for_any_robot_is_taken_by_exactly_one_robot_and_passed_on_when_it_pauses() {
+    any_goal_hand_out(true);
+}
+
+/// The shipped default: no frontier assignment (robots explore alone), but the master
+/// still hands out the operator's goals for any robot.
+#[test]
+fn goals_for_any_robot_are_handed_out_without_the_frontier_assignment() {
+    any_goal_hand_out(false);
+}
+
+/// A goal for any robot with three robots, the master's frontier assignment on or off:
+/// taken by one robot, kept while it goes, passed on when it pauses and at once when an
+/// operator's go-to sends the next taker elsewhere, dropped when removed.
+fn any_goal_hand_out(master_assignment: bool) {
     use meshslam_slam::explore::RobotMode;
     use meshslam_wire::{Command, Frame, MapMark, MarkKind, Mode, keys};
 
-    let mut mesh = Mesh::new(3);
+    let mut mesh = Mesh::with_options(3, MergeExecution::Inline, |r| NodeOptions {
+        master_assignment,
+        ..options(r)
+    });
     while mesh.robots[0]
         .node
         .global_map()
@@ -812,11 +838,12 @@ fn a_goal_for_any_robot_is_taken_by_exactly_one_robot_and_passed_on_when_it_paus
             a.round
         );
     }
-    assert!(
+    assert_eq!(
         rounds
             .iter()
             .any(|(_, a)| a.goals.iter().any(|g| g.is_frontier())),
-        "the others still split the frontiers"
+        master_assignment,
+        "the others split the frontiers exactly when the frontier assignment is on"
     );
     for (i, r) in mesh.robots.iter().enumerate() {
         if i != taker {
@@ -841,6 +868,32 @@ fn a_goal_for_any_robot_is_taken_by_exactly_one_robot_and_passed_on_when_it_paus
         (mesh.now_ns - paused_ns) as f64 * 1e-9,
         mesh.robots[0].node.assigner().counters()
     );
+    // An operator's go-to sends the second taker elsewhere: its status names no goal
+    // mark, so the master passes the goal on at the next round (no grace to wait out),
+    // to the one robot left.
+    let goto = Command::Mission(meshslam_wire::MissionCommand::GoTo { x_m: 0.0, y_m: 0.0 });
+    console_send(
+        &mut mesh,
+        &keys::robot(&m, id_of(second), keys::Topic::Cmd),
+        goto,
+    );
+    assert_eq!(mesh.robots[second].node.mode(mesh.now_ns), Mode::GoingTo);
+    assert_eq!(mesh.robots[second].node.goal_mark(mesh.now_ns), None);
+    let sent_ns = mesh.now_ns;
+    let third = wait_for_taker(&mut mesh, mark.id, 5)
+        .unwrap_or_else(|| panic!("nobody took the goal within 5 s of the go-to"));
+    assert!(third != taker && third != second, "robot {}", third + 1);
+    assert_eq!(
+        mesh.robots[third].node.goal_mark(mesh.now_ns),
+        Some(mark.id)
+    );
+    eprintln!(
+        "any-robot goal: robot {} sent elsewhere, robot {} took it {:.1} s later",
+        second + 1,
+        third + 1,
+        (mesh.now_ns - sent_ns) as f64 * 1e-9
+    );
+    let second = third;
     // Removed: its taker goes back to exploring and no round hands it out any more.
     mark.removed = true;
     console_send(&mut mesh, &key, mark.clone());

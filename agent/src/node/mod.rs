@@ -27,6 +27,7 @@ pub mod merge_worker;
 pub mod objects;
 pub mod outbox;
 pub mod replication;
+pub mod right_of_way;
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -54,6 +55,7 @@ use master::{GlobalMap, MasterOptions};
 use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
 use replication::{Replication, ReplicationOptions};
+use right_of_way::{OtherRobot, RightOfWay, RightOfWayOptions, Way};
 
 /// How urgent an outbound message is. The runner maps classes to Zenoh priorities and the
 /// bandwidth budget drops from the bottom: control > pose > sub-maps > raw sensor data.
@@ -97,6 +99,8 @@ pub struct NodeOptions {
     /// Take part in the master's frontier assignment (as master: compute and publish it;
     /// as follower: follow it while fresh). False: every robot splits the tasks alone.
     pub master_assignment: bool,
+    /// Give way to robots with the right of way (node::right_of_way).
+    pub right_of_way: bool,
 }
 
 impl NodeOptions {
@@ -122,6 +126,7 @@ impl NodeOptions {
             slam: SlamOptions::default(),
             seed: config.drive.seed ^ u64::from(config.robot_id).rotate_left(32),
             master_assignment: config.autonomy.master_assignment,
+            right_of_way: config.autonomy.right_of_way,
         })
     }
 }
@@ -176,6 +181,8 @@ pub struct PeerInfo {
     pub alive: bool,
     pub last_heard_ns: Option<u64>,
     pub last_pose: Option<PoseEstimate>,
+    /// When `last_pose` arrived (this node's clock).
+    pub last_pose_ns: Option<u64>,
     pub last_status: Option<Status>,
 }
 
@@ -215,6 +222,7 @@ pub struct RobotNode {
     election: Election,
     global: GlobalMap,
     assigner: Assigner,
+    right_of_way: RightOfWay,
     /// Own sub-maps' wire seq = base + local SLAM index (base: after what the store held).
     own_seq_base: Option<u32>,
     /// Next local SLAM sub-map index to hand to replication.
@@ -232,7 +240,17 @@ impl RobotNode {
                 master_assignment: options.master_assignment,
                 ..AutonomyOptions::default()
             }),
-            assigner: Assigner::new(AssignmentOptions::default()),
+            assigner: Assigner::new(AssignmentOptions {
+                frontiers: options.master_assignment,
+                ..AssignmentOptions::default()
+            }),
+            right_of_way: RightOfWay::new(
+                options.robot,
+                RightOfWayOptions {
+                    enabled: options.right_of_way,
+                    ..RightOfWayOptions::default()
+                },
+            ),
             objects: Objects::new(options.robot, ObjectOptions::default()),
             marks: Marks::new(options.robot, MarkOptions::default()),
             outbox: Outbox::new(me),
@@ -441,7 +459,10 @@ impl RobotNode {
             {
                 self.apply_command(&cmd, header.stamp_ns, now_ns);
             }
-            (_, AnyMessage::PoseEstimate(p)) => peer.last_pose = Some(p),
+            (_, AnyMessage::PoseEstimate(p)) => {
+                peer.last_pose = Some(p);
+                peer.last_pose_ns = Some(now_ns);
+            }
             (_, AnyMessage::Status(s)) => peer.last_status = Some(s),
             (ParsedKey::Submap { robot, seq, .. }, AnyMessage::SubmapChunk(c))
                 if c.submap.robot == robot && c.submap.seq == seq =>
@@ -557,7 +578,7 @@ impl RobotNode {
     /// handed to this robot becomes its goal (as if the mark named it), one it had taken
     /// and the master handed to another robot is let go (node::marks).
     fn take_assigned_goals(&mut self, now_ns: u64, a: &FrontierAssignment) {
-        if !self.options.master_assignment || self.election.master() != Some(a.master) {
+        if self.election.master() != Some(a.master) {
             return;
         }
         let me = self.options.robot;
@@ -595,6 +616,14 @@ impl RobotNode {
     /// The mode reported in status at `now_ns`.
     pub fn mode(&self, now_ns: u64) -> Mode {
         self.commands.mode(now_ns)
+    }
+
+    /// The goal mark reported in status at `now_ns`: the one the robot is going to or
+    /// holding while `GoingTo` (an operator's go-to point has none).
+    pub fn goal_mark(&self, now_ns: u64) -> Option<u32> {
+        (self.commands.mode(now_ns) == Mode::GoingTo)
+            .then(|| self.marks.driving())
+            .flatten()
     }
 
     /// This node's role (master election plugs in here).
@@ -766,7 +795,7 @@ impl RobotNode {
 
     /// While master (and taking part): the frontier assignment round due at `now_ns`.
     fn assignment_round(&mut self, now_ns: u64) -> Option<FrontierAssignment> {
-        if !(self.options.master_assignment && self.global.is_master()) {
+        if !self.global.is_master() {
             self.assigner.stop();
             return None;
         }
@@ -784,16 +813,17 @@ impl RobotNode {
                 global_from_local: self.global.global_from_local(self.options.robot),
                 local_from_robot: self.mapping.local_from_robot(),
                 mode: own_mode,
+                goal_mark: self.goal_mark(now_ns),
             });
         }
         for (node, peer) in &self.peers {
             let (NodeId::Robot(r), true, Some(p)) = (node, peer.alive, peer.last_pose) else {
                 continue;
             };
-            let mode = peer
+            let (mode, goal_mark) = peer
                 .last_status
                 .as_ref()
-                .map_or(Mode::Exploring, |s| s.mode);
+                .map_or((Mode::Exploring, None), |s| (s.mode, s.goal_mark));
             if p.frame != Frame::Local || !takes_part(mode) {
                 continue;
             }
@@ -806,6 +836,7 @@ impl RobotNode {
                     f64::from(p.theta_rad),
                 ),
                 mode,
+                goal_mark,
             });
         }
         let own_placement = self.global.global_from_local(self.options.robot);
@@ -864,10 +895,83 @@ impl RobotNode {
                     (0.0, 0.0)
                 };
                 self.autonomy.set_master(self.election.master());
+                self.right_of_way_step(now_ns, global_from_local);
                 self.autonomy
                     .motion(now_ns, &self.mapping, global_from_local, &keep_out, home_m)
             }
             other => other,
+        }
+    }
+
+    /// The other robots this robot can place in its local frame now: alive, a pose
+    /// heard within the last 2 s, and both robots placed by the same master (node::
+    /// right_of_way).
+    pub fn others_local(&self, now_ns: u64, global_from_local: Option<Pose2>) -> Vec<OtherRobot> {
+        const FRESH_NS: u64 = 2_000_000_000;
+        let Some(local_from_global) = global_from_local.map(|g| g.inverse()) else {
+            return Vec::new();
+        };
+        self.peers
+            .iter()
+            .filter_map(|(node, peer)| {
+                let NodeId::Robot(r) = node else {
+                    return None;
+                };
+                let p = peer.last_pose?;
+                let fresh = peer
+                    .last_pose_ns
+                    .is_some_and(|t| now_ns.saturating_sub(t) <= FRESH_NS);
+                if !peer.alive || !fresh {
+                    return None;
+                }
+                let (x, y) = (f64::from(p.x_m), f64::from(p.y_m));
+                let global_m = match p.frame {
+                    Frame::Global => (x, y),
+                    Frame::Local => self.global.global_from_local(*r)?.transform_point(x, y),
+                };
+                let autonomous = peer.last_status.as_ref().is_some_and(|s| {
+                    matches!(
+                        s.mode,
+                        Mode::Exploring | Mode::GoingTo | Mode::ReturningHome
+                    )
+                });
+                Some(OtherRobot {
+                    robot: *r,
+                    local_m: local_from_global.transform_point(global_m.0, global_m.1),
+                    autonomous,
+                })
+            })
+            .collect()
+    }
+
+    /// The right-of-way rule before an autonomous step: give way to a robot that has it,
+    /// or end giving way once it is out of the way.
+    fn right_of_way_step(&mut self, now_ns: u64, global_from_local: Option<Pose2>) {
+        let others = self.others_local(now_ns, global_from_local);
+        let pose = self.mapping.local_from_robot();
+        let giving = self.autonomy.giving_way_to();
+        // While backing, the trail is not recorded and no new back path is started.
+        let backing = giving.is_some() && !self.autonomy.holding_way();
+        match self
+            .right_of_way
+            .update(now_ns, &pose, &others, giving.is_some())
+        {
+            Way::GiveWay { to, back_m } if !backing => {
+                let hold_ns = self.right_of_way.options().hold_ns;
+                self.autonomy.give_way(now_ns, to, back_m, hold_ns);
+            }
+            Way::GiveWay { .. } => {}
+            Way::Go => {
+                // Out of the way once holding and clear; at once when it is no longer
+                // seen at all (cut off, unplaced): the rule cannot apply then.
+                if let Some(to) = giving
+                    && (!others.iter().any(|o| o.robot == to)
+                        || (self.autonomy.holding_way()
+                            && self.right_of_way.clear_of(to, now_ns, &pose, &others)))
+                {
+                    self.autonomy.end_give_way(now_ns);
+                }
+            }
         }
     }
 
@@ -940,6 +1044,7 @@ impl RobotNode {
             let payload = Status {
                 battery_pct: self.battery_pct,
                 mode: self.commands.mode(now_ns),
+                goal_mark: self.goal_mark(now_ns),
                 role: self.role(),
                 carries_relay: self.options.carries_relay,
                 map: self.map_version(),

@@ -333,6 +333,8 @@ fn a_goal_mark_drives_the_robot_there_exactly_like_the_operators_goto() {
         y_m: AHEAD_M.1,
     });
     assert_eq!(by_command.n.mode(by_command.now_ns), Mode::GoingTo);
+    // A go-to point carries no goal mark in status (the master tells them apart).
+    assert_eq!(by_command.n.goal_mark(by_command.now_ns), None);
     let steps_command = by_command.run_to_arrival(30, None);
     // ... and a goal mark for this robot at the same point.
     let mut by_mark = Rig::new();
@@ -376,9 +378,14 @@ fn a_goal_mark_drives_the_robot_there_exactly_like_the_operators_goto() {
         autonomy::AutonomyState::Arrived
     );
     assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::GoingTo);
+    assert_eq!(by_mark.n.goal_mark(by_mark.now_ns), Some(7));
     let c = by_mark.n.marks().counters();
     assert_eq!((c.goals_taken, c.goals_started), (1, 1));
     assert_eq!(by_mark.n.counters().commands_applied, 0);
+    // An operator's go-to takes over: going to a point, no longer to the mark.
+    by_mark.command(MissionCommand::GoTo { x_m: 0.0, y_m: 0.0 });
+    assert_eq!(by_mark.n.mode(by_mark.now_ns), Mode::GoingTo);
+    assert_eq!(by_mark.n.goal_mark(by_mark.now_ns), None);
 }
 
 #[test]

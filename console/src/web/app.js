@@ -131,7 +131,7 @@ function renderTables() {
   $("master").textContent = S.master === null ? "none" : `robot ${S.master}`;
   const rows = [...S.robots.values()].sort((a, b) => a.id - b.id).map((r) =>
     `<tr data-robot="${r.id}" class="${r.id === S.selected ? "selected" : ""} ${r.lost ? "lost" : ""}">` +
-    `<td>${r.id}${r.carries_relay ? " (relay)" : ""}</td><td>${esc(r.role || "?")}</td><td>${esc(r.mode || "?")}</td>` +
+    `<td>${r.id}${r.carries_relay ? " (relay)" : ""}</td><td>${esc(r.role || "?")}</td><td>${esc(r.mode || "?")}${r.goal_mark === null || r.goal_mark === undefined ? "" : " (mark " + r.goal_mark + ")"}</td>` +
     `<td>${r.battery_pct === null ? "?" : r.battery_pct.toFixed(0) + " %"}</td>` +
     `<td>${r.min_rssi_dbm === null ? "–" : r.min_rssi_dbm.toFixed(0) + " dBm"}</td><td>${r.lost ? "LOST " : ""}${ago(r.last_seen_ns)}</td></tr>`);
   $("robots").tBodies[0].innerHTML = rows.join("");
@@ -158,12 +158,16 @@ function renderTables() {
 }
 
 // Who a mark is for (docs/console.md "Map marks"): a danger zone is for every robot; a
-// goal for no robot goes to the one robot the master's task split hands it to (the
-// console does not see which); a home or dock for none is every robot's.
+// goal for no robot goes to the one robot the master's task split hands it to (shown as
+// "any → robot N"; two robots only in a split mesh, one per part); a home or dock for
+// none is every robot's.
 function markRobotText(m) {
   if (m.kind === "danger_zone") return "all";
   if (m.for_robot !== null) return `robot ${m.for_robot}`;
-  return m.kind === "goal" ? "any (task split)" : "any";
+  if (m.kind !== "goal") return "any";
+  const takers = m.taken_by || [];
+  if (takers.length === 0) return "any (waiting for the task split)";
+  return `any → robot ${takers.join(" and robot ")}${takers.length > 1 ? " (split mesh)" : ""}`;
 }
 
 // The marks form's "for" choice: "any robot" or a known robot. For a goal it follows the

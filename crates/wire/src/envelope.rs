@@ -325,9 +325,9 @@ mod tests {
     #[test]
     fn unknown_versions_are_rejected_before_the_rest() {
         let mut bytes = encode(&scan_env()).unwrap();
-        // Versions 1 (before `SensorFrame::radio_links`) and 2 (before
-        // `AssignedGoal::mark`), and the next one.
-        for v in [1, 2, 4] {
+        // Versions 1 (before `SensorFrame::radio_links`), 2 (before `AssignedGoal::mark`)
+        // and 3 (before `Status::goal_mark`), and the next one.
+        for v in [1, 2, 3, 5] {
             bytes[0] = v;
             assert_eq!(
                 decode::<LaserScan>(&bytes),
@@ -391,8 +391,8 @@ mod tests {
     #[test]
     fn encode_refuses_bad_envelopes_and_payloads() {
         let mut env = scan_env();
-        env.version = 4;
-        assert_eq!(encode(&env), Err(WireError::UnknownVersion(4)));
+        env.version = 5;
+        assert_eq!(encode(&env), Err(WireError::UnknownVersion(5)));
         let mut env = scan_env();
         env.kind = MessageKind::Gyro;
         assert!(matches!(encode(&env), Err(WireError::WrongKind { .. })));

@@ -177,6 +177,7 @@ pub fn status() -> Status {
     Status {
         battery_pct: 76.5,
         mode: Mode::Exploring,
+        goal_mark: None,
         role: RobotRole::Follower,
         carries_relay: true,
         map: Some(MapVersion {

@@ -195,23 +195,27 @@ fn status() -> impl Strategy<Value = Status> {
     (
         0f32..=100.0,
         mode,
+        prop::option::of(any::<u32>()),
         any::<bool>(),
         any::<bool>(),
         prop::option::of((any::<u64>(), any::<[u8; 32]>())),
         prop::collection::vec(link, 0..=64),
     )
-        .prop_map(|(battery, mode, master, relay, map, links)| Status {
-            battery_pct: battery,
-            mode,
-            role: if master {
-                RobotRole::Master
-            } else {
-                RobotRole::Follower
+        .prop_map(
+            |(battery, mode, goal_mark, master, relay, map, links)| Status {
+                battery_pct: battery,
+                mode,
+                goal_mark,
+                role: if master {
+                    RobotRole::Master
+                } else {
+                    RobotRole::Follower
+                },
+                carries_relay: relay,
+                map: map.map(|(version, digest)| MapVersion { version, digest }),
+                link_summary: links,
             },
-            carries_relay: relay,
-            map: map.map(|(version, digest)| MapVersion { version, digest }),
-            link_summary: links,
-        })
+        )
 }
 
 fn command() -> impl Strategy<Value = Command> {
@@ -566,8 +570,8 @@ fn every_kind_rejects_trailing_bytes_versions_and_wrong_kinds() {
             Err(WireError::TrailingBytes(1))
         ));
 
-        // The previous version (before `AssignedGoal::mark`) and the next one.
-        for v in [2u8, 4] {
+        // The previous version (before `Status::goal_mark`) and the next one.
+        for v in [3u8, 5] {
             let mut other = bytes.clone();
             other[0] = v;
             assert_eq!(

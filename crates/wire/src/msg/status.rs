@@ -68,6 +68,12 @@ pub struct Status {
     /// Battery charge, 0..=100 %.
     pub battery_pct: f32,
     pub mode: Mode,
+    /// The operator's goal mark (`mark/<id>`) the robot is going to or holding: one named
+    /// for it, or one for any robot the master's task split handed it (since protocol
+    /// version 4). `None` when it goes elsewhere (an operator's go-to point) or does
+    /// something else: the master tells a taker going to its mark from one an operator
+    /// sent elsewhere by this, not by the mode alone.
+    pub goal_mark: Option<u32>,
     pub role: RobotRole,
     /// The robot runs a relay router (its session is in router mode).
     pub carries_relay: bool,
