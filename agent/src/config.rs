@@ -119,7 +119,7 @@ impl CameraConfig {
 }
 
 /// Exploration options of the agent.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AutonomyConfig {
     /// Take part in the master's frontier assignment (the task split over the global
@@ -130,18 +130,6 @@ pub struct AutonomyConfig {
     /// map lags the robots' own, so assigned frontiers are often explored already. The
     /// operator's goal marks for any robot are handed out by the master either way.
     pub master_assignment: bool,
-    /// Robots that meet where they cannot pass give way by id (the lower id has the right
-    /// of way; agent/src/node/right_of_way.rs). True by default; false: both stop there.
-    pub right_of_way: bool,
-}
-
-impl Default for AutonomyConfig {
-    fn default() -> Self {
-        Self {
-            master_assignment: false,
-            right_of_way: true,
-        }
-    }
 }
 
 /// The outbound bandwidth budget: a token bucket over encoded message bytes. Control

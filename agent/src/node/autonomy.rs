@@ -18,10 +18,8 @@
 //! current path.
 //!
 //! A robot that makes no progress for [`AutonomyOptions::stuck_after_ns`] backs off for
-//! [`AutonomyOptions::back_off_ns`] and plans again. A robot giving way to another
-//! ([`Autonomy::give_way`], the node's right-of-way rule, [`super::right_of_way`]) backs
-//! along the path it is given, holds, and plans again when the node ends it or the hold
-//! runs out. Like the rest of the node it reads no clock: `now_ns` comes from the caller.
+//! [`AutonomyOptions::back_off_ns`] and plans again. Like the rest of the node it reads
+//! no clock: `now_ns` comes from the caller.
 
 use meshslam_slam::Pose2;
 use meshslam_slam::explore::{
@@ -119,8 +117,6 @@ pub enum AutonomyState {
     Explored,
     /// Arrived at the go-to point or home.
     Arrived,
-    /// Backing out of another robot's way, or holding until it passed.
-    GivingWay,
     /// The last plan failed (start or goal blocked, outside the map).
     Failed,
 }
@@ -155,15 +151,6 @@ pub struct AutonomyCounters {
     /// Time spent driving a path, by goal source.
     pub driving_assigned_ns: u64,
     pub driving_self_ns: u64,
-    /// Times the robot gave way to another robot.
-    pub gave_way: u64,
-}
-
-/// Giving way to another robot: to whom, and until when at most.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct GivingWay {
-    to: RobotId,
-    until_ns: u64,
 }
 
 /// The latest assignment that named this robot.
@@ -206,7 +193,6 @@ pub struct Autonomy {
     source: GoalSource,
     /// The keep-out discs (local frame) the current plan was made with.
     planned_keep_out: Vec<KeepOutDisc>,
-    giving_way: Option<GivingWay>,
 }
 
 /// Keep-out discs that moved or grew by more than this make the robot plan again at once.
@@ -253,49 +239,6 @@ impl Autonomy {
             consumed: None,
             source: GoalSource::None,
             planned_keep_out: Vec::new(),
-            giving_way: None,
-        }
-    }
-
-    /// Gives way to robot `to` (see the module docs): backs along `back_m` (local frame;
-    /// fewer than two points: stops where it is), then holds until [`Self::end_give_way`]
-    /// or `hold_ns` from now. The current path is dropped: the robot plans afresh after.
-    pub fn give_way(&mut self, now_ns: u64, to: RobotId, back_m: Vec<(f64, f64)>, hold_ns: u64) {
-        self.counters.gave_way += 1;
-        tracing::debug!(%to, points = back_m.len(), "giving way to a robot with the right of way");
-        self.follower = if back_m.len() >= 2 {
-            PathFollower::new(back_m, &self.options.follow).ok()
-        } else {
-            None
-        };
-        self.previous_goal_m = None;
-        self.progress_ref = None;
-        self.source = GoalSource::None;
-        self.state = AutonomyState::GivingWay;
-        self.giving_way = Some(GivingWay {
-            to,
-            until_ns: now_ns.saturating_add(hold_ns),
-        });
-    }
-
-    /// The robot this one is giving way to, if any.
-    pub fn giving_way_to(&self) -> Option<RobotId> {
-        self.giving_way.map(|g| g.to)
-    }
-
-    /// Giving way and done backing: holding where it is.
-    pub fn holding_way(&self) -> bool {
-        self.giving_way.is_some() && self.follower.is_none()
-    }
-
-    /// The robot given way to is out of the way (or the hold ran out): plan again now.
-    pub fn end_give_way(&mut self, now_ns: u64) {
-        if self.giving_way.take().is_some() {
-            self.follower = None;
-            self.progress_ref = None;
-            self.state = AutonomyState::Idle;
-            self.next_plan_ns = now_ns;
-            self.last_plan_ns = None;
         }
     }
 
@@ -430,7 +373,6 @@ impl Autonomy {
             self.follower = None;
             self.previous_goal_m = None;
             self.state = AutonomyState::Idle;
-            self.giving_way = None;
             // Plan at the next call.
             self.next_plan_ns = 0;
             self.last_plan_ns = None;
@@ -475,29 +417,6 @@ impl Autonomy {
         if self.state == AutonomyState::BackingOff {
             self.state = AutonomyState::Idle;
             self.next_plan_ns = now_ns;
-        }
-        if let Some(g) = self.giving_way {
-            if now_ns < g.until_ns {
-                if self.follower.is_some() && self.is_stuck(now_ns, &pose) {
-                    // Cannot back further (something behind): hold here.
-                    tracing::debug!("giving way: no progress backing; holding here");
-                    self.follower = None;
-                    self.progress_ref = None;
-                }
-                let Some(follower) = self.follower.as_mut() else {
-                    return Motion::Stop;
-                };
-                let c = follower.command(&pose, dt_s);
-                if c.status == FollowStatus::Arrived {
-                    self.follower = None;
-                    return Motion::Stop;
-                }
-                return Motion::Twist {
-                    v_mps: c.linear_mps,
-                    omega_radps: c.angular_rps,
-                };
-            }
-            self.end_give_way(now_ns);
         }
         if self.follower.is_some() && self.is_stuck(now_ns, &pose) {
             self.counters.stuck += 1;

@@ -77,7 +77,6 @@ fn options(robot: u16) -> NodeOptions {
         slam,
         seed: u64::from(robot),
         master_assignment: true,
-        right_of_way: std::env::var("ROW_OFF").is_err(),
     }
 }
 

@@ -27,7 +27,6 @@ pub mod merge_worker;
 pub mod objects;
 pub mod outbox;
 pub mod replication;
-pub mod right_of_way;
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -55,7 +54,6 @@ use master::{GlobalMap, MasterOptions};
 use objects::{CameraModel, ObjectOptions, Objects};
 use outbox::{Outbox, Schedule};
 use replication::{Replication, ReplicationOptions};
-use right_of_way::{OtherRobot, RightOfWay, RightOfWayOptions, Way};
 
 /// How urgent an outbound message is. The runner maps classes to Zenoh priorities and the
 /// bandwidth budget drops from the bottom: control > pose > sub-maps > raw sensor data.
@@ -99,8 +97,6 @@ pub struct NodeOptions {
     /// Take part in the master's frontier assignment (as master: compute and publish it;
     /// as follower: follow it while fresh). False: every robot splits the tasks alone.
     pub master_assignment: bool,
-    /// Give way to robots with the right of way (node::right_of_way).
-    pub right_of_way: bool,
 }
 
 impl NodeOptions {
@@ -126,7 +122,6 @@ impl NodeOptions {
             slam: SlamOptions::default(),
             seed: config.drive.seed ^ u64::from(config.robot_id).rotate_left(32),
             master_assignment: config.autonomy.master_assignment,
-            right_of_way: config.autonomy.right_of_way,
         })
     }
 }
@@ -181,8 +176,6 @@ pub struct PeerInfo {
     pub alive: bool,
     pub last_heard_ns: Option<u64>,
     pub last_pose: Option<PoseEstimate>,
-    /// When `last_pose` arrived (this node's clock).
-    pub last_pose_ns: Option<u64>,
     pub last_status: Option<Status>,
 }
 
@@ -222,7 +215,6 @@ pub struct RobotNode {
     election: Election,
     global: GlobalMap,
     assigner: Assigner,
-    right_of_way: RightOfWay,
     /// Own sub-maps' wire seq = base + local SLAM index (base: after what the store held).
     own_seq_base: Option<u32>,
     /// Next local SLAM sub-map index to hand to replication.
@@ -244,13 +236,6 @@ impl RobotNode {
                 frontiers: options.master_assignment,
                 ..AssignmentOptions::default()
             }),
-            right_of_way: RightOfWay::new(
-                options.robot,
-                RightOfWayOptions {
-                    enabled: options.right_of_way,
-                    ..RightOfWayOptions::default()
-                },
-            ),
             objects: Objects::new(options.robot, ObjectOptions::default()),
             marks: Marks::new(options.robot, MarkOptions::default()),
             outbox: Outbox::new(me),
@@ -459,10 +444,7 @@ impl RobotNode {
             {
                 self.apply_command(&cmd, header.stamp_ns, now_ns);
             }
-            (_, AnyMessage::PoseEstimate(p)) => {
-                peer.last_pose = Some(p);
-                peer.last_pose_ns = Some(now_ns);
-            }
+            (_, AnyMessage::PoseEstimate(p)) => peer.last_pose = Some(p),
             (_, AnyMessage::Status(s)) => peer.last_status = Some(s),
             (ParsedKey::Submap { robot, seq, .. }, AnyMessage::SubmapChunk(c))
                 if c.submap.robot == robot && c.submap.seq == seq =>
@@ -895,83 +877,10 @@ impl RobotNode {
                     (0.0, 0.0)
                 };
                 self.autonomy.set_master(self.election.master());
-                self.right_of_way_step(now_ns, global_from_local);
                 self.autonomy
                     .motion(now_ns, &self.mapping, global_from_local, &keep_out, home_m)
             }
             other => other,
-        }
-    }
-
-    /// The other robots this robot can place in its local frame now: alive, a pose
-    /// heard within the last 2 s, and both robots placed by the same master (node::
-    /// right_of_way).
-    pub fn others_local(&self, now_ns: u64, global_from_local: Option<Pose2>) -> Vec<OtherRobot> {
-        const FRESH_NS: u64 = 2_000_000_000;
-        let Some(local_from_global) = global_from_local.map(|g| g.inverse()) else {
-            return Vec::new();
-        };
-        self.peers
-            .iter()
-            .filter_map(|(node, peer)| {
-                let NodeId::Robot(r) = node else {
-                    return None;
-                };
-                let p = peer.last_pose?;
-                let fresh = peer
-                    .last_pose_ns
-                    .is_some_and(|t| now_ns.saturating_sub(t) <= FRESH_NS);
-                if !peer.alive || !fresh {
-                    return None;
-                }
-                let (x, y) = (f64::from(p.x_m), f64::from(p.y_m));
-                let global_m = match p.frame {
-                    Frame::Global => (x, y),
-                    Frame::Local => self.global.global_from_local(*r)?.transform_point(x, y),
-                };
-                let autonomous = peer.last_status.as_ref().is_some_and(|s| {
-                    matches!(
-                        s.mode,
-                        Mode::Exploring | Mode::GoingTo | Mode::ReturningHome
-                    )
-                });
-                Some(OtherRobot {
-                    robot: *r,
-                    local_m: local_from_global.transform_point(global_m.0, global_m.1),
-                    autonomous,
-                })
-            })
-            .collect()
-    }
-
-    /// The right-of-way rule before an autonomous step: give way to a robot that has it,
-    /// or end giving way once it is out of the way.
-    fn right_of_way_step(&mut self, now_ns: u64, global_from_local: Option<Pose2>) {
-        let others = self.others_local(now_ns, global_from_local);
-        let pose = self.mapping.local_from_robot();
-        let giving = self.autonomy.giving_way_to();
-        // While backing, the trail is not recorded and no new back path is started.
-        let backing = giving.is_some() && !self.autonomy.holding_way();
-        match self
-            .right_of_way
-            .update(now_ns, &pose, &others, giving.is_some())
-        {
-            Way::GiveWay { to, back_m } if !backing => {
-                let hold_ns = self.right_of_way.options().hold_ns;
-                self.autonomy.give_way(now_ns, to, back_m, hold_ns);
-            }
-            Way::GiveWay { .. } => {}
-            Way::Go => {
-                // Out of the way once holding and clear; at once when it is no longer
-                // seen at all (cut off, unplaced): the rule cannot apply then.
-                if let Some(to) = giving
-                    && (!others.iter().any(|o| o.robot == to)
-                        || (self.autonomy.holding_way()
-                            && self.right_of_way.clear_of(to, now_ns, &pose, &others)))
-                {
-                    self.autonomy.end_give_way(now_ns);
-                }
-            }
         }
     }
 

@@ -354,7 +354,7 @@ function draw() {
     ctx.strokeStyle = color; ctx.fillStyle = color; ctx.lineWidth = 2;
     if (m.radius_m > 0) { ctx.globalAlpha = 0.25; ctx.beginPath(); ctx.arc(px, py, m.radius_m * S.view.scale, 0, 2 * Math.PI); ctx.fill(); ctx.globalAlpha = 1; }
     ctx.beginPath(); ctx.moveTo(px - 6, py - 6); ctx.lineTo(px + 6, py + 6); ctx.moveTo(px + 6, py - 6); ctx.lineTo(px - 6, py + 6); ctx.stroke();
-    ctx.fillText(`${m.kind}${m.for_robot !== null ? " r" + m.for_robot : ""}${m.label ? " " + m.label : ""}`, px + 8, py - 8);
+    ctx.fillText(`${m.kind}${m.for_robot !== null ? " r" + m.for_robot : (m.taken_by || []).map((r) => " →r" + r).join("")}${m.label ? " " + m.label : ""}`, px + 8, py - 8);
   }
   for (const o of S.oois.values()) {
     const [px, py] = toPx(o.x_m, o.y_m);

@@ -79,8 +79,6 @@ pub struct EngineConfig {
     pub relays: RelayOptions,
     /// The agents follow the master's frontier assignment (`autonomy.master_assignment`).
     pub master_assignment: bool,
-    /// Robots give way by id where they meet (`autonomy.right_of_way`).
-    pub right_of_way: bool,
     /// The console marks the site's danger zones at the start (`super::marks`).
     pub danger_marks: bool,
     /// How much each danger-zone disc is grown (None: the farthest a robot starts from
@@ -369,7 +367,6 @@ impl Engine {
                 slam: config.slam.clone(),
                 seed: config.seed.wrapping_mul(1000).wrapping_add(u64::from(id.0)),
                 master_assignment: config.master_assignment,
-                right_of_way: config.right_of_way,
             };
             let mut node = RobotNode::new(options.clone());
             node.set_camera(camera_model);

@@ -265,7 +265,6 @@ pub fn engine_config(args: &MissionArgs) -> anyhow::Result<EngineConfig> {
             ..RelayOptions::default()
         },
         master_assignment: args.master_assignment,
-        right_of_way: true,
         danger_marks: !args.no_danger_marks,
         danger_margin_m: args.danger_margin_m,
     })
