@@ -17,6 +17,11 @@
 //! stuck or got a new assigned goal; every tick in between is a pure-pursuit step on the
 //! current path.
 //!
+//! A frontier goal the robot reached while it stays a frontier (unknown the laser cannot
+//! see from there: behind the robot's 180° field of view, or occluded) is passed over for
+//! [`REACHED_FRONTIER_NS`]: otherwise the split picks it again at every plan and the
+//! robot sits on it for good.
+//!
 //! A robot that makes no progress for [`AutonomyOptions::stuck_after_ns`] backs off for
 //! [`AutonomyOptions::back_off_ns`] and plans again. Like the rest of the node it reads
 //! no clock: `now_ns` comes from the caller.
@@ -178,6 +183,8 @@ pub struct Autonomy {
     planned_home_m: (f64, f64),
     follower: Option<PathFollower>,
     previous_goal_m: Option<(f64, f64)>,
+    /// Frontier goals reached (local frame) and when: passed over for a while.
+    reached_frontiers: std::collections::VecDeque<(u64, (f64, f64))>,
     state: AutonomyState,
     next_plan_ns: u64,
     last_plan_ns: Option<u64>,
@@ -194,6 +201,15 @@ pub struct Autonomy {
     /// The keep-out discs (local frame) the current plan was made with.
     planned_keep_out: Vec<KeepOutDisc>,
 }
+
+/// How long a frontier goal reached without clearing the frontier is passed over.
+pub const REACHED_FRONTIER_NS: u64 = 60_000_000_000;
+
+/// A frontier whose goal cell lies this close to a reached one is passed over.
+const REACHED_FRONTIER_RADIUS_M: f64 = 0.5;
+
+/// At most this many reached frontier goals are remembered (oldest dropped).
+const MAX_REACHED_FRONTIERS: usize = 64;
 
 /// Keep-out discs that moved or grew by more than this make the robot plan again at once.
 const KEEP_OUT_REPLAN_M: f64 = 0.1;
@@ -227,6 +243,7 @@ impl Autonomy {
             planned_home_m: (0.0, 0.0),
             follower: None,
             previous_goal_m: None,
+            reached_frontiers: std::collections::VecDeque::new(),
             state: AutonomyState::Idle,
             next_plan_ns: 0,
             last_plan_ns: None,
@@ -488,6 +505,14 @@ impl Autonomy {
         if c.status == FollowStatus::Arrived {
             self.follower = None;
             self.progress_ref = None;
+            if self.mode == RobotMode::Explore
+                && let Some(goal) = self.previous_goal_m.take()
+            {
+                if self.reached_frontiers.len() >= MAX_REACHED_FRONTIERS {
+                    self.reached_frontiers.pop_front();
+                }
+                self.reached_frontiers.push_back((now_ns, goal));
+            }
             if self.source == GoalSource::MasterAssigned {
                 self.consume();
             }
@@ -552,6 +577,14 @@ impl Autonomy {
             None
         };
         let previous_goal_m = self.previous_goal_m;
+        while self
+            .reached_frontiers
+            .front()
+            .is_some_and(|(t, _)| now_ns.saturating_sub(*t) > REACHED_FRONTIER_NS)
+        {
+            self.reached_frontiers.pop_front();
+        }
+        let reached = &self.reached_frontiers;
         let home_m = self.home_m;
         let options = &self.options;
         // Some(still a frontier here) when the assigned goal could not be used.
@@ -567,11 +600,17 @@ impl Autonomy {
                 };
                 let target_of =
                     |g: &meshslam_slam::explore::Goal| g.target.map(|c| cm.nav().cell_center_m(c));
-                let frontiers = if mode == RobotMode::Explore {
+                let mut frontiers = if mode == RobotMode::Explore {
                     detect_frontiers(&cm, &options.frontier)?
                 } else {
                     Vec::new()
                 };
+                frontiers.retain(|f| {
+                    let (x, y) = f.representative_m(cm.nav());
+                    !reached
+                        .iter()
+                        .any(|(_, p)| (p.0 - x).hypot(p.1 - y) <= REACHED_FRONTIER_RADIUS_M)
+                });
                 if let Some(a) = assigned {
                     // The master chose the frontier on a global map that lags our own:
                     // taken only while it is still a frontier here. The path is ours.

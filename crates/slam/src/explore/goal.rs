@@ -225,15 +225,6 @@ pub fn plan_goals_with_tasks(
         });
     }
     // Frontier task split among the exploring robots that have a start cell.
-    let mut order: Vec<usize> = (0..frontiers.len()).collect();
-    order.sort_by(|&a, &b| {
-        frontiers[b]
-            .gain_m2
-            .total_cmp(&frontiers[a].gain_m2)
-            .then(a.cmp(&b))
-    });
-    order.truncate(options.max_frontiers);
-    let chosen: Vec<Frontier> = order.iter().map(|&j| frontiers[j].clone()).collect();
     let mut explorers = Vec::new();
     let mut fields: Vec<DistanceField> = Vec::new();
     for (i, r) in robots.iter().enumerate() {
@@ -251,6 +242,25 @@ pub fn plan_goals_with_tasks(
             },
         }
     }
+    // The largest gains first, among the frontiers some explorer can reach: the cut to
+    // `max_frontiers` comes after the reachability check, or unreachable frontiers with
+    // large gains (unknown space seen through a wall gap, outside the site) would push
+    // every reachable one out and end the exploration early.
+    let mut order: Vec<usize> = (0..frontiers.len())
+        .filter(|&j| {
+            fields
+                .iter()
+                .any(|f| f.cost(frontiers[j].representative).is_some())
+        })
+        .collect();
+    order.sort_by(|&a, &b| {
+        frontiers[b]
+            .gain_m2
+            .total_cmp(&frontiers[a].gain_m2)
+            .then(a.cmp(&b))
+    });
+    order.truncate(options.max_frontiers);
+    let chosen: Vec<Frontier> = order.iter().map(|&j| frontiers[j].clone()).collect();
     // Point tasks first: they outrank frontiers.
     let (outcomes, task_of) = split_tasks_first(costmap, tasks, &explorers, &fields, options)?;
     for (k, task) in task_of.iter().enumerate() {
@@ -564,6 +574,37 @@ mod tests {
         // No frontier left: exploration is over.
         let done = plan_goals(&cm, &[], &robots[..1], &PlanOptions::default()).unwrap();
         assert_eq!(done[0].kind, GoalKind::NoReachableFrontier);
+    }
+
+    #[test]
+    fn reachable_frontiers_are_not_cut_by_more_unreachable_ones_with_larger_gains() {
+        // The corridor's open end (reachable, small gain), and more walled-off frontiers
+        // than the split takes, each with a larger gain (unknown space behind a wall).
+        let cm = corridor();
+        let reachable = detect_frontiers(&cm, &FrontierOptions::default()).unwrap();
+        assert_eq!(reachable.len(), 1);
+        let options = PlanOptions::default();
+        let mut frontiers: Vec<Frontier> = (0..options.max_frontiers + 5)
+            .map(|k| Frontier {
+                cells: vec![CellIndex::new(45, 20 + k as i32)],
+                centroid_m: (4.55, 2.05 + 0.1 * k as f64),
+                representative: CellIndex::new(45, 20 + k as i32),
+                gain_m2: 100.0 + k as f64,
+            })
+            .collect();
+        frontiers.push(Frontier {
+            gain_m2: 0.5,
+            ..reachable[0].clone()
+        });
+        let goals =
+            plan_goals(&cm, &frontiers, &[robot(1.0, RobotMode::Explore)], &options).unwrap();
+        assert_eq!(
+            goals[0].kind,
+            GoalKind::Frontier {
+                index: frontiers.len() - 1,
+                shared: false
+            }
+        );
     }
 
     #[test]
