@@ -137,6 +137,88 @@ pub fn nearest_hit_mean(
     best
 }
 
+/// A scan point's partner in the map: the nearest endpoint mean and, where the endpoint
+/// means around it lie on a line (a wall), that line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HitPair {
+    /// The nearest endpoint mean (grid frame, metres) and its squared distance.
+    pub mean_m: (f64, f64),
+    pub d2: f64,
+    /// The local wall: a point on it (the centroid of the endpoint means fitted) and its
+    /// unit normal; None where the means do not form a line (corners, clutter, too few).
+    pub line: Option<((f64, f64), (f64, f64))>,
+}
+
+/// [`nearest_hit_mean`], plus the line through the endpoint means of the 3 × 3 cells around
+/// the nearest one when they are collinear enough: at least 3 means, and the smaller
+/// eigenvalue of their scatter at most `max_planarity` times the larger (0 = never a line).
+#[must_use]
+#[inline]
+pub fn nearest_hit_line(
+    grid: &OccupancyGrid,
+    x_m: f64,
+    y_m: f64,
+    radius_cells: i32,
+    max_planarity: f64,
+) -> Option<HitPair> {
+    let c = grid.cell_of(x_m, y_m);
+    let mut best: Option<(f64, f64, f64, CellIndex)> = None;
+    for dy in -radius_cells..=radius_cells {
+        for dx in -radius_cells..=radius_cells {
+            let cell = CellIndex::new(c.x + dx, c.y + dy);
+            if let Some((mx, my)) = grid.hit_mean_m(cell) {
+                let d2 = (mx - x_m) * (mx - x_m) + (my - y_m) * (my - y_m);
+                if best.is_none_or(|b| d2 < b.2) {
+                    best = Some((mx, my, d2, cell));
+                }
+            }
+        }
+    }
+    let (mx, my, d2, nc) = best?;
+    let mut pair = HitPair {
+        mean_m: (mx, my),
+        d2,
+        line: None,
+    };
+    if max_planarity <= 0.0 {
+        return Some(pair);
+    }
+    // Scatter of the endpoint means around the nearest one's cell, relative to that mean
+    // (keeps the sums small and exact).
+    let (mut n, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            if let Some((qx, qy)) = grid.hit_mean_m(CellIndex::new(nc.x + dx, nc.y + dy)) {
+                let (ux, uy) = (qx - mx, qy - my);
+                n += 1.0;
+                sx += ux;
+                sy += uy;
+                sxx += ux * ux;
+                sxy += ux * uy;
+                syy += uy * uy;
+            }
+        }
+    }
+    if n < 3.0 {
+        return Some(pair);
+    }
+    let (cx, cy) = (sx / n, sy / n);
+    let a = sxx / n - cx * cx;
+    let b = sxy / n - cx * cy;
+    let d = syy / n - cy * cy;
+    let half_tr = 0.5 * (a + d);
+    let disc = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    let (l_max, l_min) = (half_tr + disc, (half_tr - disc).max(0.0));
+    if l_max.is_nan() || l_max <= 0.0 || l_min > max_planarity * l_max {
+        return Some(pair);
+    }
+    // Major axis at angle φ = ½·atan2(2b, a − d); the normal is perpendicular to it.
+    let phi = 0.5 * (2.0 * b).atan2(a - d);
+    let (s, co) = phi.sin_cos();
+    pair.line = Some(((mx + cx, my + cy), (-s, co)));
+    Some(pair)
+}
+
 /// GMapping-style endpoint log-likelihood of scan points (grid frame, metres): each point
 /// contributes -min(d², d_max²) / 2σ², d the distance to the nearest endpoint mean.
 #[must_use]

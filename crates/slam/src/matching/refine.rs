@@ -7,7 +7,7 @@
 //! walls by up to half a cell) with the endpoint means, which keep sub-cell wall positions.
 //! A 3 × 3 system needs no solver crate.
 
-use crate::likelihood::{ProbabilityView, nearest_hit_mean};
+use crate::likelihood::{ProbabilityView, nearest_hit_line};
 use crate::pose::{Pose2, normalize_angle};
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +28,13 @@ pub struct RefineOptions {
     pub point_sigma_m: f64,
     /// Pairs are searched within this many cells around a point's cell.
     pub correspondence_radius_cells: i32,
+    /// Point-to-line pairing: where the endpoint means of the 3 × 3 cells around a point's
+    /// partner lie on a line (smaller eigenvalue of their scatter at most this times the
+    /// larger), the point is pulled along that line's normal only, so a wall constrains
+    /// the pose across itself and not along (a corridor leaves its own direction to the
+    /// prior and the motion model, and the information matrix says so). Elsewhere
+    /// (corners, clutter) the pair stays point-to-point. 0 = point-to-point everywhere.
+    pub line_max_planarity: f64,
 }
 
 impl Default for RefineOptions {
@@ -39,6 +46,7 @@ impl Default for RefineOptions {
             max_iterations: 15,
             point_sigma_m: 0.03,
             correspondence_radius_cells: 1,
+            line_max_planarity: 0.0,
         }
     }
 }
@@ -86,21 +94,36 @@ fn evaluate(
         let (px, py) = (f64::from(p[0]), f64::from(p[1]));
         let x = pose.x_m + c * px - s * py;
         let y = pose.y_m + s * px + c * py;
-        let Some((mx, my, d2)) = nearest_hit_mean(grid, x, y, o.correspondence_radius_cells) else {
+        let Some(pair) = nearest_hit_line(
+            grid,
+            x,
+            y,
+            o.correspondence_radius_cells,
+            o.line_max_planarity,
+        ) else {
             cost += wp * (1.0 + u_max).ln();
             continue;
         };
-        let u = d2 * inv_s2;
+        let jt = [-s * px - c * py, c * px - s * py];
+        // Residuals and their Jacobian rows in (x, y, θ): point-to-line, one residual along
+        // the wall's normal n (row nᵀ[I | ∂p/∂θ]); point-to-point, (rx, ry) with rows
+        // [1, 0, jt0] and [0, 1, jt1].
+        let mut rows = [[0.0; 3]; 2];
+        let mut r = [0.0; 2];
+        let (m, u) = if let Some(((lx, ly), (nx, ny))) = pair.line {
+            r[0] = nx * (x - lx) + ny * (y - ly);
+            rows[0] = [nx, ny, nx * jt[0] + ny * jt[1]];
+            (1, r[0] * r[0] * inv_s2)
+        } else {
+            r = [x - pair.mean_m.0, y - pair.mean_m.1];
+            rows = [[1.0, 0.0, jt[0]], [0.0, 1.0, jt[1]]];
+            (2, pair.d2 * inv_s2)
+        };
         // Cauchy: ρ(u) = ln(1 + u), weight ρ'(u) = 1/(1 + u) (IRLS).
         cost += wp * (1.0 + u).ln();
         let w = 1.0 / (1.0 + u);
         inliers += 1.0;
-        let (rx, ry) = (x - mx, y - my);
-        let jt = [-s * px - c * py, c * px - s * py];
-        // Rows of J for the residual (rx, ry): [1, 0, jt0], [0, 1, jt1].
-        let rows = [[1.0, 0.0, jt[0]], [0.0, 1.0, jt[1]]];
-        let r = [rx, ry];
-        for (row, &rk) in rows.iter().zip(&r) {
+        for (row, &rk) in rows.iter().zip(&r).take(m) {
             for a in 0..3 {
                 g[a] += wp * w * inv_s2 * row[a] * rk;
                 for b in 0..3 {
@@ -217,5 +240,117 @@ pub fn refine(
         information: cur.info,
         inlier_fraction: cur.inliers,
         mean_probability,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{InsertionModel, OccupancyGrid};
+    use crate::scan::RangeScan;
+
+    /// A corridor along x: two walls at y = -1.013 and y = 1.021, 30 m long, nothing else in
+    /// range (beams that miss are dropped), seen from `pose` with 0.5° beams out to 8 m.
+    fn corridor_scan(pose: &Pose2) -> RangeScan {
+        let mut hits = Vec::new();
+        for i in 0..720 {
+            let rel = f64::from(i) * std::f64::consts::PI / 360.0;
+            let a = pose.theta_rad + rel;
+            let dy = a.sin();
+            let t = [-1.013, 1.021]
+                .iter()
+                .map(|wall| (wall - pose.y_m) / dy)
+                .filter(|t| t.is_finite() && *t > 0.0)
+                .fold(f64::INFINITY, f64::min);
+            if t < 8.0 {
+                hits.push([(t * rel.cos()) as f32, (t * rel.sin()) as f32]);
+            }
+        }
+        RangeScan {
+            stamp_ns: 0,
+            robot_from_laser: Pose2::IDENTITY,
+            hits_robot_m: hits,
+            misses_robot_m: vec![],
+        }
+    }
+
+    fn corridor_grid() -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(0.05);
+        let model = InsertionModel::default();
+        for k in -6..=6 {
+            let p = Pose2::new(0.5 * f64::from(k), 0.1, 0.02 * f64::from(k));
+            g.insert_scan(&p, &corridor_scan(&p), &model);
+        }
+        g
+    }
+
+    #[test]
+    fn point_to_line_recovers_the_offset_across_a_corridor_and_keeps_the_prior_along_it() {
+        let g = corridor_grid();
+        let view = ProbabilityView::new(&g, 0.1);
+        let truth = Pose2::new(0.31, 0.12, 0.03);
+        let scan = corridor_scan(&truth);
+        // 4 cm off across the corridor, 6 cm off along it, 0.02 rad off in heading.
+        let prior = Pose2::new(0.37, 0.16, 0.05);
+        let line = RefineOptions {
+            line_max_planarity: 0.1,
+            ..RefineOptions::default()
+        };
+        let r = refine(&view, &prior, &prior, &scan.hits_robot_m, &line);
+        let p = r.grid_from_robot;
+        assert!((p.y_m - truth.y_m).abs() < 0.005, "across: {p:?}");
+        assert!(
+            (p.theta_rad - truth.theta_rad).abs() < 0.003,
+            "heading: {p:?}"
+        );
+        // Along the corridor the scan says nothing: the pose stays at the prior's x.
+        assert!((p.x_m - prior.x_m).abs() < 0.01, "along: {p:?}");
+        // ... and the information says so (degenerate along x).
+        assert!(
+            r.information[0][0] < 0.05 * r.information[1][1],
+            "information {:?}",
+            r.information
+        );
+        // Point-to-point pairs give an isotropic translation information: a corridor is
+        // invisible to it.
+        let point = refine(
+            &view,
+            &prior,
+            &prior,
+            &scan.hits_robot_m,
+            &RefineOptions::default(),
+        );
+        assert!(
+            point.information[0][0] > 0.3 * point.information[1][1],
+            "point-to-point information {:?}",
+            point.information
+        );
+    }
+
+    #[test]
+    fn point_to_line_matches_point_to_point_where_corners_constrain_everything() {
+        // The room of `matching::tests`: both pairings recover the pose.
+        let mut g = OccupancyGrid::new(0.05);
+        let model = InsertionModel::default();
+        for p in [Pose2::new(0.0, 0.0, 0.0), Pose2::new(-1.0, 1.0, 0.5)] {
+            for _ in 0..3 {
+                g.insert_scan(&p, &crate::matching::tests::room_scan(&p), &model);
+            }
+        }
+        let view = ProbabilityView::new(&g, 0.1);
+        let truth = Pose2::new(0.53, -0.21, 0.12);
+        let scan = crate::matching::tests::room_scan(&truth);
+        let start = Pose2::new(0.55, -0.19, 0.11);
+        let line = RefineOptions {
+            line_max_planarity: 0.1,
+            ..RefineOptions::default()
+        };
+        let r = refine(&view, &start, &start, &scan.hits_robot_m, &line);
+        let e = truth.between(&r.grid_from_robot);
+        assert!(
+            e.translation_norm_m() < 0.005 && e.theta_rad.abs() < 0.003,
+            "error {e:?}"
+        );
+        assert!(r.inlier_fraction > 0.9, "{}", r.inlier_fraction);
     }
 }
