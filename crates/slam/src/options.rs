@@ -197,8 +197,10 @@ pub struct LoopClosureOptions {
 impl Default for LoopClosureOptions {
     fn default() -> Self {
         Self {
-            sampling_ratio: 0.3,
-            max_submaps_per_node: 3,
+            // 0.3 and 3 until session 11: more closures made the revisits tighter
+            // (docs/benchmarks.md, "Session 11 accuracy work").
+            sampling_ratio: 0.6,
+            max_submaps_per_node: 5,
             min_submap_index_gap: 2,
             max_constraint_distance_m: 15.0,
             search_window: SearchWindow {
