@@ -304,7 +304,8 @@ pub async fn run(
     result.map(|()| stats.snapshot())
 }
 
-/// Opens the store (on a blocking thread), hands every stored sub-map to the node and
+/// Opens the store (on a blocking thread), hands every stored sub-map to the node (by
+/// identity: the bodies stay on disk until needed) and
 /// tells it which ones a damaged entry lost (before any sensor input), then starts the
 /// store's writer thread.
 async fn restore(
@@ -343,8 +344,9 @@ async fn restore(
         Arc::new(store.reader()),
         config.store_cache_kib.saturating_mul(1024),
     );
-    for s in restored.submaps {
-        node.restore_submap(s);
+    // By identity only: bodies stay in the store until a peer or the merge needs them.
+    for s in &restored.submaps {
+        node.restore_stored_submap(s);
     }
     for &id in &restored.lost {
         node.expect_submap(id);

@@ -700,6 +700,14 @@ impl RobotNode {
         self.replication.restore(submap);
     }
 
+    /// A sub-map the store holds, restored at start by identity only (its body read back
+    /// from the archive on demand: [`replication::Replication::restore_stored`]); needs
+    /// [`Self::set_submap_archive`] first. Call before the first sensor input, like
+    /// [`Self::restore_submap`]. Returns whether it is held.
+    pub fn restore_stored_submap(&mut self, stored: &replication::StoredSubmap) -> bool {
+        self.replication.restore_stored(stored)
+    }
+
     /// A sub-map the store lost (corrupt entry): known to exist, fetched again from a
     /// peer, its id never reused. Call before the first sensor input, like
     /// [`Self::restore_submap`].

@@ -34,7 +34,8 @@ mod archive;
 mod held;
 mod resident;
 
-pub use archive::{ArchiveError, SubmapArchive};
+pub use archive::{ArchiveError, StoredSubmap, SubmapArchive};
+pub(crate) use held::cut_alike;
 pub use held::{DecodeError, HeldSubmap};
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -334,6 +335,64 @@ impl Replication {
         if self.insert(submap, None, false) {
             self.counters.restored_submaps += 1;
         }
+    }
+
+    /// A sub-map the archive holds, restored at start without its body (the store checked
+    /// it against its content hash): held as an index entry, read back on demand like an
+    /// evicted one, so opening a large store does not bring every sub-map into memory.
+    /// Without an archive, or when the entry is cut otherwise than this node cuts chunks,
+    /// the body is read back once, restored as by [`Self::restore`] and evicted again
+    /// within the cache bound. Returns whether it is now held.
+    pub fn restore_stored(&mut self, stored: &StoredSubmap) -> bool {
+        let Some(archive) = self.archive.clone() else {
+            return false;
+        };
+        let id = stored.id;
+        if let Some(h) = self.held.get(&id) {
+            if h.content_hash() != stored.content_hash {
+                self.counters.conflicting_submaps += 1;
+                tracing::warn!(robot = %id.robot, seq = id.seq, "a stored sub-map has another content than the one held; refused");
+            }
+            return false;
+        }
+        if stored.chunk_bytes != Some(self.options.chunk_bytes) {
+            let back = archive.load(id).map_err(|e| e.to_string()).and_then(|c| {
+                meshslam_wire::reassemble(&c).map_err(|e| e.to_string())
+            });
+            return match back {
+                Ok(s) if s.id == id && s.content_hash() == stored.content_hash => {
+                    let held = self.insert(s, None, false);
+                    if held {
+                        self.counters.restored_submaps += 1;
+                        self.evict();
+                    }
+                    held
+                }
+                Ok(_) => {
+                    tracing::warn!(robot = %id.robot, seq = id.seq, "stored sub-map holds another sub-map or content; fetching it again");
+                    self.lose(id);
+                    false
+                }
+                Err(reason) => {
+                    tracing::warn!(robot = %id.robot, seq = id.seq, %reason, "stored sub-map unreadable; fetching it again");
+                    self.lose(id);
+                    false
+                }
+            };
+        }
+        self.expected.remove(&id);
+        let held = HeldSubmap::stored(
+            id,
+            stored.geometry,
+            stored.content_hash,
+            stored.chunk_count,
+            archive,
+        );
+        self.held.insert(id, Arc::new(held));
+        self.assembling.remove(&id);
+        self.inflight.remove(&id);
+        self.counters.restored_submaps += 1;
+        true
     }
 
     /// Inserts a complete sub-map (with the chunks it came in, if received); false if it

@@ -270,4 +270,68 @@ mod tests {
         let back = a.held().find(|(id, _)| **id == lost).unwrap().1;
         assert_eq!(back.decode().unwrap(), maps[1]);
     }
+
+    /// A restart: the store is opened and every entry checked, but no body comes into
+    /// memory (only index entries); peers are served and the merge fed from the store,
+    /// the same bytes as before the restart.
+    #[test]
+    fn a_restored_store_stays_on_disk_until_needed() {
+        let dir = tempfile::tempdir().unwrap();
+        let maps: Vec<Submap> = {
+            let (_a, _store, maps) = stored_robot(dir.path(), 12, 0);
+            maps
+        };
+        let (store, restored) = crate::store::service::open_and_read(dir.path().to_owned()).unwrap();
+        assert_eq!(restored.submaps.len(), 12);
+        assert!(restored.lost.is_empty());
+        // The cache bound is large: still nothing is read at start.
+        let mut a = Replication::new(RobotId(1), ReplicationOptions::default());
+        a.set_archive(Arc::new(store.reader()), 1 << 30);
+        for s in &restored.submaps {
+            assert!(a.restore_stored(s));
+        }
+        assert_eq!(a.len(), 12);
+        assert_eq!(a.counters().restored_submaps, 12);
+        assert_eq!(a.resident(), (0, 0), "no body in memory after the restore");
+        assert!(a.held_bytes() < 12 * 1024, "{}", a.held_bytes());
+        let ids: Vec<_> = maps.iter().map(|s| s.id).collect();
+        assert_eq!(a.held().map(|(id, _)| *id).collect::<Vec<_>>(), ids);
+        // The same index as a node that restored the decoded sub-maps.
+        let mut decoded = Replication::new(RobotId(1), ReplicationOptions::default());
+        for s in &maps {
+            decoded.restore(s.clone());
+        }
+        assert_eq!(a.index(), decoded.index());
+        // Restored again: ignored.
+        assert!(!a.restore_stored(&restored.submaps[0]));
+        // A peer gets every sub-map byte for byte; the merge decodes them from the store.
+        let mut b = Replication::new(RobotId(2), ReplicationOptions::default());
+        fetch_all(&mut a, &mut b, 2);
+        assert_eq!(b.len(), 12);
+        for (s, (_, h)) in maps.iter().zip(b.held()) {
+            assert_eq!(h.decode().unwrap(), *s);
+        }
+        for (s, (_, h)) in maps.iter().zip(a.held()) {
+            assert_eq!(h.decode().unwrap(), *s);
+        }
+        // Without an archive nothing can be restored by identity.
+        let mut none = Replication::new(RobotId(1), ReplicationOptions::default());
+        assert!(!none.restore_stored(&restored.submaps[0]));
+        // Cut another way than this node cuts: read back once, then evicted again.
+        let mut other = Replication::new(
+            RobotId(1),
+            ReplicationOptions {
+                chunk_bytes: 1000,
+                ..ReplicationOptions::default()
+            },
+        );
+        other.set_archive(Arc::new(store.reader()), 0);
+        for s in &restored.submaps {
+            assert!(other.restore_stored(s));
+        }
+        assert_eq!(other.resident(), (0, 0));
+        for (s, (_, h)) in maps.iter().zip(other.held()) {
+            assert_eq!(h.decode().unwrap(), *s);
+        }
+    }
 }

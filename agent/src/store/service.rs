@@ -1,5 +1,7 @@
 //! The store off the async executor: [`open_and_read`] (blocking: run it under
-//! `spawn_blocking`) opens the store and reads every entry back; [`StoreWriter`] then owns
+//! `spawn_blocking`) opens the store and checks every entry, one at a time, keeping only
+//! each sub-map's identity ([`StoredSubmap`]: the node reads bodies back on demand, so a
+//! large store is not decoded into memory at start); [`StoreWriter`] then owns
 //! the store on one named thread fed through a bounded channel, so an `fsync` never stalls
 //! the agent's loop.
 
@@ -10,9 +12,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 
+use meshslam_wire::chunking::DEFAULT_CHUNK_BYTES;
 use meshslam_wire::{RobotId, Submap, SubmapId};
 
 use super::{OpenReport, PutOutcome, StoreError, SubmapStore, submaps};
+use crate::node::replication::{StoredSubmap, cut_alike};
 
 /// Sub-maps queued for the writer thread at most; more wait in [`StoreWriter`]'s overflow
 /// (they are held in memory anyway, as `Arc`s).
@@ -21,7 +25,8 @@ pub const WRITE_QUEUE: usize = 64;
 /// What the store gave back at start.
 #[derive(Debug, Default)]
 pub struct Restored {
-    pub submaps: Vec<Submap>,
+    /// Every good entry's sub-map, by identity (checked, cells dropped).
+    pub submaps: Vec<StoredSubmap>,
     /// Sub-maps whose entry was damaged (the key its header claims), to fetch again.
     pub lost: Vec<SubmapId>,
     /// Damaged entries with no readable key (fetched again only if a peer lists them).
@@ -36,17 +41,33 @@ fn id_of(key: super::EntryKey) -> Option<SubmapId> {
     })
 }
 
-/// Opens the store at `dir` and reads every entry back (blocking file I/O). Damaged
-/// entries are quarantined (and logged) by the store; their ids come back as lost.
+/// A checked entry's identity: its chunks reassembled (the content hash verified), the
+/// cells dropped.
+fn stored_of(payload: &[u8]) -> Result<(Submap, StoredSubmap), submaps::PayloadError> {
+    let chunks = submaps::chunks_from_payload(payload)?;
+    let submap = meshslam_wire::reassemble(&chunks)?;
+    let stored = StoredSubmap {
+        id: submap.id,
+        geometry: submap.geometry(),
+        content_hash: submap.content_hash(),
+        chunk_count: u16::try_from(chunks.len()).unwrap_or(u16::MAX),
+        chunk_bytes: cut_alike(&chunks, DEFAULT_CHUNK_BYTES).then_some(DEFAULT_CHUNK_BYTES),
+    };
+    Ok((submap, stored))
+}
+
+/// Opens the store at `dir` and checks every entry, one at a time (blocking file I/O);
+/// only each sub-map's identity is kept. Damaged entries are quarantined (and logged) by
+/// the store; their ids come back as lost.
 pub fn open_and_read(dir: PathBuf) -> Result<(SubmapStore, Restored), StoreError> {
     let (mut store, report) = SubmapStore::open(dir)?;
     let mut restored = Restored::default();
     let keys: Vec<_> = store.index().keys().copied().collect();
     for key in keys {
         match store.get(key) {
-            Ok(Some(payload)) => match submaps::from_payload(&payload) {
-                Ok(s) if submaps::key_of(&s) == key => restored.submaps.push(s),
-                Ok(s) => {
+            Ok(Some(payload)) => match stored_of(&payload) {
+                Ok((s, stored)) if submaps::key_of(&s) == key => restored.submaps.push(stored),
+                Ok((s, _)) => {
                     tracing::warn!(
                         robot = key.robot, index = key.index, holds_robot = %s.id.robot, holds_seq = s.id.seq,
                         "stored entry holds another sub-map than its header says; it will be fetched again"

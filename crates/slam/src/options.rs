@@ -186,6 +186,12 @@ pub struct LoopClosureOptions {
     pub unknown_probability: f32,
     /// Voxel size thinning the scan before matching.
     pub voxel_size_m: f32,
+    /// Most KiB of loop-closure matchers (a finished sub-map's precomputed max grids,
+    /// ~0.5 MiB each in the simulated office) kept built; the least recently used beyond
+    /// it are dropped and built again when a search needs them. Memory only: a matcher is
+    /// a pure function of its sub-map, so results do not depend on it (the sub-maps one
+    /// search round needs are always kept, whatever the bound).
+    pub matcher_cache_kib: u64,
     /// Refinement of an accepted match on the interpolated sub-map.
     pub refine: RefineOptions,
     /// Constraint weights (1/σ²) and the robust kernel of loop-closure constraints.
@@ -220,6 +226,7 @@ impl Default for LoopClosureOptions {
             wide_min_score: 0.62,
             unknown_probability: 0.1,
             voxel_size_m: 0.1,
+            matcher_cache_kib: 4096,
             refine: RefineOptions {
                 translation_weight: 0.1,
                 rotation_weight: 0.1,

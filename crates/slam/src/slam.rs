@@ -40,6 +40,9 @@ pub struct SlamStats {
     pub solver_iterations: u64,
     /// Bytes held by the loop-closure matchers' precomputed grids.
     pub matcher_bytes: u64,
+    /// Loop-closure matchers built (a sub-map's again after its matcher was dropped for
+    /// the cache bound: the bound's CPU cost).
+    pub matchers_built: u64,
     /// Scans local SLAM passed through for an implausibly fast odometry step (stamp
     /// glitches; `local.motion_filter.max_angular_rate_rad_s`).
     pub implausible_odometry_steps: u64,
@@ -71,19 +74,13 @@ struct NodeRecord {
     submap: Option<SubmapIndex>,
 }
 
-/// Most loop-closure matchers kept built at once. A matcher (the sub-map's precomputed
-/// max grids, ~1 MiB for a 30 m-range sub-map) is a pure function of the finished
-/// sub-map, so it is built when a search first needs it and dropped when it has not been
-/// used for longest: the result of every search is the same as with all matchers kept,
-/// but memory no longer grows with the number of finished sub-maps. Each search round
-/// needs at most `max_submaps_per_node` per sampled node, all near the robot.
-pub const MAX_CACHED_MATCHERS: usize = 24;
 
 #[derive(Debug)]
 struct SubmapRecord {
     submap: Arc<Submap>,
     vertex: VertexId,
-    /// Built on demand, see [`MAX_CACHED_MATCHERS`].
+    /// Built on demand, kept within `loop_closure.matcher_cache_kib` (see
+    /// [`Slam::prepare_matchers`]).
     matcher: Option<SubmapMatcher>,
     /// The search round that last used the matcher.
     used_round: u64,
@@ -559,37 +556,51 @@ impl Slam {
         }
     }
 
-    /// Builds the matchers this round needs, then drops the least recently used beyond
-    /// [`MAX_CACHED_MATCHERS`] (never one this round uses). Deterministic: the order
-    /// depends on the rounds and sub-map ids only.
+    /// Builds the matchers this round needs, then drops the least recently used while the
+    /// built ones hold more than `loop_closure.matcher_cache_kib` (never one this round
+    /// uses). A matcher (the sub-map's precomputed max grids) is a pure function of the
+    /// finished sub-map, so every search gives the same result as with all matchers kept;
+    /// memory no longer grows with the number of finished sub-maps. Each round needs at
+    /// most `max_submaps_per_node` per sampled node, all near the robot. Deterministic: the
+    /// order depends on the rounds and sub-map ids only.
     fn prepare_matchers(&mut self, needed: impl Iterator<Item = SubmapIndex>) {
         self.search_rounds += 1;
         let round = self.search_rounds;
         let lc = &self.options.global.loop_closure;
+        let budget_bytes = usize::try_from(lc.matcher_cache_kib.saturating_mul(1024))
+            .unwrap_or(usize::MAX);
         for id in needed {
             if let Some(r) = self.submaps.get_mut(&id) {
                 if r.matcher.is_none() {
                     r.matcher = Some(SubmapMatcher::new(Arc::clone(&r.submap), lc));
+                    self.stats.matchers_built += 1;
                 }
                 r.used_round = round;
             }
         }
-        let mut built: Vec<(u64, SubmapIndex)> = self
+        let mut held_bytes: usize = self
+            .submaps
+            .values()
+            .filter_map(|r| r.matcher.as_ref().map(SubmapMatcher::memory_bytes))
+            .sum();
+        if held_bytes <= budget_bytes {
+            return;
+        }
+        let mut idle: Vec<(u64, SubmapIndex)> = self
             .submaps
             .iter()
             .filter(|(_, r)| r.matcher.is_some() && r.used_round < round)
             .map(|(id, r)| (r.used_round, *id))
             .collect();
-        let in_use = self
-            .submaps
-            .values()
-            .filter(|r| r.matcher.is_some() && r.used_round == round)
-            .count();
-        let excess = (built.len() + in_use).saturating_sub(MAX_CACHED_MATCHERS);
-        built.sort_unstable();
-        for (_, id) in built.into_iter().take(excess) {
-            if let Some(r) = self.submaps.get_mut(&id) {
-                r.matcher = None;
+        idle.sort_unstable();
+        for (_, id) in idle {
+            if held_bytes <= budget_bytes {
+                break;
+            }
+            if let Some(r) = self.submaps.get_mut(&id)
+                && let Some(m) = r.matcher.take()
+            {
+                held_bytes = held_bytes.saturating_sub(m.memory_bytes());
             }
         }
     }

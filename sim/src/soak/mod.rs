@@ -178,6 +178,9 @@ pub struct SoakReport {
     pub submap_bytes_delivered: u64,
     /// The robots' stores (none with `--no-store`).
     pub store: Option<StoreTally>,
+    /// Loop-closure matchers built over all robots (a sub-map's again after the matcher
+    /// cache bound dropped it: what the bound costs in CPU).
+    pub matchers_built: u64,
 }
 
 #[allow(clippy::cast_precision_loss)]
@@ -286,6 +289,12 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
             .get("submap")
             .map_or(0, |s| s.delivered_bytes),
         store: stores.map(|s| s.verify(&engine)),
+        matchers_built: engine
+            .robots
+            .iter()
+            .filter_map(|r| r.node.as_ref())
+            .map(|n| n.mapping().slam().stats().matchers_built)
+            .sum(),
     })
 }
 
@@ -364,7 +373,10 @@ pub fn print_summary(r: &SoakReport) {
             p.total_mib()
         );
     }
-    println!("peak RSS {:.1} MiB", r.peak_rss_mib);
+    println!(
+        "peak RSS {:.1} MiB; {} loop-closure matchers built",
+        r.peak_rss_mib, r.matchers_built
+    );
     let t = &r.teleop;
     println!(
         "commands: {} sent ({} teleop), {} scheduled by the mesh, {} taken by the robots ({} refused), {} lost; radio loss {}, unreachable {}, skipped {}; latency mean {:.1} ms, max {:.1} ms",

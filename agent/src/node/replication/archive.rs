@@ -5,7 +5,7 @@
 
 use std::fmt;
 
-use meshslam_wire::{SubmapChunk, SubmapId};
+use meshslam_wire::{SubmapChunk, SubmapGeometry, SubmapId};
 
 /// Why an archived sub-map could not be read back.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -36,4 +36,18 @@ pub trait SubmapArchive: Send + Sync + fmt::Debug {
     /// Sub-maps whose entry a read found damaged since the last call (no longer stored):
     /// the node fetches them again from a peer.
     fn take_damaged(&self) -> Vec<SubmapId>;
+}
+
+/// A sub-map the archive holds, as read back at start: its identity only (the entry was
+/// decoded and checked against its content hash, then its cells dropped), so restoring a
+/// store costs an index entry per sub-map, not its body ([`super::Replication::restore_stored`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StoredSubmap {
+    pub id: SubmapId,
+    pub geometry: SubmapGeometry,
+    pub content_hash: [u8; 32],
+    /// How many chunks the entry holds, and the cut they share when it is a regular one
+    /// (every chunk but the last this many cell bytes; `None`: cut some other way).
+    pub chunk_count: u16,
+    pub chunk_bytes: Option<usize>,
 }

@@ -43,7 +43,7 @@ pub struct HeldSubmap {
 }
 
 /// Whether `chunks` are `0..n` of one sub-map cut at `chunk_bytes`.
-fn cut_alike(chunks: &[SubmapChunk], chunk_bytes: usize) -> bool {
+pub(crate) fn cut_alike(chunks: &[SubmapChunk], chunk_bytes: usize) -> bool {
     !chunks.is_empty()
         && chunks.iter().zip(0u16..).all(|(k, i)| k.chunk_index == i)
         && chunks.split_last().is_some_and(|(last, rest)| {
@@ -81,6 +81,24 @@ impl HeldSubmap {
                     body: Body::Whole(submap),
                 }
             }
+        }
+    }
+
+    /// A sub-map whose body is only in `archive` from the start (restored from the store
+    /// without its cells); `chunk_count` as this node cuts it.
+    pub(super) fn stored(
+        id: SubmapId,
+        geometry: SubmapGeometry,
+        hash: [u8; 32],
+        chunk_count: u16,
+        archive: Arc<dyn SubmapArchive>,
+    ) -> Self {
+        Self {
+            id,
+            geometry,
+            hash,
+            chunk_count,
+            body: Body::Archived(archive),
         }
     }
 
