@@ -356,9 +356,10 @@ impl Replication {
             return false;
         }
         if stored.chunk_bytes != Some(self.options.chunk_bytes) {
-            let back = archive.load(id).map_err(|e| e.to_string()).and_then(|c| {
-                meshslam_wire::reassemble(&c).map_err(|e| e.to_string())
-            });
+            let back = archive
+                .load(id)
+                .map_err(|e| e.to_string())
+                .and_then(|c| meshslam_wire::reassemble(&c).map_err(|e| e.to_string()));
             return match back {
                 Ok(s) if s.id == id && s.content_hash() == stored.content_hash => {
                     let held = self.insert(s, None, false);

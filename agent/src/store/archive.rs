@@ -281,7 +281,8 @@ mod tests {
             let (_a, _store, maps) = stored_robot(dir.path(), 12, 0);
             maps
         };
-        let (store, restored) = crate::store::service::open_and_read(dir.path().to_owned()).unwrap();
+        let (store, restored) =
+            crate::store::service::open_and_read(dir.path().to_owned()).unwrap();
         assert_eq!(restored.submaps.len(), 12);
         assert!(restored.lost.is_empty());
         // The cache bound is large: still nothing is read at start.

@@ -74,7 +74,6 @@ struct NodeRecord {
     submap: Option<SubmapIndex>,
 }
 
-
 #[derive(Debug)]
 struct SubmapRecord {
     submap: Arc<Submap>,
@@ -567,8 +566,8 @@ impl Slam {
         self.search_rounds += 1;
         let round = self.search_rounds;
         let lc = &self.options.global.loop_closure;
-        let budget_bytes = usize::try_from(lc.matcher_cache_kib.saturating_mul(1024))
-            .unwrap_or(usize::MAX);
+        let budget_bytes =
+            usize::try_from(lc.matcher_cache_kib.saturating_mul(1024)).unwrap_or(usize::MAX);
         for id in needed {
             if let Some(r) = self.submaps.get_mut(&id) {
                 if r.matcher.is_none() {
@@ -643,4 +642,63 @@ struct NewNode {
     vertex: VertexId,
     points: Vec<[f32; 2]>,
     own_submaps: Vec<SubmapIndex>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::CellIndex;
+
+    /// A finished sub-map whose grid spans `side` x `side` cells (its matcher's size
+    /// grows with it).
+    fn submap(id: u32, side: i32) -> Arc<Submap> {
+        let mut s = Submap::new(SubmapIndex(id), Pose2::IDENTITY, 0.05, 4096);
+        for k in 0..side {
+            s.grid.update_log_odds(CellIndex::new(k, 0), 1.0, -5.0, 5.0);
+            s.grid.update_log_odds(CellIndex::new(0, k), 1.0, -5.0, 5.0);
+        }
+        s.finished = true;
+        Arc::new(s)
+    }
+
+    #[test]
+    fn matchers_stay_within_their_byte_bound() {
+        let mut options = SlamOptions::default();
+        let one = SubmapMatcher::new(submap(0, 200), &options.global.loop_closure).memory_bytes();
+        // Room for three matchers.
+        options.global.loop_closure.matcher_cache_kib = (3 * one as u64 + 512) / 1024;
+        let bound = options.global.loop_closure.matcher_cache_kib * 1024;
+        let mut slam = Slam::new(options, 1);
+        for id in 0..40 {
+            slam.add_submap(submap(id, 200));
+        }
+        let bytes = |s: &Slam| s.memory().matcher_bytes;
+        // A robot passing along 40 sub-maps, two at a time: never more than the bound.
+        for id in 0..39 {
+            slam.prepare_matchers([SubmapIndex(id), SubmapIndex(id + 1)].into_iter());
+            assert!(bytes(&slam) <= bound, "{} > {bound} at {id}", bytes(&slam));
+            let built = slam
+                .submaps
+                .values()
+                .filter(|r| r.matcher.is_some())
+                .count();
+            assert!((2..=3).contains(&built), "{built}");
+        }
+        assert_eq!(slam.stats().matchers_built, 40);
+        // The most recently used are the ones kept; going back rebuilds the dropped ones.
+        slam.prepare_matchers([SubmapIndex(38)].into_iter());
+        assert_eq!(slam.stats().matchers_built, 40);
+        slam.prepare_matchers([SubmapIndex(0), SubmapIndex(1)].into_iter());
+        assert_eq!(slam.stats().matchers_built, 42);
+        assert!(bytes(&slam) <= bound);
+        // One round needing more than the bound keeps all it needs (and only those).
+        slam.prepare_matchers((10..16).map(SubmapIndex));
+        let kept: Vec<u32> = slam
+            .submaps
+            .iter()
+            .filter(|(_, r)| r.matcher.is_some())
+            .map(|(id, _)| id.0)
+            .collect();
+        assert_eq!(kept, (10..16).collect::<Vec<_>>());
+    }
 }

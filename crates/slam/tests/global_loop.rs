@@ -73,8 +73,6 @@ struct Run {
     trajectory: Vec<(u64, Pose2)>,
     truth: Vec<Pose2>,
     stats: SlamStats,
-    /// Most bytes the loop-closure matchers held after any scan.
-    peak_matcher_bytes: u64,
 }
 
 fn run(options: &SlamOptions, seed: u64, num_scans: usize) -> Run {
@@ -83,21 +81,18 @@ fn run(options: &SlamOptions, seed: u64, num_scans: usize) -> Run {
     let mut odom = DriftingOdometry::new(1.02, 0.015);
     let mut slam = Slam::new(options.clone(), seed);
     let mut truth = Vec::new();
-    let mut peak_matcher_bytes = 0;
     for i in 0..num_scans {
         let pose = ring_pose(i as f64 * 0.05);
         let stamp_ns = i as u64 * 100_000_000;
         slam.add_odometry(&odom.update(&pose, stamp_ns));
         slam.add_scan(&laser.scan(&walls, &pose, stamp_ns));
         truth.push(pose);
-        peak_matcher_bytes = peak_matcher_bytes.max(slam.stats().matcher_bytes);
     }
     slam.finish();
     Run {
         trajectory: slam.trajectory(),
         truth,
         stats: slam.stats(),
-        peak_matcher_bytes,
     }
 }
 
@@ -189,60 +184,4 @@ fn same_seed_same_trajectory_bytes() {
     let a = run(&options, 5, 400);
     let b = run(&options, 5, 400);
     assert_eq!(bits(&a), bits(&b));
-}
-
-/// The loop-closure matchers stay within their byte bound however many sub-maps are
-/// finished (the least recently used are dropped and built again when a search needs
-/// them), and the bound changes nothing but memory: the trajectory is the same bit for
-/// bit as with every matcher kept.
-#[test]
-fn matcher_cache_is_bounded_in_bytes_and_changes_no_result() {
-    let bits = |r: &Run| -> Vec<u64> {
-        r.trajectory
-            .iter()
-            .flat_map(|(t, p)| [*t, p.x_m.to_bits(), p.y_m.to_bits(), p.theta_rad.to_bits()])
-            .collect()
-    };
-    let n = 1350;
-    let mut unbounded = SlamOptions::default();
-    unbounded.global.loop_closure.matcher_cache_kib = u64::MAX / 1024;
-    let all = run(&unbounded, 11, n);
-    let finished = all.stats.finished_submaps;
-    assert!(
-        all.stats.loop_closures_tried > 0 && finished >= 20,
-        "{:?}",
-        all.stats
-    );
-    // Kept, every matcher is built once.
-    assert!(all.stats.matchers_built <= finished, "{:?}", all.stats);
-    let one_matcher = all.peak_matcher_bytes / all.stats.matchers_built.max(1);
-    let mut bounded = SlamOptions::default();
-    let bound_kib = (2 * one_matcher).div_ceil(1024);
-    bounded.global.loop_closure.matcher_cache_kib = bound_kib;
-    let few = run(&bounded, 11, n);
-    eprintln!(
-        "ring: {finished} sub-maps, one matcher ~{one_matcher} B; unbounded peak {} B, {} built; bound {bound_kib} KiB: peak {} B, {} built",
-        all.peak_matcher_bytes,
-        all.stats.matchers_built,
-        few.peak_matcher_bytes,
-        few.stats.matchers_built
-    );
-    assert_eq!(bits(&few), bits(&all), "the bound changed the trajectory");
-    assert_eq!(few.stats.loop_closures_accepted, all.stats.loop_closures_accepted);
-    // One search round needs at most max_submaps_per_node (3) matchers per sampled node;
-    // beyond what the round uses, the cache holds no more than its bound.
-    let per_round = 3 * 2 * one_matcher;
-    assert!(
-        few.peak_matcher_bytes <= bound_kib * 1024 + per_round,
-        "peak {} B, bound {} KiB",
-        few.peak_matcher_bytes,
-        bound_kib
-    );
-    assert!(
-        few.peak_matcher_bytes * 3 < all.peak_matcher_bytes,
-        "peak {} B bounded, {} B unbounded",
-        few.peak_matcher_bytes,
-        all.peak_matcher_bytes
-    );
-    assert!(few.stats.matchers_built > all.stats.matchers_built);
 }

@@ -41,7 +41,7 @@ pub trait SubmapArchive: Send + Sync + fmt::Debug {
 /// A sub-map the archive holds, as read back at start: its identity only (the entry was
 /// decoded and checked against its content hash, then its cells dropped), so restoring a
 /// store costs an index entry per sub-map, not its body ([`super::Replication::restore_stored`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StoredSubmap {
     pub id: SubmapId,
     pub geometry: SubmapGeometry,
