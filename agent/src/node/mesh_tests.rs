@@ -636,12 +636,20 @@ fn master_assigns_distinct_frontiers_and_a_cut_off_robot_explores_alone() {
     let until = mesh.now_ns + 15_000_000_000;
     while mesh.now_ns < until {
         mesh.step();
-        let own = mesh.robots[2].node.autonomy().goal_source() == GoalSource::SelfChosen;
-        self_chosen |= own && mesh.now_ns + 5_000_000_000 >= until;
+        let a = mesh.robots[2].node.autonomy();
+        if mesh.now_ns + 5_000_000_000 >= until {
+            // Its own goals, or its own map explored: never the old round's.
+            assert_ne!(a.goal_source(), GoalSource::MasterAssigned);
+            self_chosen |= a.goal_source() == GoalSource::SelfChosen
+                || a.state() == super::autonomy::AutonomyState::Explored;
+        }
     }
     let c = mesh.robots[2].node.autonomy().counters();
     assert_eq!(mesh.robots[2].node.role(), RobotRole::Master);
-    assert!(self_chosen, "robot 3 chose its own goals while cut off");
+    assert!(
+        self_chosen,
+        "robot 3 chose its own goals (or finished its own map) while cut off"
+    );
     assert!(
         c.plans > plans_before + 3,
         "{plans_before} -> {} plans",
