@@ -126,8 +126,9 @@ fn robots_meeting_head_on_in_a_corridor_part_or_stand_off() {
         let m = meet(width_m, duration_s);
         eprintln!("corridor {width_m} m: {m:?}");
         for &ticks in &m.robot_collision_ticks {
-            // Less than 8 s of the minute spent pushing against the other robot.
-            assert!(ticks < 160, "{width_m} m: {m:?}");
+            // At most 10 s of the minute spent pushing against the other robot (8.7 s for
+            // robot 1 in 0.9 m since exploration goes on past reached frontiers).
+            assert!(ticks < 200, "{width_m} m: {m:?}");
         }
         assert!(
             m.stuck_back_offs.iter().all(|&n| n <= 2),

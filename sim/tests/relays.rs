@@ -167,8 +167,9 @@ fn carried_relays_are_not_in_the_mesh_until_dropped() {
 }
 
 /// A mission on the small world with a harsh radio (path-loss exponent 5, 20 dB a wall),
-/// so the carrier's link fades within its first few metres (the first drop is at 43 s
-/// with the robots abreast at home; it was ~38 s with the old start poses).
+/// so the carrier's link fades within its first few metres (the first drop was at 43 s
+/// with the robots abreast at home; with exploration no longer cut short by unreachable
+/// frontiers the carrier goes another way first, so the test runs 90 s).
 fn walled_mission(duration_s: f64, carried: u32) -> (Engine, MissionReport) {
     let args = MissionArgs {
         robots: 2,
@@ -193,7 +194,7 @@ fn walled_mission(duration_s: f64, carried: u32) -> (Engine, MissionReport) {
 #[test]
 fn a_mission_carrier_drops_relays_within_count_and_spacing_and_the_plan_is_connected() {
     let _shared = crate::WALL_CLOCK.blocking_read();
-    let (engine, r) = walled_mission(50.0, 2);
+    let (engine, r) = walled_mission(90.0, 2);
     let names = node_names(2, 3);
     assert_eq!(
         engine
