@@ -151,6 +151,19 @@ fn robot_sender<P: Message>(env: &Envelope<P>, robot: RobotId) -> Result<(), Str
     }
 }
 
+/// A message only the master publishes (`what` names it in the error) must come from the
+/// master robot it names.
+fn master_sender<P: Message>(env: &Envelope<P>, master: RobotId, what: &str) -> Result<(), String> {
+    if env.sender == NodeId::Robot(master) {
+        Ok(())
+    } else {
+        Err(format!(
+            "sender {} is not the {what}'s master robot {}",
+            env.sender, master.0
+        ))
+    }
+}
+
 /// One inbound sample, decoded and checked (sender matches the key).
 #[derive(Debug, Clone)]
 pub(crate) enum Decoded {
@@ -258,22 +271,12 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
             }
             ParsedKey::GlobalMap { .. } => {
                 let env = decode::<GlobalMapSummary>(bytes).map_err(|e| e.to_string())?;
-                if env.sender != NodeId::Robot(env.payload.master) {
-                    return Err(format!(
-                        "sender {} is not the summary's master robot {}",
-                        env.sender, env.payload.master.0
-                    ));
-                }
+                master_sender(&env, env.payload.master, "summary")?;
                 Decoded::MapSummary(env.payload)
             }
             ParsedKey::ConstraintList { .. } => {
                 let env = decode::<ConstraintList>(bytes).map_err(|e| e.to_string())?;
-                if env.sender != NodeId::Robot(env.payload.master) {
-                    return Err(format!(
-                        "sender {} is not the list's master robot {}",
-                        env.sender, env.payload.master.0
-                    ));
-                }
+                master_sender(&env, env.payload.master, "list")?;
                 Decoded::Constraints(env.payload)
             }
             ParsedKey::GlobalMapTile { tx, ty, .. } => {
@@ -308,12 +311,7 @@ pub(crate) fn decode_inbound(inbound: &Inbound) -> Result<Decoded, String> {
             }
             ParsedKey::FrontierAssignment { .. } => {
                 let env = decode::<FrontierAssignment>(bytes).map_err(|e| e.to_string())?;
-                if env.sender != NodeId::Robot(env.payload.master) {
-                    return Err(format!(
-                        "sender {} is not the assignment's master robot {}",
-                        env.sender, env.payload.master.0
-                    ));
-                }
+                master_sender(&env, env.payload.master, "assignment")?;
                 Decoded::Assignment(env.payload)
             }
             _ => return Err("not a key the console subscribes to".to_owned()),

@@ -12,7 +12,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use meshslam_wire::FrontierAssignment;
 
 /// One master's latest round, as far as goal marks go.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 struct Round {
     round: u64,
     expires_ns: u64,
@@ -40,18 +40,15 @@ impl Takers {
         {
             return BTreeSet::new();
         }
-        let takers: BTreeMap<u32, u16> = a
-            .goals
-            .iter()
-            .filter_map(|g| g.mark.map(|m| (m, g.robot.0)))
-            .collect();
+        let takers: BTreeMap<u32, u16> = a.mark_takers().map(|(m, r)| (m, r.0)).collect();
+        let changed = changed(self.rounds.get(&master).map(|r| &r.takers), &takers);
         let round = Round {
             round: a.round,
             expires_ns: now_ns.saturating_add(u64::from(a.valid_for_ms) * 1_000_000),
             takers,
         };
-        let before = self.rounds.insert(master, round.clone());
-        changed(before.as_ref(), Some(&round))
+        self.rounds.insert(master, round);
+        changed
     }
 
     /// Drops rounds no longer valid at `now_ns`; returns the marks whose takers changed.
@@ -78,11 +75,10 @@ impl Takers {
     }
 }
 
-/// The marks whose taker differs between two rounds of one master.
-fn changed(before: Option<&Round>, after: Option<&Round>) -> BTreeSet<u32> {
+/// The marks whose taker differs between two rounds of one master (`before`: none yet).
+fn changed(before: Option<&BTreeMap<u32, u16>>, a: &BTreeMap<u32, u16>) -> BTreeSet<u32> {
     let empty = BTreeMap::new();
-    let b = before.map_or(&empty, |r| &r.takers);
-    let a = after.map_or(&empty, |r| &r.takers);
+    let b = before.unwrap_or(&empty);
     b.keys()
         .chain(a.keys())
         .filter(|id| b.get(id) != a.get(id))

@@ -179,11 +179,7 @@ impl Assigner {
     /// An assignment of another master arrived (followed by this node): its takers of goal
     /// marks are where a term of this node would start from.
     pub fn observe(&mut self, a: &FrontierAssignment) {
-        self.observed = a
-            .goals
-            .iter()
-            .filter_map(|g| g.mark.map(|m| (m, g.robot)))
-            .collect();
+        self.observed = a.mark_takers().collect();
     }
 
     pub fn counters(&self) -> AssignmentCounters {

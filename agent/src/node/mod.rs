@@ -568,10 +568,9 @@ impl RobotNode {
             .goal_of(me)
             .and_then(|g| g.mark.map(|id| (id, (f64::from(g.x_m), f64::from(g.y_m)))));
         let others: Vec<u32> = a
-            .goals
-            .iter()
-            .filter(|g| g.robot != me)
-            .filter_map(|g| g.mark)
+            .mark_takers()
+            .filter(|&(_, robot)| robot != me)
+            .map(|(mark, _)| mark)
             .collect();
         match self.marks.on_assigned_goals(mine, &others) {
             GoalChange::New => {

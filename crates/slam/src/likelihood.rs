@@ -122,14 +122,26 @@ pub fn nearest_hit_mean(
     y_m: f64,
     radius_cells: i32,
 ) -> Option<(f64, f64, f64)> {
+    nearest_hit_cell(grid, x_m, y_m, radius_cells).map(|(mx, my, d2, _)| (mx, my, d2))
+}
+
+/// [`nearest_hit_mean`] with the cell the mean belongs to.
+#[inline]
+fn nearest_hit_cell(
+    grid: &OccupancyGrid,
+    x_m: f64,
+    y_m: f64,
+    radius_cells: i32,
+) -> Option<(f64, f64, f64, CellIndex)> {
     let c = grid.cell_of(x_m, y_m);
-    let mut best: Option<(f64, f64, f64)> = None;
+    let mut best: Option<(f64, f64, f64, CellIndex)> = None;
     for dy in -radius_cells..=radius_cells {
         for dx in -radius_cells..=radius_cells {
-            if let Some((mx, my)) = grid.hit_mean_m(CellIndex::new(c.x + dx, c.y + dy)) {
+            let cell = CellIndex::new(c.x + dx, c.y + dy);
+            if let Some((mx, my)) = grid.hit_mean_m(cell) {
                 let d2 = (mx - x_m) * (mx - x_m) + (my - y_m) * (my - y_m);
                 if best.is_none_or(|b| d2 < b.2) {
-                    best = Some((mx, my, d2));
+                    best = Some((mx, my, d2, cell));
                 }
             }
         }
@@ -161,20 +173,7 @@ pub fn nearest_hit_line(
     radius_cells: i32,
     max_planarity: f64,
 ) -> Option<HitPair> {
-    let c = grid.cell_of(x_m, y_m);
-    let mut best: Option<(f64, f64, f64, CellIndex)> = None;
-    for dy in -radius_cells..=radius_cells {
-        for dx in -radius_cells..=radius_cells {
-            let cell = CellIndex::new(c.x + dx, c.y + dy);
-            if let Some((mx, my)) = grid.hit_mean_m(cell) {
-                let d2 = (mx - x_m) * (mx - x_m) + (my - y_m) * (my - y_m);
-                if best.is_none_or(|b| d2 < b.2) {
-                    best = Some((mx, my, d2, cell));
-                }
-            }
-        }
-    }
-    let (mx, my, d2, nc) = best?;
+    let (mx, my, d2, nc) = nearest_hit_cell(grid, x_m, y_m, radius_cells)?;
     let mut pair = HitPair {
         mean_m: (mx, my),
         d2,

@@ -87,10 +87,16 @@ impl FrontierAssignment {
 
     /// Who was given goal mark `mark`, if anyone.
     pub fn taker_of(&self, mark: u32) -> Option<RobotId> {
+        self.mark_takers()
+            .find(|&(m, _)| m == mark)
+            .map(|(_, robot)| robot)
+    }
+
+    /// Every goal mark handed out this round, with the robot it went to.
+    pub fn mark_takers(&self) -> impl Iterator<Item = (u32, RobotId)> + '_ {
         self.goals
             .iter()
-            .find(|g| g.mark == Some(mark))
-            .map(|g| g.robot)
+            .filter_map(|g| g.mark.map(|m| (m, g.robot)))
     }
 }
 
