@@ -32,6 +32,7 @@ use meshslam_slam::explore::{
     NavGrid, PathFollower, PlanOptions, PurePursuitOptions, RobotMode, RobotState,
     detect_frontiers, path_enters, plan_goals,
 };
+use meshslam_slam::render::RenderCache;
 use meshslam_wire::{Command, FrontierAssignment, MissionCommand, RobotId};
 
 use super::mapping::Mapping;
@@ -185,6 +186,8 @@ pub struct Autonomy {
     previous_goal_m: Option<(f64, f64)>,
     /// Frontier goals reached (local frame) and when: passed over for a while.
     reached_frontiers: std::collections::VecDeque<(u64, (f64, f64))>,
+    /// The local map's finished part, kept between plans (every plan renders the map).
+    render_cache: RenderCache,
     state: AutonomyState,
     next_plan_ns: u64,
     last_plan_ns: Option<u64>,
@@ -244,6 +247,7 @@ impl Autonomy {
             follower: None,
             previous_goal_m: None,
             reached_frontiers: std::collections::VecDeque::new(),
+            render_cache: RenderCache::default(),
             state: AutonomyState::Idle,
             next_plan_ns: 0,
             last_plan_ns: None,
@@ -570,7 +574,7 @@ impl Autonomy {
             }
             (m, _, _) => m,
         };
-        let grid = mapping.render(self.options.map_resolution_m);
+        let grid = mapping.render_cached(&mut self.render_cache, self.options.map_resolution_m);
         let assigned = if mode == RobotMode::Explore {
             self.fresh_assignment(now_ns)
         } else {

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use meshslam_slam::Pose2;
 use meshslam_slam::grid::OccupancyGrid;
 use meshslam_slam::options::SlamOptions;
+use meshslam_slam::render::RenderCache;
 use meshslam_slam::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
 use meshslam_slam::slam::Slam;
 use meshslam_slam::submap::Submap;
@@ -83,6 +84,16 @@ impl Mapping {
     /// The local map rendered at `resolution_m` from every sub-map (finished and active).
     pub fn render(&self, resolution_m: f64) -> OccupancyGrid {
         self.slam.render_map(resolution_m)
+    }
+
+    /// [`Mapping::render`] through `cache` (only sub-maps finished or moved since the last
+    /// call are drawn again; the same grid).
+    pub fn render_cached(&self, cache: &mut RenderCache, resolution_m: f64) -> OccupancyGrid {
+        cache.render(
+            &self.slam.submaps(),
+            self.slam.num_finished_submaps(),
+            resolution_m,
+        )
     }
 
     /// The pose estimate to publish. Until the engine reports its marginals, the

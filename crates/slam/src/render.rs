@@ -7,7 +7,7 @@
 
 use crate::grid::{CellIndex, OccupancyGrid};
 use crate::pose::Pose2;
-use crate::submap::Submap;
+use crate::submap::{Submap, SubmapIndex};
 use std::sync::Arc;
 
 /// Clamp of the merged log-odds (probability 0.9997).
@@ -21,6 +21,58 @@ pub fn render(submaps: &[(Arc<Submap>, Pose2)], resolution_m: f64) -> OccupancyG
         merge_into(&mut world, &submap.grid, world_from_submap);
     }
     world
+}
+
+/// What [`render`] gives, kept between calls for a caller that renders the same growing set
+/// again and again (the explorer, every re-plan): the finished sub-maps' part is kept and
+/// only sub-maps finished since are added to it, as long as every kept one is still placed
+/// where it was (a pose graph optimisation that moved one starts it afresh); the active
+/// sub-maps go onto a copy of it (tiles are shared copy-on-write). The grid equals
+/// [`render`]'s, bit for bit: the same sub-maps merged in the same order.
+#[derive(Debug, Clone, Default)]
+pub struct RenderCache {
+    resolution_m: f64,
+    /// (index, world_from_submap) of the finished sub-maps in `finished`, in render order.
+    placed: Vec<(SubmapIndex, Pose2)>,
+    finished: Option<OccupancyGrid>,
+}
+
+impl RenderCache {
+    /// [`render`] of `submaps`, whose first `num_finished` are finished (immutable) sub-maps.
+    pub fn render(
+        &mut self,
+        submaps: &[(Arc<Submap>, Pose2)],
+        num_finished: usize,
+        resolution_m: f64,
+    ) -> OccupancyGrid {
+        let (finished, active) = submaps.split_at(num_finished.min(submaps.len()));
+        let kept = self.resolution_m.to_bits() == resolution_m.to_bits()
+            && self.placed.len() <= finished.len()
+            && self
+                .placed
+                .iter()
+                .zip(finished)
+                .all(|((id, pose), (s, world_from_submap))| {
+                    *id == s.id && pose == world_from_submap
+                });
+        let world = match (&mut self.finished, kept) {
+            (Some(world), true) => world,
+            (slot, _) => {
+                self.placed.clear();
+                self.resolution_m = resolution_m;
+                slot.insert(OccupancyGrid::new(resolution_m))
+            }
+        };
+        for (submap, world_from_submap) in &finished[self.placed.len()..] {
+            merge_into(world, &submap.grid, world_from_submap);
+            self.placed.push((submap.id, *world_from_submap));
+        }
+        let mut out = world.clone();
+        for (submap, world_from_submap) in active {
+            merge_into(&mut out, &submap.grid, world_from_submap);
+        }
+        out
+    }
 }
 
 /// Adds `grid` (placed at `world_from_grid`) into `world`.
@@ -65,7 +117,6 @@ pub fn merge_into(world: &mut OccupancyGrid, grid: &OccupancyGrid, world_from_gr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::submap::SubmapIndex;
 
     #[test]
     fn a_cell_lands_where_the_pose_puts_it() {
@@ -97,5 +148,63 @@ mod tests {
         let many: Vec<_> = (0..5).map(|_| (Arc::clone(&s), Pose2::IDENTITY)).collect();
         let map = render(&many, 0.05);
         assert!((map.log_odds(map.cell_of(0.3, 0.3)) - RENDER_LOG_ODDS_LIMIT).abs() < 1e-5);
+    }
+
+    fn cells(grid: &OccupancyGrid) -> (CellBoundsKey, Vec<(CellIndex, u32)>) {
+        let b = grid.bounds();
+        let mut out = Vec::new();
+        grid.for_each_known(|c, l| out.push((c, l.to_bits())));
+        ((b.min.x, b.min.y, b.max.x, b.max.y), out)
+    }
+
+    type CellBoundsKey = (i32, i32, i32, i32);
+
+    /// A sub-map with a few overlapping cells of evidence (seeded by `k`).
+    fn submap(k: u32) -> Arc<Submap> {
+        let mut s = Submap::new(SubmapIndex(k), Pose2::IDENTITY, 0.05, 1024);
+        for i in 0..40 {
+            let x = 0.05 * f64::from((i * 7 + k * 3) % 60);
+            let y = 0.05 * f64::from((i * 11 + k * 5) % 50);
+            let c = s.grid.cell_of(x, y);
+            s.grid
+                .update_log_odds(c, 2.3 - 0.1 * (i % 9) as f32, -5.0, 5.0);
+        }
+        Arc::new(s)
+    }
+
+    #[test]
+    fn the_cache_renders_what_render_does_as_sub_maps_finish_and_move() {
+        let all: Vec<(Arc<Submap>, Pose2)> = (0..8)
+            .map(|k| {
+                (
+                    submap(k),
+                    Pose2::new(0.7 * f64::from(k), 0.2, 0.3 * f64::from(k)),
+                )
+            })
+            .collect();
+        let mut cache = RenderCache::default();
+        // Two active ones on top of a growing finished prefix.
+        for finished in 0..6 {
+            let set = &all[..finished + 2];
+            let cached = cache.render(set, finished, 0.1);
+            assert_eq!(
+                cells(&cached),
+                cells(&render(set, 0.1)),
+                "{finished} finished"
+            );
+            assert_eq!(cache.placed.len(), finished);
+        }
+        // An optimisation moved a finished one: rendered afresh, still equal.
+        let mut moved = all[..8].to_vec();
+        moved[2].1 = Pose2::new(1.0, 1.0, -0.4);
+        let cached = cache.render(&moved, 6, 0.1);
+        assert_eq!(cells(&cached), cells(&render(&moved, 0.1)));
+        // Another resolution: afresh as well.
+        let cached = cache.render(&moved, 6, 0.05);
+        assert_eq!(cells(&cached), cells(&render(&moved, 0.05)));
+        // Without the cache the finished part would have been reused: prove it is used.
+        let before = cache.placed.len();
+        let _ = cache.render(&moved, 7, 0.05);
+        assert_eq!(cache.placed.len(), before + 1);
     }
 }

@@ -211,6 +211,12 @@ impl Slam {
         out
     }
 
+    /// How many of [`Slam::submaps`] (the first ones) are finished.
+    #[must_use]
+    pub fn num_finished_submaps(&self) -> usize {
+        self.submaps.len()
+    }
+
     /// The global map: all sub-maps merged at their optimised poses.
     #[must_use]
     pub fn render_map(&self, resolution_m: f64) -> OccupancyGrid {

@@ -22,7 +22,12 @@ pub struct InterMatchOptions {
     pub occupied_log_odds: f32,
     /// Cell side of the coarse pyramid level searched over 360° and the whole overlap.
     pub coarse_resolution_m: f64,
-    /// Branch-and-bound depth of the coarse level (block side 2^depth coarse cells).
+    /// Branch-and-bound depth of the coarse level (block side 2^depth coarse cells). Speed
+    /// only: branch and bound returns the exhaustive optimum at any depth. 5 (was 4): on
+    /// 3 intel segments (3000 scans, 362 pairs) the same matches and digest for depths 2-8,
+    /// the process's CPU 175 / 64 / 40 / 33 / 31 s at depths 2 / 3 / 4 / 5 / 6 (the
+    /// segments' own SLAM included); 5 takes most of the gain with half the grid memory
+    /// of 6 (docs/benchmarks.md, session 12).
     pub coarse_depth: u32,
     /// A coarse optimum below this mean probability ends the pair (no match).
     pub coarse_min_score: f64,
@@ -59,7 +64,7 @@ impl Default for InterMatchOptions {
         Self {
             occupied_log_odds: 0.8,
             coarse_resolution_m: 0.2,
-            coarse_depth: 4,
+            coarse_depth: 5,
             coarse_min_score: 0.4,
             coarse_voxel_m: 0.2,
             fine_voxel_m: 0.1,
