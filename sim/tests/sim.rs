@@ -17,6 +17,7 @@ mod relays;
 mod robot;
 mod sensors;
 mod soak;
+mod wall_contact;
 mod world_files;
 mod world_generator;
 

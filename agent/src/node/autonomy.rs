@@ -84,9 +84,17 @@ impl Default for AutonomyOptions {
             back_off_ns: 1_000_000_000,
             back_off_mps: -0.1,
             costmap: CostmapOptions {
-                // Footprint (0.2 m) plus discretisation and tracking margin.
+                // Lethal: the footprint (0.25 m) plus half a 0.1 m planning cell (a wall's
+                // face may lie that far in front of its cell's centre). Narrower would
+                // close 0.9 m doors seen a cell thick on each jamb.
                 robot_radius_m: 0.3,
-                inflation_radius_m: 0.7,
+                // Clearance cost: a step costs 7× its length at the lethal edge, 3.7× at
+                // 0.5 m, 1.7× at 0.7 m, 1× from 0.9 m, so paths keep to the middle of
+                // doors and gaps and off walls where there is room, and a local map or
+                // pose 0.1-0.2 m off (measured at the contacts) still leaves the body
+                // clear (docs/benchmarks.md, "Wall contacts").
+                inflation_radius_m: 0.9,
+                wall_cost_weight: 6.0,
                 ..CostmapOptions::default()
             },
             frontier: FrontierOptions {
@@ -721,5 +729,110 @@ impl Autonomy {
         self.follower = None;
         self.state = AutonomyState::Failed;
         self.next_plan_ns = now_ns + self.options.min_replan_gap_ns.max(1_000_000_000);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::SensorDriver;
+    use crate::drive::synthetic::{SyntheticDrive, SyntheticParams};
+    use meshslam_slam::options::SlamOptions;
+
+    const STEP_NS: u64 = 100_000_000;
+
+    /// A robot on the synthetic drive (room with a pillar) whose map is frozen after its
+    /// first seconds: scans are fed while it stands still, then only odometry. A frontier
+    /// goal it reaches therefore stays a frontier, as one behind a 180° laser does.
+    struct Frozen {
+        drive: SyntheticDrive,
+        mapping: Mapping,
+        autonomy: Autonomy,
+        now_ns: u64,
+    }
+
+    impl Frozen {
+        fn new() -> Self {
+            let mut f = Self {
+                drive: SyntheticDrive::new(&SyntheticParams {
+                    seed: 3,
+                    robot_id: 1,
+                    room_width_m: 12.0,
+                    room_height_m: 9.0,
+                }),
+                mapping: Mapping::new(SlamOptions::default(), 3),
+                autonomy: Autonomy::new(AutonomyOptions {
+                    master_assignment: false,
+                    ..AutonomyOptions::default()
+                }),
+                now_ns: 0,
+            };
+            for _ in 0..60 {
+                f.sense(Motion::Stop, true);
+            }
+            assert!(f.mapping.scans() > 0);
+            f
+        }
+
+        fn sense(&mut self, motion: Motion, scan: bool) {
+            self.now_ns += STEP_NS;
+            self.drive.step(self.now_ns, motion).unwrap();
+            if let Some(o) = self.drive.odometry() {
+                self.mapping.add_odometry(&o.odometry);
+            }
+            let s = self.drive.take_scan().unwrap();
+            if let (true, Some(s)) = (scan, s) {
+                self.mapping.add_scan(&s);
+            }
+        }
+
+        /// One autonomy step on the frozen map; the goal of the path followed after it.
+        fn step(&mut self) -> Option<(f64, f64)> {
+            let motion = self
+                .autonomy
+                .motion(self.now_ns, &self.mapping, None, &[], (0.0, 0.0));
+            self.sense(motion, false);
+            self.autonomy.path_m().and_then(|p| p.last().copied())
+        }
+    }
+
+    /// A frontier goal the robot reached is passed over for `REACHED_FRONTIER_NS`: the
+    /// robot drives on to another frontier instead of planning to where it stands again
+    /// and again (without the skip the split picks the reached frontier every time: it
+    /// was the best before and the robot only came closer). Fails if the skip is removed.
+    #[test]
+    fn a_reached_frontier_goal_is_passed_over_for_a_minute() {
+        let mut f = Frozen::new();
+        let mut reached: Option<(u64, (f64, f64))> = None;
+        let mut last_goal = None;
+        let mut moved_on_to = None;
+        for _ in 0..600 {
+            let goal = f.step();
+            if goal.is_some() {
+                last_goal = goal;
+            }
+            if reached.is_none()
+                && goal.is_none()
+                && f.autonomy.state() == AutonomyState::Idle
+                && let Some(g) = last_goal
+            {
+                reached = Some((f.now_ns, g));
+            }
+            if let (Some((t, g)), Some(now)) = (reached, goal) {
+                let d = (now.0 - g.0).hypot(now.1 - g.1);
+                assert!(
+                    f.now_ns - t > REACHED_FRONTIER_NS || d > REACHED_FRONTIER_RADIUS_M,
+                    "planned to the reached frontier {g:?} again after {} s ({now:?})",
+                    (f.now_ns - t) as f64 * 1e-9
+                );
+                moved_on_to.get_or_insert(now);
+            }
+        }
+        let (_, g) = reached.expect("the robot reached a frontier goal");
+        let next = moved_on_to.expect("the robot drove on to another frontier");
+        assert!(
+            f.autonomy.counters().plans >= 2 && (next.0 - g.0).hypot(next.1 - g.1) > 0.5,
+            "{next:?} after {g:?}"
+        );
     }
 }

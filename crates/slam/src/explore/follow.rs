@@ -1,6 +1,15 @@
 //! Path following for a differential drive: pure pursuit (Coulter 1992) with velocity,
 //! turn-rate and acceleration limits, turning in place when the path is far off the
 //! heading, and slowing down on curves and towards the goal.
+//!
+//! Corners: pure pursuit steers at a point `lookahead_m` ahead on the path, so at a
+//! waypoint where the path turns it starts turning early and cuts the inside of the
+//! corner, by about 0.41 · lookahead at a right angle (the arc tangent to both legs at
+//! the lookahead distance) — and the inside of a corner is where the wall is (a door
+//! jamb, the end of a partition). So the lookahead stops at a waypoint where the path
+//! turns by more than `corner_angle_rad` until the robot is within `corner_tolerance_m`
+//! of it: the robot drives to the corner, slowing to `corner_speed_mps`, and turns there
+//! (in place when the next leg is more than `rotate_in_place_rad` off its heading).
 
 use super::{ExploreError, positive};
 use crate::pose::{Pose2, normalize_angle};
@@ -22,6 +31,14 @@ pub struct PurePursuitOptions {
     pub rotate_in_place_rad: f64,
     /// Speed is at most `approach_gain · distance to goal` (a linear ramp to the goal).
     pub approach_gain_per_s: f64,
+    /// A waypoint where the path turns by more than this is a corner: the lookahead does
+    /// not reach past it until the robot is within `corner_tolerance_m` of it (see the
+    /// module docs). `PI` or more: no corners (plain pure pursuit).
+    pub corner_angle_rad: f64,
+    pub corner_tolerance_m: f64,
+    /// Towards a corner the speed is at most `corner_speed_mps + approach_gain ·
+    /// distance to the corner`.
+    pub corner_speed_mps: f64,
 }
 
 impl Default for PurePursuitOptions {
@@ -34,6 +51,9 @@ impl Default for PurePursuitOptions {
             goal_tolerance_m: 0.15,
             rotate_in_place_rad: 0.9,
             approach_gain_per_s: 1.0,
+            corner_angle_rad: 0.6,
+            corner_tolerance_m: 0.05,
+            corner_speed_mps: 0.1,
         }
     }
 }
@@ -47,6 +67,9 @@ impl PurePursuitOptions {
         positive("goal_tolerance_m", self.goal_tolerance_m)?;
         positive("rotate_in_place_rad", self.rotate_in_place_rad)?;
         positive("approach_gain_per_s", self.approach_gain_per_s)?;
+        positive("corner_angle_rad", self.corner_angle_rad)?;
+        positive("corner_tolerance_m", self.corner_tolerance_m)?;
+        positive("corner_speed_mps", self.corner_speed_mps)?;
         Ok(())
     }
 }
@@ -77,6 +100,10 @@ pub struct PathFollower {
     /// Index of the segment the robot was last projected on.
     segment: usize,
     last_speed_mps: f64,
+    /// Turning in place: goes on until the target is within a third of
+    /// `rotate_in_place_rad` of the heading (hysteresis: a robot that stopped turning at
+    /// the threshold would drive off 50° askew and swing wide of the next leg).
+    turning: bool,
 }
 
 impl PathFollower {
@@ -94,6 +121,7 @@ impl PathFollower {
             options: options.clone(),
             segment: 0,
             last_speed_mps: 0.0,
+            turning: false,
         })
     }
 
@@ -141,7 +169,7 @@ impl PathFollower {
         if to_goal_m <= o.goal_tolerance_m && at_end {
             return self.stop();
         }
-        let target = self.lookahead_point(seg, t);
+        let (target, corner_m) = self.lookahead_point(world_from_robot, seg, t);
         let (lx, ly) = world_from_robot
             .inverse()
             .transform_point(target.0, target.1);
@@ -152,7 +180,13 @@ impl PathFollower {
             0.0
         };
         let max_dv = o.max_accel_mps2 * dt_s;
-        if bearing.abs() > o.rotate_in_place_rad {
+        let turn_above = if self.turning {
+            o.rotate_in_place_rad / 3.0
+        } else {
+            o.rotate_in_place_rad
+        };
+        self.turning = bearing.abs() > turn_above;
+        if self.turning {
             // Brake first, then turn.
             let v = (self.last_speed_mps - max_dv).max(0.0);
             self.last_speed_mps = v;
@@ -165,6 +199,9 @@ impl PathFollower {
         let d2 = lx * lx + ly * ly;
         let curvature = if d2 > 1e-12 { 2.0 * ly / d2 } else { 0.0 };
         let mut v = o.max_speed_mps.min(o.approach_gain_per_s * to_goal_m);
+        if let Some(d) = corner_m {
+            v = v.min(o.corner_speed_mps + o.approach_gain_per_s * d);
+        }
         if curvature.abs() > 1e-9 {
             v = v.min(o.max_turn_rate_rps / curvature.abs());
         }
@@ -228,9 +265,12 @@ impl PathFollower {
     }
 
     /// The point `lookahead_m` further along the path than (segment, t); the last waypoint
-    /// when the path ends sooner.
-    fn lookahead_point(&self, seg: usize, t: f64) -> (f64, f64) {
-        let mut left = self.options.lookahead_m;
+    /// when the path ends sooner; a corner waypoint (see the module docs) when it comes
+    /// sooner and the robot is not within `corner_tolerance_m` of it, with the distance
+    /// from the robot to that corner.
+    fn lookahead_point(&self, pose: &Pose2, seg: usize, t: f64) -> ((f64, f64), Option<f64>) {
+        let o = &self.options;
+        let mut left = o.lookahead_m;
         let mut s = seg;
         let mut t = t;
         while s + 1 < self.path.len() {
@@ -239,13 +279,22 @@ impl PathFollower {
             let rest = (1.0 - t) * len;
             if rest >= left && len > 0.0 {
                 let tt = t + left / len;
-                return (a.0 + tt * (b.0 - a.0), a.1 + tt * (b.1 - a.1));
+                return ((a.0 + tt * (b.0 - a.0), a.1 + tt * (b.1 - a.1)), None);
+            }
+            if s + 2 < self.path.len() && len > 0.0 {
+                let c = self.path[s + 2];
+                let turn =
+                    normalize_angle((c.1 - b.1).atan2(c.0 - b.0) - (b.1 - a.1).atan2(b.0 - a.0));
+                let to_corner_m = pose_distance((pose.x_m, pose.y_m), b);
+                if turn.abs() > o.corner_angle_rad && to_corner_m > o.corner_tolerance_m {
+                    return (b, Some(to_corner_m));
+                }
             }
             left -= rest;
             s += 1;
             t = 0.0;
         }
-        self.path[self.path.len() - 1]
+        (self.path[self.path.len() - 1], None)
     }
 }
 
@@ -272,8 +321,16 @@ mod tests {
     use super::*;
 
     fn drive(path: &[(f64, f64)], start: Pose2, steps: usize) -> (Pose2, FollowStatus, f64) {
-        let opts = PurePursuitOptions::default();
-        let mut f = PathFollower::new(path.to_vec(), &opts).unwrap();
+        drive_with(&PurePursuitOptions::default(), path, start, steps)
+    }
+
+    fn drive_with(
+        opts: &PurePursuitOptions,
+        path: &[(f64, f64)],
+        start: Pose2,
+        steps: usize,
+    ) -> (Pose2, FollowStatus, f64) {
+        let mut f = PathFollower::new(path.to_vec(), opts).unwrap();
         let mut pose = start;
         let dt = 0.05;
         let mut worst_lateral: f64 = 0.0;
@@ -311,6 +368,45 @@ mod tests {
             "{pose:?}"
         );
         assert!(lateral < 0.4, "cut the corner by {lateral} m");
+    }
+
+    /// A path through a doorway that turns right after it (the jamb at the inside of the
+    /// corner, 0.3 m from the waypoint, a 0.25 m body): plain pure pursuit with the
+    /// agent's 0.4 m lookahead cuts the corner (8 cm here, turning in place part of the
+    /// way; up to 0.41 · lookahead on a smooth arc); stopping the lookahead at the corner
+    /// keeps the robot within 5 cm of the path.
+    #[test]
+    fn does_not_cut_the_inside_of_a_corner() {
+        let path = vec![(0.0, 0.0), (3.0, 0.0), (3.0, 3.0)];
+        for lookahead_m in [0.4, 0.5] {
+            let opts = PurePursuitOptions {
+                lookahead_m,
+                ..PurePursuitOptions::default()
+            };
+            let (pose, status, lateral) = drive_with(&opts, &path, Pose2::new(0.0, 0.0, 0.0), 2000);
+            assert_eq!(status, FollowStatus::Arrived, "{pose:?}");
+            assert!(
+                lateral < 0.05,
+                "lookahead {lookahead_m}: cut the corner by {lateral} m"
+            );
+            let plain = PurePursuitOptions {
+                corner_angle_rad: std::f64::consts::PI,
+                ..opts
+            };
+            let (_, _, cut) = drive_with(&plain, &path, Pose2::new(0.0, 0.0, 0.0), 2000);
+            eprintln!("lookahead {lookahead_m}: {lateral:.3} m off the path, plain {cut:.3} m");
+            assert!(cut > 0.05, "plain pure pursuit cut it by {cut} m");
+        }
+    }
+
+    /// Gentle bends are no corners: followed at speed as before.
+    #[test]
+    fn gentle_bends_are_not_slowed_for() {
+        let opts = PurePursuitOptions::default();
+        let mut f = PathFollower::new(vec![(0.0, 0.0), (2.0, 0.0), (4.0, 0.5)], &opts).unwrap();
+        f.last_speed_mps = opts.max_speed_mps;
+        let c = f.command(&Pose2::new(1.7, 0.0, 0.0), 0.05);
+        assert!(c.linear_mps > 0.45, "{c:?}");
     }
 
     #[test]
