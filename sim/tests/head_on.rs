@@ -114,10 +114,10 @@ fn meet(width_m: f64, duration_s: f64) -> Meeting {
 /// A 30 m corridor closed at both ends, robots 27 m apart facing each other: each sees
 /// 10 m of it, so both drive to the unseen middle and meet there (after ≈ 34 s). In
 /// 1.2 m and 2 m the bodies (0.5 m each) fit side by side: they brush and pass. In 0.9 m
-/// they cannot: each sees the corridor closed by the other, its exploration ends
-/// (`Explored`) and both stand touching to the end. The stuck back-off (4 s without
-/// 0.1 m of progress while following a path) fires at most once; nobody rams the other
-/// for long.
+/// they cannot: each sees the corridor closed by the other; its exploration ends
+/// (`Explored`) and both stand touching to the end, or they part and explore elsewhere.
+/// The stuck back-off (4 s without 0.1 m of progress while following a path) fires at
+/// most twice; nobody rams the other for long.
 #[test]
 fn robots_meeting_head_on_in_a_corridor_part_or_stand_off() {
     let _shared = crate::WALL_CLOCK.blocking_read();
@@ -147,9 +147,14 @@ fn robots_meeting_head_on_in_a_corridor_part_or_stand_off() {
             );
             assert!(m.contact_s < 10.0, "{width_m} m: {m:?}");
         } else {
-            // The stand-off (docs/mission.md, "Not yet"): both idle, nobody pushing.
-            assert!(m.final_gap_m < 0.05, "{width_m} m: {m:?}");
-            assert!(m.states.iter().all(|s| s.starts_with("Explored")), "{m:?}");
+            // They cannot pass: the stand-off (docs/mission.md, "Not yet": both idle,
+            // touching, nobody pushing), or they part again and explore elsewhere (seed 1
+            // since the clearance cost and corner turning of session 12: last contact at
+            // 40 s, 4.6 m apart at the end). Never a minute of pushing.
+            let stand_off =
+                m.final_gap_m < 0.05 && m.states.iter().all(|s| s.starts_with("Explored"));
+            let parted = m.last_contact_s < Some(duration_s - 10.0) && m.contact_s < 10.0;
+            assert!(stand_off || parted, "{width_m} m: {m:?}");
         }
     }
 }
