@@ -71,7 +71,24 @@ impl Mapping {
         self.slam.current_world_from_robot()
     }
 
-    /// Finished sub-maps with their optimised `local_from_submap`, in index order.
+    /// The store of the robot's own finished sub-maps: local SLAM keeps at most
+    /// `budget_bytes` of finished grids in memory, the rest read back on demand.
+    pub fn set_finished_archive(
+        &mut self,
+        archive: Arc<dyn meshslam_slam::slam::FinishedGridArchive>,
+        budget_bytes: u64,
+    ) {
+        self.slam.set_finished_archive(archive, budget_bytes);
+    }
+
+    /// Finished sub-maps from index `first` on, with their optimised `local_from_submap`.
+    pub fn finished_submaps_from(&self, first: u32) -> Vec<(Arc<Submap>, Pose2)> {
+        self.slam
+            .finished_submaps_from(meshslam_slam::submap::SubmapIndex(first))
+    }
+
+    /// Finished sub-maps with their optimised `local_from_submap`, in index order (every
+    /// evicted one read back).
     pub fn finished_submaps(&self) -> Vec<(Arc<Submap>, Pose2)> {
         self.slam
             .submaps()

@@ -25,7 +25,7 @@ use meshslam_wire::{
 };
 
 use super::master::MasterOptions;
-use super::replication::{HeldSubmap, to_slam};
+use super::replication::{HeldSubmap, to_merge_slam};
 
 /// What the master keeps between updates (moved into a job and back).
 #[derive(Debug)]
@@ -291,7 +291,7 @@ fn feed(
                 continue;
             }
         };
-        let (slam, robot_from_submap) = to_slam(&wire);
+        let (slam, robot_from_submap) = to_merge_slam(&wire);
         m.fed.insert(*id);
         fed_now += 1;
         m.merger.add_submap(MergeSubmap {

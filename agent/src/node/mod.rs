@@ -217,6 +217,8 @@ pub struct RobotNode {
     assigner: Assigner,
     /// Own sub-maps' wire seq = base + local SLAM index (base: after what the store held).
     own_seq_base: Option<u32>,
+    /// The store and cache bound, until local SLAM gets them ([`Self::attach_own_grids`]).
+    own_grids_archive: Option<(std::sync::Arc<dyn replication::SubmapArchive>, u64)>,
     /// Next local SLAM sub-map index to hand to replication.
     own_next_index: u32,
 }
@@ -253,6 +255,7 @@ impl RobotNode {
             election: Election::new(options.robot, options.may_be_master),
             global: GlobalMap::new(options.robot, MasterOptions::default()),
             own_seq_base: None,
+            own_grids_archive: None,
             own_next_index: 0,
             options,
         }
@@ -671,7 +674,21 @@ impl RobotNode {
         archive: std::sync::Arc<dyn replication::SubmapArchive>,
         cache_bytes: u64,
     ) {
+        self.own_grids_archive = Some((std::sync::Arc::clone(&archive), cache_bytes));
         self.replication.set_archive(archive, cache_bytes);
+        self.attach_own_grids();
+    }
+
+    /// Once the store and the own sub-maps' numbering are known: local SLAM's finished
+    /// grids leave memory for the store too, within the same byte bound.
+    fn attach_own_grids(&mut self) {
+        if let (Some((archive, cache_bytes)), Some(base)) =
+            (self.own_grids_archive.take(), self.own_seq_base)
+        {
+            let own = replication::OwnGrids::new(archive, self.options.robot, base);
+            self.mapping
+                .set_finished_archive(std::sync::Arc::new(own), cache_bytes);
+        }
     }
 
     /// A sub-map read back from the store at start (own or received): held, not
@@ -705,14 +722,17 @@ impl RobotNode {
     /// Hands local SLAM's newly finished sub-maps to replication, in index order.
     fn collect_own_submaps(&mut self) {
         let robot = self.options.robot;
-        for (submap, local_from_submap) in self.mapping.finished_submaps() {
-            if submap.id.0 < self.own_next_index {
-                continue;
-            }
+        for (submap, local_from_submap) in self.mapping.finished_submaps_from(self.own_next_index) {
             self.own_next_index = submap.id.0 + 1;
-            let base = *self
-                .own_seq_base
-                .get_or_insert_with(|| self.replication.next_own_seq());
+            let base = match self.own_seq_base {
+                Some(b) => b,
+                None => {
+                    let b = self.replication.next_own_seq();
+                    self.own_seq_base = Some(b);
+                    self.attach_own_grids();
+                    b
+                }
+            };
             let seq = base.saturating_add(submap.id.0);
             match replication::to_wire(robot, seq, &submap, &local_from_submap) {
                 Ok(w) => self.replication.add_own(w),

@@ -32,19 +32,21 @@
 
 mod archive;
 mod held;
+mod own_grids;
 mod resident;
 
 pub use archive::{ArchiveError, StoredSubmap, SubmapArchive};
 pub(crate) use held::cut_alike;
 pub use held::{DecodeError, HeldSubmap};
+pub use own_grids::OwnGrids;
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 
 use meshslam_slam::Pose2;
-use meshslam_slam::grid::{CellIndex, OccupancyGrid};
-use meshslam_slam::submap::{Submap as SlamSubmap, SubmapIndex as SlamIndex};
-use meshslam_wire::chunking::{DEFAULT_CHUNK_BYTES, dequantise_log_odds, quantise_log_odds};
+use meshslam_slam::grid::CellIndex;
+use meshslam_slam::submap::{FinishedCells, Submap as SlamSubmap, SubmapIndex as SlamIndex};
+use meshslam_wire::chunking::DEFAULT_CHUNK_BYTES;
 use meshslam_wire::keys;
 use meshslam_wire::msg::replication::{MAX_INDEX_RANGES, MAX_REQUEST_SUBMAPS};
 use meshslam_wire::{
@@ -846,9 +848,10 @@ pub enum ConvertError {
     },
 }
 
-/// A finished local sub-map as the wire carries it: the known cells' bounding box,
-/// quantised log-odds, anchored at `local_from_submap` (frozen: the sub-map is immutable
-/// from here on).
+/// A finished local sub-map as the wire carries it: its exact form
+/// ([`FinishedCells`]: the box of its known cells, log-odds steps, the occupied cells'
+/// endpoint means), anchored at `local_from_submap`. Local SLAM's finished grids are
+/// already in that form, so [`to_slam`] of the result is bit for bit the producer's grid.
 #[allow(clippy::cast_possible_truncation)]
 pub fn to_wire(
     robot: RobotId,
@@ -856,71 +859,65 @@ pub fn to_wire(
     submap: &SlamSubmap,
     local_from_submap: &Pose2,
 ) -> Result<Submap, ConvertError> {
-    let grid = &submap.grid;
-    let (mut min_x, mut min_y, mut max_x, mut max_y) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
-    grid.for_each_known(|c, _| {
-        min_x = min_x.min(c.x);
-        min_y = min_y.min(c.y);
-        max_x = max_x.max(c.x);
-        max_y = max_y.max(c.y);
-    });
-    if min_x > max_x {
-        return Err(ConvertError::Empty(seq));
-    }
-    let width = (max_x - min_x + 1).unsigned_abs();
-    let height = (max_y - min_y + 1).unsigned_abs();
-    let mut cells = Vec::with_capacity(width as usize * height as usize);
-    for y in min_y..=max_y {
-        for x in min_x..=max_x {
-            cells.push(quantise_log_odds(grid.log_odds(CellIndex::new(x, y))));
-        }
-    }
-    let res = grid.resolution_m();
+    let cells = FinishedCells::of_grid(&submap.grid).ok_or(ConvertError::Empty(seq))?;
+    let res = f64::from(cells.resolution_m);
     let geometry = SubmapGeometry {
         anchor_x_m: local_from_submap.x_m as f32,
         anchor_y_m: local_from_submap.y_m as f32,
         anchor_theta_rad: local_from_submap.theta_rad as f32,
-        origin_x_m: (f64::from(min_x) * res) as f32,
-        origin_y_m: (f64::from(min_y) * res) as f32,
-        resolution_m: res as f32,
-        width,
-        height,
+        origin_x_m: (f64::from(cells.min_cell.x) * res) as f32,
+        origin_y_m: (f64::from(cells.min_cell.y) * res) as f32,
+        resolution_m: cells.resolution_m,
+        width: cells.width,
+        height: cells.height,
     };
-    Submap::new(SubmapId { robot, seq }, geometry, cells)
-        .map_err(|source| ConvertError::Wire { seq, source })
+    Submap::with_hit_offsets(
+        SubmapId { robot, seq },
+        geometry,
+        cells.log_odds_steps,
+        cells.hit_offsets,
+    )
+    .map_err(|source| ConvertError::Wire { seq, source })
 }
 
-/// A wire sub-map as the merge takes it: the grid rebuilt from the quantised cells and
-/// the anchor as `robot_from_submap` (the robot's local frame).
-pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
+/// A wire sub-map's exact form (its cells and offsets, the box placed by its origin).
+pub fn finished_cells(submap: &Submap) -> FinishedCells {
     let g = submap.geometry();
     let res = f64::from(g.resolution_m);
     #[allow(clippy::cast_possible_truncation)]
     let x0 = (f64::from(g.origin_x_m) / res).round() as i32;
     #[allow(clippy::cast_possible_truncation)]
     let y0 = (f64::from(g.origin_y_m) / res).round() as i32;
-    let w = i32::try_from(g.width).unwrap_or(i32::MAX);
-    let reach = [x0, y0, x0.saturating_add(w), y0.saturating_add(w)]
-        .into_iter()
-        .map(i32::unsigned_abs)
-        .max()
-        .unwrap_or(0)
-        .max(g.height.saturating_add(y0.unsigned_abs()));
-    let mut grid = OccupancyGrid::with_max_extent(res, reach.saturating_mul(2).saturating_add(2));
-    for (i, &q) in submap.log_odds().iter().enumerate() {
-        if q == 0 {
-            continue;
-        }
-        let i = u32::try_from(i).unwrap_or(u32::MAX);
-        let (col, row) = (i % g.width, i / g.width);
-        let cell = CellIndex::new(
-            x0.saturating_add_unsigned(col),
-            y0.saturating_add_unsigned(row),
-        );
-        grid.update_log_odds(cell, dequantise_log_odds(q), f32::MIN, f32::MAX);
+    FinishedCells {
+        resolution_m: g.resolution_m,
+        min_cell: CellIndex::new(x0, y0),
+        width: g.width,
+        height: g.height,
+        log_odds_steps: submap.log_odds().to_vec(),
+        hit_offsets: submap.hit_offsets().to_vec(),
     }
-    // Read-only from here: the compact form (1 byte per cell) reads back the same.
-    grid.freeze();
+}
+
+/// A wire sub-map as the merge takes it: the grid rebuilt from its exact form (the
+/// producer's grid, bit for bit) and the anchor as `robot_from_submap` (the robot's local
+/// frame).
+pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
+    slam_submap(submap, finished_cells(submap))
+}
+
+/// [`to_slam`] as the master's merge takes it: the same log-odds without the endpoint
+/// means, so the merge matches on cell centres as it did before the wire carried the
+/// means (with them its placements change: a mesh test's robot then got stale goals;
+/// not investigated, see docs/benchmarks.md).
+pub fn to_merge_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
+    let mut cells = finished_cells(submap);
+    cells.hit_offsets.clear();
+    slam_submap(submap, cells)
+}
+
+fn slam_submap(submap: &Submap, cells: FinishedCells) -> (Arc<SlamSubmap>, Pose2) {
+    let g = submap.geometry();
+    let grid = cells.to_grid();
     let pose = Pose2::new(
         f64::from(g.anchor_x_m),
         f64::from(g.anchor_y_m),
@@ -1121,9 +1118,74 @@ pub(crate) mod tests {
         let (s2, _) = to_slam(&back);
         let mut n = 0;
         slam.grid.for_each_known(|c, l| {
-            assert_eq!(quantise_log_odds(s2.grid.log_odds(c)), quantise_log_odds(l));
+            assert_eq!(s2.grid.log_odds(c).to_bits(), l.to_bits());
             n += 1;
         });
         assert!(n > 50_000);
+        assert_eq!(
+            to_wire(RobotId(2), 7, &s2, &pose).unwrap(),
+            back,
+            "a fixed point"
+        );
+    }
+
+    #[test]
+    fn the_producer_and_every_receiver_hold_one_grid() {
+        use meshslam_slam::grid::InsertionModel;
+        use meshslam_slam::scan::RangeScan;
+        assert_eq!(
+            meshslam_wire::chunking::LOG_ODDS_STEP.to_bits(),
+            meshslam_slam::submap::FINISHED_LOG_ODDS_STEP.to_bits()
+        );
+        let mut raw = SlamSubmap::new(SlamIndex(4), Pose2::new(1.2, -0.7, 0.4), 0.05, 4096);
+        for k in 0..30 {
+            let t = f64::from(k) * 0.04;
+            let scan = RangeScan {
+                stamp_ns: 0,
+                robot_from_laser: Pose2::IDENTITY,
+                hits_robot_m: (0..90)
+                    .map(|i| {
+                        let a = f64::from(i) * 0.07 - 3.1;
+                        [
+                            (2.5 * a.cos() + 0.011 * t) as f32,
+                            (1.8 * a.sin() - 0.006 * t) as f32,
+                        ]
+                    })
+                    .collect(),
+                misses_robot_m: vec![],
+            };
+            raw.insert_scan(
+                &Pose2::new(t, 0.3 * t, 0.01 * t),
+                &scan,
+                &InsertionModel::default(),
+            );
+        }
+        // What local SLAM keeps once the sub-map finishes.
+        let mine = raw.into_finished();
+        let w = to_wire(RobotId(3), 9, &mine, &mine.local_from_submap).unwrap();
+        assert!(!w.hit_offsets().is_empty());
+        let chunks = meshslam_wire::chunking::split(&w, 1000).unwrap();
+        let received = meshslam_wire::chunking::reassemble(&chunks).unwrap();
+        let (theirs, _) = to_slam(&received);
+        let (a, b) = (&mine.grid, &theirs.grid);
+        assert_eq!(a.bounds(), b.bounds());
+        assert_eq!(a.resolution_m().to_bits(), b.resolution_m().to_bits());
+        assert_eq!(a.heap_bytes(), b.heap_bytes());
+        let bounds = a.bounds();
+        let mut means = 0;
+        for y in bounds.min.y..=bounds.max.y {
+            for x in bounds.min.x..=bounds.max.x {
+                let c = CellIndex::new(x, y);
+                assert_eq!(a.log_odds(c).to_bits(), b.log_odds(c).to_bits());
+                assert_eq!(a.hit_mean_m(c), b.hit_mean_m(c));
+                means += usize::from(a.hit_mean_m(c).is_some());
+            }
+        }
+        assert!(means > 100, "{means}");
+        // And the receiver's re-encoding is the producer's sub-map.
+        assert_eq!(
+            to_wire(RobotId(3), 9, &theirs, &mine.local_from_submap).unwrap(),
+            w
+        );
     }
 }

@@ -413,6 +413,19 @@ impl OccupancyGrid {
         m[2] += 1.0;
     }
 
+    /// Sets a cell's endpoint mean to one endpoint at `(dx_m, dy_m)` from the cell centre
+    /// (a finished sub-map rebuilt from its shared form, `submap::FinishedCells`).
+    pub fn set_hit_offset(&mut self, cell: CellIndex, dx_m: f32, dy_m: f32) {
+        self.thaw();
+        let Some(tile) = self.tile_mut(cell) else {
+            return;
+        };
+        let means = tile
+            .hit_mean
+            .get_or_insert_with(|| Box::new([[0.0; 3]; TILE_CELLS]));
+        means[cell_offset(cell)] = [dx_m, dy_m, 1.0];
+    }
+
     /// Mean position (grid frame, metres) of the endpoints that fell into an occupied cell
     /// (log-odds > 0); None for free, unknown or never-hit cells.
     #[must_use]

@@ -24,7 +24,22 @@ use crate::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
 use crate::submap::{Submap, SubmapIndex};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
+use std::fmt;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Where a robot's finished sub-maps go when their grids leave memory, and come back
+/// from: its durable store, behind a trait so the engine does no I/O itself (the agent
+/// plugs in its on-disk store). The stored form is the sub-map's exact form
+/// ([`crate::submap::FinishedCells`]), so a grid read back is the grid that left.
+pub trait FinishedGridArchive: Send + Sync + fmt::Debug {
+    /// Whether finished sub-map `id` is durably stored, so its grid may leave memory.
+    fn is_stored(&self, id: SubmapIndex) -> bool;
+    /// The grid of finished sub-map `id` rebuilt from the stored form
+    /// ([`crate::submap::FinishedCells::to_grid`]); `None` when it cannot be read (the
+    /// implementation logs why).
+    fn load(&self, id: SubmapIndex) -> Option<OccupancyGrid>;
+}
 
 /// Counters of global SLAM.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -46,13 +61,20 @@ pub struct SlamStats {
     /// Scans local SLAM passed through for an implausibly fast odometry step (stamp
     /// glitches; `local.motion_filter.max_angular_rate_rad_s`).
     pub implausible_odometry_steps: u64,
+    /// Finished grids evicted to the archive, read back from it (for loop closure and for
+    /// the map render), and reads that failed.
+    pub grids_evicted: u64,
+    pub grids_loaded: u64,
+    pub grid_load_failures: u64,
 }
 
 /// Heap bytes held by one robot's SLAM, by part (see [`Slam::memory`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SlamMemory {
     pub finished_submaps: u64,
-    /// Grid tiles and tile arrays of the finished sub-maps.
+    /// Finished sub-maps whose grid is in memory (the others are in the archive).
+    pub finished_grids_resident: u64,
+    /// Grid tiles and tile arrays of the finished sub-maps in memory.
     pub finished_grid_bytes: u64,
     /// The loop-closure matchers' precomputed grids.
     pub matcher_bytes: u64,
@@ -76,7 +98,15 @@ struct NodeRecord {
 
 #[derive(Debug)]
 struct SubmapRecord {
-    submap: Arc<Submap>,
+    /// The finished sub-map in its exact form; `None` once its grid left memory for the
+    /// archive (read back on demand, see [`Slam::set_finished_archive`]).
+    submap: Option<Arc<Submap>>,
+    local_from_submap: Pose2,
+    num_scans: u32,
+    /// Heap bytes of the grid (in memory or not).
+    grid_bytes: usize,
+    /// When the grid was last used (the eviction order; a counter, not a clock).
+    grid_used: u64,
     vertex: VertexId,
     /// Built on demand, kept within `loop_closure.matcher_cache_kib` (see
     /// [`Slam::prepare_matchers`]).
@@ -103,6 +133,13 @@ pub struct Slam {
     loop_closures_since_optimization: u32,
     /// Loop-closure search rounds so far (the matcher cache's clock).
     search_rounds: u64,
+    /// Where finished grids go beyond `grid_budget_bytes` (none: all stay in memory).
+    archive: Option<Arc<dyn FinishedGridArchive>>,
+    grid_budget_bytes: u64,
+    grid_uses: u64,
+    /// Reads from the archive (render reads included: `&self`), and reads that failed.
+    grid_loads: AtomicU64,
+    grid_load_failures: AtomicU64,
     stats: SlamStats,
 }
 
@@ -124,7 +161,89 @@ impl Slam {
             nodes_since_optimization: 0,
             loop_closures_since_optimization: 0,
             search_rounds: 0,
+            archive: None,
+            grid_budget_bytes: u64::MAX,
+            grid_uses: 0,
+            grid_loads: AtomicU64::new(0),
+            grid_load_failures: AtomicU64::new(0),
             stats: SlamStats::default(),
+        }
+    }
+
+    /// The robot's durable store of its own finished sub-maps: a finished grid that is
+    /// stored may leave memory, least recently used first, while those in memory hold
+    /// more than `budget_bytes`; it is read back when loop closure or the map render needs
+    /// it (bit for bit the grid that left: results do not depend on the budget). Without
+    /// an archive every finished grid stays in memory.
+    pub fn set_finished_archive(
+        &mut self,
+        archive: Arc<dyn FinishedGridArchive>,
+        budget_bytes: u64,
+    ) {
+        self.archive = Some(archive);
+        self.grid_budget_bytes = budget_bytes;
+        self.evict_grids();
+    }
+
+    /// A finished sub-map: in memory, held by its matcher, or read back from the archive
+    /// (not kept: for one use).
+    fn finished_submap(&self, record: &SubmapRecord, id: SubmapIndex) -> Option<Arc<Submap>> {
+        if let Some(s) = &record.submap {
+            return Some(Arc::clone(s));
+        }
+        if let Some(m) = &record.matcher {
+            return Some(Arc::clone(&m.submap));
+        }
+        let Some(grid) = self.archive.as_ref()?.load(id) else {
+            self.grid_load_failures.fetch_add(1, Ordering::Relaxed);
+            return None;
+        };
+        self.grid_loads.fetch_add(1, Ordering::Relaxed);
+        Some(Arc::new(Submap {
+            id,
+            local_from_submap: record.local_from_submap,
+            grid,
+            num_scans: record.num_scans,
+            finished: true,
+        }))
+    }
+
+    /// Evicts stored grids, least recently used first, while those in memory hold more
+    /// than the budget. A grid its loop-closure matcher holds stays (it would not free
+    /// memory); it goes once the matcher is dropped.
+    fn evict_grids(&mut self) {
+        let Some(archive) = &self.archive else {
+            return;
+        };
+        let mut held: u64 = self
+            .submaps
+            .values()
+            .filter(|r| r.submap.is_some())
+            .map(|r| r.grid_bytes as u64)
+            .sum();
+        if held <= self.grid_budget_bytes {
+            return;
+        }
+        let mut order: Vec<(u64, SubmapIndex)> = self
+            .submaps
+            .iter()
+            .filter(|(_, r)| r.submap.is_some() && r.matcher.is_none())
+            .map(|(id, r)| (r.grid_used, *id))
+            .collect();
+        order.sort_unstable();
+        for (_, id) in order {
+            if held <= self.grid_budget_bytes {
+                break;
+            }
+            if !archive.is_stored(id) {
+                continue;
+            }
+            if let Some(r) = self.submaps.get_mut(&id)
+                && r.submap.take().is_some()
+            {
+                held = held.saturating_sub(r.grid_bytes as u64);
+                self.stats.grids_evicted += 1;
+            }
         }
     }
 
@@ -189,19 +308,12 @@ impl Slam {
     }
 
     /// Finished sub-maps with their optimised `world_from_submap`, in index order, then the
-    /// active ones at `world_from_local · local_from_submap`.
+    /// active ones at `world_from_local · local_from_submap`. Reads every evicted grid back
+    /// at once (for offline tools; the agent uses [`Self::finished_submaps_from`] and
+    /// [`Self::render_map`]).
     #[must_use]
     pub fn submaps(&self) -> Vec<(Arc<Submap>, Pose2)> {
-        let mut out: Vec<(Arc<Submap>, Pose2)> = self
-            .submaps
-            .values()
-            .map(|r| {
-                (
-                    Arc::clone(&r.submap),
-                    self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY),
-                )
-            })
-            .collect();
+        let mut out = self.finished_submaps_from(SubmapIndex(0));
         for s in self.local.active_submaps() {
             if !self.submaps.contains_key(&s.id) {
                 let pose = self.world_from_local * s.local_from_submap;
@@ -211,10 +323,40 @@ impl Slam {
         out
     }
 
-    /// The global map: all sub-maps merged at their optimised poses.
+    /// Finished sub-maps from index `first` on with their optimised `world_from_submap`, in
+    /// index order (an evicted one read back; one that cannot be read is left out).
+    #[must_use]
+    pub fn finished_submaps_from(&self, first: SubmapIndex) -> Vec<(Arc<Submap>, Pose2)> {
+        self.submaps
+            .range(first..)
+            .filter_map(|(id, r)| {
+                Some((
+                    self.finished_submap(r, *id)?,
+                    self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY),
+                ))
+            })
+            .collect()
+    }
+
+    /// The global map: all sub-maps merged at their optimised poses (finished in index
+    /// order, then the active ones: [`render::render`] of [`Self::submaps`]); an evicted
+    /// grid is read back for its turn only, so memory stays bounded.
     #[must_use]
     pub fn render_map(&self, resolution_m: f64) -> OccupancyGrid {
-        render::render(&self.submaps(), resolution_m)
+        let mut world = OccupancyGrid::new(resolution_m);
+        for (id, r) in &self.submaps {
+            if let Some(s) = self.finished_submap(r, *id) {
+                let pose = self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY);
+                render::merge_into(&mut world, &s.grid, &pose);
+            }
+        }
+        for s in self.local.active_submaps() {
+            if !self.submaps.contains_key(&s.id) {
+                let pose = self.world_from_local * s.local_from_submap;
+                render::merge_into(&mut world, &s.grid, &pose);
+            }
+        }
+        world
     }
 
     #[must_use]
@@ -222,6 +364,8 @@ impl Slam {
         let mut s = self.stats;
         s.nodes = self.nodes.len() as u64;
         s.implausible_odometry_steps = self.local.stats().implausible_steps;
+        s.grids_loaded = self.grid_loads.load(Ordering::Relaxed);
+        s.grid_load_failures = self.grid_load_failures.load(Ordering::Relaxed);
         s.matcher_bytes = self
             .submaps
             .values()
@@ -245,10 +389,13 @@ impl Slam {
         }
         SlamMemory {
             finished_submaps: self.submaps.len() as u64,
+            finished_grids_resident: self.submaps.values().filter(|r| r.submap.is_some()).count()
+                as u64,
             finished_grid_bytes: self
                 .submaps
                 .values()
-                .map(|r| r.submap.grid.heap_bytes() as u64)
+                .filter(|r| r.submap.is_some())
+                .map(|r| r.grid_bytes as u64)
                 .sum(),
             matcher_bytes: self
                 .submaps
@@ -293,6 +440,7 @@ impl Slam {
         if !new_nodes.is_empty() {
             self.find_loop_closures(&new_nodes);
         }
+        self.evict_grids();
         if self.nodes_since_optimization >= self.options.global.optimize_every_n_nodes
             && self.loop_closures_since_optimization > 0
         {
@@ -373,17 +521,25 @@ impl Slam {
         }
     }
 
+    /// A sub-map local SLAM finished, taken in its exact form ([`Submap::into_finished`]:
+    /// the grid every copy of it has).
     fn add_submap(&mut self, submap: Arc<Submap>) {
         if self.submaps.contains_key(&submap.id) {
             return;
         }
+        let submap = Arc::new(Arc::unwrap_or_clone(submap).into_finished());
         let world_from_submap = self.world_from_local * submap.local_from_submap;
         let vertex = self.graph.add_vertex(world_from_submap, false);
         let id = submap.id;
+        self.grid_uses += 1;
         self.submaps.insert(
             id,
             SubmapRecord {
-                submap,
+                local_from_submap: submap.local_from_submap,
+                num_scans: submap.num_scans,
+                grid_bytes: submap.grid.heap_bytes(),
+                grid_used: self.grid_uses,
+                submap: Some(submap),
                 vertex,
                 matcher: None,
                 used_round: 0,
@@ -416,10 +572,7 @@ impl Slam {
             constraints.push(Constraint {
                 from: record.vertex,
                 to: node_vertex,
-                from_from_to: record
-                    .submap
-                    .local_from_submap
-                    .between(&node.local_from_robot),
+                from_from_to: record.local_from_submap.between(&node.local_from_robot),
                 information,
                 kernel: RobustKernel::None,
                 kind: ConstraintKind::IntraSubmap,
@@ -569,12 +722,28 @@ impl Slam {
         let budget_bytes =
             usize::try_from(lc.matcher_cache_kib.saturating_mul(1024)).unwrap_or(usize::MAX);
         for id in needed {
-            if let Some(r) = self.submaps.get_mut(&id) {
-                if r.matcher.is_none() {
-                    r.matcher = Some(SubmapMatcher::new(Arc::clone(&r.submap), lc));
-                    self.stats.matchers_built += 1;
+            let Some(r) = self.submaps.get(&id) else {
+                continue;
+            };
+            if r.matcher.is_none() {
+                let Some(submap) = self.finished_submap(r, id) else {
+                    tracing::warn!(
+                        submap = id.0,
+                        "finished sub-map not readable; no loop closure against it"
+                    );
+                    continue;
+                };
+                let matcher = SubmapMatcher::new(Arc::clone(&submap), lc);
+                self.stats.matchers_built += 1;
+                if let Some(r) = self.submaps.get_mut(&id) {
+                    r.matcher = Some(matcher);
+                    r.submap = Some(submap);
                 }
+            }
+            self.grid_uses += 1;
+            if let Some(r) = self.submaps.get_mut(&id) {
                 r.used_round = round;
+                r.grid_used = self.grid_uses;
             }
         }
         let mut held_bytes: usize = self

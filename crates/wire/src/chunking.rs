@@ -1,5 +1,13 @@
-//! Sub-maps on the wire: quantised log-odds cells, deflate-compressed, content-addressed,
-//! split into bounded chunks and put back together with every check a lossy mesh needs.
+//! Sub-maps on the wire: quantised log-odds cells and the endpoint means of the occupied
+//! cells, deflate-compressed, content-addressed, split into bounded chunks and put back
+//! together with every check a lossy mesh needs.
+//!
+//! The compressed stream is the `width * height` cells (`i8` steps of [`LOG_ODDS_STEP`],
+//! row-major) followed by the hit offsets: one `[i8; 2]` per cell with a positive step, in
+//! row-major order, the endpoint mean's offset from the cell centre in `resolution / 254`
+//! (`[-128, -128]`: none), or no offsets at all. This is the finished sub-map's exact form
+//! (`meshslam_slam::submap::FinishedCells`): every node rebuilds the producer's grid from it
+//! bit for bit.
 //!
 //! Compression is raw DEFLATE from `miniz_oxide` (pure Rust, maintained alongside
 //! `flate2`, used by std's backtraces): sub-maps are mostly unknown (runs of 0) with thin
@@ -30,10 +38,17 @@ pub fn dequantise_log_odds(q: i8) -> f32 {
     f32::from(q) * LOG_ODDS_STEP
 }
 
-/// Largest compressed stream a grid of `cells` may have: DEFLATE's stored-block worst case
-/// (5 bytes per 65 535-byte block) plus slack.
+/// Largest compressed stream a grid of `cells` may have: cells and hit offsets (at most 3
+/// bytes a cell) at DEFLATE's stored-block worst case (5 bytes per 65 535-byte block) plus
+/// slack.
 pub fn max_compressed_len(cells: u64) -> u64 {
-    cells + 5 * (cells / 65_535 + 1) + 64
+    let raw = max_raw_len(cells);
+    raw + 5 * (raw / 65_535 + 1) + 64
+}
+
+/// Largest uncompressed stream of a grid of `cells`: every cell occupied, with an offset.
+pub fn max_raw_len(cells: u64) -> u64 {
+    cells.saturating_mul(3)
 }
 
 /// A finished sub-map as a DTO: immutable, identified by its content hash.
@@ -42,6 +57,8 @@ pub struct Submap {
     pub id: SubmapId,
     geometry: GeometryBits,
     log_odds: Vec<i8>,
+    /// One per cell with a positive step, row-major, or empty (see the module docs).
+    hit_offsets: Vec<[i8; 2]>,
 }
 
 /// `SubmapGeometry` with `Eq`/`Hash` (floats compared by bits).
@@ -102,7 +119,22 @@ impl Submap {
             id,
             geometry: geometry.into(),
             log_odds,
+            hit_offsets: Vec::new(),
         })
+    }
+
+    /// [`Self::new`] with the endpoint means' offsets: one per cell with a positive step,
+    /// row-major (or none).
+    pub fn with_hit_offsets(
+        id: SubmapId,
+        geometry: SubmapGeometry,
+        log_odds: Vec<i8>,
+        hit_offsets: Vec<[i8; 2]>,
+    ) -> Result<Self, ChunkError> {
+        let mut s = Self::new(id, geometry, log_odds)?;
+        check_offsets(&s.log_odds, hit_offsets.len())?;
+        s.hit_offsets = hit_offsets;
+        Ok(s)
     }
 
     pub fn geometry(&self) -> SubmapGeometry {
@@ -118,9 +150,24 @@ impl Submap {
         self.log_odds
     }
 
+    /// The endpoint means' offsets: one per cell with a positive step, row-major, or none.
+    pub fn hit_offsets(&self) -> &[[i8; 2]] {
+        &self.hit_offsets
+    }
+
+    /// The cells and the offsets as the compressed stream carries them, uncompressed.
+    fn raw(&self) -> Vec<u8> {
+        let mut raw = cells_as_bytes(&self.log_odds);
+        raw.reserve(2 * self.hit_offsets.len());
+        for o in &self.hit_offsets {
+            raw.extend(o.iter().map(|c| c.to_ne_bytes()[0]));
+        }
+        raw
+    }
+
     /// SHA-256 over a domain tag, the id, the geometry (little-endian, floats by bits) and
-    /// the uncompressed cells: the same sub-map has the same hash whatever compressor
-    /// produced its chunks.
+    /// the uncompressed stream (cells, then the offsets, if any): the same sub-map has the
+    /// same hash whatever compressor produced its chunks.
     pub fn content_hash(&self) -> [u8; 32] {
         let mut h = Sha256::new();
         h.update(HASH_DOMAIN);
@@ -129,14 +176,26 @@ impl Submap {
         for word in self.geometry.0 {
             h.update(word.to_le_bytes());
         }
-        h.update(cells_as_bytes(&self.log_odds));
+        h.update(self.raw());
         h.finalize().into()
     }
 
-    /// The raw-DEFLATE stream of the cells (what the chunks carry, concatenated).
+    /// The raw-DEFLATE stream of the cells and offsets (what the chunks carry,
+    /// concatenated).
     pub fn compress(&self) -> Vec<u8> {
-        miniz_oxide::deflate::compress_to_vec(&cells_as_bytes(&self.log_odds), DEFLATE_LEVEL)
+        miniz_oxide::deflate::compress_to_vec(&self.raw(), DEFLATE_LEVEL)
     }
+}
+
+/// `offsets` hit offsets for these cells: none, or one per cell with a positive step.
+fn check_offsets(log_odds: &[i8], offsets: usize) -> Result<(), ChunkError> {
+    let occupied = log_odds.iter().filter(|&&q| q > 0).count();
+    if offsets != 0 && offsets != occupied {
+        return Err(ChunkError::InvalidSubmap(format!(
+            "{offsets} hit offsets for {occupied} occupied cells"
+        )));
+    }
+    Ok(())
 }
 
 fn cells_as_bytes(cells: &[i8]) -> Vec<u8> {
@@ -356,19 +415,29 @@ impl Assembler {
         let geometry = SubmapGeometry::from(self.geometry);
         let cells = usize::try_from(geometry.cell_count())
             .map_err(|_| ChunkError::InvalidSubmap("grid too large".to_owned()))?;
-        let raw = miniz_oxide::inflate::decompress_to_vec_with_limit(&compressed, cells)
+        let limit = usize::try_from(max_raw_len(geometry.cell_count()))
+            .map_err(|_| ChunkError::InvalidSubmap("grid too large".to_owned()))?;
+        let mut raw = miniz_oxide::inflate::decompress_to_vec_with_limit(&compressed, limit)
             .map_err(|e| ChunkError::Decompress(format!("{:?}", e.status)))?;
-        if raw.len() != cells {
+        if raw.len() < cells || (raw.len() - cells) % 2 != 0 {
             return Err(ChunkError::Decompress(format!(
-                "{} cells instead of {cells}",
+                "{} bytes for {cells} cells",
                 raw.len()
             )));
         }
-        let log_odds = raw.into_iter().map(|b| i8::from_ne_bytes([b])).collect();
+        let tail = raw.split_off(cells);
+        let log_odds: Vec<i8> = raw.into_iter().map(|b| i8::from_ne_bytes([b])).collect();
+        let hit_offsets: Vec<[i8; 2]> = tail
+            .chunks_exact(2)
+            .map(|p| [i8::from_ne_bytes([p[0]]), i8::from_ne_bytes([p[1]])])
+            .collect();
+        check_offsets(&log_odds, hit_offsets.len())
+            .map_err(|e| ChunkError::Decompress(e.to_string()))?;
         let submap = Submap {
             id: self.submap,
             geometry: self.geometry,
             log_odds,
+            hit_offsets,
         };
         if submap.content_hash() != self.content_hash {
             return Err(ChunkError::HashMismatch);
@@ -541,6 +610,54 @@ mod tests {
         let other = Submap::new(sm.id, g, sm.log_odds().to_vec()).unwrap();
         assert_ne!(other.content_hash(), h);
         assert_eq!(samples::submap_10k().content_hash(), h);
+    }
+
+    #[test]
+    fn hit_offsets_travel_with_the_cells_and_are_hashed() {
+        let sm = samples::submap_10k();
+        let occupied = sm.log_odds().iter().filter(|&&q| q > 0).count();
+        assert!(occupied > 0);
+        let offsets: Vec<[i8; 2]> = (0..occupied)
+            .map(|k| match k % 5 {
+                0 => [-128, -128],
+                _ => [(k % 255) as i8, -((k % 127) as i8)],
+            })
+            .collect();
+        let with = Submap::with_hit_offsets(sm.id, sm.geometry(), sm.log_odds().to_vec(), offsets)
+            .unwrap();
+        // Without offsets the hash is the cells' alone (as before offsets existed).
+        assert_ne!(with.content_hash(), sm.content_hash());
+        for n in [97, DEFAULT_CHUNK_BYTES] {
+            let back = reassemble(&split(&with, n).unwrap()).unwrap();
+            assert_eq!(back, with);
+            assert_eq!(back.hit_offsets(), with.hit_offsets());
+        }
+        // Offsets count the occupied cells, or are absent.
+        for wrong in [1, occupied - 1, occupied + 1] {
+            assert!(matches!(
+                Submap::with_hit_offsets(
+                    sm.id,
+                    sm.geometry(),
+                    sm.log_odds().to_vec(),
+                    vec![[0, 0]; wrong]
+                ),
+                Err(ChunkError::InvalidSubmap(_))
+            ));
+        }
+        // A stream whose tail is not whole offsets, or the wrong number of them, is refused.
+        let mut raw = with.raw();
+        raw.pop();
+        let bad = Submap { ..with.clone() };
+        let mut chunks = split(&bad, DEFAULT_CHUNK_BYTES).unwrap();
+        let stream = miniz_oxide::deflate::compress_to_vec(&raw, DEFLATE_LEVEL);
+        for c in &mut chunks {
+            c.compressed_len = stream.len() as u32;
+            c.cells = stream.clone();
+        }
+        assert!(matches!(
+            reassemble(&chunks),
+            Err(ChunkError::Decompress(_))
+        ));
     }
 
     #[test]

@@ -48,6 +48,6 @@ pub use msg::submap::{SubmapChunk, SubmapGeometry, SubmapId};
 pub use seq::{SeqEvent, SeqTracker};
 
 /// The protocol version this build speaks (see the versioning rule in [`envelope`]).
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 /// Hard cap on any encoded envelope, checked by [`encode`] and first thing in [`decode`].
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;

@@ -97,7 +97,7 @@ impl Default for SoakArgs {
 }
 
 /// One memory sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RssSample {
     pub sim_s: f64,
     pub wall_s: f64,
@@ -106,6 +106,48 @@ pub struct RssSample {
     pub submap_copies: u64,
     /// What the robots hold, by part, summed over all robots (sizes, not the allocator).
     pub parts: MemoryParts,
+    /// The robots holding a merger (master of their part of the mesh) at that moment.
+    pub mergers: Vec<MergerHolder>,
+    /// The mesh's connected parts then (node names; robots, relays, console).
+    pub mesh_parts: Vec<Vec<String>>,
+}
+
+/// A robot holding a merger, and what its merge holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MergerHolder {
+    pub robot: u16,
+    /// Sub-maps fed into its merge.
+    pub submaps: usize,
+    pub grids_mib: f64,
+    pub matchers_mib: f64,
+}
+
+#[allow(clippy::cast_precision_loss)]
+fn mergers(engine: &Engine) -> Vec<MergerHolder> {
+    let b = |x: u64| x as f64 / (1024.0 * 1024.0);
+    engine
+        .robots
+        .iter()
+        .filter_map(|r| r.node.as_ref())
+        .filter_map(|n| {
+            let s = n.global_map().merger()?.stats();
+            Some(MergerHolder {
+                robot: n.robot().0,
+                submaps: s.submaps,
+                grids_mib: b(s.grid_bytes as u64),
+                matchers_mib: b(s.matcher_bytes as u64),
+            })
+        })
+        .collect()
+}
+
+fn mesh_parts(engine: &Engine) -> Vec<Vec<String>> {
+    engine
+        .net
+        .partitions()
+        .last()
+        .map(|(_, g)| g.clone())
+        .unwrap_or_default()
 }
 
 /// Heap bytes by owner, summed over all robots, MiB (estimates from data sizes).
@@ -181,6 +223,12 @@ pub struct SoakReport {
     /// Loop-closure matchers built over all robots (a sub-map's again after the matcher
     /// cache bound dropped it: what the bound costs in CPU).
     pub matchers_built: u64,
+    /// Own finished grids local SLAM evicted to the store, read back from it (for loop
+    /// closure, and for the map render, which does not keep them), and reads that failed,
+    /// over all robots.
+    pub own_grids_evicted: u64,
+    pub own_grids_loaded: u64,
+    pub own_grid_load_failures: u64,
 }
 
 #[allow(clippy::cast_precision_loss)]
@@ -194,6 +242,15 @@ fn copies(engine: &Engine) -> u64 {
         .iter()
         .filter_map(|r| r.node.as_ref())
         .map(|n| n.replication().len() as u64)
+        .sum()
+}
+
+fn slam_sum(engine: &Engine, f: impl Fn(&meshslam_slam::slam::SlamStats) -> u64) -> u64 {
+    engine
+        .robots
+        .iter()
+        .filter_map(|r| r.node.as_ref())
+        .map(|n| f(&n.mapping().slam().stats()))
         .sum()
 }
 
@@ -249,6 +306,8 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
                     rss_mib: mib(now_kib),
                     submap_copies: copies(&engine),
                     parts: parts(&engine),
+                    mergers: mergers(&engine),
+                    mesh_parts: mesh_parts(&engine),
                 });
             }
         }
@@ -269,6 +328,8 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
             rss_mib: mib(now_kib),
             submap_copies: copies(&engine),
             parts: parts(&engine),
+            mergers: mergers(&engine),
+            mesh_parts: mesh_parts(&engine),
         });
     }
     let peak_rss_mib = rss::rss_kib().map_or(0.0, |(_, peak)| mib(peak));
@@ -295,6 +356,9 @@ pub fn simulate(args: &SoakArgs) -> anyhow::Result<SoakReport> {
             .filter_map(|r| r.node.as_ref())
             .map(|n| n.mapping().slam().stats().matchers_built)
             .sum(),
+        own_grids_evicted: slam_sum(&engine, |s| s.grids_evicted),
+        own_grids_loaded: slam_sum(&engine, |s| s.grids_loaded),
+        own_grid_load_failures: slam_sum(&engine, |s| s.grid_load_failures),
     })
 }
 
@@ -313,6 +377,11 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<()> {
     anyhow::ensure!(
         unreadable == 0,
         "soak invariants broken: {unreadable} held sub-maps cannot be read back"
+    );
+    anyhow::ensure!(
+        r.own_grid_load_failures == 0,
+        "soak invariants broken: {} own finished grids could not be read back",
+        r.own_grid_load_failures
     );
     anyhow::ensure!(
         r.teleop.lost == 0 && r.submaps.lost == 0 && r.submaps.conflicts == 0,
@@ -373,9 +442,40 @@ pub fn print_summary(r: &SoakReport) {
             p.total_mib()
         );
     }
+    for s in &r.rss {
+        let holders: Vec<String> = s
+            .mergers
+            .iter()
+            .map(|m| {
+                format!(
+                    "robot-{} ({} sub-maps, {:.1} + {:.1} MiB)",
+                    m.robot, m.submaps, m.grids_mib, m.matchers_mib
+                )
+            })
+            .collect();
+        println!(
+            "{:>7.0} s: merger held by {}; mesh in {} part(s){}",
+            s.sim_s,
+            if holders.is_empty() {
+                "none".to_owned()
+            } else {
+                holders.join(", ")
+            },
+            s.mesh_parts.len(),
+            if s.mesh_parts.len() > 1 {
+                format!(": {:?}", s.mesh_parts)
+            } else {
+                String::new()
+            }
+        );
+    }
     println!(
-        "peak RSS {:.1} MiB; {} loop-closure matchers built",
-        r.peak_rss_mib, r.matchers_built
+        "peak RSS {:.1} MiB; {} loop-closure matchers built; own finished grids: {} evicted, {} read back, {} unreadable",
+        r.peak_rss_mib,
+        r.matchers_built,
+        r.own_grids_evicted,
+        r.own_grids_loaded,
+        r.own_grid_load_failures
     );
     let t = &r.teleop;
     println!(
