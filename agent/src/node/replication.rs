@@ -902,7 +902,7 @@ pub fn finished_cells(submap: &Submap) -> FinishedCells {
 /// producer's grid, bit for bit) and the anchor as `robot_from_submap` (the robot's local
 /// frame).
 pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
-    slam_submap(submap, finished_cells(submap))
+    slam_submap(submap, &finished_cells(submap))
 }
 
 /// [`to_slam`] as the master's merge takes it: the same log-odds without the endpoint
@@ -912,10 +912,10 @@ pub fn to_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
 pub fn to_merge_slam(submap: &Submap) -> (Arc<SlamSubmap>, Pose2) {
     let mut cells = finished_cells(submap);
     cells.hit_offsets.clear();
-    slam_submap(submap, cells)
+    slam_submap(submap, &cells)
 }
 
-fn slam_submap(submap: &Submap, cells: FinishedCells) -> (Arc<SlamSubmap>, Pose2) {
+fn slam_submap(submap: &Submap, cells: &FinishedCells) -> (Arc<SlamSubmap>, Pose2) {
     let g = submap.geometry();
     let grid = cells.to_grid();
     let pose = Pose2::new(
