@@ -682,9 +682,10 @@ impl RobotNode {
     /// Once the store and the own sub-maps' numbering are known: local SLAM's finished
     /// grids leave memory for the store too, within the same byte bound.
     fn attach_own_grids(&mut self) {
-        if let (Some((archive, cache_bytes)), Some(base)) =
-            (self.own_grids_archive.take(), self.own_seq_base)
-        {
+        let Some(base) = self.own_seq_base else {
+            return;
+        };
+        if let Some((archive, cache_bytes)) = self.own_grids_archive.take() {
             let own = replication::OwnGrids::new(archive, self.options.robot, base);
             self.mapping
                 .set_finished_archive(std::sync::Arc::new(own), cache_bytes);

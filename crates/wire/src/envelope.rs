@@ -325,9 +325,10 @@ mod tests {
     #[test]
     fn unknown_versions_are_rejected_before_the_rest() {
         let mut bytes = encode(&scan_env()).unwrap();
-        // Versions 1 (before `SensorFrame::radio_links`), 2 (before `AssignedGoal::mark`)
-        // and 3 (before `Status::goal_mark`), and the next one.
-        for v in [1, 2, 3, 5] {
+        // Versions 1 (before `SensorFrame::radio_links`), 2 (before `AssignedGoal::mark`),
+        // 3 (before `Status::goal_mark`) and 4 (before the sub-maps' endpoint means), and
+        // the next one.
+        for v in [1, 2, 3, 4, 6] {
             bytes[0] = v;
             assert_eq!(
                 decode::<LaserScan>(&bytes),
@@ -391,8 +392,8 @@ mod tests {
     #[test]
     fn encode_refuses_bad_envelopes_and_payloads() {
         let mut env = scan_env();
-        env.version = 5;
-        assert_eq!(encode(&env), Err(WireError::UnknownVersion(5)));
+        env.version = 6;
+        assert_eq!(encode(&env), Err(WireError::UnknownVersion(6)));
         let mut env = scan_env();
         env.kind = MessageKind::Gyro;
         assert!(matches!(encode(&env), Err(WireError::WrongKind { .. })));
