@@ -870,4 +870,64 @@ mod tests {
             .collect();
         assert_eq!(kept, (10..16).collect::<Vec<_>>());
     }
+
+    /// An archive in memory holding the exact form of what it was given.
+    #[derive(Debug, Default)]
+    struct Archive {
+        stored: std::sync::Mutex<BTreeMap<SubmapIndex, crate::submap::FinishedCells>>,
+        loads: AtomicU64,
+    }
+
+    impl FinishedGridArchive for Archive {
+        fn is_stored(&self, id: SubmapIndex) -> bool {
+            self.stored.lock().is_ok_and(|m| m.contains_key(&id))
+        }
+        fn load(&self, id: SubmapIndex) -> Option<OccupancyGrid> {
+            self.loads.fetch_add(1, Ordering::Relaxed);
+            Some(self.stored.lock().ok()?.get(&id)?.to_grid())
+        }
+    }
+
+    #[test]
+    fn finished_grids_leave_memory_within_the_budget_and_come_back_exact() {
+        let mut slam = Slam::new(SlamOptions::default(), 1);
+        for id in 0..12 {
+            slam.add_submap(submap(id, 150 + 10 * i32::try_from(id).unwrap()));
+        }
+        let before = slam.render_map(0.05);
+        let one = slam.memory().finished_grid_bytes / 12;
+        let archive = Arc::new(Archive::default());
+        // Only 0..8 are stored: the others must stay whatever the budget.
+        for (id, r) in &slam.submaps {
+            if id.0 < 8 {
+                let cells = crate::submap::FinishedCells::of_grid(&r.submap.as_ref().unwrap().grid)
+                    .unwrap();
+                archive.stored.lock().unwrap().insert(*id, cells);
+            }
+        }
+        slam.set_finished_archive(
+            Arc::clone(&archive) as Arc<dyn FinishedGridArchive>,
+            3 * one,
+        );
+        let m = slam.memory();
+        assert_eq!(m.finished_grids_resident, 4, "the 4 not stored stay");
+        assert_eq!(slam.stats().grids_evicted, 8);
+        // The render reads the evicted grids back and keeps none of them.
+        let after = slam.render_map(0.05);
+        assert_eq!(archive.loads.load(Ordering::Relaxed), 8);
+        assert_eq!(slam.memory().finished_grids_resident, 4);
+        let b = before.bounds();
+        assert_eq!(after.bounds(), b);
+        for y in b.min.y..=b.max.y {
+            for x in b.min.x..=b.max.x {
+                let c = CellIndex::new(x, y);
+                assert_eq!(after.log_odds(c).to_bits(), before.log_odds(c).to_bits());
+            }
+        }
+        // A matcher needs its grid: read back, built, and the grid stays while it is used.
+        slam.prepare_matchers([SubmapIndex(2)].into_iter());
+        assert_eq!(slam.stats().grids_loaded, 9);
+        assert!(slam.submaps[&SubmapIndex(2)].submap.is_some());
+        assert_eq!(slam.finished_submaps_from(SubmapIndex(10)).len(), 2);
+    }
 }
