@@ -72,7 +72,24 @@ impl Mapping {
         self.slam.current_world_from_robot()
     }
 
-    /// Finished sub-maps with their optimised `local_from_submap`, in index order.
+    /// The store of the robot's own finished sub-maps: local SLAM keeps at most
+    /// `budget_bytes` of finished grids in memory, the rest read back on demand.
+    pub fn set_finished_archive(
+        &mut self,
+        archive: Arc<dyn meshslam_slam::slam::FinishedGridArchive>,
+        budget_bytes: u64,
+    ) {
+        self.slam.set_finished_archive(archive, budget_bytes);
+    }
+
+    /// Finished sub-maps from index `first` on, with their optimised `local_from_submap`.
+    pub fn finished_submaps_from(&self, first: u32) -> Vec<(Arc<Submap>, Pose2)> {
+        self.slam
+            .finished_submaps_from(meshslam_slam::submap::SubmapIndex(first))
+    }
+
+    /// Finished sub-maps with their optimised `local_from_submap`, in index order (every
+    /// evicted one read back).
     pub fn finished_submaps(&self) -> Vec<(Arc<Submap>, Pose2)> {
         self.slam
             .submaps()
@@ -89,11 +106,7 @@ impl Mapping {
     /// [`Mapping::render`] through `cache` (only sub-maps finished or moved since the last
     /// call are drawn again; the same grid).
     pub fn render_cached(&self, cache: &mut RenderCache, resolution_m: f64) -> OccupancyGrid {
-        cache.render(
-            &self.slam.submaps(),
-            self.slam.num_finished_submaps(),
-            resolution_m,
-        )
+        self.slam.render_map_cached(cache, resolution_m)
     }
 
     /// The pose estimate to publish. Until the engine reports its marginals, the

@@ -38,23 +38,19 @@ pub struct RenderCache {
 }
 
 impl RenderCache {
-    /// [`render`] of `submaps`, whose first `num_finished` are finished (immutable) sub-maps.
+    /// [`render`] of the finished sub-maps `placed` (index, `world_from_submap`, in render
+    /// order; `grid_of` gives the sub-map of an index, asked only for those not drawn yet,
+    /// `None` leaves it out) and then the `active` ones.
     pub fn render(
         &mut self,
-        submaps: &[(Arc<Submap>, Pose2)],
-        num_finished: usize,
+        placed: &[(SubmapIndex, Pose2)],
+        mut grid_of: impl FnMut(SubmapIndex) -> Option<Arc<Submap>>,
+        active: &[(Arc<Submap>, Pose2)],
         resolution_m: f64,
     ) -> OccupancyGrid {
-        let (finished, active) = submaps.split_at(num_finished.min(submaps.len()));
         let kept = self.resolution_m.to_bits() == resolution_m.to_bits()
-            && self.placed.len() <= finished.len()
-            && self
-                .placed
-                .iter()
-                .zip(finished)
-                .all(|((id, pose), (s, world_from_submap))| {
-                    *id == s.id && pose == world_from_submap
-                });
+            && self.placed.len() <= placed.len()
+            && self.placed.iter().zip(placed).all(|(a, b)| a == b);
         let world = match (&mut self.finished, kept) {
             (Some(world), true) => world,
             (slot, _) => {
@@ -63,9 +59,13 @@ impl RenderCache {
                 slot.insert(OccupancyGrid::new(resolution_m))
             }
         };
-        for (submap, world_from_submap) in &finished[self.placed.len()..] {
-            merge_into(world, &submap.grid, world_from_submap);
-            self.placed.push((submap.id, *world_from_submap));
+        for &(id, world_from_submap) in &placed[self.placed.len()..] {
+            // One that cannot be read is left out; the kept list then no longer lines up
+            // with `placed`, so the next call draws everything again (and retries it).
+            if let Some(submap) = grid_of(id) {
+                merge_into(world, &submap.grid, &world_from_submap);
+                self.placed.push((id, world_from_submap));
+            }
         }
         let mut out = world.clone();
         for (submap, world_from_submap) in active {
@@ -183,28 +183,41 @@ mod tests {
             })
             .collect();
         let mut cache = RenderCache::default();
+        let reads = std::cell::Cell::new(0);
+        let cached = |cache: &mut RenderCache, set: &[(Arc<Submap>, Pose2)], n: usize, res| {
+            let placed: Vec<_> = set[..n].iter().map(|(s, p)| (s.id, *p)).collect();
+            let grid_of = |id: SubmapIndex| {
+                reads.set(reads.get() + 1);
+                set.iter()
+                    .find(|(s, _)| s.id == id)
+                    .map(|(s, _)| Arc::clone(s))
+            };
+            cache.render(&placed, grid_of, &set[n..], res)
+        };
         // Two active ones on top of a growing finished prefix.
         for finished in 0..6 {
             let set = &all[..finished + 2];
-            let cached = cache.render(set, finished, 0.1);
+            let grid = cached(&mut cache, set, finished, 0.1);
             assert_eq!(
-                cells(&cached),
+                cells(&grid),
                 cells(&render(set, 0.1)),
                 "{finished} finished"
             );
-            assert_eq!(cache.placed.len(), finished);
         }
-        // An optimisation moved a finished one: rendered afresh, still equal.
-        let mut moved = all[..8].to_vec();
+        // Each finished one was read once, when it was first drawn.
+        assert_eq!(reads.get(), 5);
+        // An optimisation moved a finished one: drawn afresh, still equal.
+        let mut moved = all.clone();
         moved[2].1 = Pose2::new(1.0, 1.0, -0.4);
-        let cached = cache.render(&moved, 6, 0.1);
-        assert_eq!(cells(&cached), cells(&render(&moved, 0.1)));
+        let grid = cached(&mut cache, &moved, 6, 0.1);
+        assert_eq!(cells(&grid), cells(&render(&moved, 0.1)));
+        assert_eq!(reads.get(), 5 + 6);
         // Another resolution: afresh as well.
-        let cached = cache.render(&moved, 6, 0.05);
-        assert_eq!(cells(&cached), cells(&render(&moved, 0.05)));
-        // Without the cache the finished part would have been reused: prove it is used.
-        let before = cache.placed.len();
-        let _ = cache.render(&moved, 7, 0.05);
-        assert_eq!(cache.placed.len(), before + 1);
+        let grid = cached(&mut cache, &moved, 6, 0.05);
+        assert_eq!(cells(&grid), cells(&render(&moved, 0.05)));
+        assert_eq!(reads.get(), 5 + 6 + 6);
+        let grid = cached(&mut cache, &moved, 7, 0.05);
+        assert_eq!(cells(&grid), cells(&render(&moved, 0.05)));
+        assert_eq!(reads.get(), 5 + 6 + 6 + 1);
     }
 }
