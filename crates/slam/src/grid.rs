@@ -394,14 +394,9 @@ impl OccupancyGrid {
     pub fn add_hit_point(&mut self, x_m: f64, y_m: f64) {
         let cell = self.cell_of(x_m, y_m);
         let (cx, cy) = self.cell_center_m(cell);
-        self.thaw();
-        let Some(tile) = self.tile_mut(cell) else {
+        let Some(m) = self.hit_mean_mut(cell) else {
             return;
         };
-        let means = tile
-            .hit_mean
-            .get_or_insert_with(|| Box::new([[0.0; 3]; TILE_CELLS]));
-        let m = &mut means[cell_offset(cell)];
         if m[2] >= HIT_MEAN_MAX_WEIGHT {
             let k = (HIT_MEAN_MAX_WEIGHT - 1.0) / m[2];
             m[0] *= k;
@@ -416,14 +411,20 @@ impl OccupancyGrid {
     /// Sets a cell's endpoint mean to one endpoint at `(dx_m, dy_m)` from the cell centre
     /// (a finished sub-map rebuilt from its shared form, `submap::FinishedCells`).
     pub fn set_hit_offset(&mut self, cell: CellIndex, dx_m: f32, dy_m: f32) {
+        if let Some(m) = self.hit_mean_mut(cell) {
+            *m = [dx_m, dy_m, 1.0];
+        }
+    }
+
+    /// The endpoint-mean slot (sum x, sum y, weight) of `cell`, thawed and allocated; None
+    /// outside the grid's allowed extent.
+    fn hit_mean_mut(&mut self, cell: CellIndex) -> Option<&mut [f32; 3]> {
         self.thaw();
-        let Some(tile) = self.tile_mut(cell) else {
-            return;
-        };
+        let tile = self.tile_mut(cell)?;
         let means = tile
             .hit_mean
             .get_or_insert_with(|| Box::new([[0.0; 3]; TILE_CELLS]));
-        means[cell_offset(cell)] = [dx_m, dy_m, 1.0];
+        Some(&mut means[cell_offset(cell)])
     }
 
     /// Mean position (grid frame, metres) of the endpoints that fell into an occupied cell
