@@ -90,19 +90,24 @@ async fn next_goal(rx: &mut mpsc::Receiver<Envelope<MapMark>>, seen: &[u32]) -> 
     .await
 }
 
-/// The "robot" cell of mark `id` in the marks table, once it shows.
+/// The "robot" cell of mark `id` in the marks table, once it shows (the table is rebuilt
+/// with every update: a cell found just before a rebuild is stale, so it is looked up again).
 async fn robot_cell(client: &Client, id: u32) -> String {
-    client
-        .wait()
-        .at_most(Duration::from_secs(5))
-        .for_element(Locator::Css(&format!(
-            "#marks tbody tr[data-mark=\"{id}\"] td.mark-robot"
-        )))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap()
+    let css = format!("#marks tbody tr[data-mark=\"{id}\"] td.mark-robot");
+    within(&format!("the robot cell of mark {id}"), async {
+        loop {
+            let cell = client
+                .wait()
+                .at_most(Duration::from_secs(5))
+                .for_element(Locator::Css(&css))
+                .await
+                .unwrap();
+            if let Ok(text) = cell.text().await {
+                return text;
+            }
+        }
+    })
+    .await
 }
 
 /// Clicks robot `id`'s row in the robots table until it is the robot selected for
