@@ -570,8 +570,8 @@ fn every_kind_rejects_trailing_bytes_versions_and_wrong_kinds() {
             Err(WireError::TrailingBytes(1))
         ));
 
-        // The previous version (before `Status::goal_mark`) and the next one.
-        for v in [3u8, 5] {
+        // The previous version (before the finished sub-maps' exact form) and the next one.
+        for v in [4u8, 6] {
             let mut other = bytes.clone();
             other[0] = v;
             assert_eq!(
