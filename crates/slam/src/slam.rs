@@ -19,7 +19,7 @@ use crate::pose_graph::{
     Constraint, ConstraintKind, OptimizationReport, PoseGraph, RobustKernel, SolverOptions,
     VertexId, diagonal_information,
 };
-use crate::render::{self, RenderCache};
+use crate::render::RenderCache;
 use crate::sensor::{GyroInput, LaserScanInput, OdometryInput, SonarInput};
 use crate::submap::{Submap, SubmapIndex};
 use rayon::prelude::*;
@@ -314,13 +314,26 @@ impl Slam {
     #[must_use]
     pub fn submaps(&self) -> Vec<(Arc<Submap>, Pose2)> {
         let mut out = self.finished_submaps_from(SubmapIndex(0));
-        for s in self.local.active_submaps() {
-            if !self.submaps.contains_key(&s.id) {
-                let pose = self.world_from_local * s.local_from_submap;
-                out.push((s, pose));
-            }
-        }
+        out.extend(self.active_submaps_placed());
         out
+    }
+
+    /// The active sub-maps not finished yet, at `world_from_local · local_from_submap`.
+    fn active_submaps_placed(&self) -> Vec<(Arc<Submap>, Pose2)> {
+        self.local
+            .active_submaps()
+            .into_iter()
+            .filter(|s| !self.submaps.contains_key(&s.id))
+            .map(|s| {
+                let pose = self.world_from_local * s.local_from_submap;
+                (s, pose)
+            })
+            .collect()
+    }
+
+    /// A finished sub-map's optimised `world_from_submap`.
+    fn world_from_finished(&self, record: &SubmapRecord) -> Pose2 {
+        self.graph.pose(record.vertex).unwrap_or(Pose2::IDENTITY)
     }
 
     /// Finished sub-maps from index `first` on with their optimised `world_from_submap`, in
@@ -330,33 +343,18 @@ impl Slam {
         self.submaps
             .range(first..)
             .filter_map(|(id, r)| {
-                Some((
-                    self.finished_submap(r, *id)?,
-                    self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY),
-                ))
+                Some((self.finished_submap(r, *id)?, self.world_from_finished(r)))
             })
             .collect()
     }
 
     /// The global map: all sub-maps merged at their optimised poses (finished in index
-    /// order, then the active ones: [`render::render`] of [`Self::submaps`]); an evicted
+    /// order, then the active ones: [`crate::render::render`] of [`Self::submaps`]); an evicted
     /// grid is read back for its turn only, so memory stays bounded.
     #[must_use]
     pub fn render_map(&self, resolution_m: f64) -> OccupancyGrid {
-        let mut world = OccupancyGrid::new(resolution_m);
-        for (id, r) in &self.submaps {
-            if let Some(s) = self.finished_submap(r, *id) {
-                let pose = self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY);
-                render::merge_into(&mut world, &s.grid, &pose);
-            }
-        }
-        for s in self.local.active_submaps() {
-            if !self.submaps.contains_key(&s.id) {
-                let pose = self.world_from_local * s.local_from_submap;
-                render::merge_into(&mut world, &s.grid, &pose);
-            }
-        }
-        world
+        // A fresh cache draws every sub-map once, in order, and keeps nothing afterwards.
+        self.render_map_cached(&mut RenderCache::default(), resolution_m)
     }
 
     /// [`Self::render_map`] through `cache` (the explorer renders at every plan): only
@@ -366,24 +364,19 @@ impl Slam {
         let placed: Vec<(SubmapIndex, Pose2)> = self
             .submaps
             .iter()
-            .map(|(id, r)| (*id, self.graph.pose(r.vertex).unwrap_or(Pose2::IDENTITY)))
-            .collect();
-        let active: Vec<(Arc<Submap>, Pose2)> = self
-            .local
-            .active_submaps()
-            .into_iter()
-            .filter(|s| !self.submaps.contains_key(&s.id))
-            .map(|s| {
-                let pose = self.world_from_local * s.local_from_submap;
-                (s, pose)
-            })
+            .map(|(id, r)| (*id, self.world_from_finished(r)))
             .collect();
         let grid_of = |id: SubmapIndex| {
             self.submaps
                 .get(&id)
                 .and_then(|r| self.finished_submap(r, id))
         };
-        cache.render(&placed, grid_of, &active, resolution_m)
+        cache.render(
+            &placed,
+            grid_of,
+            &self.active_submaps_placed(),
+            resolution_m,
+        )
     }
 
     #[must_use]
